@@ -1,0 +1,5 @@
+"""Planners (iLQR, MPPI) that plan on an env's torch twin and act in the env."""
+
+from .base import Planner, PlanResult
+
+__all__ = ["PlanResult", "Planner"]

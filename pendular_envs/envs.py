@@ -1,0 +1,348 @@
+"""Gymnasium envs of the paper's pendulum and acrobot, with design parameters.
+
+Reward and cost: at every step the reward is ``-l(x_t, u_t)`` with ``u_t`` the
+applied (clipped) torque; the last step of the horizon also pays the final cost,
+``-l_f(x_H)``.  The sum of rewards of an episode is therefore exactly ``-J``, the
+paper's total cost of the applied controls.
+
+The physics runs on Python floats through :class:`~pendular_envs.systems.System`
+(the same functions the torch twin runs), which is what makes the env fast.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.wrappers import TimeLimit
+
+from .designs import AcrobotConstants, AcrobotDesign, Design, PendulumConstants, PendulumDesign
+from .systems import ACROBOT, PENDULUM, Robot, System
+from .twin import Twin
+
+DEFAULT_MAX_TORQUE = 50.0
+
+
+class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
+    """Base env: one robot, one design at a time, the paper's task.
+
+    Observation: the raw state ``x`` (float64, angles not wrapped).
+    Action: torque in ``[-max_torque, max_torque]``; actions outside are clipped
+    (the clipped torque is what the physics and the cost see, reported in
+    ``info["torque"]``).  ``terminated`` is always False; the episode is truncated
+    after ``horizon`` steps.
+
+    ``reset(options=...)`` accepts ``"state"`` (a start state for this episode),
+    ``"design"`` (a design or dict of fields, kept for later episodes) and
+    ``"noise"`` (uniform start-state noise half-width for this episode).
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        robot: Robot,
+        design: Design,
+        constants: Any,
+        *,
+        dt: float,
+        integrator: str | None,
+        horizon: int,
+        max_torque: float,
+        start: Any = None,
+        reset_noise: float = 0.0,
+        render_mode: str | None = None,
+    ) -> None:
+        self.system = System(
+            robot=robot,
+            constants=constants,
+            dt=dt,
+            integrator=integrator or "",
+            horizon=horizon,
+            start=tuple(start) if start is not None else (),
+        )
+        self.robot = robot
+        self._design = design
+        if not (isinstance(max_torque, (int, float)) and max_torque > 0 and not math.isnan(max_torque)):
+            raise ValueError(f"max_torque must be a number in (0, inf], got {max_torque!r}")
+        self.max_torque = float(max_torque)
+        self.reset_noise = _check_noise(reset_noise)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        high = np.full(robot.nu, self.max_torque, dtype=np.float64)
+        self.action_space = spaces.Box(-high, high, dtype=np.float64)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(robot.nx,), dtype=np.float64)
+        self._state: tuple[float, ...] = self.system.start
+        self._t = 0
+        self._renderer: Any = None
+
+    # ---- design --------------------------------------------------------------------------
+    @property
+    def design(self) -> Design:
+        """The current design (a frozen dataclass); assign a design or a dict to change it."""
+        return self._design
+
+    @design.setter
+    def design(self, value: Any) -> None:
+        d = self.robot.design_cls.coerce(value, self._design)
+        for name in d.names():
+            if not isinstance(getattr(d, name), float):
+                raise ValueError(f"env design field {name} must be a float, got {getattr(d, name)!r}")
+        self._design = d
+
+    def set_design(self, design: Any = None, **fields: float) -> None:
+        """Change the design (all fields or some of them); works through ``env.call``."""
+        if design is not None and fields:
+            raise ValueError("give either a design or keyword fields, not both")
+        self.design = design if design is not None else fields
+
+    @property
+    def twin(self) -> Twin:
+        """The differentiable torch twin of this env, with its current design."""
+        return Twin(self.system, self._design)
+
+    @property
+    def horizon(self) -> int:
+        return self.system.horizon
+
+    @property
+    def dt(self) -> float:
+        return self.system.dt
+
+    @property
+    def state(self) -> np.ndarray:
+        return np.array(self._state, dtype=np.float64)
+
+    @property
+    def elapsed_steps(self) -> int:
+        return self._t
+
+    # ---- gym API ------------------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - {"state", "design", "noise"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; known: state, design, noise")
+        if "design" in options:
+            self.design = options["design"]
+        if "state" in options:
+            x0 = np.asarray(options["state"], dtype=np.float64)
+            if x0.shape != (self.robot.nx,) or not np.all(np.isfinite(x0)):
+                raise ValueError(
+                    f"reset option 'state' must be {self.robot.nx} finite numbers "
+                    f"{self.robot.state_names}, got {options['state']!r}"
+                )
+        else:
+            x0 = np.array(self.system.start, dtype=np.float64)
+        noise = _check_noise(options.get("noise", self.reset_noise))
+        if noise > 0:
+            x0 = x0 + self.np_random.uniform(-noise, noise, size=x0.shape)
+        self._state = tuple(float(v) for v in x0)
+        self._t = 0
+        if self.render_mode == "human":
+            self.render()
+        return self.state, {"t": 0}
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._t >= self.system.horizon:
+            raise RuntimeError(f"the episode ended after horizon={self.system.horizon} steps; call reset()")
+        u = self._torque(action)
+        x = self._state
+        cost = self.system.stage_cost(x, u)
+        nxt = self.system.step(x, u, self._design)
+        if not all(math.isfinite(v) for v in nxt):
+            raise FloatingPointError(
+                f"the {self.robot.name} state became non-finite at step {self._t} "
+                f"(from x={x}, u={u}, design={self._design}); the {self.system.integrator} "
+                f"integrator diverged at dt={self.system.dt}: use a smaller dt or rk4"
+            )
+        self._state = nxt
+        self._t += 1
+        truncated = self._t >= self.system.horizon
+        if truncated:
+            cost = cost + self.system.final_cost(nxt)
+        if self.render_mode == "human":
+            self.render()
+        return (
+            self.state,
+            -float(cost),
+            False,
+            truncated,
+            {"t": self._t, "torque": np.array(u), "cost": float(cost)},
+        )
+
+    def _torque(self, action: Any) -> tuple[float, ...]:
+        try:
+            a = np.asarray(action, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            raise ValueError(f"action must be {self.robot.nu} number(s), got {action!r}") from None
+        if a.shape != (self.robot.nu,):
+            raise ValueError(
+                f"action must have shape ({self.robot.nu},) {self.robot.control_names}, "
+                f"got shape {np.shape(action)}"
+            )
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {action!r}")
+        return tuple(min(max(float(v), -self.max_torque), self.max_torque) for v in a)
+
+    # ---- rendering ----------------------------------------------------------------------------
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' to gym.make")
+            return None
+        from .rendering import Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(
+                self.robot.name, human=self.render_mode == "human", fps=self.metadata["render_fps"]
+            )
+        return self._renderer.draw(self._state, self._design, self.system.target)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def _check_noise(value: Any) -> float:
+    if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+        raise ValueError(f"reset noise must be a finite number in [0, inf), got {value!r}")
+    return float(value)
+
+
+def _design_property(name: str) -> property:
+    def get(self: PendularEnv) -> float:
+        return getattr(self._design, name)
+
+    def set_(self: PendularEnv, value: float) -> None:
+        self.design = {name: value}
+
+    return property(get, set_, doc=f"design parameter {name} (see the design dataclass)")
+
+
+class PendulumEnv(PendularEnv):
+    """The paper's pendulum: swing up from (0, 0) to (pi, 0) in ``horizon`` steps.
+
+    Keyword arguments: design ``m`` [kg], ``l`` [m]; ``g`` [m/s^2], ``damping``
+    b [N m s], ``dt`` [s], ``integrator`` ("euler" or "rk4"), ``horizon``
+    (control steps per episode), ``max_torque`` [N m], ``start``, ``reset_noise``.
+    """
+
+    m = _design_property("m")
+    l = _design_property("l")  # noqa: E741
+
+    def __init__(
+        self,
+        m: float = 1.0,
+        l: float = 2.0,  # noqa: E741
+        *,
+        g: float = 9.81,
+        damping: float = 1.0,
+        dt: float = 0.1,
+        integrator: str = "euler",
+        horizon: int = 50,
+        max_torque: float = DEFAULT_MAX_TORQUE,
+        start: Any = None,
+        reset_noise: float = 0.0,
+        render_mode: str | None = None,
+    ) -> None:
+        super().__init__(
+            PENDULUM,
+            PendulumDesign(m=m, l=l),
+            PendulumConstants(g=g, damping=damping),
+            dt=dt,
+            integrator=integrator,
+            horizon=horizon,
+            max_torque=max_torque,
+            start=start,
+            reset_noise=reset_noise,
+            render_mode=render_mode,
+        )
+
+
+#: Acrobot presets.  "paper": the paper as printed (kappa = 1/2, design (1, 2, 1, 2)).
+#: "authors-code": the setting of the authors' released code, which produced the
+#: paper's acrobot numbers: kappa = 1 (I = m l^2) and, through its constant-inertia
+#: reparameterization m_i = 4 / l_i^2, the design (4, 1, 1, 2).
+ACROBOT_PRESETS: dict[str, dict[str, float]] = {
+    "paper": {"m1": 1.0, "m2": 2.0, "l1": 1.0, "l2": 2.0, "inertia_coeff": 0.5},
+    "authors-code": {"m1": 4.0, "m2": 1.0, "l1": 1.0, "l2": 2.0, "inertia_coeff": 1.0},
+}
+
+
+class AcrobotEnv(PendularEnv):
+    """The paper's acrobot: balance from (0.95 pi, 0, 0, 0) at (pi, 0, 0, 0).
+
+    Keyword arguments: design ``m1``, ``m2`` [kg], ``l1``, ``l2`` [m];
+    ``inertia_coeff`` kappa (pivot inertia ``I_i = kappa m_i l_i^2``); ``preset``
+    ("paper" or "authors-code", see :data:`ACROBOT_PRESETS`; explicit keywords
+    override it); ``g``, ``dt``, ``integrator`` ("rk4" or "euler"), ``horizon``,
+    ``max_torque``, ``start``, ``reset_noise``.
+    """
+
+    m1 = _design_property("m1")
+    m2 = _design_property("m2")
+    l1 = _design_property("l1")
+    l2 = _design_property("l2")
+
+    def __init__(
+        self,
+        m1: float | None = None,
+        m2: float | None = None,
+        l1: float | None = None,
+        l2: float | None = None,
+        *,
+        inertia_coeff: float | None = None,
+        preset: str = "paper",
+        g: float = 9.81,
+        dt: float = 0.1,
+        integrator: str = "rk4",
+        horizon: int = 50,
+        max_torque: float = DEFAULT_MAX_TORQUE,
+        start: Any = None,
+        reset_noise: float = 0.0,
+        render_mode: str | None = None,
+    ) -> None:
+        if preset not in ACROBOT_PRESETS:
+            raise ValueError(f"preset must be one of {sorted(ACROBOT_PRESETS)}, got {preset!r}")
+        p = ACROBOT_PRESETS[preset]
+        given = {"m1": m1, "m2": m2, "l1": l1, "l2": l2, "inertia_coeff": inertia_coeff}
+        v = {k: (p[k] if val is None else val) for k, val in given.items()}
+        self.preset = preset
+        super().__init__(
+            ACROBOT,
+            AcrobotDesign(m1=v["m1"], m2=v["m2"], l1=v["l1"], l2=v["l2"]),
+            AcrobotConstants(g=g, inertia_coeff=v["inertia_coeff"]),
+            dt=dt,
+            integrator=integrator,
+            horizon=horizon,
+            max_torque=max_torque,
+            start=start,
+            reset_noise=reset_noise,
+            render_mode=render_mode,
+        )
+
+
+def _with_time_limit(env: PendularEnv) -> gym.Env:
+    # Gymnasium's TimeLimit at the env's own horizon (gym.make's registry value
+    # cannot follow the ``horizon`` keyword).
+    return TimeLimit(env, max_episode_steps=env.horizon)
+
+
+def make_pendulum(**kwargs: Any) -> gym.Env:
+    """Entry point of ``pendular/Pendulum-v0``."""
+    return _with_time_limit(PendulumEnv(**kwargs))
+
+
+def make_acrobot(**kwargs: Any) -> gym.Env:
+    """Entry point of ``pendular/Acrobot-v0``."""
+    return _with_time_limit(AcrobotEnv(**kwargs))

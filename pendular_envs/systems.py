@@ -1,0 +1,189 @@
+"""A pendular system: robot equations, constants, integrator, horizon and cost.
+
+:class:`System` is the single object that the env, the torch twin and the
+planners share.  Its :meth:`System.step`, :meth:`System.stage_cost` and
+:meth:`System.final_cost` take states as tuples of components (floats, NumPy
+arrays or torch tensors, broadcasting together) and call the pure functions of
+:mod:`pendular_envs.physics`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from . import physics
+from .designs import AcrobotConstants, AcrobotDesign, Constants, Design, PendulumConstants, PendulumDesign
+
+
+@dataclass(frozen=True)
+class QuadraticCost:
+    """The paper's cost (section VI-A), on raw (unwrapped) angles.
+
+    ``l(x, u) = sum_i w_i (x_i - x*_i)^2 + r |u|^2``,
+    ``l_f(x) = sum_i wf_i (x_i - x*_i)^2``,
+    ``J = sum_{t<H} l(x_t, u_t) + l_f(x_H)``.
+    """
+
+    target: tuple[float, ...]
+    state_weights: tuple[float, ...]
+    control_weight: float
+    final_weights: tuple[float, ...]
+
+    def stage(self, x: physics.Components, u: physics.Components) -> Any:
+        total = physics.quadratic(x, self.target, self.state_weights)
+        for uj in u:
+            total = total + self.control_weight * uj * uj
+        return total
+
+    def final(self, x: physics.Components) -> Any:
+        return physics.quadratic(x, self.target, self.final_weights)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "target": list(self.target),
+            "state_weights": list(self.state_weights),
+            "control_weight": self.control_weight,
+            "final_weights": list(self.final_weights),
+        }
+
+
+@dataclass(frozen=True)
+class Robot:
+    """What distinguishes one pendular robot from another."""
+
+    name: str
+    state_names: tuple[str, ...]
+    control_names: tuple[str, ...]
+    design_cls: type[Design]
+    constants_cls: type[Constants]
+    xdot: physics.XDot
+    start: tuple[float, ...]
+    cost: QuadraticCost
+    integrator: str
+
+    @property
+    def nx(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def nu(self) -> int:
+        return len(self.control_names)
+
+
+PENDULUM = Robot(
+    name="pendulum",
+    state_names=("theta", "dtheta"),
+    control_names=("torque",),
+    design_cls=PendulumDesign,
+    constants_cls=PendulumConstants,
+    xdot=physics.pendulum_xdot,
+    start=(0.0, 0.0),
+    cost=QuadraticCost(
+        target=(math.pi, 0.0), state_weights=(10.0, 1.0), control_weight=0.1, final_weights=(10.0, 1.0)
+    ),
+    integrator="euler",
+)
+
+ACROBOT = Robot(
+    name="acrobot",
+    state_names=("theta1", "theta2", "dtheta1", "dtheta2"),
+    control_names=("elbow_torque",),
+    design_cls=AcrobotDesign,
+    constants_cls=AcrobotConstants,
+    xdot=physics.acrobot_xdot,
+    start=(0.95 * math.pi, 0.0, 0.0, 0.0),
+    cost=QuadraticCost(
+        target=(math.pi, 0.0, 0.0, 0.0),
+        state_weights=(10.0, 10.0, 1.0, 1.0),
+        control_weight=0.1,
+        final_weights=(10.0, 10.0, 1.0, 1.0),
+    ),
+    integrator="rk4",
+)
+
+ROBOTS = {"pendulum": PENDULUM, "acrobot": ACROBOT}
+
+
+def check_positive_int(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name} must be a positive integer (>= 1), got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class System:
+    """Robot + constants + time discretization + task: everything but the design."""
+
+    robot: Robot
+    constants: Constants
+    dt: float = 0.1
+    integrator: str = ""
+    horizon: int = 50
+    start: tuple[float, ...] = ()
+    cost: QuadraticCost | None = None
+    _step: physics.Step = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.constants, self.robot.constants_cls):
+            raise ValueError(f"constants for {self.robot.name} must be {self.robot.constants_cls.__name__}")
+        if not (isinstance(self.dt, (int, float)) and math.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"dt must be a finite number in (0, inf) seconds, got {self.dt!r}")
+        object.__setattr__(self, "dt", float(self.dt))
+        integrator = self.integrator or self.robot.integrator
+        if integrator not in physics.INTEGRATORS:
+            raise ValueError(f"integrator must be one of {sorted(physics.INTEGRATORS)}, got {integrator!r}")
+        object.__setattr__(self, "integrator", integrator)
+        check_positive_int("horizon", self.horizon)
+        start = tuple(self.start) if len(self.start) else self.robot.start
+        if len(start) != self.robot.nx or not all(math.isfinite(float(s)) for s in start):
+            raise ValueError(
+                f"start state of the {self.robot.name} must be {self.robot.nx} finite numbers "
+                f"{self.robot.state_names}, got {self.start!r}"
+            )
+        object.__setattr__(self, "start", tuple(float(s) for s in start))
+        if self.cost is None:
+            object.__setattr__(self, "cost", self.robot.cost)
+        object.__setattr__(self, "_step", physics.INTEGRATORS[integrator](self.robot.xdot, self.dt))
+
+    @property
+    def nx(self) -> int:
+        return self.robot.nx
+
+    @property
+    def nu(self) -> int:
+        return self.robot.nu
+
+    @property
+    def target(self) -> tuple[float, ...]:
+        assert self.cost is not None
+        return self.cost.target
+
+    def step(self, x: physics.Components, u: physics.Components, design: Any) -> physics.Components:
+        """One integrator step ``x_{t+1} = f(x_t, u_t; design)`` on components."""
+        return self._step(x, u, design, self.constants)
+
+    def xdot(self, x: physics.Components, u: physics.Components, design: Any) -> physics.Components:
+        """Continuous-time state derivative on components."""
+        return self.robot.xdot(x, u, design, self.constants)
+
+    def stage_cost(self, x: physics.Components, u: physics.Components) -> Any:
+        assert self.cost is not None
+        return self.cost.stage(x, u)
+
+    def final_cost(self, x: physics.Components) -> Any:
+        assert self.cost is not None
+        return self.cost.final(x)
+
+    def to_dict(self) -> dict[str, Any]:
+        assert self.cost is not None
+        return {
+            "robot": self.robot.name,
+            "constants": self.constants.to_dict(),
+            "dt": self.dt,
+            "integrator": self.integrator,
+            "horizon": self.horizon,
+            "start": list(self.start),
+            "cost": self.cost.to_dict(),
+        }

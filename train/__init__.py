@@ -1,0 +1,1 @@
+"""Co-design, RL baselines, sweeps and the ``pendular`` command line."""

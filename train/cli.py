@@ -1,0 +1,48 @@
+"""The ``pendular`` command line: a thin layer over importable functions.
+
+Each subcommand lives in its own module that defines ``add_parser(subparsers)``
+(registering its arguments and ``set_defaults(run=...)``).  Bad input exits with
+status 2 and one line naming the option, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# subcommand name -> module defining add_parser(subparsers)
+COMMANDS = {
+    "demo": "train.demo",
+}
+
+
+class UsageError(ValueError):
+    """Bad command-line input: reported as one line, exit status 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="pendular", description="Design and control co-optimization of pendular robots."
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for module in COMMANDS.values():
+        importlib.import_module(module).add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except (UsageError, ValueError) as exc:
+        print(f"pendular {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"pendular {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
