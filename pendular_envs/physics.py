@@ -114,6 +114,20 @@ def rk4(xdot: XDot, dt: float) -> Step:
     return step
 
 
+def pendulum_points(x: Components, design: Any) -> list[tuple[Any, Any]]:
+    """Pivot and bob positions ``[(0, 0), (x, y)]`` [m], y up, theta = 0 hanging down."""
+    sin, cos = trig(x[0])
+    return [(0.0 * design.l, 0.0 * design.l), (design.l * sin(x[0]), -design.l * cos(x[0]))]
+
+
+def acrobot_points(x: Components, design: Any) -> list[tuple[Any, Any]]:
+    """Shoulder, elbow and tip positions [m], y up, theta1 = 0 hanging down."""
+    sin, cos = trig(x[0])
+    ex, ey = design.l1 * sin(x[0]), -design.l1 * cos(x[0])
+    a = x[0] + x[1]
+    return [(0.0 * ex, 0.0 * ey), (ex, ey), (ex + design.l2 * sin(a), ey - design.l2 * cos(a))]
+
+
 INTEGRATORS: dict[str, Callable[[XDot, float], Step]] = {"euler": euler, "rk4": rk4}
 
 

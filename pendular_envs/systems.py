@@ -10,6 +10,7 @@ arrays or torch tensors, broadcasting together) and call the pure functions of
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -59,6 +60,7 @@ class Robot:
     design_cls: type[Design]
     constants_cls: type[Constants]
     xdot: physics.XDot
+    points: Callable[[physics.Components, Any], list[tuple[Any, Any]]]
     start: tuple[float, ...]
     cost: QuadraticCost
     integrator: str
@@ -79,6 +81,7 @@ PENDULUM = Robot(
     design_cls=PendulumDesign,
     constants_cls=PendulumConstants,
     xdot=physics.pendulum_xdot,
+    points=physics.pendulum_points,
     start=(0.0, 0.0),
     cost=QuadraticCost(
         target=(math.pi, 0.0), state_weights=(10.0, 1.0), control_weight=0.1, final_weights=(10.0, 1.0)
@@ -93,6 +96,7 @@ ACROBOT = Robot(
     design_cls=AcrobotDesign,
     constants_cls=AcrobotConstants,
     xdot=physics.acrobot_xdot,
+    points=physics.acrobot_points,
     start=(0.95 * math.pi, 0.0, 0.0, 0.0),
     cost=QuadraticCost(
         target=(math.pi, 0.0, 0.0, 0.0),
