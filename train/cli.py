@@ -14,6 +14,7 @@ import sys
 # subcommand name -> module defining add_parser(subparsers)
 COMMANDS = {
     "demo": "train.demo",
+    "codesign": "train.commands_codesign",
 }
 
 

@@ -1,0 +1,768 @@
+"""Design and control co-optimization: the paper's Algorithm 3.
+
+Each outer iteration solves the control problem for the current design
+(warm-started from the previous solution, paper section VI-C), then takes one
+optimizer step on the free design parameters through the twin's rollout of the
+optimal controls::
+
+    theta_0 = theta_init, u = 0
+    repeat:
+        u*    = A(u; theta)                       # iLQR or MPPI, warm-started
+        J     = J(theta; u*)                       # twin rollout, float64
+        theta = project(B(theta, dJ/dtheta))       # Adam (any torch.optim), bounds
+        u     = u*
+
+Design gradients (``gradient=``):
+
+``envelope``
+    the paper's: controls held fixed at ``u*``; by the envelope theorem this is
+    ``dJ*/dtheta`` when ``u*`` is a converged unconstrained optimum.
+``closed-loop``
+    roll out ``u_t = u*_t + K_t (x_t - x*_t)`` with iLQR's feedback gains, so the
+    gradient includes the feedback's response to the design change.
+
+A run lives in a directory (``config.json``, ``history.jsonl`` written and
+flushed per iteration, ``checkpoint.pt`` replaced atomically per iteration,
+``result.json`` and plots at the end) and can be resumed after an interruption
+with the same result as an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import platform
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import pendular_envs
+from pendular_envs import Design, Twin
+
+from .constraints import PRESETS, DesignSpace, make_design_space
+
+CONTROLLERS = ("ilqr", "mppi")
+GRADIENTS = ("envelope", "closed-loop")
+#: The authors' settings per robot (paper section VI-C, released code): used when
+#: ``iterations`` / ``lr`` are left unset.
+ROBOT_DEFAULTS = {"pendulum": {"iterations": 30, "lr": 0.03}, "acrobot": {"iterations": 50, "lr": 0.01}}
+RUN_FILES = ("config.json", "history.jsonl", "result.json", "checkpoint.pt")
+
+
+@dataclass
+class CodesignConfig:
+    """Everything that defines a co-design run (saved as ``config.json``)."""
+
+    env: str = "pendulum"
+    """Short name (``pendulum``, ``acrobot``) or a registered Gymnasium id."""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments for ``gym.make`` (design, horizon, preset, ...)."""
+    controller: str = "ilqr"
+    """Control optimizer: ``ilqr`` or ``mppi``."""
+    controller_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments of the controller's constructor."""
+    iterations: int | None = None
+    """Design updates (one more control solve evaluates the final design). Default per robot."""
+    lr: float | None = None
+    """Learning rate of the design optimizer. Default per robot (pendulum 0.03, acrobot 0.01)."""
+    optimizer: str = "Adam"
+    """Any ``torch.optim`` optimizer class name."""
+    optimizer_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Extra keyword arguments of the optimizer."""
+    constraint: str = "paper"
+    """Constraint preset: ``paper`` or ``none`` (see :mod:`train.constraints`)."""
+    bounds: dict[str, Any] | None = None
+    """Per-parameter ``[low, high]`` overriding the design dataclass defaults."""
+    initial_design: dict[str, float] | None = None
+    """Initial design fields (default: the env's design)."""
+    gradient: str = "envelope"
+    """Design gradient: ``envelope`` or ``closed-loop`` (iLQR only)."""
+    seed: int = 0
+    """Seed of the controller's noise (MPPI) and of multi-start sampling."""
+    starts: int = 1
+    """Number of initial designs, co-optimized as one batch (the first is ``initial_design``)."""
+    tol: float | None = None
+    """Stop early when the relative cost change is below ``tol`` and the projected gradient
+    norm below ``grad_tol`` (for every start). ``None``: run all iterations."""
+    grad_tol: float = 1e-6
+    """Projected-gradient threshold of the early stop."""
+    check_global: bool = False
+    """Evaluate J* on a grid of the feasible set (1 or 2 free parameters) at the end."""
+    grid_points: int = 41
+    """Grid points per free parameter for ``check_global``."""
+
+    def resolved(self) -> CodesignConfig:
+        """Fill per-robot defaults; validate everything (``ValueError`` naming the option)."""
+        c = dataclasses.replace(self)
+        env_id = pendular_envs.resolve_env_id(c.env)
+        robot = _robot_name(env_id, c.env_kwargs)
+        defaults = ROBOT_DEFAULTS.get(robot, ROBOT_DEFAULTS["pendulum"])
+        if c.iterations is None:
+            c.iterations = defaults["iterations"]
+        if c.lr is None:
+            c.lr = defaults["lr"]
+        if isinstance(c.iterations, bool) or not isinstance(c.iterations, int) or c.iterations < 0:
+            raise ValueError(f"iterations must be an integer >= 0, got {c.iterations!r}")
+        if not isinstance(c.lr, (int, float)) or not math.isfinite(c.lr) or c.lr <= 0:
+            raise ValueError(f"lr must be a finite number > 0, got {c.lr!r}")
+        c.lr = float(c.lr)
+        if c.controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {list(CONTROLLERS)}, got {c.controller!r}")
+        if c.gradient not in GRADIENTS:
+            raise ValueError(f"gradient must be one of {list(GRADIENTS)}, got {c.gradient!r}")
+        if c.gradient == "closed-loop" and c.controller != "ilqr":
+            raise ValueError("gradient 'closed-loop' needs feedback gains: use --controller ilqr")
+        if c.constraint not in PRESETS:
+            raise ValueError(f"constraint must be one of {list(PRESETS)}, got {c.constraint!r}")
+        if not hasattr(torch.optim, c.optimizer) or not isinstance(getattr(torch.optim, c.optimizer), type):
+            raise ValueError(f"optimizer must be a torch.optim class name (e.g. Adam, SGD), got {c.optimizer!r}")
+        if isinstance(c.starts, bool) or not isinstance(c.starts, int) or c.starts < 1:
+            raise ValueError(f"starts must be an integer >= 1, got {c.starts!r}")
+        if c.tol is not None and not (isinstance(c.tol, (int, float)) and c.tol > 0):
+            raise ValueError(f"tol must be a number > 0 or None, got {c.tol!r}")
+        if not (isinstance(c.grad_tol, (int, float)) and c.grad_tol >= 0):
+            raise ValueError(f"grad_tol must be a number >= 0, got {c.grad_tol!r}")
+        if isinstance(c.grid_points, bool) or not isinstance(c.grid_points, int) or c.grid_points < 2:
+            raise ValueError(f"grid_points must be an integer >= 2, got {c.grid_points!r}")
+        if isinstance(c.seed, bool) or not isinstance(c.seed, int):
+            raise ValueError(f"seed must be an integer, got {c.seed!r}")
+        for name in ("env_kwargs", "controller_kwargs", "optimizer_kwargs"):
+            if not isinstance(getattr(c, name), dict):
+                raise ValueError(f"{name} must be a JSON object, got {getattr(c, name)!r}")
+        if "seed" in c.controller_kwargs:
+            raise ValueError("controller_kwargs must not set 'seed': use the run's --seed")
+        return c
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> CodesignConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(values) - known
+        if unknown:
+            raise ValueError(f"unknown co-design option(s) {sorted(unknown)}; known: {sorted(known)}")
+        return cls(**values)
+
+
+def _robot_name(env_id: str, env_kwargs: dict[str, Any]) -> str:
+    env = make_env(env_id, env_kwargs)
+    return env.unwrapped.robot.name
+
+
+def make_env(env: str, env_kwargs: dict[str, Any] | None = None, **extra: Any) -> gym.Env:
+    """``gym.make`` with a short name or id; bad keywords become a ``ValueError``."""
+    env_id = pendular_envs.resolve_env_id(env)
+    kwargs = dict(env_kwargs or {}, **extra)
+    try:
+        made = gym.make(env_id, **kwargs)
+    except TypeError as exc:
+        raise ValueError(f"bad env_kwargs for {env_id}: {exc}") from None
+    if not isinstance(made.unwrapped, pendular_envs.PendularEnv):
+        raise ValueError(f"{env_id} is not an env of pendular_envs")
+    return made
+
+
+def make_controller(name: str, env: gym.Env, kwargs: dict[str, Any], seed: int | None = None) -> Any:
+    """Build the control optimizer ``name`` for ``env``."""
+    from agents import ILQR, MPPI
+
+    try:
+        if name == "ilqr":
+            return ILQR(env, **kwargs)
+        if name == "mppi":
+            return MPPI(env, seed=seed, **kwargs)
+    except TypeError as exc:
+        raise ValueError(f"bad controller_kwargs for {name}: {exc}") from None
+    raise ValueError(f"controller must be one of {list(CONTROLLERS)}, got {name!r}")
+
+
+# ---------------------------------------------------------------------------------------------
+# Design gradients
+# ---------------------------------------------------------------------------------------------
+def envelope_cost(twin: Twin, x0: torch.Tensor, controls: torch.Tensor, design: Design) -> torch.Tensor:
+    """``J(theta; u*)`` with the controls held fixed: ``(..., H, nu) -> (...)``."""
+    return twin.trajectory_cost(x0, controls.detach(), design)
+
+
+def closed_loop_cost(
+    twin: Twin,
+    x0: torch.Tensor,
+    states: torch.Tensor,
+    controls: torch.Tensor,
+    gains: torch.Tensor,
+    design: Design,
+) -> torch.Tensor:
+    """``J`` of the closed-loop rollout ``u_t = u*_t + K_t (x_t - x*_t)``.
+
+    ``states (..., H+1, nx)``, ``controls (..., H, nu)``, ``gains (..., H, nu, nx)``.
+    """
+    system = twin.system
+    d = twin.resolve_design(design)
+    x = x0.unbind(-1)
+    total: Any = 0.0
+    for t in range(controls.shape[-2]):
+        xt = torch.stack(torch.broadcast_tensors(*x), dim=-1)
+        u = controls[..., t, :] + (gains[..., t, :, :] @ (xt - states[..., t, :]).unsqueeze(-1)).squeeze(-1)
+        uc = u.unbind(-1)
+        total = total + system.stage_cost(x, uc)
+        x = system.step(x, uc, d)
+    return total + system.final_cost(x)
+
+
+@dataclass
+class Solve:
+    """One batched control solve and its design gradient."""
+
+    cost: np.ndarray  # (N,)
+    grad: np.ndarray  # (N, k)
+    controls: np.ndarray  # (N, H, nu)
+    states: np.ndarray  # (N, H+1, nx)
+    solver_iterations: list[int]
+    converged: list[bool]
+    solve_time: float
+    grad_time: float
+    gains: np.ndarray | None = None
+
+
+class CoDesign:
+    """A co-design run bound to a config (and optionally a run directory)."""
+
+    def __init__(self, config: CodesignConfig) -> None:
+        self.config = config.resolved()
+        c = self.config
+        self.env_id = pendular_envs.resolve_env_id(c.env)
+        self.env = make_env(self.env_id, c.env_kwargs)
+        self.base = self.env.unwrapped
+        self.twin = self.base.twin
+        design_cls = self.base.robot.design_cls
+        self.initial_design = design_cls.coerce(c.initial_design, self.base.design)
+        self.space: DesignSpace = make_design_space(design_cls, self.initial_design, c.constraint, c.bounds)
+        phi0 = self.space.from_design(self.initial_design)[None, :]
+        if c.starts > 1:
+            rng = np.random.default_rng(np.random.SeedSequence([c.seed, 7919]))
+            phi0 = np.concatenate([phi0, self.space.sample(c.starts - 1, rng)], axis=0)
+        self.phi0 = phi0
+        # Validates controller kwargs now, before anything is written.
+        self._controller_for(0)
+        getattr(torch.optim, c.optimizer)([torch.zeros(1, requires_grad=True)], lr=c.lr, **c.optimizer_kwargs)
+
+    # ---- pieces ----------------------------------------------------------------------------
+    def _controller_for(self, iteration: int) -> Any:
+        seed = int(np.random.SeedSequence([self.config.seed, iteration]).generate_state(1)[0])
+        return make_controller(self.config.controller, self.env, self.config.controller_kwargs, seed=seed)
+
+    def designs(self, phi: np.ndarray) -> list[Design]:
+        """Float designs of each row of ``phi (N, k)``."""
+        with torch.no_grad():
+            d = self.space.to_design(torch.as_tensor(phi, dtype=torch.float64))
+        return [type(d)(**{n: float(getattr(d, n)[i]) for n in d.names()}) for i in range(phi.shape[0])]
+
+    def solve(self, phi: np.ndarray, warm: np.ndarray | None, iteration: int) -> Solve:
+        """Solve the control problem at every design of ``phi (N, k)``; gradient of J."""
+        c = self.config
+        n = phi.shape[0]
+        designs = self.designs(phi)
+        controller = self._controller_for(iteration)
+        t0 = time.perf_counter()
+        if c.controller == "ilqr" and n > 1:
+            batch = type(designs[0])(
+                **{k: np.array([float(getattr(d, k)) for d in designs]) for k in designs[0].names()}
+            )
+            res = controller.plan(design=batch, init=warm)
+            controls = np.asarray(res.controls).reshape(n, -1, self.twin.nu)
+            states = np.asarray(res.states).reshape(n, -1, self.twin.nx)
+            gains = np.asarray(res.gains) if getattr(res, "gains", None) is not None else None
+            iters = [int(v) for v in np.broadcast_to(res.iterations, (n,))]
+            conv = [bool(v) for v in np.broadcast_to(res.converged, (n,))]
+        else:
+            parts = [controller.plan(design=designs[i], init=None if warm is None else warm[i]) for i in range(n)]
+            controls = np.stack([np.asarray(p.controls) for p in parts])
+            states = np.stack([np.asarray(p.states) for p in parts])
+            gains = (
+                np.stack([np.asarray(p.gains) for p in parts]) if getattr(parts[0], "gains", None) is not None else None
+            )
+            iters = [int(p.iterations) for p in parts]
+            conv = [bool(p.converged) for p in parts]
+        solve_time = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        cost, grad = self.design_gradient(phi, states, controls, gains)
+        return Solve(cost, grad, controls, states, iters, conv, solve_time, time.perf_counter() - t1, gains)
+
+    def design_gradient(
+        self, phi: np.ndarray, states: np.ndarray, controls: np.ndarray, gains: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``J`` and ``dJ/dphi`` for each row (the rows are independent)."""
+        p = torch.tensor(phi, dtype=torch.float64, requires_grad=True)
+        design = self.space.to_design(p)
+        x0 = self.twin.x0
+        u = torch.as_tensor(controls, dtype=torch.float64)
+        if self.config.gradient == "envelope":
+            cost = envelope_cost(self.twin, x0, u, design)
+        else:
+            if gains is None:
+                raise ValueError("closed-loop gradient needs a controller that returns feedback gains")
+            cost = closed_loop_cost(
+                self.twin,
+                x0,
+                torch.as_tensor(states, dtype=torch.float64),
+                u,
+                torch.as_tensor(gains, dtype=torch.float64),
+                design,
+            )
+        (grad,) = torch.autograd.grad(cost.sum(), p)
+        return cost.detach().numpy().astype(np.float64), grad.numpy()
+
+    def projected_gradient(self, phi: np.ndarray, grad: np.ndarray) -> np.ndarray:
+        """Zero the components that push against an active bound of the free box."""
+        g = grad.copy()
+        at_lo = phi <= self.space.free_lower + 1e-12
+        at_hi = phi >= self.space.free_upper - 1e-12
+        g[at_lo & (g > 0)] = 0.0
+        g[at_hi & (g < 0)] = 0.0
+        return g
+
+    # ---- the loop --------------------------------------------------------------------------
+    def run(self, out: str | Path | None = None, *, resume: bool = False, progress: bool = True) -> CodesignResult:
+        """Run (or resume) the co-design; write the run directory if ``out`` is given."""
+        store = RunStore(Path(out)) if out is not None else None
+        c = self.config
+        phi = torch.tensor(self.phi0, dtype=torch.float64, requires_grad=True)
+        optimizer = getattr(torch.optim, c.optimizer)([phi], lr=c.lr, **c.optimizer_kwargs)
+        warm: np.ndarray | None = None
+        start_iteration = 0
+        history: list[dict[str, Any]] = []
+        failures = 0
+        if resume:
+            if store is None:
+                raise ValueError("resume needs a run directory")
+            ckpt = store.load_checkpoint()
+            if ckpt["phi"] is not None:
+                with torch.no_grad():
+                    phi.copy_(ckpt["phi"])
+                optimizer.load_state_dict(ckpt["optimizer"])
+                warm = ckpt["warm"]
+                start_iteration = ckpt["next_iteration"]
+                failures = ckpt.get("failures", 0)
+            history = store.truncate_history(start_iteration)
+        elif store is not None:
+            store.write_config(self)
+        bar = _progress(c.iterations + 1, start_iteration, progress, self.env_id)
+        stop_reason = "iterations"
+        prev_cost: np.ndarray | None = None
+        if history:
+            prev_cost = np.array([h["cost"] for h in history if h["iteration"] == start_iteration - 1])
+        wall0 = time.perf_counter()
+        it = start_iteration
+        for it in range(start_iteration, c.iterations + 1):
+            phi_np = phi.detach().numpy().copy()
+            t0 = time.perf_counter()
+            s = self.solve(phi_np, warm, it)
+            finite = np.isfinite(s.cost) & np.all(np.isfinite(s.grad), axis=-1)
+            designs = self.designs(phi_np)
+            pg = self.projected_gradient(phi_np, np.where(np.isfinite(s.grad), s.grad, 0.0))
+            lines = []
+            for k in range(phi_np.shape[0]):
+                lines.append(
+                    {
+                        "iteration": it,
+                        "start": k,
+                        "design": designs[k].to_dict(),
+                        "free": phi_np[k].tolist(),
+                        "cost": float(s.cost[k]) if finite[k] else None,
+                        "grad": s.grad[k].tolist() if finite[k] else None,
+                        "projected_grad_norm": float(np.linalg.norm(pg[k])),
+                        "solver_iterations": s.solver_iterations[k],
+                        "solver_converged": s.converged[k],
+                        "max_abs_u": float(np.max(np.abs(s.controls[k]))),
+                        "solve_time": s.solve_time,
+                        "grad_time": s.grad_time,
+                        "wall_time": time.perf_counter() - t0,
+                        "failed": not bool(finite[k]),
+                    }
+                )
+            history.extend(lines)
+            if store is not None:
+                store.append_history(lines)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix_str(_postfix(lines[0]))
+            failures = failures + 1 if not finite.all() else 0
+            if failures >= 3:
+                stop_reason = "solver failure (3 consecutive non-finite iterations)"
+                break
+            if it == c.iterations:
+                break
+            if c.tol is not None and prev_cost is not None and finite.all():
+                rel = np.abs(prev_cost - s.cost) / np.maximum(np.abs(s.cost), 1e-12)
+                if np.all(rel < c.tol) and np.all(np.linalg.norm(pg, axis=-1) < c.grad_tol):
+                    stop_reason = "converged (tol)"
+                    break
+            prev_cost = s.cost
+            # Failed starts keep their design (zero gradient) instead of taking a NaN step.
+            optimizer.zero_grad()
+            phi.grad = torch.as_tensor(np.where(finite[:, None], s.grad, 0.0), dtype=torch.float64)
+            optimizer.step()
+            self.space.project(phi)
+            warm = np.where(finite[:, None, None], s.controls, warm if warm is not None else 0.0)
+            if store is not None:
+                store.save_checkpoint(
+                    {
+                        "next_iteration": it + 1,
+                        "phi": phi.detach().clone(),
+                        "optimizer": optimizer.state_dict(),
+                        "warm": warm,
+                        "failures": failures,
+                    }
+                )
+        if bar is not None:
+            bar.close()
+        result = self._result(history, stop_reason, time.perf_counter() - wall0, s)
+        if store is not None:
+            store.write_result(result)
+        return result
+
+    def _result(self, history: list[dict[str, Any]], stop_reason: str, wall: float, last: Solve) -> CodesignResult:
+        n = self.phi0.shape[0]
+        per_start = []
+        for k in range(n):
+            rows = [h for h in history if h["start"] == k]
+            valid = [h for h in rows if h["cost"] is not None]
+            best = min(valid, key=lambda h: h["cost"]) if valid else rows[-1]
+            final = rows[-1]
+            final_design = type(self.initial_design)(**final["design"])
+            per_start.append(
+                {
+                    "start": k,
+                    "initial_design": rows[0]["design"],
+                    "initial_cost": rows[0]["cost"],
+                    "final_design": final["design"],
+                    "final_cost": final["cost"],
+                    "best_iteration": best["iteration"],
+                    "best_cost": best["cost"],
+                    "best_design": best["design"],
+                    "active_bounds": self.space.active_bounds(final_design),
+                    "constraint_residual": self.space.max_violation(final_design),
+                    "iterations": final["iteration"],
+                }
+            )
+        finals = np.array([p["final_cost"] if p["final_cost"] is not None else np.inf for p in per_start])
+        best_start = int(np.argmin(finals))
+        return CodesignResult(
+            config=self.config,
+            env_id=self.env_id,
+            starts=per_start,
+            best_start=best_start,
+            stop_reason=stop_reason,
+            wall_time=wall,
+            history=history,
+            final_controls=last.controls[best_start],
+            final_states=last.states[best_start],
+            space=self.space,
+        )
+
+
+@dataclass
+class CodesignResult:
+    """Outcome of a co-design run (``result.json`` holds everything but the arrays)."""
+
+    config: CodesignConfig
+    env_id: str
+    starts: list[dict[str, Any]]
+    best_start: int
+    stop_reason: str
+    wall_time: float
+    history: list[dict[str, Any]]
+    final_controls: np.ndarray
+    final_states: np.ndarray
+    space: DesignSpace
+    global_check: dict[str, Any] | None = None
+
+    @property
+    def best(self) -> dict[str, Any]:
+        return self.starts[self.best_start]
+
+    @property
+    def initial_cost(self) -> float:
+        return self.starts[0]["initial_cost"]
+
+    @property
+    def final_cost(self) -> float:
+        return self.best["final_cost"]
+
+    @property
+    def final_design(self) -> dict[str, float]:
+        return self.best["final_design"]
+
+    def costs(self, start: int = 0) -> list[float | None]:
+        return [h["cost"] for h in self.history if h["start"] == start]
+
+    def to_dict(self) -> dict[str, Any]:
+        finals = [s["final_cost"] for s in self.starts if s["final_cost"] is not None]
+        out = {
+            "env": self.env_id,
+            "initial_design": self.starts[0]["initial_design"],
+            "initial_cost": self.initial_cost,
+            "final_design": self.final_design,
+            "final_cost": self.final_cost,
+            "best_iteration": self.best["best_iteration"],
+            "best_cost": self.best["best_cost"],
+            "active_bounds": self.best["active_bounds"],
+            "constraint_residual": self.best["constraint_residual"],
+            "best_start": self.best_start,
+            "stop_reason": self.stop_reason,
+            "wall_time": self.wall_time,
+            "design_space": self.space.to_dict(),
+            "starts": self.starts,
+            "final_cost_spread": {
+                "min": float(np.min(finals)) if finals else None,
+                "max": float(np.max(finals)) if finals else None,
+                "mean": float(np.mean(finals)) if finals else None,
+                "std": float(np.std(finals)) if finals else None,
+            },
+            "final_controls": self.final_controls.tolist(),
+        }
+        if self.global_check is not None:
+            out["global_check"] = self.global_check
+        return out
+
+
+def codesign(config: CodesignConfig | None = None, out: str | Path | None = None, **options: Any) -> CodesignResult:
+    """Run a co-design from a config (or keyword options); see :class:`CodesignConfig`."""
+    if config is None:
+        config = CodesignConfig(**options)
+    elif options:
+        config = dataclasses.replace(config, **options)
+    return CoDesign(config).run(out, progress=False)
+
+
+# ---------------------------------------------------------------------------------------------
+# Global check
+# ---------------------------------------------------------------------------------------------
+def global_check(cd: CoDesign, result: CodesignResult) -> dict[str, Any]:
+    """J* on a grid of the feasible set (iLQR, batched), versus the gradient method's J*."""
+    space = cd.space
+    if space.dim > 2:
+        raise ValueError(f"check_global needs 1 or 2 free parameters, this design space has {space.dim}")
+    points = cd.config.grid_points if space.dim == 1 else min(cd.config.grid_points, 21)
+    grid = space.grid(points)
+    designs = cd.designs(grid)
+    batch = type(designs[0])(**{k: np.array([float(getattr(d, k)) for d in designs]) for k in designs[0].names()})
+    controller = make_controller("ilqr", cd.env, cd.config.controller_kwargs if cd.config.controller == "ilqr" else {})
+    t0 = time.perf_counter()
+    res = controller.plan(design=batch)
+    costs = np.asarray(res.cost, dtype=np.float64).reshape(-1)
+    best = int(np.nanargmin(costs))
+    final = result.final_cost
+    return {
+        "grid_free": grid.tolist(),
+        "grid_cost": costs.tolist(),
+        "best_grid_free": grid[best].tolist(),
+        "best_grid_design": designs[best].to_dict(),
+        "best_grid_cost": float(costs[best]),
+        "final_cost": final,
+        "gap": None if final is None else float(final - costs[best]),
+        "relative_gap": None if final is None else float((final - costs[best]) / abs(costs[best])),
+        "solve_time": time.perf_counter() - t0,
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# Run directory
+# ---------------------------------------------------------------------------------------------
+class RunStore:
+    """Files of a run directory; every write is atomic or append-and-flush."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    @staticmethod
+    def prepare(path: Path, force: bool) -> None:
+        """Refuse an existing non-empty directory unless ``force`` (then clear a run dir only)."""
+        if path.exists() and any(path.iterdir()):
+            if not force:
+                raise ValueError(f"run directory {path} exists and is not empty: use --force or --resume")
+            if not (path / "config.json").exists():
+                raise ValueError(f"refusing to clear {path} with --force: it is not a co-design run directory")
+            shutil.rmtree(path)
+        path.mkdir(parents=True, exist_ok=True)
+
+    def write_json(self, name: str, data: Any) -> None:
+        tmp = self.path / f".{name}.tmp"
+        with open(tmp, "w") as f:
+            json.dump(data, f, indent=2, default=_json_default)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.path / name)
+
+    def write_config(self, cd: CoDesign) -> None:
+        self.write_json(
+            "config.json",
+            {
+                "config": cd.config.to_dict(),
+                "env_id": cd.env_id,
+                "system": cd.base.system.to_dict(),
+                "initial_design": cd.initial_design.to_dict(),
+                "design_space": cd.space.to_dict(),
+                "versions": package_versions(),
+                "command": os.environ.get("PENDULAR_COMMAND"),
+            },
+        )
+
+    def read_config(self) -> CodesignConfig:
+        path = self.path / "config.json"
+        if not path.exists():
+            raise ValueError(f"{self.path} is not a co-design run directory (no config.json)")
+        try:
+            data = json.loads(path.read_text())
+            return CodesignConfig.from_dict(data["config"])
+        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise ValueError(f"{path} is malformed: {exc}") from None
+
+    def append_history(self, lines: list[dict[str, Any]]) -> None:
+        with open(self.path / "history.jsonl", "a") as f:
+            for line in lines:
+                f.write(json.dumps(line, default=_json_default) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+    def read_history(self) -> list[dict[str, Any]]:
+        path = self.path / "history.jsonl"
+        if not path.exists():
+            return []
+        rows = []
+        for line in path.read_text().splitlines():
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError:
+                break  # a line torn by a kill: everything after it is redone
+        return rows
+
+    def truncate_history(self, next_iteration: int) -> list[dict[str, Any]]:
+        """Keep the lines of finished iterations only (what the checkpoint covers)."""
+        rows = [r for r in self.read_history() if r["iteration"] < next_iteration]
+        tmp = self.path / ".history.jsonl.tmp"
+        with open(tmp, "w") as f:
+            for r in rows:
+                f.write(json.dumps(r, default=_json_default) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.path / "history.jsonl")
+        return rows
+
+    def save_checkpoint(self, state: dict[str, Any]) -> None:
+        tmp = self.path / ".checkpoint.pt.tmp"
+        torch.save(state, tmp)
+        os.replace(tmp, self.path / "checkpoint.pt")
+
+    def load_checkpoint(self) -> dict[str, Any]:
+        path = self.path / "checkpoint.pt"
+        if not path.exists():
+            # Interrupted before the first design update: start over, keep the config.
+            return {"next_iteration": 0, "phi": None, "optimizer": None, "warm": None}
+        return torch.load(path, weights_only=False)
+
+    def write_result(self, result: CodesignResult) -> None:
+        self.write_json("result.json", result.to_dict())
+
+
+def resume(out: str | Path, progress: bool = True) -> tuple[CoDesign, CodesignResult]:
+    """Continue an interrupted run in ``out`` (same result as an uninterrupted run)."""
+    cd = CoDesign(RunStore(Path(out)).read_config())
+    return cd, cd.run(out, resume=True, progress=progress)
+
+
+def package_versions() -> dict[str, str]:
+    import importlib.metadata as md
+
+    out = {"python": platform.python_version()}
+    for pkg in ("pendular-codesign", "torch", "numpy", "gymnasium", "stable-baselines3", "matplotlib"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, torch.Tensor):
+        return value.detach().tolist()
+    raise TypeError(f"not JSON serializable: {type(value).__name__}")
+
+
+def _progress(total: int, initial: int, enabled: bool, label: str) -> Any:
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, desc=f"co-design {label}", unit="it", dynamic_ncols=True)
+
+
+def _postfix(line: dict[str, Any]) -> str:
+    d = " ".join(f"{k}={v:.4g}" for k, v in line["design"].items())
+    cost = "nan" if line["cost"] is None else f"{line['cost']:.2f}"
+    return f"J={cost} {d} solver={line['solver_iterations']}it"
+
+
+# ---------------------------------------------------------------------------------------------
+# Figures
+# ---------------------------------------------------------------------------------------------
+def write_figures(cd: CoDesign, result: CodesignResult, out: str | Path, gif: bool = True) -> list[Path]:
+    """Cost and design curves, initial/final poses, global check and a GIF of the final design."""
+    from . import plots
+
+    out = Path(out)
+    robot = cd.base.robot
+    label = f"{robot.name}, {cd.config.controller}, {cd.config.constraint} constraint"
+    paths = [
+        plots.plot_cost(result.history, out / "cost.png", f"co-design cost ({label})"),
+        plots.plot_design(result.history, out / "design.png", f"design ({label})", start=result.best_start),
+    ]
+    design_cls = robot.design_cls
+    init_design = design_cls(**result.starts[0]["initial_design"])
+    final_design = design_cls(**result.final_design)
+    first = [h for h in result.history if h["start"] == 0 and h["iteration"] == 0][0]
+    init_states = _plan_states(cd, first)
+    poses = [
+        ("start pose", cd.base.system.start, init_design),
+        (f"initial design, final pose\nJ = {result.initial_cost:.2f}", init_states[-1], init_design),
+        (f"co-designed, final pose\nJ = {result.final_cost:.2f}", result.final_states[-1], final_design),
+    ]
+    paths.append(plots.plot_poses(robot, poses, cd.base.system.target, out / "poses.png", label))
+    if result.global_check is not None:
+        paths.append(plots.plot_global(result.global_check, result.history, cd.space.free_names, out / "global.png"))
+    if gif:
+        try:
+            from pendular_envs.rendering import save_gif
+
+            env = make_env(cd.env_id, cd.config.env_kwargs, render_mode="rgb_array")
+            env.reset(options={"design": result.final_design})
+            frames = [env.render()]
+            for u in result.final_controls:
+                env.step(u)
+                frames.append(env.render())
+            env.close()
+            paths.append(save_gif(frames, out / "final.gif", fps=env.metadata["render_fps"]))
+        except ImportError as exc:  # rendering is optional (pygame)
+            print(f"skipping the GIF: {exc}")
+    return paths
+
+
+def _plan_states(cd: CoDesign, first: dict[str, Any]) -> np.ndarray:
+    """States of the initial design's solution (recomputed from the saved first solve)."""
+    solve = cd.solve(np.array([first["free"]]), None, 0)
+    return solve.states[0]

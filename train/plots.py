@@ -1,0 +1,125 @@
+"""Figures of a co-design run (paper Figures 6, 9-15), drawn with matplotlib's OO API.
+
+No pyplot and no backend selection: ``Figure.savefig`` works headless without
+touching global matplotlib state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pendular_envs import Robot
+
+
+def _figure(width: float = 6.0, height: float = 4.0) -> Any:
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height), dpi=110, layout="constrained")
+
+
+def plot_cost(history: list[dict[str, Any]], path: Path, title: str) -> Path:
+    """Cost J*(theta_i) against iteration, one line per start (paper Figures 10, 13)."""
+    fig = _figure()
+    ax = fig.subplots()
+    for k in sorted({h["start"] for h in history}):
+        rows = [h for h in history if h["start"] == k]
+        ax.plot(
+            [h["iteration"] for h in rows],
+            [np.nan if h["cost"] is None else h["cost"] for h in rows],
+            marker="o" if len(rows) < 60 else None,
+            ms=3,
+            label=f"start {k}" if k else "initial design",
+        )
+    ax.set_xlabel("co-design iteration")
+    ax.set_ylabel("total cost J")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    if len({h["start"] for h in history}) > 1:
+        ax.legend(fontsize=7)
+    fig.savefig(path)
+    return path
+
+
+def plot_design(history: list[dict[str, Any]], path: Path, title: str, start: int = 0) -> Path:
+    """Each design parameter against iteration (paper Figures 11, 14)."""
+    rows = [h for h in history if h["start"] == start]
+    names = list(rows[0]["design"])
+    fig = _figure(6.0, 1.0 + 1.6 * len(names))
+    axes = fig.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0]
+    its = [h["iteration"] for h in rows]
+    for ax, name in zip(axes, names):
+        ax.plot(its, [h["design"][name] for h in rows], color="C1")
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("co-design iteration")
+    fig.savefig(path)
+    return path
+
+
+def draw_robot(ax: Any, robot: Robot, state: Sequence[float], design: Any, **style: Any) -> None:
+    """Draw the robot's links (from :attr:`Robot.points`) on a matplotlib axis."""
+    pts = np.array(robot.points(tuple(state), design), dtype=np.float64)
+    ax.plot(pts[:, 0], pts[:, 1], "-", lw=style.pop("lw", 3), **style)
+    ax.plot(pts[1:, 0], pts[1:, 1], "o", ms=6, color=style.get("color"), alpha=style.get("alpha", 1.0))
+    ax.plot([0], [0], "ks", ms=5)
+
+
+def plot_poses(
+    robot: Robot,
+    poses: list[tuple[str, Sequence[float], Any]],
+    target: Sequence[float],
+    path: Path,
+    title: str,
+) -> Path:
+    """Initial and final poses side by side (paper Figures 6, 9, 12, 15).
+
+    ``poses``: ``(label, state, design)``; each panel also shows the target pose faintly.
+    """
+    fig = _figure(3.2 * len(poses), 3.4)
+    axes = fig.subplots(1, len(poses), squeeze=False)[0]
+    reach = 0.0
+    for _, _, design in poses:
+        reach = max(reach, sum(float(v) for k, v in design.to_dict().items() if k.startswith("l")))
+    for ax, (label, state, design) in zip(axes, poses):
+        draw_robot(ax, robot, target, design, color="0.75", lw=2, alpha=0.6)
+        draw_robot(ax, robot, state, design, color="C0")
+        ax.set_xlim(-1.1 * reach, 1.1 * reach)
+        ax.set_ylim(-1.1 * reach, 1.1 * reach)
+        ax.set_aspect("equal")
+        ax.set_title(label, fontsize=9)
+        ax.tick_params(labelsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.savefig(path)
+    return path
+
+
+def plot_global(check: dict[str, Any], history: list[dict[str, Any]], free_names: Sequence[str], path: Path) -> Path:
+    """J*(phi) on the grid, with the gradient method's path (1-D: curve; 2-D: contour)."""
+    grid = np.asarray(check["grid_free"])
+    cost = np.asarray(check["grid_cost"], dtype=np.float64)
+    rows = [h for h in history if h["start"] == 0 and h["cost"] is not None]
+    fig = _figure()
+    ax = fig.subplots()
+    if grid.shape[1] == 1:
+        ax.plot(grid[:, 0], cost, "-", color="0.4", label="J* on the grid (iLQR)")
+        ax.plot([h["free"][0] for h in rows], [h["cost"] for h in rows], "o-", ms=3, color="C3", label="co-design path")
+        ax.set_xlabel(free_names[0])
+        ax.set_ylabel("J*")
+    else:
+        n = int(round(np.sqrt(len(cost))))
+        cs = ax.contourf(grid[:, 0].reshape(n, n), grid[:, 1].reshape(n, n), cost.reshape(n, n), levels=30)
+        fig.colorbar(cs, ax=ax, label="J*")
+        ax.plot([h["free"][0] for h in rows], [h["free"][1] for h in rows], "o-", ms=3, color="C3")
+        ax.set_xlabel(free_names[0])
+        ax.set_ylabel(free_names[1])
+    ax.axvline(check["best_grid_free"][0], color="C2", ls="--", lw=1, label="best grid point")
+    ax.set_title(f"global check: gap {check['gap']:.3g} ({100 * check['relative_gap']:.2g}%)")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.savefig(path)
+    return path
