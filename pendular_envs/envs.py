@@ -71,9 +71,7 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
         self.max_torque = float(max_torque)
         self.reset_noise = _check_noise(reset_noise)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
-            )
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
         high = np.full(robot.nu, self.max_torque, dtype=np.float64)
         self.action_space = spaces.Box(-high, high, dtype=np.float64)
@@ -159,11 +157,14 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
         x = self._state
         cost = self.system.stage_cost(x, u)
         nxt = self.system.step(x, u, self._design)
-        if not all(math.isfinite(v) for v in nxt):
+        # a sum is finite only if every term is: one check on the common path
+        if not math.isfinite(sum(nxt)) and not all(math.isfinite(v) for v in nxt):
             raise FloatingPointError(
                 f"the {self.robot.name} state became non-finite at step {self._t} "
                 f"(from x={x}, u={u}, design={self._design}); the {self.system.integrator} "
-                f"integrator diverged at dt={self.system.dt}: use a smaller dt or rk4"
+                f"integrator diverged at dt={self.system.dt}: use a smaller dt"
+                + (" or integrator='rk4'" if self.system.integrator != "rk4" else "")
+                + " (or smaller torques)"
             )
         self._state = nxt
         self._t += 1
@@ -181,18 +182,22 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
         )
 
     def _torque(self, action: Any) -> tuple[float, ...]:
+        # Hot path (runs every step): one conversion, then plain floats; no NumPy
+        # reductions, which cost more than the pendulum's whole physics step.
         try:
-            a = np.asarray(action, dtype=np.float64).reshape(-1)
+            a = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError):
             raise ValueError(f"action must be {self.robot.nu} number(s), got {action!r}") from None
-        if a.shape != (self.robot.nu,):
+        if a.size != self.robot.nu:
             raise ValueError(
-                f"action must have shape ({self.robot.nu},) {self.robot.control_names}, "
-                f"got shape {np.shape(action)}"
+                f"action must have shape ({self.robot.nu},) {self.robot.control_names}, got shape {np.shape(action)}"
             )
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action must be finite, got {action!r}")
-        return tuple(min(max(float(v), -self.max_torque), self.max_torque) for v in a)
+        values = a.reshape(-1).tolist()
+        hi = self.max_torque
+        for v in values:
+            if not math.isfinite(v):
+                raise ValueError(f"action must be finite (it is then clipped to [-{hi:g}, {hi:g}] N m), got {action!r}")
+        return tuple(min(max(v, -hi), hi) for v in values)
 
     # ---- rendering ----------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
@@ -205,7 +210,9 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
             self._renderer = Renderer(
                 self.robot.name, human=self.render_mode == "human", fps=self.metadata["render_fps"]
             )
-        return self._renderer.draw(self._state, self._design, self.system.target)
+        image = self._renderer.draw(self._state, self._design, self.system.target)
+        # Gymnasium's convention: "human" shows the frame in a window and returns None
+        return None if self.render_mode == "human" else image
 
     def close(self) -> None:
         if self._renderer is not None:

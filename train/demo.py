@@ -27,8 +27,11 @@ def run(args: argparse.Namespace) -> int:
     frames = [env.render()]
     total = 0.0
     done = False
+    # bang-bang on the last joint's velocity pumps energy; 10 N m spins the acrobot
+    # so fast that RK4 at dt = 0.1 diverges, so it gets a gentler push
+    amplitude = 2.0 if env.unwrapped.robot.name == "acrobot" else 10.0
     while not done:
-        action = np.array([10.0 * np.sign(obs[-1] if abs(obs[-1]) > 1e-9 else 1.0)])
+        action = np.array([amplitude * np.sign(obs[-1] if abs(obs[-1]) > 1e-9 else 1.0)])
         obs, reward, terminated, truncated, _ = env.step(action)
         total += reward
         frames.append(env.render())

@@ -1,0 +1,350 @@
+"""Env contract: -J identity, time limit, resets, designs through wrappers and vector envs,
+env checkers, and bad input."""
+
+import math
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import pendular_envs
+
+ENV_IDS = ["pendular/Pendulum-v0", "pendular/Acrobot-v0"]
+
+
+def run_episode(env, controls, **reset_kwargs):
+    env.reset(**reset_kwargs)
+    total, applied = 0.0, []
+    for t, u in enumerate(controls):
+        _, reward, terminated, truncated, info = env.step(u)
+        assert not terminated
+        assert truncated == (t == len(controls) - 1)
+        total += reward
+        applied.append(info["torque"])
+    return total, np.array(applied)
+
+
+# ---- reward identity and time limit ---------------------------------------------------------------
+@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize("horizon", [49, 50])
+def test_sum_of_rewards_is_minus_paper_cost_including_clipped_controls(env_id, horizon):
+    env = gym.make(env_id, horizon=horizon, max_torque=20.0)
+    twin = env.unwrapped.twin
+    controls = np.random.default_rng(20).uniform(-35, 35, (horizon, 1))  # many beyond the limit
+    total, applied = run_episode(env, controls, seed=0)
+    clipped = np.clip(controls, -20.0, 20.0)
+    assert np.any(controls != clipped)
+    np.testing.assert_array_equal(applied, clipped)
+    j = twin.trajectory_cost(twin.x0, torch.as_tensor(clipped)).item()
+    assert total == pytest.approx(-j, rel=1e-13)
+    # an independent J: explicit loop over the paper's stage and final costs (section VI-A)
+    system = env.unwrapped.system
+    w, r, wf, target = (
+        system.cost.state_weights,
+        system.cost.control_weight,
+        system.cost.final_weights,
+        system.target,
+    )
+    x = system.start
+    j_loop = 0.0
+    for u in clipped:
+        j_loop += sum(wi * (xi - ti) ** 2 for wi, xi, ti in zip(w, x, target)) + r * float(u[0]) ** 2
+        x = system.step(x, (float(u[0]),), env.unwrapped.design)
+    j_loop += sum(wi * (xi - ti) ** 2 for wi, xi, ti in zip(wf, x, target))
+    assert total == pytest.approx(-j_loop, rel=1e-13)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize("horizon", [49, 50, 73])
+def test_truncated_exactly_at_horizon(env_id, horizon):
+    env = gym.make(env_id, horizon=horizon)
+    assert env.unwrapped.horizon == horizon
+    env.reset(seed=0)
+    for t in range(horizon):
+        _, _, terminated, truncated, info = env.step(np.zeros(1))
+        assert not terminated
+        assert truncated == (t == horizon - 1)
+        assert info["t"] == t + 1
+    with pytest.raises(RuntimeError, match="reset"):
+        env.unwrapped.step(np.zeros(1))
+    env.reset()
+    _, _, _, truncated, _ = env.step(np.zeros(1))
+    assert not truncated
+
+
+def test_default_start_states_are_the_papers_exactly():
+    obs, _ = gym.make("pendular/Pendulum-v0").reset(seed=123)
+    np.testing.assert_array_equal(obs, [0.0, 0.0])
+    obs, _ = gym.make("pendular/Acrobot-v0").reset(seed=123)
+    np.testing.assert_array_equal(obs, [0.95 * math.pi, 0.0, 0.0, 0.0])
+    assert obs.dtype == np.float64
+
+
+def test_presets_and_inertia_coefficient():
+    paper = gym.make("pendular/Acrobot-v0").unwrapped
+    assert paper.design == pendular_envs.AcrobotDesign(1.0, 2.0, 1.0, 2.0)
+    assert paper.system.constants.inertia_coeff == 0.5
+    code = gym.make("pendular/Acrobot-v0", preset="authors-code").unwrapped
+    assert code.design == pendular_envs.AcrobotDesign(4.0, 1.0, 1.0, 2.0)
+    assert code.system.constants.inertia_coeff == 1.0
+    mixed = gym.make("pendular/Acrobot-v0", preset="authors-code", m1=1.0, inertia_coeff=0.25).unwrapped
+    assert mixed.m1 == 1.0 and mixed.m2 == 1.0 and mixed.system.constants.inertia_coeff == 0.25
+
+
+# ---- resets -------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_seeded_resets_are_reproducible(env_id):
+    a = gym.make(env_id, reset_noise=0.1)
+    b = gym.make(env_id, reset_noise=0.1)
+    oa, _ = a.reset(seed=7)
+    ob, _ = b.reset(seed=7)
+    np.testing.assert_array_equal(oa, ob)
+    start = np.array(a.unwrapped.system.start)
+    assert np.all(np.abs(oa - start) <= 0.1) and np.any(oa != start)
+    # the sequence continues identically without reseeding, and differs from another seed
+    np.testing.assert_array_equal(a.reset()[0], b.reset()[0])
+    assert np.any(a.reset(seed=8)[0] != oa)
+    assert np.all(a.reset(seed=7)[0] == oa)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_reset_options_state_design_noise(env_id):
+    env = gym.make(env_id)
+    base = env.unwrapped
+    nx = base.system.nx
+    x0 = np.linspace(0.1, 0.4, nx)
+    obs, _ = env.reset(options={"state": x0})
+    np.testing.assert_array_equal(obs, x0)
+    # the state option is for this episode only
+    np.testing.assert_array_equal(env.reset()[0], base.system.start)
+    # noise for this episode only, seeded
+    o1, _ = env.reset(seed=3, options={"noise": 0.05})
+    o2, _ = env.reset(seed=3, options={"noise": 0.05})
+    np.testing.assert_array_equal(o1, o2)
+    assert 0 < np.max(np.abs(o1 - base.system.start)) <= 0.05
+    np.testing.assert_array_equal(env.reset(seed=3)[0], base.system.start)
+    # design persists for later episodes
+    name = base.design.names()[0]
+    env.reset(options={"design": {name: 3.5}})
+    assert getattr(base, name) == 3.5
+    env.reset()
+    assert getattr(base.design, name) == 3.5
+    with pytest.raises(ValueError, match="unknown reset option.*known: state, design, noise"):
+        env.reset(options={"sate": x0})
+    with pytest.raises(ValueError, match="state"):
+        env.reset(options={"state": x0[:-1]})
+    with pytest.raises(ValueError, match="state"):
+        env.reset(options={"state": np.full(nx, np.nan)})
+    with pytest.raises(ValueError, match=r"noise.*\[0, inf\)"):
+        env.reset(options={"noise": -1.0})
+
+
+# ---- designs through wrappers and vector envs -------------------------------------------------------
+def first_step(env, design):
+    env.reset(options={"design": design})
+    return env.step(np.array([3.0]))[0]
+
+
+def test_design_change_through_wrappers():
+    env = gym.wrappers.RecordEpisodeStatistics(gym.make("pendular/Pendulum-v0"))
+    assert env.get_wrapper_attr("design") == pendular_envs.PendulumDesign(1.0, 2.0)
+    env.set_wrapper_attr("design", {"m": 0.5})
+    assert env.unwrapped.design == pendular_envs.PendulumDesign(0.5, 2.0)
+    env.set_wrapper_attr("l", 3.0)
+    assert env.get_wrapper_attr("l") == 3.0 and env.get_wrapper_attr("m") == 0.5
+    env.get_wrapper_attr("set_design")(m=2.0, l=1.0)
+    assert env.unwrapped.design == pendular_envs.PendulumDesign(2.0, 1.0)
+    # the physics follows the design: compare with a fresh env of that design
+    env.reset()
+    obs = env.step(np.array([3.0]))[0]
+    fresh = gym.make("pendular/Pendulum-v0", m=2.0, l=1.0)
+    fresh.reset()
+    np.testing.assert_array_equal(obs, fresh.step(np.array([3.0]))[0])
+    # the twin follows the design
+    assert env.get_wrapper_attr("twin").design == pendular_envs.PendulumDesign(2.0, 1.0)
+    with pytest.raises(ValueError, match="m"):
+        env.set_wrapper_attr("design", {"m": 0.0})
+    with pytest.raises(ValueError, match="unknown PendulumDesign"):
+        env.set_wrapper_attr("design", {"mass": 1.0})
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_vector_env_holds_a_design_per_sub_env(env_id):
+    envs = gym.make_vec(env_id, num_envs=3, vectorization_mode="sync")
+    cls = envs.get_attr("design")[0].__class__
+    names = cls.names()
+    designs = [cls(**{n: 0.5 + i + 0.25 * j for j, n in enumerate(names)}) for i in range(3)]
+    envs.set_attr("design", designs)
+    assert list(envs.get_attr("design")) == designs
+    envs.reset(seed=0)
+    actions = np.array([[1.0], [1.0], [1.0]])  # same torque: differences come from the designs
+    obs, rewards, _, _, _ = envs.step(actions)
+    base = gym.make(env_id).unwrapped
+    twin = base.twin
+    batch = {n: torch.tensor([getattr(d, n) for d in designs], dtype=torch.float64) for n in names}
+    x0 = torch.tensor([base.system.start] * 3, dtype=torch.float64)
+    want = twin.step(x0, torch.as_tensor(actions), design=batch).numpy()
+    np.testing.assert_allclose(obs, want, rtol=1e-12, atol=1e-12)
+    assert np.any(obs[0] != obs[1]) and np.any(obs[1] != obs[2])
+    # call() passes the same arguments to every sub-env (set_attr takes one value per sub-env)
+    envs.call("set_design", designs[0])
+    assert list(envs.get_attr("design")) == [designs[0]] * 3
+    # reset options also go to every sub-env alike
+    envs.reset(options={"design": designs[2].to_dict()})
+    assert list(envs.get_attr("design")) == [designs[2]] * 3
+    # episodes roll over at the horizon (next-step autoreset): no error after H steps
+    for _ in range(base.horizon + 2):
+        envs.step(np.zeros((3, 1)))
+    envs.close()
+
+
+def test_vector_env_kwargs_and_set_design_via_call():
+    envs = gym.make_vec("pendular/Acrobot-v0", num_envs=2, vectorization_mode="sync", l2=1.5, horizon=10)
+    assert [d.l2 for d in envs.get_attr("design")] == [1.5, 1.5]
+    envs.call("set_design", m2=3.0)
+    assert [d.m2 for d in envs.get_attr("design")] == [3.0, 3.0]
+    assert envs.get_attr("horizon") == (10, 10)
+    envs.close()
+
+
+# ---- env checkers -----------------------------------------------------------------------------------
+# Every warning both checkers print, and why it is fine:
+# - "symmetric and normalized Box action space" (both): the action is a torque in N m in
+#   [-max_torque, max_torque] (default 50), because the paper's cost r|u|^2 is on the physical
+#   torque and the planners use it directly.  RL users can wrap with
+#   gymnasium.wrappers.RescaleAction; SB3's SAC/TD3 already rescale from the Box bounds.
+# - "observation space minimum/maximum value is -infinity/infinity" (Gymnasium): the
+#   observation is the raw state with unwrapped angles (the paper's cost uses raw angles) and
+#   velocities that no physics bounds; a finite box would be a lie.
+# - "action space has dtype float64" (SB3): float64 on purpose, so the env, the twin and
+#   J agree to 1e-12; SB3 casts its float32 actions into the space without loss of meaning.
+EXPLAINED = (
+    "symmetric and normalized",
+    "observation space minimum value is -infinity",
+    "observation space maximum value is infinity",
+    "action space has dtype float64",
+)
+
+
+def unexplained(caught):
+    return [str(w.message) for w in caught if not any(e in str(w.message) for e in EXPLAINED)]
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize("render_mode", [None, "rgb_array"])
+def test_gymnasium_check_env(env_id, render_mode):
+    from gymnasium.utils.env_checker import check_env
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(gym.make(env_id, render_mode=render_mode).unwrapped)
+    assert unexplained(caught) == []
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_sb3_check_env(env_id):
+    from stable_baselines3.common.env_checker import check_env
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(gym.make(env_id), warn=True)
+    assert unexplained(caught) == []
+    assert any("symmetric and normalized" in str(w.message) for w in caught)
+
+
+# ---- bad input ----------------------------------------------------------------------------------
+BAD_NUMBERS = [0.0, -1.0, float("nan"), float("inf"), -float("inf")]
+
+
+@pytest.mark.parametrize(
+    ("env_id", "field"),
+    [("pendular/Pendulum-v0", "m"), ("pendular/Pendulum-v0", "l")]
+    + [("pendular/Acrobot-v0", f) for f in ("m1", "m2", "l1", "l2")],
+)
+@pytest.mark.parametrize("value", BAD_NUMBERS)
+def test_bad_design_values_name_the_parameter_and_range(env_id, field, value):
+    pattern = rf"\.{field} must be finite and in \(0, inf\), got"
+    with pytest.raises(ValueError, match=pattern):
+        gym.make(env_id, **{field: value})
+    env = gym.make(env_id)
+    with pytest.raises(ValueError, match=pattern):
+        env.unwrapped.design = {field: value}
+    with pytest.raises(ValueError, match=pattern):
+        env.reset(options={"design": {field: value}})
+    with pytest.raises(ValueError, match=pattern):
+        env.unwrapped.twin.step(env.unwrapped.twin.x0, torch.zeros(1), design={field: torch.tensor(value)})
+    assert getattr(env.unwrapped, field) > 0  # the env kept its valid design
+
+
+@pytest.mark.parametrize("kappa", [0.0, -0.5, 1.0000001, 2.0, float("nan"), float("inf")])
+def test_bad_inertia_coefficient(kappa):
+    with pytest.raises(ValueError, match=r"inertia_coeff must be finite and in \(0, 1\]"):
+        gym.make("pendular/Acrobot-v0", inertia_coeff=kappa)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "pattern"),
+    [
+        ({"integrator": "rk45"}, r"integrator must be one of \['euler', 'rk4'\], got 'rk45'"),
+        ({"horizon": 0}, r"horizon must be a positive integer \(>= 1\)"),
+        ({"horizon": -3}, r"horizon must be a positive integer"),
+        ({"horizon": 2.5}, r"horizon must be a positive integer"),
+        ({"horizon": True}, r"horizon must be a positive integer"),
+        ({"dt": 0.0}, r"dt must be a finite number in \(0, inf\)"),
+        ({"dt": -0.1}, r"dt must be a finite number in \(0, inf\)"),
+        ({"dt": float("nan")}, r"dt must be a finite number in \(0, inf\)"),
+        ({"dt": float("inf")}, r"dt must be a finite number in \(0, inf\)"),
+        ({"max_torque": 0.0}, r"max_torque must be a number in \(0, inf\]"),
+        ({"max_torque": -5.0}, r"max_torque must be a number in \(0, inf\]"),
+        ({"max_torque": float("nan")}, r"max_torque must be a number in \(0, inf\]"),
+        ({"reset_noise": -0.1}, r"noise must be a finite number in \[0, inf\)"),
+        ({"g": -9.81}, r"g must be finite and in \[0, inf\)"),
+        ({"render_mode": "ansi"}, r"render_mode must be one of"),
+        ({"start": [1.0]}, r"start state"),
+    ],
+)
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_bad_env_keywords(env_id, kwargs, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        gym.make(env_id, **kwargs)
+
+
+def test_bad_pendulum_damping_and_acrobot_preset():
+    with pytest.raises(ValueError, match=r"damping must be finite and in \[0, inf\)"):
+        gym.make("pendular/Pendulum-v0", damping=-1.0)
+    with pytest.raises(ValueError, match=r"preset must be one of \['authors-code', 'paper'\]"):
+        gym.make("pendular/Acrobot-v0", preset="drake")
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize(
+    ("action", "pattern"),
+    [
+        (np.array([np.nan]), r"action must be finite"),
+        (np.array([np.inf]), r"action must be finite"),
+        (np.array([1.0, 2.0]), r"action must have shape \(1,\)"),
+        (np.zeros((2, 1)), r"action must have shape \(1,\)"),
+        (np.zeros(0), r"action must have shape \(1,\)"),
+        ("left", r"action must be 1 number"),
+    ],
+)
+def test_bad_actions(env_id, action, pattern):
+    env = gym.make(env_id).unwrapped  # below the passive checker, which only warns
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=pattern):
+        env.step(action)
+    assert env.elapsed_steps == 0  # nothing happened
+
+
+def test_bad_twin_shapes():
+    twin = gym.make("pendular/Acrobot-v0").unwrapped.twin
+    with pytest.raises(ValueError, match=r"x must have shape \(\.\.\., 4\)"):
+        twin.step(torch.zeros(3), torch.zeros(1))
+    with pytest.raises(ValueError, match=r"controls must have shape \(\.\.\., 1\) with a time axis"):
+        twin.rollout(twin.x0, torch.zeros(1))
+    with pytest.raises(ValueError, match="NaN"):
+        twin.rollout(twin.x0, torch.full((5, 1), float("nan")))
+    with pytest.raises(ValueError, match="one more time step"):
+        twin.cost(torch.zeros(5, 4), torch.zeros(5, 1))

@@ -1,0 +1,132 @@
+"""The torch twin agrees with the env (float64, 1e-12) and has correct gradients."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import pendular_envs
+
+ENV_IDS = ["pendular/Pendulum-v0", "pendular/Acrobot-v0"]
+
+
+def random_design(env_id, rng):
+    if "Pendulum" in env_id:
+        return {"m": float(rng.uniform(0.2, 5.0)), "l": float(rng.uniform(0.3, 4.0))}
+    return {k: float(rng.uniform(0.3, 3.0)) for k in ("m1", "m2", "l1", "l2")}
+
+
+def random_state(env_id, rng):
+    nx = 2 if "Pendulum" in env_id else 4
+    return rng.uniform(-4.0, 4.0, nx)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize("integrator", ["euler", "rk4"])
+def test_env_step_equals_twin_step_on_random_states_controls_designs(env_id, integrator):
+    rng = np.random.default_rng(10)
+    env = gym.make(env_id, integrator=integrator)
+    base = env.unwrapped
+    for _ in range(40):
+        design = random_design(env_id, rng)
+        x = random_state(env_id, rng)
+        u = rng.uniform(-40, 40, 1)
+        env.reset(options={"state": x, "design": design})
+        obs, *_ = env.step(u)
+        twin = base.twin
+        assert twin.design == base.design
+        got = twin.step(torch.as_tensor(x), torch.as_tensor(u)).numpy()
+        np.testing.assert_allclose(obs, got, rtol=1e-12, atol=1e-12)
+        # the twin with an explicit design dict (not its own) agrees too
+        got2 = pendular_envs.Twin(base.system, base.design.replace(**{k: 1.0 for k in design})).step(
+            torch.as_tensor(x), torch.as_tensor(u), design=design
+        )
+        np.testing.assert_allclose(obs, got2.numpy(), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_env_episode_equals_batched_twin_rollout(env_id):
+    rng = np.random.default_rng(11)
+    env = gym.make(env_id)
+    base = env.unwrapped
+    n, horizon = 6, base.horizon
+    designs = [random_design(env_id, rng) for _ in range(n)]
+    x0 = np.stack([random_state(env_id, rng) * 0.3 for _ in range(n)])
+    controls = rng.uniform(-3, 3, (n, horizon, 1))
+    env_states, env_returns = [], []
+    for i in range(n):
+        obs, _ = env.reset(options={"state": x0[i], "design": designs[i]})
+        traj, total = [obs], 0.0
+        for t in range(horizon):
+            obs, reward, _, _, _ = env.step(controls[i, t])
+            traj.append(obs)
+            total += reward
+        env_states.append(traj)
+        env_returns.append(total)
+    # one batched twin call: design fields of shape (n,), broadcasting over the batch
+    batch = {k: torch.tensor([d[k] for d in designs], dtype=torch.float64) for k in designs[0]}
+    twin = base.twin
+    states = twin.rollout(torch.as_tensor(x0), torch.as_tensor(controls), design=batch)
+    assert states.shape == (n, horizon + 1, base.system.nx)
+    np.testing.assert_allclose(np.array(env_states), states.numpy(), rtol=1e-12, atol=1e-12)
+    cost = twin.cost(states, torch.as_tensor(controls))
+    np.testing.assert_allclose(-np.array(env_returns), cost.numpy(), rtol=1e-12)
+
+
+def design_tensors(env_id, rng, batch=()):
+    d = random_design(env_id, rng)
+    return {k: torch.full(batch, v, dtype=torch.float64, requires_grad=True) for k, v in d.items()}
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_gradcheck_step_in_state_control_and_design(env_id):
+    rng = np.random.default_rng(12)
+    twin = gym.make(env_id).unwrapped.twin
+    names = twin.design.names()
+    x = torch.as_tensor(np.stack([random_state(env_id, rng) for _ in range(3)]), dtype=torch.float64)
+    x.requires_grad_(True)
+    u = torch.as_tensor(rng.uniform(-10, 10, (3, 1)), dtype=torch.float64).requires_grad_(True)
+    d = design_tensors(env_id, rng, batch=(3,))
+
+    def step(x, u, *fields):
+        return twin.step(x, u, design=dict(zip(names, fields)))
+
+    assert torch.autograd.gradcheck(step, (x, u, *[d[n] for n in names]), eps=1e-6, atol=1e-7, rtol=1e-6)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_gradcheck_rollout_and_cost_in_state_control_and_design(env_id):
+    rng = np.random.default_rng(13)
+    twin = gym.make(env_id).unwrapped.twin
+    names = twin.design.names()
+    x0 = torch.as_tensor(random_state(env_id, rng) * 0.5, dtype=torch.float64).requires_grad_(True)
+    controls = torch.as_tensor(rng.uniform(-3, 3, (2, 6, 1)), dtype=torch.float64).requires_grad_(True)
+    d = design_tensors(env_id, rng)
+
+    def rollout(x0, controls, *fields):
+        return twin.rollout(x0, controls, design=dict(zip(names, fields)))
+
+    def cost(x0, controls, *fields):
+        return twin.trajectory_cost(x0, controls, design=dict(zip(names, fields)))
+
+    inputs = (x0, controls, *[d[n] for n in names])
+    assert torch.autograd.gradcheck(rollout, inputs, eps=1e-6, atol=1e-6, rtol=1e-5)
+    assert torch.autograd.gradcheck(cost, inputs, eps=1e-6, atol=1e-5, rtol=1e-5)
+
+
+def test_design_gradient_matches_central_difference_of_env_return():
+    # an oracle outside torch: the env's own return under perturbed designs
+    env = gym.make("pendular/Pendulum-v0")
+    base = env.unwrapped
+    controls = np.random.default_rng(14).uniform(-5, 5, (base.horizon, 1))
+
+    def env_cost(m):
+        env.reset(options={"design": {"m": m, "l": 2.0}})
+        return -sum(env.step(u)[1] for u in controls)
+
+    m = torch.tensor(1.3, dtype=torch.float64, requires_grad=True)
+    j = base.twin.trajectory_cost(base.twin.x0, torch.as_tensor(controls), design={"m": m, "l": 2.0})
+    (grad,) = torch.autograd.grad(j, m)
+    h = 1e-6
+    fd = (env_cost(1.3 + h) - env_cost(1.3 - h)) / (2 * h)
+    assert grad.item() == pytest.approx(fd, rel=1e-5)
