@@ -45,8 +45,9 @@ import numpy as np
 import torch
 
 import pendular_envs
-from pendular_envs import Design, Twin
+from pendular_envs import Design
 
+from . import gradients
 from .constraints import PRESETS, DesignSpace, make_design_space
 
 CONTROLLERS = ("ilqr", "mppi")
@@ -85,6 +86,9 @@ class CodesignConfig:
     """Initial design fields (default: the env's design)."""
     gradient: str = "envelope"
     """Design gradient: ``envelope`` or ``closed-loop`` (iLQR only)."""
+    gradient_method: str = "adjoint"
+    """How the gradient is computed: ``adjoint`` (fast costate recursion) or ``autograd``
+    (backprop through the sequential rollout); they agree to rounding."""
     seed: int = 0
     """Seed of the controller's noise (MPPI) and of multi-start sampling."""
     starts: int = 1
@@ -118,6 +122,8 @@ class CodesignConfig:
             raise ValueError(f"controller must be one of {list(CONTROLLERS)}, got {c.controller!r}")
         if c.gradient not in GRADIENTS:
             raise ValueError(f"gradient must be one of {list(GRADIENTS)}, got {c.gradient!r}")
+        if c.gradient_method not in ("adjoint", "autograd"):
+            raise ValueError(f"gradient_method must be 'adjoint' or 'autograd', got {c.gradient_method!r}")
         if c.gradient == "closed-loop" and c.controller != "ilqr":
             raise ValueError("gradient 'closed-loop' needs feedback gains: use --controller ilqr")
         if c.constraint not in PRESETS:
@@ -183,39 +189,6 @@ def make_controller(name: str, env: gym.Env, kwargs: dict[str, Any], seed: int |
     except TypeError as exc:
         raise ValueError(f"bad controller_kwargs for {name}: {exc}") from None
     raise ValueError(f"controller must be one of {list(CONTROLLERS)}, got {name!r}")
-
-
-# ---------------------------------------------------------------------------------------------
-# Design gradients
-# ---------------------------------------------------------------------------------------------
-def envelope_cost(twin: Twin, x0: torch.Tensor, controls: torch.Tensor, design: Design) -> torch.Tensor:
-    """``J(theta; u*)`` with the controls held fixed: ``(..., H, nu) -> (...)``."""
-    return twin.trajectory_cost(x0, controls.detach(), design)
-
-
-def closed_loop_cost(
-    twin: Twin,
-    x0: torch.Tensor,
-    states: torch.Tensor,
-    controls: torch.Tensor,
-    gains: torch.Tensor,
-    design: Design,
-) -> torch.Tensor:
-    """``J`` of the closed-loop rollout ``u_t = u*_t + K_t (x_t - x*_t)``.
-
-    ``states (..., H+1, nx)``, ``controls (..., H, nu)``, ``gains (..., H, nu, nx)``.
-    """
-    system = twin.system
-    d = twin.resolve_design(design)
-    x = x0.unbind(-1)
-    total: Any = 0.0
-    for t in range(controls.shape[-2]):
-        xt = torch.stack(torch.broadcast_tensors(*x), dim=-1)
-        u = controls[..., t, :] + (gains[..., t, :, :] @ (xt - states[..., t, :]).unsqueeze(-1)).squeeze(-1)
-        uc = u.unbind(-1)
-        total = total + system.stage_cost(x, uc)
-        x = system.step(x, uc, d)
-    return total + system.final_cost(x)
 
 
 @dataclass
@@ -300,26 +273,12 @@ class CoDesign:
     def design_gradient(
         self, phi: np.ndarray, states: np.ndarray, controls: np.ndarray, gains: np.ndarray | None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """``J`` and ``dJ/dphi`` for each row (the rows are independent)."""
-        p = torch.tensor(phi, dtype=torch.float64, requires_grad=True)
-        design = self.space.to_design(p)
-        x0 = self.twin.x0
-        u = torch.as_tensor(controls, dtype=torch.float64)
-        if self.config.gradient == "envelope":
-            cost = envelope_cost(self.twin, x0, u, design)
-        else:
-            if gains is None:
-                raise ValueError("closed-loop gradient needs a controller that returns feedback gains")
-            cost = closed_loop_cost(
-                self.twin,
-                x0,
-                torch.as_tensor(states, dtype=torch.float64),
-                u,
-                torch.as_tensor(gains, dtype=torch.float64),
-                design,
-            )
-        (grad,) = torch.autograd.grad(cost.sum(), p)
-        return cost.detach().numpy().astype(np.float64), grad.numpy()
+        """``J`` and ``dJ/dphi`` for each row (rows are independent); see :mod:`train.gradients`."""
+        if self.config.gradient == "closed-loop" and gains is None:
+            raise ValueError("closed-loop gradient needs a controller that returns feedback gains")
+        k = gains if self.config.gradient == "closed-loop" else None
+        fn = gradients.adjoint if self.config.gradient_method == "adjoint" else gradients.autograd
+        return fn(self.twin, self.space, phi, controls, k)
 
     def projected_gradient(self, phi: np.ndarray, grad: np.ndarray) -> np.ndarray:
         """Zero the components that push against an active bound of the free box."""

@@ -1,0 +1,65 @@
+"""Design gradients: the adjoint recursion against autodiff and finite differences."""
+
+import numpy as np
+import pytest
+import torch
+
+import pendular_envs  # noqa: F401
+from pendular_envs import AcrobotDesign, PendulumDesign
+from train import gradients
+from train.codesign import make_env
+from train.constraints import make_design_space
+
+CASES = [
+    ("pendulum", {"horizon": 49}, PendulumDesign, "paper"),
+    ("pendulum", {"horizon": 20}, PendulumDesign, "none"),
+    ("acrobot", {"preset": "authors-code", "horizon": 49}, AcrobotDesign, "paper"),
+    ("acrobot", {"horizon": 30}, AcrobotDesign, "none"),
+]
+
+
+def _setup(env, kwargs, cls, preset, n=3, seed=0):
+    base = make_env(env, kwargs).unwrapped
+    space = make_design_space(cls, base.design, preset)
+    rng = np.random.default_rng(seed)
+    phi = space.from_design(base.design)[None] * rng.uniform(0.9, 1.1, size=(n, space.dim))
+    controls = rng.normal(scale=2.0, size=(n, base.horizon, 1))
+    gains = rng.normal(scale=0.2, size=(n, base.horizon, 1, base.robot.nx))
+    return base.twin, space, phi, controls, gains
+
+
+@pytest.mark.parametrize("env, kwargs, cls, preset", CASES)
+@pytest.mark.parametrize("closed_loop", [False, True])
+def test_adjoint_equals_autograd(env, kwargs, cls, preset, closed_loop):
+    twin, space, phi, controls, gains = _setup(env, kwargs, cls, preset)
+    k = gains if closed_loop else None
+    j1, g1 = gradients.autograd(twin, space, phi, controls, k)
+    j2, g2 = gradients.adjoint(twin, space, phi, controls, k)
+    np.testing.assert_allclose(j2, j1, rtol=1e-12)
+    np.testing.assert_allclose(g2, g1, rtol=1e-9, atol=1e-9 * np.abs(g1).max())
+
+
+@pytest.mark.parametrize("env, kwargs, cls, preset", CASES[:3])
+def test_envelope_gradient_matches_central_differences(env, kwargs, cls, preset):
+    twin, space, phi, controls, _ = _setup(env, kwargs, cls, preset, n=1)
+    _, g = gradients.adjoint(twin, space, phi, controls)
+
+    def cost(p):
+        d = space.to_design(torch.as_tensor(p, dtype=torch.float64))
+        return float(twin.trajectory_cost(twin.x0, torch.as_tensor(controls[0]), d))
+
+    for i in range(space.dim):
+        h = 1e-6 * max(1.0, abs(phi[0, i]))
+        e = np.zeros(space.dim)
+        e[i] = h
+        fd = (cost(phi[0] + e) - cost(phi[0] - e)) / (2 * h)
+        assert g[0, i] == pytest.approx(fd, rel=1e-5)
+
+
+def test_batched_rows_are_independent():
+    twin, space, phi, controls, gains = _setup("acrobot", {"horizon": 30}, AcrobotDesign, "none", n=3)
+    jb, gb = gradients.adjoint(twin, space, phi, controls, gains)
+    for i in range(3):
+        ji, gi = gradients.adjoint(twin, space, phi[i : i + 1], controls[i : i + 1], gains[i : i + 1])
+        np.testing.assert_allclose(jb[i], ji[0], rtol=1e-13)
+        np.testing.assert_allclose(gb[i], gi[0], rtol=1e-11)

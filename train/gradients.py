@@ -1,0 +1,151 @@
+"""Design gradients of the total cost through the twin (paper section V, Figure 3).
+
+For controls fixed at ``u*`` (``envelope``) or the closed-loop policy
+``u_t = u*_t + K_t (x_t - x*_t)`` (``closed-loop``), the gradient of
+``J(theta) = sum_t l(x_t, u_t) + l_f(x_H)`` with ``x_{t+1} = f(x_t, u_t; theta)``
+is computed two ways:
+
+``autograd``
+    reverse-mode autodiff through the twin's sequential torch rollout: the
+    obvious implementation, kept as the oracle.
+``adjoint`` (default)
+    the same chain rule organized as a costate recursion. All Jacobians
+    ``f_x, f_u, f_theta`` and cost gradients at every time step come from one
+    vectorized autodiff call on the twin's step; the recursion
+
+        lambda_H = d l_f / dx (x_H)
+        lambda_t = l_x + K_t^T l_u + (f_x + f_u K_t)^T lambda_{t+1}     (K = 0: envelope)
+        dJ/dtheta = sum_t f_theta(t)^T lambda_{t+1}
+
+    runs in NumPy.  At the nominal design the closed-loop trajectory equals the
+    nominal one, so both modes linearize about ``(x*_t, u*_t)``.
+
+Both return ``J`` and ``dJ/dphi`` for a batch of free-parameter vectors ``phi``
+``(N, k)`` mapped to designs by a :class:`~train.constraints.DesignSpace`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from pendular_envs import Design, Twin
+
+from .constraints import DesignSpace
+
+DTYPE = torch.float64
+
+
+def rollout_states(twin: Twin, controls: np.ndarray, design: Design, gains: Any = None) -> np.ndarray:
+    """Open-loop states ``(N, H+1, nx)`` of ``controls (N, H, nu)`` (NumPy, same physics)."""
+    system = twin.system
+    n, h, _ = controls.shape
+    x = tuple(np.full(n, v) for v in system.start)
+    out = np.empty((n, h + 1, system.nx))
+    out[:, 0] = np.stack(x, -1)
+    for t in range(h):
+        x = system.step(x, tuple(controls[:, t, j] for j in range(system.nu)), design)
+        out[:, t + 1] = np.stack(x, -1)
+    return out
+
+
+def _design_rows(space: DesignSpace, phi: torch.Tensor) -> tuple[Design, torch.Tensor]:
+    design = space.to_design(phi)
+    theta = torch.stack([getattr(design, n) for n in design.names()], dim=-1)  # (N, p)
+    return design, theta
+
+
+def autograd(
+    twin: Twin, space: DesignSpace, phi: np.ndarray, controls: np.ndarray, gains: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Oracle: autodiff through the sequential torch rollout."""
+    p = torch.tensor(phi, dtype=DTYPE, requires_grad=True)
+    design = space.to_design(p)
+    system = twin.system
+    d = twin.resolve_design(design)
+    u_nom = torch.as_tensor(controls, dtype=DTYPE)
+    if gains is not None:
+        with torch.no_grad():
+            nominal = torch.as_tensor(rollout_states(twin, controls, _float_design(space, phi)), dtype=DTYPE)
+        k_gain = torch.as_tensor(gains, dtype=DTYPE)
+    x = tuple(torch.full((phi.shape[0],), v, dtype=DTYPE) for v in system.start)
+    total: Any = 0.0
+    for t in range(controls.shape[1]):
+        u = u_nom[:, t, :]
+        if gains is not None:
+            dx = torch.stack(x, -1) - nominal[:, t, :]
+            u = u + (k_gain[:, t] @ dx.unsqueeze(-1)).squeeze(-1)
+        uc = u.unbind(-1)
+        total = total + system.stage_cost(x, uc)
+        x = system.step(x, uc, d)
+    total = total + system.final_cost(x)
+    (grad,) = torch.autograd.grad(total.sum(), p)
+    return total.detach().numpy(), grad.numpy()
+
+
+def adjoint(
+    twin: Twin, space: DesignSpace, phi: np.ndarray, controls: np.ndarray, gains: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """``J (N,)`` and ``dJ/dphi (N, k)`` by the costate recursion (see module docstring)."""
+    system = twin.system
+    nx, nu = system.nx, system.nu
+    n, h, _ = controls.shape
+    fdesign = _float_design(space, phi)
+    states = rollout_states(twin, controls, fdesign)
+    names = fdesign.names()
+    p_dim = len(names)
+    theta_np = np.stack([np.broadcast_to(getattr(fdesign, k), (n,)) for k in names], -1)  # (N, p)
+
+    # One vectorized reverse pass for all Jacobians: replicate the inputs nx times
+    # and pull back the identity, row i giving d f_i / d (x, u, theta).
+    z = np.concatenate(
+        [states[:, :-1], controls, np.broadcast_to(theta_np[:, None, :], (n, h, p_dim))], axis=-1
+    ).reshape(n * h, nx + nu + p_dim)
+    zr = torch.as_tensor(z, dtype=DTYPE).expand(nx, -1, -1).clone().requires_grad_(True)
+    xs = zr[..., :nx].unbind(-1)
+    us = zr[..., nx : nx + nu].unbind(-1)
+    design = type(fdesign)(**{k: zr[..., nx + nu + i] for i, k in enumerate(names)})
+    nxt = system.step(xs, us, design)
+    out = torch.stack(torch.broadcast_tensors(*nxt), -1)  # (nx, N*H, nx)
+    sel = torch.eye(nx, dtype=DTYPE)[:, None, :].expand_as(out)
+    (jac,) = torch.autograd.grad(out, zr, grad_outputs=sel)
+    jac = jac.numpy()
+    zs = torch.as_tensor(z, dtype=DTYPE).requires_grad_(True)
+    stage_only = system.stage_cost(zs[..., :nx].unbind(-1), zs[..., nx : nx + nu].unbind(-1))
+    (lgrad,) = torch.autograd.grad(stage_only.sum(), zs)
+    lgrad = lgrad.numpy().reshape(n, h, -1)
+    jac = np.transpose(jac, (1, 0, 2)).reshape(n, h, nx, nx + nu + p_dim)
+    fx, fu, fth = jac[..., :nx], jac[..., nx : nx + nu], jac[..., nx + nu :]
+    lx, lu = lgrad[..., :nx], lgrad[..., nx : nx + nu]
+
+    xf = torch.as_tensor(states[:, -1], dtype=DTYPE).requires_grad_(True)
+    final = system.final_cost(xf.unbind(-1))
+    (lam,) = torch.autograd.grad(final.sum(), xf)
+    lam = lam.numpy()  # (N, nx)
+    cost = final.detach().numpy() + stage_only.detach().numpy().reshape(n, h).sum(-1)
+
+    grad_theta = np.zeros((n, p_dim))
+    for t in range(h - 1, -1, -1):
+        grad_theta += np.einsum("ni,nip->np", lam, fth[:, t])
+        a = fx[:, t]
+        gx = lx[:, t]
+        if gains is not None:
+            k_t = gains[:, t]  # (N, nu, nx)
+            a = a + fu[:, t] @ k_t
+            gx = gx + np.einsum("nj,nji->ni", lu[:, t], k_t)
+        lam = gx + np.einsum("nij,ni->nj", a, lam)
+
+    # chain rule through the design space: dJ/dphi = (dtheta/dphi)^T dJ/dtheta
+    p = torch.tensor(phi, dtype=DTYPE, requires_grad=True)
+    _, theta = _design_rows(space, p)
+    (grad_phi,) = torch.autograd.grad(theta, p, grad_outputs=torch.as_tensor(grad_theta, dtype=DTYPE))
+    return cost, grad_phi.numpy()
+
+
+def _float_design(space: DesignSpace, phi: np.ndarray) -> Design:
+    """Design with NumPy fields ``(N,)`` for the rows of ``phi``."""
+    with torch.no_grad():
+        d = space.to_design(torch.as_tensor(phi, dtype=DTYPE))
+    return type(d)(**{k: getattr(d, k).numpy().copy() for k in d.names()})
