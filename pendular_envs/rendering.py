@@ -45,7 +45,7 @@ _INSTALL_HINT = (
 )
 
 
-def _import_pygame(human: bool) -> Any:
+def _import_pygame() -> Any:
     """Import pygame, selecting SDL's dummy video driver when no display exists."""
     has_display = sys.platform in ("win32", "darwin") or bool(
         os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
@@ -139,7 +139,7 @@ class Renderer:
         self.human = bool(human)
         self.fps = float(fps)
         self.size = (w, h)
-        self._pygame = _import_pygame(self.human)
+        self._pygame = _import_pygame()
         self._window: Any = None
         self._clock: Any = None
         self._font: Any = None
@@ -368,7 +368,7 @@ def record_episode(
     target = base.system.target
     obs, _ = env.reset(seed=seed, options=options)
     states, actions, rewards = [np.array(obs)], [], []
-    frames = [renderer.draw(base._state, base.design, target)]
+    frames = [renderer.draw(base.state, base.design, target)]
     truncated = terminated = False
     t = 0
     while not (truncated or terminated):
@@ -382,7 +382,7 @@ def record_episode(
         states.append(np.array(obs))
         actions.append(np.asarray(info.get("torque", action), dtype=np.float64).reshape(-1))
         rewards.append(float(reward))
-        frames.append(renderer.draw(base._state, base.design, target))
+        frames.append(renderer.draw(base.state, base.design, target))
         t += 1
     out = save_gif(frames, path, fps=fps)
     return EpisodeRecording(

@@ -91,12 +91,12 @@ def test_headless_driver_respects_user_setting(monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     monkeypatch.setenv("SDL_VIDEODRIVER", "offscreen")
-    rendering._import_pygame(human=False)
+    rendering._import_pygame()
     import os
 
     assert os.environ["SDL_VIDEODRIVER"] == "offscreen"
     monkeypatch.delenv("SDL_VIDEODRIVER")
-    rendering._import_pygame(human=False)
+    rendering._import_pygame()
     assert os.environ["SDL_VIDEODRIVER"] == "dummy"
 
 
