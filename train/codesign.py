@@ -71,7 +71,9 @@ class CodesignConfig:
     controller_kwargs: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments of the controller's constructor."""
     iterations: int | None = None
-    """Design updates (one more control solve evaluates the final design). Default per robot."""
+    """Outer iterations: each solves the control problem and logs J; the design is updated
+    between consecutive iterations (``iterations - 1`` updates), as in the authors' runs.
+    Default per robot (pendulum 30, acrobot 50)."""
     lr: float | None = None
     """Learning rate of the design optimizer. Default per robot (pendulum 0.03, acrobot 0.01)."""
     optimizer: str = "Adam"
@@ -113,8 +115,8 @@ class CodesignConfig:
             c.iterations = defaults["iterations"]
         if c.lr is None:
             c.lr = defaults["lr"]
-        if isinstance(c.iterations, bool) or not isinstance(c.iterations, int) or c.iterations < 0:
-            raise ValueError(f"iterations must be an integer >= 0, got {c.iterations!r}")
+        if isinstance(c.iterations, bool) or not isinstance(c.iterations, int) or c.iterations < 1:
+            raise ValueError(f"iterations must be an integer >= 1, got {c.iterations!r}")
         if not isinstance(c.lr, (int, float)) or not math.isfinite(c.lr) or c.lr <= 0:
             raise ValueError(f"lr must be a finite number > 0, got {c.lr!r}")
         c.lr = float(c.lr)
@@ -314,14 +316,14 @@ class CoDesign:
             history = store.truncate_history(start_iteration)
         elif store is not None:
             store.write_config(self)
-        bar = _progress(c.iterations + 1, start_iteration, progress, self.env_id)
+        bar = _progress(c.iterations, start_iteration, progress, self.env_id)
         stop_reason = "iterations"
         prev_cost: np.ndarray | None = None
         if history:
             prev_cost = np.array([h["cost"] for h in history if h["iteration"] == start_iteration - 1])
         wall0 = time.perf_counter()
         it = start_iteration
-        for it in range(start_iteration, c.iterations + 1):
+        for it in range(start_iteration, c.iterations):
             phi_np = phi.detach().numpy().copy()
             t0 = time.perf_counter()
             s = self.solve(phi_np, warm, it)
@@ -358,7 +360,7 @@ class CoDesign:
             if failures >= 3:
                 stop_reason = "solver failure (3 consecutive non-finite iterations)"
                 break
-            if it == c.iterations:
+            if it == c.iterations - 1:
                 break
             if c.tol is not None and prev_cost is not None and finite.all():
                 rel = np.abs(prev_cost - s.cost) / np.maximum(np.abs(s.cost), 1e-12)
