@@ -1,6 +1,8 @@
 """Planners (iLQR, MPPI) that plan on an env's torch twin and act in the env."""
 
 from .base import Planner, PlanResult
+from .evaluation import EvaluationResult, evaluate
 from .mppi import MPPI, MPPIResult
+from .zero import ZeroTorque
 
-__all__ = ["MPPI", "MPPIResult", "PlanResult", "Planner"]
+__all__ = ["EvaluationResult", "ZeroTorque", "evaluate", "MPPI", "MPPIResult", "PlanResult", "Planner"]

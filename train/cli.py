@@ -14,6 +14,9 @@ import sys
 # subcommand name -> module defining add_parser(subparsers)
 COMMANDS = {
     "demo": "train.demo",
+    "train-rl": "train.commands_rl",
+    "evaluate": "train.commands_rl",
+    "compare": "train.commands_rl",
     "codesign": "train.commands_codesign",
 }
 

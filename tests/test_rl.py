@@ -1,0 +1,193 @@
+"""RL baseline: training pipeline, reload, design-conditioned wrapper, CLI errors (short budgets)."""
+
+import json
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from agents import evaluate
+from agents.evaluation import EpisodeRecorder
+from train.cli import main
+from train.constraints import make_design_space
+from train.rl import RLConfig, choose_design, load_agent, train_rl
+from train.rl_wrappers import WrapperConfig, normalized_design, wrap
+
+TINY = {
+    "sac": {"learning_starts": 50, "batch_size": 32, "policy_kwargs": {"net_arch": [16, 16]}},
+    "td3": {"learning_starts": 50, "batch_size": 32, "policy_kwargs": {"net_arch": [16, 16]}},
+    "ppo": {"n_envs": 2, "n_steps": 64, "batch_size": 32, "n_epochs": 2, "policy_kwargs": {"net_arch": [16]}},
+}
+
+
+@pytest.fixture(autouse=True)
+def _restore_threads():
+    n = torch.get_num_threads()
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
+def test_train_save_reload_identical(tmp_path, algo):
+    config = RLConfig(env="pendulum", algo=algo, timesteps=256, seed=1, hparams=TINY[algo], eval_every=128)
+    result = train_rl(config, tmp_path / algo, progress=False)
+    run = tmp_path / algo
+    for name in ("config.json", "model.zip", "best_model.zip", "evaluation.json", "logs/progress.csv"):
+        assert (run / name).is_file(), name
+    assert list((run / "checkpoints").glob("model_*_steps.zip"))
+    saved = json.loads((run / "evaluation.json").read_text())
+    assert saved["final"]["J"][0] == result.final.J[0]
+    assert len(saved["curve"]) == 2
+
+    agent = load_agent(run)
+    # identical deterministic actions on arbitrary observations
+    obs = np.random.default_rng(0).normal(size=(20, agent.model.observation_space.shape[0])).astype(np.float32)
+    a_saved, _ = agent.predict(obs, deterministic=True)
+    a_live, _ = result_model_predict(result, obs)
+    np.testing.assert_array_equal(a_saved, a_live)
+    # and the same J on the task episode
+    again = evaluate(agent, "pendulum")
+    assert again.J[0] == result.final.J[0]
+    # the evaluation's J is the twin's cost of what was executed
+    twin = gym.make("pendular/Pendulum-v0").unwrapped.twin
+    j = twin.trajectory_cost(twin.x0, torch.as_tensor(again.controls[0])).item()
+    assert again.J[0] == pytest.approx(j, rel=1e-12)
+
+
+def result_model_predict(result, obs):
+    from train.rl import _algo_class
+
+    model = _algo_class(result.config.algo).load(result.run_dir / "model.zip", device="cpu")
+    return model.predict(obs, deterministic=True)
+
+
+@pytest.mark.parametrize(("env_id", "preset"), [("pendular/Pendulum-v0", "paper"), ("pendular/Acrobot-v0", "paper")])
+def test_design_conditioned_wrapper(env_id, preset):
+    config = WrapperConfig(design_conditioning=preset, time_feature=True)
+    recorder = EpisodeRecorder(gym.make(env_id))
+    env = wrap(recorder, config, training=True, rng=np.random.default_rng(0))
+    base = env.unwrapped
+    space = make_design_space(type(base.design), base.design, preset)
+    seen = []
+    rng = np.random.default_rng(1)
+    for episode in range(4):
+        obs, _ = env.reset(seed=episode)
+        design = base.design
+        seen.append(design)
+        assert space.contains(design)
+        bounds = space.bounds
+        k = len(design.names())
+        # the observation ends with the normalized design
+        np.testing.assert_allclose(obs[-k:], normalized_design(design, bounds), rtol=1e-6)
+        assert np.all(np.abs(obs[-k:]) <= 1.0 + 1e-6)
+        # the physics follows the sampled design: compare one step with the twin at that design
+        twin = gym.make(env_id).unwrapped.twin
+        x = torch.as_tensor(base.state)
+        for _ in range(5):
+            a = rng.uniform(-1, 1, size=(1,)).astype(np.float32)
+            env.step(a)
+            torque = a.astype(np.float64) * base.max_torque
+            np.testing.assert_array_equal(recorder.controls[-1], torque)
+            expected = twin.step(x, torch.as_tensor(torque), design)
+            np.testing.assert_allclose(base.state, expected.numpy(), rtol=1e-12, atol=1e-12)
+            x = expected
+        # a different design would not match: the check can tell designs apart
+        first = design.names()[0]
+        other = twin.step(x, torch.zeros(1), design.replace(**{first: 0.5 * getattr(design, first)}))
+        assert not np.allclose(other.numpy(), twin.step(x, torch.zeros(1), design).numpy())
+    assert len({tuple(d.to_dict().values()) for d in seen}) == 4  # a new design every episode
+
+
+def test_evaluation_mode_observes_the_env_design():
+    config = WrapperConfig(design_conditioning="paper")
+    env = wrap(EpisodeRecorder(gym.make("pendular/Pendulum-v0", m=0.13, l=5.56)), config, training=False)
+    obs, _ = env.reset(seed=0)
+    design = env.unwrapped.design
+    assert (design.m, design.l) == (0.13, 5.56)  # no sampling at evaluation time
+    # obs: [cos, sin, err, velocity, time left, m, l]
+    assert obs.shape == (7,)
+    assert obs[4] == 1.0
+    lo, hi = design.default_bounds()["m"]
+    assert obs[5] == pytest.approx(2 * (math.log(0.13) - math.log(lo)) / (math.log(hi) - math.log(lo)) - 1, rel=1e-6)
+
+
+def test_design_conditioned_pipeline_and_choice(tmp_path):
+    config = RLConfig(
+        env="pendulum",
+        algo="sac",
+        timesteps=128,
+        hparams=TINY["sac"],
+        wrappers=WrapperConfig(design_conditioning="paper"),
+        eval_every=0,
+        design_grid=5,
+    )
+    result = train_rl(config, tmp_path / "dc", progress=False)
+    search = result.design_search
+    assert search is not None and len(search.J) == 5
+    assert search.best_J == min(search.J)
+    # the reported J of the picked design is the harness's J of the policy there
+    agent = load_agent(tmp_path / "dc")
+    again = evaluate(agent, "pendulum", design=search.design)
+    assert again.J[0] == pytest.approx(search.best_J, rel=1e-12)
+    assert search.design["m"] * search.design["l"] ** 2 == pytest.approx(4.0, rel=1e-9)
+    assert json.loads((tmp_path / "dc" / "design_search.json").read_text())["best_J"] == search.best_J
+    assert choose_design(agent, points=3).J[0] == pytest.approx(search.J[0], rel=1e-12)
+
+
+def test_bad_input(tmp_path, capsys):
+    with pytest.raises(ValueError, match="algo"):
+        RLConfig(algo="dqn")
+    with pytest.raises(ValueError, match="unknown env"):
+        RLConfig(env="cartpole")
+    with pytest.raises(ValueError, match="timesteps"):
+        RLConfig(timesteps=0)
+    with pytest.raises(ValueError, match="design_conditioning"):
+        WrapperConfig(design_conditioning="free")
+    with pytest.raises(ValueError, match="unknown wrapper"):
+        WrapperConfig.from_dict({"obs_norm": True})
+    with pytest.raises(ValueError, match="no config.json"):
+        load_agent(tmp_path)
+    with pytest.raises(ValueError, match="bad hparams"):
+        train_rl(RLConfig(timesteps=10, hparams={"not_a_kwarg": 1}), tmp_path / "bad", progress=False)
+    cases = [
+        ["train-rl", "--algo", "dqn", "--out", str(tmp_path / "x")],
+        ["train-rl", "--env", "cartpole", "--out", str(tmp_path / "x")],
+        ["train-rl", "--hparams", "{lr: 1}", "--out", str(tmp_path / "x")],
+        ["evaluate", "--agents", "zero", "--design", '{"m": 0.1'],
+        ["evaluate", "--agents", "zero", "--design", "[1, 2]"],
+        ["evaluate", "--agents", str(tmp_path / "missing")],
+        ["evaluate", "--env", "cartpole", "--agents", "zero"],
+        ["compare", "--codesign-run", str(tmp_path / "missing"), "--out", str(tmp_path / "r")],
+    ]
+    for argv in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.startswith(f"pendular {argv[0]}: error:") and err.count("\n") == 1, err
+
+
+def test_cli_evaluate_and_compare(tmp_path, capsys):
+    run = tmp_path / "sac"
+    train_rl(RLConfig(timesteps=64, hparams=TINY["sac"], eval_every=0), run, progress=False)
+    codesign = tmp_path / "codesign"
+    codesign.mkdir()
+    (codesign / "result.json").write_text(json.dumps({"final_design": {"m": 0.13, "l": 5.56}}))
+    (codesign / "config.json").write_text(json.dumps({"env": "pendulum", "env_kwargs": {}}))
+    out = tmp_path / "eval.json"
+    argv = ["evaluate", "--env", "pendulum", "--agents", "zero", str(run), "--design", '{"m": 0.13, "l": 5.56}']
+    assert main([*argv, "--out", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert [r["spec"] for r in rows] == ["zero", str(run)]
+    # zero torque hanging still: 51 x 10 pi^2 on any design
+    assert rows[0]["J"][0] == pytest.approx(510 * math.pi**2, rel=1e-12)
+    report = tmp_path / "report"
+    argv = ["compare", "--codesign-run", str(codesign), "--agents", "zero", "--rl-runs", str(run), "--out", str(report)]
+    assert main(argv) == 0
+    lines = (report / "compare.csv").read_text().splitlines()
+    assert lines[0].startswith("agent,source,J_initial")
+    assert len(lines) == 3
+    assert "| zero |" in (report / "compare.md").read_text()
+    assert (report / "compare.png").stat().st_size > 1000
+    rl_row = lines[2].split(",")
+    assert float(rl_row[5]) == pytest.approx(rows[1]["J"][0], rel=1e-12)

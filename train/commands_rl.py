@@ -1,0 +1,328 @@
+"""``pendular train-rl``, ``pendular evaluate`` and ``pendular compare``.
+
+Thin layers over :func:`train.rl.train_rl`, :func:`agents.evaluation.evaluate`
+and :func:`compare`; bad input raises ValueError (exit status 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+import pendular_envs
+
+PLANNERS = ("ilqr", "mppi", "zero")
+
+
+def parse_json(option: str, text: str | None, kind: type = dict) -> Any:
+    """Parse a JSON command-line value, naming the option on error."""
+    if text is None:
+        return None
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{option} must be valid JSON, got {text!r} ({exc.msg})") from None
+    if not isinstance(value, kind):
+        raise ValueError(f"{option} must be a JSON {kind.__name__}, got {text!r}")
+    return value
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    # COMMANDS lists this module under each of its three names, so add_parser is
+    # called three times: add whichever of the commands is not there yet.
+    adders = {"train-rl": _add_train, "evaluate": _add_evaluate, "compare": _add_compare}
+    for name, add in adders.items():
+        if name not in sub.choices:
+            add(sub)
+
+
+# ---- train-rl ------------------------------------------------------------------------------------
+def _add_train(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "train-rl",
+        help="train an SB3 agent (SAC, TD3, PPO) on an env; optionally design-conditioned",
+        description="Train a stable-baselines3 agent on the env's own task (J = -sum of rewards), "
+        "with task-preserving wrappers, and write the run directory.",
+    )
+    p.add_argument("--env", default="pendulum", help="pendulum, acrobot or a registered id")
+    p.add_argument(
+        "--env-kwargs", default=None, help='JSON object of env keywords, e.g. \'{"preset": "authors-code"}\''
+    )
+    p.add_argument("--algo", default="sac", help="sac, td3 or ppo")
+    p.add_argument("--timesteps", type=int, default=None, help="env steps (default: zoo budget, 20k SAC/TD3, 100k PPO)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--hparams", default=None, help="JSON object of SB3 keyword overrides")
+    p.add_argument("--wrappers", default=None, help="JSON object of WrapperConfig overrides")
+    p.add_argument(
+        "--design-conditioning",
+        default=None,
+        choices=["paper", "none"],
+        help="train one policy over designs sampled from this constraint preset (Schaff et al. 2019), "
+        "then pick the design on a grid",
+    )
+    p.add_argument("--design-grid", type=int, default=41, help="grid points of the design search")
+    p.add_argument("--eval-every", type=int, default=2500, help="deterministic J every N steps (0: never)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--out", required=True, help="run directory")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(run=run_train)
+
+
+def run_train(args: argparse.Namespace) -> int:
+    from train.rl import RLConfig, WrapperConfig, train_rl
+
+    wrappers = parse_json("--wrappers", args.wrappers) or {}
+    if args.design_conditioning is not None:
+        wrappers["design_conditioning"] = args.design_conditioning
+    if isinstance(args.threads, bool) or args.threads < 1:
+        raise ValueError(f"--threads must be >= 1, got {args.threads}")
+    config = RLConfig(
+        env=args.env,
+        env_kwargs=parse_json("--env-kwargs", args.env_kwargs) or {},
+        algo=args.algo,
+        timesteps=args.timesteps,
+        seed=args.seed,
+        hparams=parse_json("--hparams", args.hparams) or {},
+        wrappers=WrapperConfig.from_dict(wrappers),
+        eval_every=args.eval_every,
+        design_grid=args.design_grid,
+    )
+    result = train_rl(config, args.out, progress=not args.quiet, threads=args.threads)
+    print(
+        json.dumps(
+            {
+                "run_dir": str(result.run_dir),
+                "J_final": result.final.J[0],
+                "J_best": result.best.J[0] if result.best else None,
+                "train_time_s": round(result.train_time, 1),
+                "design_search": (
+                    {"design": result.design_search.design, "J": result.design_search.best_J}
+                    if result.design_search
+                    else None
+                ),
+            }
+        )
+    )
+    return 0
+
+
+# ---- agents by name or run directory -------------------------------------------------------------
+def resolve_agent(spec: str, seed: int = 0) -> Any:
+    """``ilqr``, ``mppi``, ``zero`` or an RL run directory -> predictor or factory ``env -> predictor``."""
+    if spec == "zero":
+        from agents.zero import ZeroTorque
+
+        return ZeroTorque()
+    if spec in ("ilqr", "mppi"):
+        import agents
+
+        cls = getattr(agents, spec.upper() if spec == "mppi" else "ILQR", None)
+        if cls is None:
+            raise ValueError(f"agent {spec!r} is not available in this checkout (agents.{spec} missing)")
+        if spec == "ilqr":
+            return lambda env: _named(cls(env), "ilqr")
+        return lambda env: _named(cls(env, num_samples=1000, seed=seed), "mppi")
+    path = Path(spec)
+    if path.is_dir():
+        from train.rl import load_agent
+
+        return load_agent(path)
+    raise ValueError(f"agent {spec!r} is neither one of {list(PLANNERS)} nor an RL run directory")
+
+
+def _named(agent: Any, name: str) -> Any:
+    try:
+        agent.name = name
+    except AttributeError:
+        pass
+    return agent
+
+
+def _design_arg(text: str | None) -> dict[str, float] | None:
+    d = parse_json("--design", text)
+    if d is not None:
+        for k, v in d.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ValueError(f"--design field {k} must be a number, got {v!r}")
+    return d
+
+
+# ---- evaluate -------------------------------------------------------------------------------------
+def _add_evaluate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("evaluate", help="score agents (ilqr, mppi, zero, RL run dirs) on the paper's J")
+    p.add_argument("--env", default="pendulum", help="pendulum, acrobot or a registered id")
+    p.add_argument("--env-kwargs", default=None, help="JSON object of env keywords")
+    p.add_argument("--agents", nargs="+", required=True, help="ilqr, mppi, zero and/or RL run directories")
+    p.add_argument("--design", default=None, help='JSON object of design fields, e.g. \'{"m": 0.13, "l": 5.56}\'')
+    p.add_argument("--episodes", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None, help="write the results as JSON to this file")
+    p.set_defaults(run=run_evaluate)
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    from agents.evaluation import evaluate
+
+    pendular_envs.resolve_env_id(args.env)
+    env_kwargs = parse_json("--env-kwargs", args.env_kwargs) or {}
+    design = _design_arg(args.design)
+    agents = [(spec, resolve_agent(spec, args.seed)) for spec in args.agents]
+    rows = []
+    print(f"{'agent':<28} {'J mean':>12} {'J std':>9} {'success':>8} {'max|u|':>8} {'time/ep s':>10}")
+    for spec, agent in agents:
+        r = evaluate(agent, args.env, episodes=args.episodes, design=design, env_kwargs=env_kwargs, seed=args.seed)
+        rows.append({"spec": spec, **r.to_dict()})
+        print(
+            f"{r.agent:<28} {r.J_mean:>12.2f} {r.J_std:>9.2f} {r.success_rate:>8.2f} "
+            f"{max(r.max_abs_u):>8.2f} {r.wall_time_mean:>10.3f}",
+            flush=True,
+        )
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(rows, indent=2) + "\n")
+    return 0
+
+
+# ---- compare --------------------------------------------------------------------------------------
+def _add_compare(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "compare",
+        help="table + plot: J of every agent on the initial and the co-designed design",
+    )
+    p.add_argument("--env", default=None, help="env (default: the co-design run's)")
+    p.add_argument("--codesign-run", required=True, help="co-design run directory (result.json, config.json)")
+    p.add_argument("--rl-runs", nargs="*", default=[], help="RL run directories")
+    p.add_argument("--agents", nargs="*", default=list(PLANNERS), help="planners to include (default: all)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="output directory (compare.md, compare.csv, compare.png)")
+    p.set_defaults(run=run_compare)
+
+
+def read_codesign_run(run_dir: str | Path) -> dict[str, Any]:
+    """The env, env_kwargs, initial and final designs of a co-design run directory."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise ValueError(f"--codesign-run {str(run_dir)!r} is not a directory")
+    out: dict[str, Any] = {}
+    for name in ("result.json", "config.json"):
+        path = run_dir / name
+        if not path.is_file():
+            raise ValueError(f"--codesign-run {run_dir} has no {name}")
+        try:
+            out[name] = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path} is not valid JSON: {exc.msg}") from None
+    result, config = out["result.json"], out["config.json"]
+    if "final_design" not in result or not isinstance(result["final_design"], dict):
+        raise ValueError(f"{run_dir / 'result.json'} has no final_design object")
+    if "env" not in config:
+        raise ValueError(f"{run_dir / 'config.json'} has no env")
+    return {
+        "env": config["env"],
+        "env_kwargs": dict(config.get("env_kwargs") or {}),
+        "final_design": {k: float(v) for k, v in result["final_design"].items()},
+    }
+
+
+def compare(
+    env: str,
+    env_kwargs: dict[str, Any],
+    final_design: dict[str, float],
+    agents: list[tuple[str, Any]],
+    out: str | Path,
+    seed: int = 0,
+) -> list[dict[str, Any]]:
+    """Evaluate every agent on the env's initial design and on ``final_design``.
+
+    Writes ``compare.csv``, ``compare.md`` and ``compare.png`` in ``out``; returns the rows.
+    """
+    from agents.evaluation import evaluate
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for spec, agent in agents:
+        initial = evaluate(agent, env, env_kwargs=env_kwargs, seed=seed, keep_trajectories=False)
+        final = evaluate(agent, env, env_kwargs=env_kwargs, design=final_design, seed=seed, keep_trajectories=False)
+        rows.append(
+            {
+                "agent": initial.agent,
+                "source": spec,
+                "J_initial": initial.J_mean,
+                "success_initial": initial.success_rate,
+                "time_initial_s": initial.wall_time_mean,
+                "J_codesigned": final.J_mean,
+                "success_codesigned": final.success_rate,
+                "time_codesigned_s": final.wall_time_mean,
+            }
+        )
+        print(f"{initial.agent:<28} J initial {initial.J_mean:10.2f}  J co-designed {final.J_mean:10.2f}", flush=True)
+    with open(out / "compare.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    initial_design = evaluate(agents[0][1], env, env_kwargs=env_kwargs, keep_trajectories=False).design
+    lines = [
+        f"# {env}: J on the initial and the co-designed design",
+        "",
+        f"Initial design: `{json.dumps(initial_design)}`; co-designed: `{json.dumps(final_design)}`; "
+        f"env_kwargs: `{json.dumps(env_kwargs)}`.",
+        "J is the paper's total cost of the executed episode (= -sum of the env's rewards); "
+        "success: final angles within 0.1 rad (wrapped) and velocities within 0.5 rad/s.",
+        "",
+        "| agent | J initial | success | time/episode [s] | J co-designed | success | time/episode [s] |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['agent']} | {r['J_initial']:.2f} | {r['success_initial']:.0%} | {r['time_initial_s']:.3f} "
+            f"| {r['J_codesigned']:.2f} | {r['success_codesigned']:.0%} | {r['time_codesigned_s']:.3f} |"
+        )
+    (out / "compare.md").write_text("\n".join(lines) + "\n")
+    _plot(rows, out / "compare.png", env)
+    return rows
+
+
+def _plot(rows: list[dict[str, Any]], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")  # inside the function: no import-time side effect
+    import matplotlib.pyplot as plt
+
+    x = range(len(rows))
+    width = 0.38
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.2 * len(rows) + 2), 3.6))
+    ax.bar([i - width / 2 for i in x], [r["J_initial"] for r in rows], width, label="initial design")
+    ax.bar([i + width / 2 for i in x], [r["J_codesigned"] for r in rows], width, label="co-designed")
+    ax.set_xticks(list(x), [r["agent"] for r in rows], rotation=20, ha="right")
+    ax.set_ylabel("J (total cost)")
+    if max(r["J_initial"] for r in rows) > 10 * min(max(r["J_codesigned"], 1e-9) for r in rows):
+        ax.set_yscale("log")
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def run_compare(args: argparse.Namespace) -> int:
+    run = read_codesign_run(args.codesign_run)
+    env = args.env or run["env"]
+    pendular_envs.resolve_env_id(env)
+    if args.env and pendular_envs.resolve_env_id(args.env) != pendular_envs.resolve_env_id(run["env"]):
+        raise ValueError(f"--env {args.env} differs from the co-design run's env {run['env']}")
+    for spec in args.agents:
+        if spec not in PLANNERS:
+            raise ValueError(f"--agents takes {list(PLANNERS)}, got {spec!r} (RL runs go to --rl-runs)")
+    for spec in args.rl_runs:
+        if not Path(spec).is_dir():
+            raise ValueError(f"--rl-runs {spec!r} is not a directory")
+    agents = [(spec, resolve_agent(spec, args.seed)) for spec in [*args.agents, *args.rl_runs]]
+    if not agents:
+        raise ValueError("nothing to compare: give --agents and/or --rl-runs")
+    compare(env, run["env_kwargs"], run["final_design"], agents, args.out, seed=args.seed)
+    print(f"wrote {Path(args.out) / 'compare.md'}, compare.csv, compare.png")
+    return 0

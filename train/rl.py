@@ -1,0 +1,444 @@
+"""RL baselines with stable-baselines3: control (SAC, TD3, PPO) and design-conditioned co-design.
+
+Training runs on the registered envs through ``gym.make`` with the env's own
+task; the only helpers are the task-preserving wrappers of :mod:`train.rl_wrappers`,
+whose configuration is saved with the model so that evaluation rebuilds them.
+
+Hyperparameters (:data:`DEFAULT_HPARAMS`) start from rl-baselines3-zoo's
+Pendulum-v1 settings and are adapted to this task (dt = 0.1 s, horizon 50 steps,
+final cost at the horizon, stage costs up to ~100 and torques up to 50 N m):
+
+- every algorithm: the horizon is the task's end (``terminal_at_horizon``) and the
+  observation has the time left, so the return the learner maximizes is the
+  task's (up to discounting); rewards are scaled by 0.1 (the zoo's Pendulum-v1
+  reward is at most ~16 per step, ours ~100, plus 0.1 u^2 up to 250);
+- SAC: zoo (lr 1e-3, SB3 defaults otherwise: gamma 0.99, batch 256, buffer 1e6,
+  learning_starts 100, [256, 256] nets); unchanged apart from the wrappers;
+- TD3: zoo (lr 1e-3, buffer 2e5, normal action noise 0.1, [400, 300] nets), with
+  gamma 0.98 -> 0.99 (the whole 50-step episode inside the effective horizon
+  1 / (1 - gamma)) and learning_starts 10000 -> 2500 (the zoo's 50 warm-up
+  episodes of 200 steps are 50 of our 50-step episodes);
+- PPO: zoo (4 envs, n_steps 1024, gSDE with sde_sample_freq 4, lr 1e-3, 10
+  epochs, gae_lambda 0.95, clip 0.2), with gamma 0.9 -> 0.98: 0.9 looks ~10 steps
+  ahead, 1 s at our dt, shorter than a swing-up (~2-3 s) and blind to the final cost.
+
+The design-conditioned baseline (Schaff et al. 2019, "Jointly learning to
+construct and control agents using deep reinforcement learning") trains one
+policy on designs sampled per episode from a constraint preset's feasible set,
+the normalized design appended to the observation, and then picks the design
+whose evaluated J under that policy is smallest (:func:`choose_design`).
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib.util
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import pendular_envs
+from agents.evaluation import EpisodeRecorder, EvaluationResult, evaluate
+
+from .rl_wrappers import WrapperConfig, design_space, wrap
+
+ALGOS = ("sac", "td3", "ppo")
+
+#: SB3 keyword arguments per algorithm (see the module docstring for the changes
+#: from rl-baselines3-zoo).  ``noise_std`` (TD3) becomes a NormalActionNoise on
+#: the [-1, 1] action scale; ``n_envs`` is the number of training envs.
+DEFAULT_HPARAMS: dict[str, dict[str, Any]] = {
+    "sac": {"learning_rate": 1e-3, "gamma": 0.99, "n_envs": 1},
+    "td3": {
+        "learning_rate": 1e-3,
+        "gamma": 0.99,
+        "buffer_size": 200_000,
+        "learning_starts": 2500,
+        "noise_std": 0.1,
+        "train_freq": 1,
+        "gradient_steps": 1,
+        "policy_kwargs": {"net_arch": [400, 300]},
+        "n_envs": 1,
+    },
+    "ppo": {
+        "n_envs": 4,
+        "n_steps": 1024,
+        "gae_lambda": 0.95,
+        "gamma": 0.98,
+        "n_epochs": 10,
+        "ent_coef": 0.0,
+        "learning_rate": 1e-3,
+        "clip_range": 0.2,
+        "use_sde": True,
+        "sde_sample_freq": 4,
+    },
+}
+
+#: budgets of rl-baselines3-zoo's Pendulum-v1 settings, used when none is given
+DEFAULT_TIMESTEPS = {"sac": 20_000, "td3": 20_000, "ppo": 100_000}
+
+
+@dataclass
+class RLConfig:
+    """Everything that defines one RL training run (saved as ``config.json``)."""
+
+    #: env short name ("pendulum", "acrobot") or registered id
+    env: str = "pendulum"
+    #: keywords for gym.make (design fields, preset, ...); the task the agent is scored on
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    #: "sac", "td3" or "ppo"
+    algo: str = "sac"
+    #: environment steps of training (None: the zoo budget of the algorithm)
+    timesteps: int | None = None
+    #: seeds SB3 (torch, numpy, random), the envs and the design sampler
+    seed: int = 0
+    #: SB3 keyword overrides on top of DEFAULT_HPARAMS[algo]
+    hparams: dict[str, Any] = field(default_factory=dict)
+    #: task-preserving wrappers (see train.rl_wrappers.WrapperConfig)
+    wrappers: WrapperConfig = field(default_factory=WrapperConfig)
+    #: how many checkpoints to save during training
+    checkpoints: int = 5
+    #: evaluate the deterministic policy's J this often (env steps; 0: never)
+    eval_every: int = 2500
+    #: grid points of the design search after design-conditioned training
+    design_grid: int = 41
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"algo must be one of {list(ALGOS)}, got {self.algo!r}")
+        self.env_id = pendular_envs.resolve_env_id(self.env)
+        if self.timesteps is None:
+            self.timesteps = DEFAULT_TIMESTEPS[self.algo]
+        for name in ("timesteps", "checkpoints", "design_grid"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        if isinstance(self.eval_every, bool) or not isinstance(self.eval_every, int) or self.eval_every < 0:
+            raise ValueError(f"eval_every must be an integer >= 0, got {self.eval_every!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        for name in ("env_kwargs", "hparams"):
+            if not isinstance(getattr(self, name), dict):
+                raise ValueError(f"{name} must be a dict (a JSON object), got {getattr(self, name)!r}")
+        if isinstance(self.wrappers, dict):
+            self.wrappers = WrapperConfig.from_dict(self.wrappers)
+
+    @property
+    def resolved_hparams(self) -> dict[str, Any]:
+        hp = copy.deepcopy(DEFAULT_HPARAMS[self.algo])
+        hp.update(copy.deepcopy(self.hparams))
+        return hp
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "env": self.env,
+            "env_id": self.env_id,
+            "env_kwargs": self.env_kwargs,
+            "algo": self.algo,
+            "timesteps": self.timesteps,
+            "seed": self.seed,
+            "hparams": self.hparams,
+            "resolved_hparams": self.resolved_hparams,
+            "wrappers": self.wrappers.to_dict(),
+            "checkpoints": self.checkpoints,
+            "eval_every": self.eval_every,
+            "design_grid": self.design_grid,
+        }
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> RLConfig:
+        keys = ("env", "env_kwargs", "algo", "timesteps", "seed", "hparams", "wrappers")
+        keys += ("checkpoints", "eval_every", "design_grid")
+        return cls(**{k: values[k] for k in keys if k in values})
+
+
+def _algo_class(algo: str) -> Any:
+    import stable_baselines3 as sb3
+
+    return {"sac": sb3.SAC, "td3": sb3.TD3, "ppo": sb3.PPO}[algo]
+
+
+class RLAgent:
+    """A trained SB3 model plus the wrappers it was trained with (predictor protocol).
+
+    :func:`agents.evaluation.evaluate` calls :meth:`wrap_env` to act through the
+    training-time observation/action wrappers (evaluation mode), and reads J
+    from the env's own reward underneath.
+    """
+
+    def __init__(self, model: Any, config: RLConfig, name: str | None = None) -> None:
+        self.model = model
+        self.config = config
+        self.name = name or f"{config.algo}"
+
+    def wrap_env(self, env: gym.Env) -> gym.Env:
+        return wrap(env, self.config.wrappers, training=False)
+
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        return self.model.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
+
+
+@dataclass
+class TrainResult:
+    """Outcome of :func:`train_rl` (also written to ``evaluation.json``)."""
+
+    run_dir: Path
+    config: RLConfig
+    train_time: float
+    final: EvaluationResult
+    best: EvaluationResult | None
+    curve: list[dict[str, float]]
+    design_search: DesignSearchResult | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "run_dir": str(self.run_dir),
+            "algo": self.config.algo,
+            "env_id": self.config.env_id,
+            "seed": self.config.seed,
+            "timesteps": self.config.timesteps,
+            "train_time_s": self.train_time,
+            "steps_per_s": self.config.timesteps / self.train_time if self.train_time > 0 else math.nan,
+            "final": self.final.to_dict(trajectories=True),
+            "best": self.best.to_dict(trajectories=True) if self.best is not None else None,
+            "curve": self.curve,
+            "design_search": self.design_search.to_dict() if self.design_search is not None else None,
+        }
+
+
+@dataclass
+class DesignSearchResult:
+    """The design-conditioned policy's J over a grid of the feasible set, and its pick."""
+
+    preset: str
+    free_names: list[str]
+    free_values: list[list[float]]
+    designs: list[dict[str, float]]
+    J: list[float]
+    best_index: int
+    initial_design: dict[str, float]
+    initial_J: float
+
+    @property
+    def design(self) -> dict[str, float]:
+        return self.designs[self.best_index]
+
+    @property
+    def best_J(self) -> float:
+        return self.J[self.best_index]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "preset": self.preset,
+            "free_names": self.free_names,
+            "free_values": self.free_values,
+            "designs": self.designs,
+            "J": self.J,
+            "best_index": self.best_index,
+            "design": self.design,
+            "best_J": self.best_J,
+            "initial_design": self.initial_design,
+            "initial_J": self.initial_J,
+        }
+
+
+def make_training_env(config: RLConfig, rank: int = 0) -> gym.Env:
+    """gym.make -> EpisodeRecorder -> Monitor (logs -J) -> training wrappers."""
+    from stable_baselines3.common.monitor import Monitor
+
+    env = gym.make(config.env_id, **config.env_kwargs)
+    # Monitor sits on the env's own reward, so SB3's ep_rew_mean is -J
+    env = Monitor(EpisodeRecorder(env))
+    rng = np.random.default_rng([config.seed, rank])
+    return wrap(env, config.wrappers, training=True, rng=rng)
+
+
+def _build_model(config: RLConfig, run_dir: Path, verbose: int) -> Any:
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    hp = config.resolved_hparams
+    n_envs = int(hp.pop("n_envs", 1))
+    noise_std = hp.pop("noise_std", None)
+    envs = DummyVecEnv([lambda r=r: make_training_env(config, r) for r in range(n_envs)])
+    if noise_std is not None:
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        nu = envs.action_space.shape[0]
+        hp["action_noise"] = NormalActionNoise(np.zeros(nu), float(noise_std) * np.ones(nu))
+    cls = _algo_class(config.algo)
+    try:
+        model = cls("MlpPolicy", envs, seed=config.seed, device="cpu", verbose=verbose, **hp)
+    except TypeError as exc:
+        raise ValueError(f"bad hparams for {config.algo}: {exc}") from None
+    from stable_baselines3.common.logger import configure
+
+    formats = ["csv"]
+    if importlib.util.find_spec("tensorboard") is not None:
+        formats.append("tensorboard")
+    model.set_logger(configure(str(run_dir / "logs"), formats))
+    return model
+
+
+def _make_callback(config: RLConfig, run_dir: Path, progress: bool) -> tuple[Any, list[dict[str, float]]]:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    curve: list[dict[str, float]] = []
+    total = config.timesteps
+    assert total is not None
+    ckpt_every = max(total // config.checkpoints, 1)
+    label = f"[{config.algo} {config.env} seed {config.seed}]"
+
+    class Progress(BaseCallback):
+        """Checkpoints, periodic deterministic J on the task episode, progress lines."""
+
+        def _on_training_start(self) -> None:
+            self.start = time.perf_counter()
+            self.next_ckpt = ckpt_every
+            self.next_eval = config.eval_every if config.eval_every else math.inf
+            self.best = math.inf
+
+        def _on_step(self) -> bool:
+            n = self.num_timesteps
+            if n >= self.next_ckpt:
+                self.next_ckpt += ckpt_every
+                self.model.save(run_dir / "checkpoints" / f"model_{n}_steps.zip")
+            if n >= self.next_eval:
+                self.next_eval += config.eval_every
+                agent = RLAgent(self.model, config)
+                j = evaluate(agent, config.env_id, env_kwargs=config.env_kwargs, keep_trajectories=False).J[0]
+                elapsed = time.perf_counter() - self.start
+                curve.append({"step": n, "J": j, "time_s": elapsed})
+                if j < self.best:
+                    self.best = j
+                    self.model.save(run_dir / "best_model.zip")
+                if progress:
+                    recent = [-e["r"] for e in list(self.model.ep_info_buffer)[-10:]]
+                    rate = n / elapsed
+                    eta = (total - n) / rate if rate > 0 else math.nan
+                    print(
+                        f"{label} step {n}/{total}  J(det) {j:.1f}  best {self.best:.1f}  "
+                        f"J(train, last 10) {np.mean(recent) if recent else math.nan:.1f}  "
+                        f"{rate:.0f} steps/s  eta {eta / 60:.1f} min",
+                        flush=True,
+                    )
+            return True
+
+    return Progress(), curve
+
+
+def train_rl(config: RLConfig, run_dir: str | Path, *, progress: bool = True, threads: int = 1) -> TrainResult:
+    """Train, checkpoint, evaluate and save one run in ``run_dir``.
+
+    Writes ``config.json``, ``model.zip`` (final), ``best_model.zip`` (lowest
+    deterministic J seen at the periodic evaluations), ``checkpoints/``,
+    ``logs/progress.csv`` (SB3's logger; TensorBoard files too when tensorboard is
+    installed) and ``evaluation.json``.  For a design-conditioned config it also
+    runs :func:`choose_design` and writes ``design_search.json``.
+    """
+    import torch
+
+    # one thread: the small MLPs gain nothing from more, and the machine is shared
+    torch.set_num_threads(threads)
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "checkpoints").mkdir(exist_ok=True)
+    (run_dir / "config.json").write_text(json.dumps(config.to_dict(), indent=2) + "\n")
+    model = _build_model(config, run_dir, verbose=0)
+    callback, curve = _make_callback(config, run_dir, progress)
+    start = time.perf_counter()
+    model.learn(total_timesteps=config.timesteps, callback=callback)
+    train_time = time.perf_counter() - start
+    model.save(run_dir / "model.zip")
+    agent = RLAgent(model, config)
+    final = evaluate(agent, config.env_id, env_kwargs=config.env_kwargs, name=config.algo)
+    best = None
+    if (run_dir / "best_model.zip").exists():
+        best_agent = load_agent(run_dir, which="best")
+        best = evaluate(best_agent, config.env_id, env_kwargs=config.env_kwargs, name=best_agent.name)
+    result = TrainResult(run_dir, config, train_time, final, best, curve)
+    if config.wrappers.design_conditioning is not None:
+        result.design_search = choose_design(agent, points=config.design_grid)
+        (run_dir / "design_search.json").write_text(json.dumps(result.design_search.to_dict(), indent=2) + "\n")
+    (run_dir / "evaluation.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+    if progress:
+        print(
+            f"[{config.algo} {config.env} seed {config.seed}] done in {train_time:.0f} s: "
+            f"J final {final.J[0]:.2f}" + (f", best {best.J[0]:.2f}" if best else "") + f" -> {run_dir}",
+            flush=True,
+        )
+    return result
+
+
+def load_agent(run_dir: str | Path, which: str = "final") -> RLAgent:
+    """Reload a run's model (``which``: "final" -> model.zip, "best" -> best_model.zip)."""
+    run_dir = Path(run_dir)
+    cfg_path = run_dir / "config.json"
+    if not cfg_path.is_file():
+        raise ValueError(f"{run_dir} is not an RL run directory (no config.json)")
+    files = {"final": "model.zip", "best": "best_model.zip"}
+    if which not in files:
+        raise ValueError(f"which must be one of {list(files)}, got {which!r}")
+    path = run_dir / files[which]
+    if not path.is_file():
+        raise ValueError(f"{run_dir} has no {files[which]} (training unfinished?)")
+    try:
+        config = RLConfig.from_dict(json.loads(cfg_path.read_text()))
+    except (json.JSONDecodeError, TypeError) as exc:
+        raise ValueError(f"{cfg_path} is not a valid RL config: {exc}") from None
+    model = _algo_class(config.algo).load(path, device="cpu")
+    name = f"{config.algo}:{run_dir.name}" + ("" if which == "final" else "(best)")
+    return RLAgent(model, config, name=name)
+
+
+def choose_design(agent: RLAgent, points: int = 41) -> DesignSearchResult:
+    """Evaluate a design-conditioned policy over the feasible set and pick the best design.
+
+    1-D presets ("paper"): a log-spaced grid of ``points`` values of the free
+    parameter; more free parameters ("none"): ``points`` log-uniform random
+    designs (seeded with the run's seed) plus the initial design.
+    """
+    import torch
+
+    cfg = agent.config
+    preset = cfg.wrappers.design_conditioning
+    if preset is None:
+        raise ValueError("choose_design needs a design-conditioned agent (wrappers.design_conditioning)")
+    env = gym.make(cfg.env_id, **cfg.env_kwargs)
+    space = design_space(env, preset, cfg.wrappers.design_bounds)
+    initial = env.unwrapped.design
+    if space.dim == 1:
+        free = np.geomspace(space.free_lower[0], space.free_upper[0], points)[:, None]
+    else:
+        rng = np.random.default_rng(cfg.seed)
+        lo, hi = np.log(space.free_lower), np.log(space.free_upper)
+        free = np.concatenate([space.from_design(initial)[None], np.exp(rng.uniform(lo, hi, (points, space.dim)))])
+    designs, costs = [], []
+    for phi in free:
+        d = space.to_design(torch.as_tensor(phi, dtype=torch.float64))
+        d = {n: float(getattr(d, n)) for n in d.names()}
+        r = evaluate(agent, cfg.env_id, env_kwargs=cfg.env_kwargs, design=d, keep_trajectories=False)
+        designs.append(d)
+        costs.append(r.J[0])
+    init = evaluate(agent, cfg.env_id, env_kwargs=cfg.env_kwargs, keep_trajectories=False)
+    return DesignSearchResult(
+        preset=preset,
+        free_names=list(space.free_names),
+        free_values=free.tolist(),
+        designs=designs,
+        J=costs,
+        best_index=int(np.argmin(costs)),
+        initial_design={k: float(v) for k, v in initial.to_dict().items()},
+        initial_J=init.J[0],
+    )

@@ -1,0 +1,333 @@
+"""Gymnasium wrappers that help RL train on the paper's task without changing it.
+
+The task an agent is scored on is the env's own episode: start state, horizon,
+torque limit, design and the paper's cost J (the sum of the env's rewards is -J).
+These wrappers only change what the learner *sees*:
+
+- :class:`~agents.evaluation.EpisodeRecorder` (always innermost, right on top of
+  ``gym.make``'s env) records the env's own rewards, applied torques and states,
+  so J is measured on the unwrapped reward whatever is stacked above it;
+- :class:`PendularFeatures`: observation features (cos/sin of the angles, the raw
+  angle error, scaled velocities, time left, the normalized design);
+- :class:`HorizonTermination`: the horizon is the end of the task (the final cost
+  is paid there), so the last step is reported as ``terminated`` instead of
+  ``truncated`` and the learner does not bootstrap past it;
+- :class:`DivergenceGuard`: the one helper that is not an identity on the task's
+  reachable states: if a velocity leaves ``[-velocity_limit, velocity_limit]``
+  (or the env raises because the integrator diverged, which the acrobot's RK4
+  does at dt = 0.1 under bang-bang torques) the training episode ends with a
+  penalty of ``velocity_limit^2`` per remaining step (about the stage cost at the
+  limit, so ending early never pays).  Without it one exploratory episode puts
+  rewards of -1e50 into the replay buffer (or crashes training).  Evaluation does
+  not use it: a diverging policy scores J = inf;
+- :class:`UnitActions`: actions in ``[-1, 1]`` scaled to ``[-max_torque, max_torque]``;
+- :class:`ScaleReward`: a constant factor on the reward (training only);
+- :class:`StartNoise`: uniform start-state noise through the env's own ``noise``
+  reset option (training only);
+- :class:`DesignSampler`: a new design per episode from a feasible set (the
+  design-conditioned co-design baseline, Schaff et al. 2019; training only).
+
+:func:`wrap` builds the whole stack from a :class:`WrapperConfig`, which is saved
+with every trained model so that evaluation rebuilds exactly the observation and
+action spaces the policy was trained on.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from agents.evaluation import EpisodeRecorder
+from pendular_envs import Design, PendularEnv
+
+__all__ = [
+    "DesignSampler",
+    "DivergenceGuard",
+    "EpisodeRecorder",
+    "HorizonTermination",
+    "PendularFeatures",
+    "ScaleReward",
+    "StartNoise",
+    "UnitActions",
+    "WrapperConfig",
+    "wrap",
+]
+
+
+def base_env(env: gym.Env) -> PendularEnv:
+    base = env.unwrapped
+    if not isinstance(base, PendularEnv):
+        raise ValueError(f"these wrappers need an env of pendular_envs, got {type(base).__name__}")
+    return base
+
+
+@dataclass(frozen=True)
+class WrapperConfig:
+    """How a learner's env is wrapped (saved as ``config.json["wrappers"]``).
+
+    Every field is task-preserving: J is the same function of the executed torques.
+    """
+
+    #: observe cos/sin of every angle plus the raw angle error (theta - theta*) / pi.
+    #: The raw error stays because the paper's cost uses raw angles: theta = -pi is
+    #: upright but costs 10 (2 pi)^2 per step, and cos/sin alone cannot tell it from pi.
+    angle_features: bool = True
+    #: velocities are multiplied by this before the policy sees them.
+    velocity_scale: float = 0.2
+    #: append the fraction of the horizon left: the final cost and the fixed horizon
+    #: make the optimal action time-dependent, so the state alone is not Markov.
+    time_feature: bool = True
+    #: report the last step of the horizon as terminal (no bootstrapping past the task's end).
+    terminal_at_horizon: bool = True
+    #: policy acts in [-1, 1], scaled to the env's torque limit.
+    unit_actions: bool = True
+    #: training reward = reward_scale * env reward (the paper's stage costs reach ~100).
+    reward_scale: float = 0.1
+    #: uniform start-state noise half-width during training (0: the task's start state).
+    start_noise: float = 0.0
+    #: training episodes end with a penalty when a velocity exceeds this [rad/s]
+    #: (see DivergenceGuard); None: no guard (an integrator divergence then stops training)
+    velocity_limit: float | None = 50.0
+    #: design-conditioned policy: constraint preset ("paper" or "none") whose feasible
+    #: set designs are sampled from during training; None: a fixed-design policy.
+    design_conditioning: str | None = None
+    #: bounds override for the feasible set ({name: [low, high]}); None: dataclass bounds.
+    design_bounds: dict[str, Any] | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("velocity_scale", "reward_scale"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"wrapper option {name} must be a finite number > 0, got {v!r}")
+        if self.velocity_limit is not None and not (
+            isinstance(self.velocity_limit, (int, float)) and 0 < self.velocity_limit < math.inf
+        ):
+            raise ValueError(
+                f"wrapper option velocity_limit must be None or a finite number > 0, got {self.velocity_limit!r}"
+            )
+        if not isinstance(self.start_noise, (int, float)) or not (0 <= self.start_noise < math.inf):
+            raise ValueError(f"wrapper option start_noise must be a finite number >= 0, got {self.start_noise!r}")
+        if self.design_conditioning not in (None, "paper", "none"):
+            raise ValueError(f"design_conditioning must be None, 'paper' or 'none', got {self.design_conditioning!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> WrapperConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = set(values) - known
+        if unknown:
+            raise ValueError(f"unknown wrapper option(s) {sorted(unknown)}; known: {sorted(known)}")
+        return cls(**values)
+
+
+def normalized_design(design: Design, bounds: dict[str, tuple[float, float]]) -> np.ndarray:
+    """Each design field mapped to [-1, 1] on a log scale over its bounds."""
+    out = []
+    for name in design.names():
+        lo, hi = bounds[name]
+        v = float(getattr(design, name))
+        out.append(2.0 * (math.log(v) - math.log(lo)) / (math.log(hi) - math.log(lo)) - 1.0)
+    return np.array(out, dtype=np.float32)
+
+
+class PendularFeatures(gym.ObservationWrapper):
+    """The policy's observation, built from the base env's state, time and design.
+
+    Layout: for each angle ``[cos, sin, (theta - theta*) / pi]`` (or the raw angle
+    if ``angle_features`` is off), then the velocities times ``velocity_scale``,
+    then ``1 - t / H`` if ``time_feature``, then the normalized design if
+    ``design_bounds`` is given (see :func:`normalized_design`).
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        *,
+        angle_features: bool = True,
+        velocity_scale: float = 1.0,
+        time_feature: bool = True,
+        design_bounds: dict[str, tuple[float, float]] | None = None,
+    ) -> None:
+        super().__init__(env)
+        base = base_env(env)
+        self.angle_features = angle_features
+        self.velocity_scale = float(velocity_scale)
+        self.time_feature = time_feature
+        self.design_bounds = design_bounds
+        # pendular states are [angles..., velocities...] with as many of each
+        self.n_angles = base.robot.nx // 2
+        self.target = np.array(base.system.target, dtype=np.float64)
+        size = self.n_angles * (3 if angle_features else 1) + self.n_angles
+        size += int(time_feature) + (len(base.design.names()) if design_bounds is not None else 0)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float32)
+
+    def observation(self, observation: Any) -> np.ndarray:
+        base = base_env(self.env)
+        x = np.asarray(observation, dtype=np.float64)
+        k = self.n_angles
+        angles, velocities = x[:k], x[k:]
+        parts: list[np.ndarray] = []
+        if self.angle_features:
+            err = (angles - self.target[:k]) / math.pi
+            parts.append(np.stack([np.cos(angles), np.sin(angles), err], axis=-1).reshape(-1))
+        else:
+            parts.append(angles)
+        parts.append(velocities * self.velocity_scale)
+        if self.time_feature:
+            parts.append(np.array([1.0 - base.elapsed_steps / base.horizon]))
+        if self.design_bounds is not None:
+            parts.append(normalized_design(base.design, self.design_bounds))
+        return np.concatenate(parts).astype(np.float32)
+
+
+class HorizonTermination(gym.Wrapper):
+    """Report the end of the horizon as ``terminated``: the task ends there."""
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        base = base_env(self.env)
+        if truncated and base.elapsed_steps >= base.horizon:
+            terminated, truncated = True, False
+        return obs, reward, terminated, truncated, info
+
+
+class DivergenceGuard(gym.Wrapper):
+    """End a training episode whose velocities leave ``[-limit, limit]`` (see module docstring)."""
+
+    def __init__(self, env: gym.Env, limit: float) -> None:
+        super().__init__(env)
+        self.limit = float(limit)
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        base = base_env(self.env)
+        remaining = base.horizon - base.elapsed_steps
+        penalty = -(self.limit**2) * remaining
+        try:
+            obs, reward, terminated, truncated, info = self.env.step(action)
+        except FloatingPointError:
+            # the env raised before updating its state: observe the last finite state
+            return base.state, penalty, True, False, {"diverged": True}
+        k = base.robot.nx // 2
+        if not np.all(np.abs(base.state[k:]) <= self.limit):
+            return obs, penalty, True, False, {**info, "diverged": True}
+        return obs, reward, terminated, truncated, info
+
+
+class UnitActions(gym.ActionWrapper):
+    """Policy actions in ``[-1, 1]``, scaled to ``[-max_torque, max_torque]``."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.max_torque = base_env(env).max_torque
+        self.action_space = spaces.Box(-1.0, 1.0, shape=env.action_space.shape, dtype=np.float32)
+
+    def action(self, action: Any) -> np.ndarray:
+        return np.asarray(action, dtype=np.float64) * self.max_torque
+
+
+class ScaleReward(gym.RewardWrapper):
+    def __init__(self, env: gym.Env, scale: float) -> None:
+        super().__init__(env)
+        self.scale = float(scale)
+
+    def reward(self, reward: float) -> float:
+        return self.scale * float(reward)
+
+
+class StartNoise(gym.Wrapper):
+    """Uniform start-state noise of half-width ``noise`` via the env's ``noise`` reset option."""
+
+    def __init__(self, env: gym.Env, noise: float) -> None:
+        super().__init__(env)
+        self.noise = float(noise)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
+        options = {"noise": self.noise, **(options or {})}
+        return self.env.reset(seed=seed, options=options)
+
+
+class DesignSampler(gym.Wrapper):
+    """Sample a design per episode from a feasible set (via the ``design`` reset option).
+
+    ``space`` is a :class:`train.constraints.DesignSpace`; free parameters are drawn
+    log-uniformly in its free box (the boxes span up to 400x, e.g. pendulum m in
+    [0.05, 20] kg, and a uniform draw would almost never visit light designs).
+    """
+
+    def __init__(self, env: gym.Env, space: Any, rng: np.random.Generator) -> None:
+        super().__init__(env)
+        self.space = space
+        self.rng = rng
+
+    def sample_design(self) -> Design:
+        import torch
+
+        lo, hi = np.log(self.space.free_lower), np.log(self.space.free_upper)
+        phi = np.exp(self.rng.uniform(lo, hi))
+        d = self.space.to_design(torch.as_tensor(phi, dtype=torch.float64))
+        return type(d)(**{n: float(getattr(d, n)) for n in d.names()})
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
+        options = {"design": self.sample_design(), **(options or {})}
+        return self.env.reset(seed=seed, options=options)
+
+
+def design_space(env: gym.Env, preset: str, bounds: dict[str, Any] | None = None) -> Any:
+    """The feasible set of ``preset`` around the env's current design (train.constraints)."""
+    from train.constraints import make_design_space
+
+    base = base_env(env)
+    return make_design_space(type(base.design), base.design, preset, bounds)
+
+
+def wrap(
+    env: gym.Env,
+    config: WrapperConfig,
+    *,
+    training: bool,
+    rng: np.random.Generator | None = None,
+    space: Any = None,
+) -> gym.Env:
+    """Stack the wrappers of ``config`` on ``env`` (which should be an :class:`EpisodeRecorder`
+    or the env itself).
+
+    ``training=False`` (evaluation) leaves out everything that only shapes training:
+    reward scaling, start noise and design sampling (the design-conditioned policy
+    then observes the env's current design).  ``space``: the feasible set for design
+    sampling (default: built from ``config.design_conditioning`` around the env's design).
+    """
+    bounds = None
+    if config.design_conditioning is not None:
+        from train.constraints import check_bounds
+
+        # the normalization uses the bounds only, so evaluation works at any design
+        bounds = check_bounds(type(base_env(env).design), config.design_bounds)
+        if training:
+            if space is None:
+                space = design_space(env, config.design_conditioning, config.design_bounds)
+            env = DesignSampler(env, space, rng if rng is not None else np.random.default_rng(0))
+    if training and config.start_noise > 0:
+        env = StartNoise(env, config.start_noise)
+    if training and config.velocity_limit is not None:
+        env = DivergenceGuard(env, config.velocity_limit)
+    env = PendularFeatures(
+        env,
+        angle_features=config.angle_features,
+        velocity_scale=config.velocity_scale,
+        time_feature=config.time_feature,
+        design_bounds=bounds,
+    )
+    if config.terminal_at_horizon:
+        env = HorizonTermination(env)
+    if config.unit_actions:
+        env = UnitActions(env)
+    if training and config.reward_scale != 1.0:
+        env = ScaleReward(env, config.reward_scale)
+    return env
