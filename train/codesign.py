@@ -315,6 +315,7 @@ class CoDesign:
                 failures = ckpt.get("failures", 0)
             history = store.truncate_history(start_iteration)
         elif store is not None:
+            RunStore.prepare(store.path, force=False)  # never overwrite a run
             store.write_config(self)
         bar = _progress(c.iterations, start_iteration, progress, self.env_id)
         stop_reason = "iterations"
