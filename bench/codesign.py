@@ -1,0 +1,59 @@
+"""Co-design speed: the authors' two iLQR runs, timed end to end in this process.
+
+    .venv/bin/python bench/codesign.py [--repeats 5]
+
+Targets (issue 4): pendulum 30 iterations <= 1 s, acrobot (authors'-code setting)
+50 iterations <= 3 s; the authors' code takes 8.9 s and 165 s on this machine class.
+Each run is a fresh ``CoDesign(...).run()``; medians over repeats, after one warm-up
+run that absorbs torch's one-time initialization (reported separately).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+
+from train.codesign import CoDesign, CodesignConfig
+
+RUNS = {
+    "pendulum, iLQR, 30 it, lr 0.03": CodesignConfig(
+        env="pendulum", env_kwargs={"horizon": 49}, iterations=30, lr=0.03
+    ),
+    "acrobot (authors' code), iLQR, 50 it, lr 0.01": CodesignConfig(
+        env="acrobot", env_kwargs={"preset": "authors-code", "horizon": 49}, iterations=50, lr=0.01
+    ),
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    print("| run | first run (s) | median (s) | min-max (s) | solve / gradient share | J | design |")
+    print("|---|---|---|---|---|---|---|")
+    for label, config in RUNS.items():
+        t = time.perf_counter()
+        CoDesign(config).run(progress=False)
+        first = time.perf_counter() - t
+        times, result = [], None
+        for _ in range(args.repeats):
+            t = time.perf_counter()
+            result = CoDesign(config).run(progress=False)
+            times.append(time.perf_counter() - t)
+        assert result is not None
+        solve = sum(h["solve_time"] for h in result.history)
+        grad = sum(h["grad_time"] for h in result.history)
+        design = ", ".join(f"{k}={v:.4g}" for k, v in result.final_design.items())
+        print(
+            f"| {label} | {first:.2f} | {statistics.median(times):.2f} | {min(times):.2f}-{max(times):.2f} "
+            f"| {solve:.2f} s / {grad:.2f} s | {result.initial_cost:.2f} -> {result.final_cost:.2f} | {design} |"
+        )
+
+
+if __name__ == "__main__":
+    main()
