@@ -126,8 +126,15 @@ class DesignSpace:
         return active
 
     def grid(self, points: int) -> np.ndarray:
-        """A regular grid over the free box: ``(points**k, k)``."""
-        axes = [np.linspace(lo, hi, points) for lo, hi in zip(self.free_lower, self.free_upper)]
+        """A grid over the free box: ``(points**k, k)``.
+
+        Axes spanning more than a factor 10 (with a positive lower end) are spaced
+        geometrically, so that small designs get as many points as large ones.
+        """
+        axes = [
+            np.geomspace(lo, hi, points) if lo > 0 and hi / lo > 10 else np.linspace(lo, hi, points)
+            for lo, hi in zip(self.free_lower, self.free_upper)
+        ]
         mesh = np.meshgrid(*axes, indexing="ij")
         return np.stack([m.reshape(-1) for m in mesh], axis=-1)
 

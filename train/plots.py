@@ -110,6 +110,11 @@ def plot_global(check: dict[str, Any], history: list[dict[str, Any]], free_names
         ax.plot([h["free"][0] for h in rows], [h["cost"] for h in rows], "o-", ms=3, color="C3", label="co-design path")
         ax.set_xlabel(free_names[0])
         ax.set_ylabel("J*")
+        if grid[0, 0] > 0 and grid[-1, 0] / grid[0, 0] > 10:
+            ax.set_xscale("log")
+        finite = cost[np.isfinite(cost)]
+        if finite.size and finite.min() > 0 and finite.max() / finite.min() > 20:
+            ax.set_yscale("log")
     else:
         n = int(round(np.sqrt(len(cost))))
         cs = ax.contourf(grid[:, 0].reshape(n, n), grid[:, 1].reshape(n, n), cost.reshape(n, n), levels=30)
