@@ -85,8 +85,9 @@ class MPPIResult(PlanResult):
     ``states (H+1, nx)``, ``controls (H, nu)``: the returned (open-loop) or executed
     (receding) sequence and its states on the twin; ``cost``: its exact paper cost J.
     ``cost_history``: open loop, the nominal sequence's cost before each iteration and
-    after the last (index 0: the initial guess); receding, the cost of each executed
-    prefix's window plan.  ``best_history``: lowest cost evaluated so far (open loop).
+    after the last (index 0: the initial guess); receding, at each applied step the cost of
+    the incoming (shifted, warm-started) window from the reached state, before that step's
+    iterations (windows shrink at the end of the horizon).  ``best_history``: lowest cost evaluated so far (open loop).
     ``temperatures``, ``ess``: per iteration.  ``sigma``: noise scale per iteration.
     """
 
@@ -365,12 +366,17 @@ class MPPI(Planner):
         k = self.num_samples
         bound = self._bounds()
         # fresh noise for every sample, time step and iteration, from the agent's generator
-        noise = self.rng.standard_normal((t, nu, k)) * sigma[None, :, None]
-        perturbed = u[:, :, None] + noise
+        noise = self.rng.standard_normal((t, nu, k))
+        noise *= sigma[None, :, None]
+        # one (T, nu, K [+1]) batch, filled in place (no concatenation, few temporaries)
+        batch = np.empty((t, nu, k + 1 if with_nominal else k))
+        perturbed = batch[:, :, :k]
+        np.add(u[:, :, None], noise, out=perturbed)
         if bound < math.inf:
             np.clip(perturbed, -bound, bound, out=perturbed)
-            noise = perturbed - u[:, :, None]
-        batch = np.concatenate([perturbed, u[:, :, None]], axis=2) if with_nominal else perturbed
+            np.subtract(perturbed, u[:, :, None], out=noise)
+        if with_nominal:
+            batch[:, :, k] = u
         costs = rollout_costs(system, design, x0, batch)
         sample_costs = costs[:k]
         # the lambda term uses the base distribution's covariance Sigma_0 = diag(sigma_0^2)
@@ -448,14 +454,21 @@ class MPPI(Planner):
 
     def _receding_step(
         self, system: Any, design: Any, x: np.ndarray, window: np.ndarray
-    ) -> tuple[np.ndarray, list[Any]]:
-        """Iterate ``iterations_per_step`` times on the window from state ``x``."""
+    ) -> tuple[np.ndarray, list[Any], float]:
+        """Iterate ``iterations_per_step`` times on the window from state ``x``.
+
+        Also returns the cost of the incoming (warm-started) window, evaluated for free as
+        an extra noise-free column of the first iteration's batch.
+        """
         logs = []
+        incoming = math.nan
         for i in range(self.iterations_per_step):
-            step = self._iterate(system, design, x, window, self._sigma_at(i), with_nominal=False)
+            step = self._iterate(system, design, x, window, self._sigma_at(i), with_nominal=i == 0)
+            if i == 0:
+                incoming = step["nominal_cost"]
             window = step["controls"]
             logs.append(step["weights"])
-        return window, logs
+        return window, logs, incoming
 
     @staticmethod
     def _shift(window: np.ndarray, tail: np.ndarray | None) -> np.ndarray:
@@ -476,11 +489,11 @@ class MPPI(Planner):
         bound = self._bounds()
         for t in range(h):
             window = window[: self._window(h - t)]
-            window, logs = self._receding_step(system, design, x, window)
+            window, logs, incoming = self._receding_step(system, design, x, window)
             temps += [w.temperature for w in logs]
             esses += [w.ess for w in logs]
             all_finite = all_finite and all(w.finite > 0 for w in logs)
-            history.append(float(rollout_costs(system, design, x, window[:, :, None])[0]))
+            history.append(incoming)
             applied[t] = np.clip(window[0], -bound, bound)
             with np.errstate(all="ignore"):
                 nxt = system.step(tuple(float(v) for v in x), tuple(float(v) for v in applied[t]), design)
@@ -578,7 +591,7 @@ class MPPI(Planner):
         else:
             window = mpc["window"] if mpc["window"] is not None else mpc["plan"][: self._window(h)].copy()
             window = window[: self._window(h - t)]
-            window, _ = self._receding_step(system, d, x, window)
+            window, _, _ = self._receding_step(system, d, x, window)
             action = np.clip(window[0], -self._bounds(), self._bounds())
             mpc["window"] = self._shift(window, None)
         mpc["t"] = t

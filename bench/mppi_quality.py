@@ -2,11 +2,13 @@
 
 Runs ``MPPI(env, seed=s).plan()`` (the defaults) for seeds 0..N-1 on the pendulum
 (49 controls) and the acrobot in the authors'-code setting (49 controls), and,
-with ``--paper``, the paper's preset ``MPPI.paper`` for comparison.  Prints mean,
+with ``--presets``, also the paper's preset ``MPPI.paper`` ("paper") and the open-loop
+mode ("open-loop") for comparison.  Prints mean,
 std, min, max and time per plan; writes histograms to ``bench/figures/`` and the
 raw costs to ``bench/figures/mppi_quality.json``.
 
-    .venv/bin/python bench/mppi_quality.py [--seeds 100] [--robots pendulum acrobot] [--paper]
+    .venv/bin/python bench/mppi_quality.py [--seeds 100] [--robots pendulum acrobot]
+        [--presets default paper open-loop]
 """
 
 from __future__ import annotations
@@ -24,6 +26,11 @@ from agents import MPPI
 
 ILQR_OPTIMUM = {"pendulum": 1207.17, "acrobot": 749.565}
 PAPER_MPPI_MEAN = {"pendulum": 1916.33, "acrobot": 7460.87}
+PRESETS = {
+    "default": lambda env, seed: MPPI(env, seed=seed),
+    "paper": lambda env, seed: MPPI.paper(env, seed=seed),
+    "open-loop": lambda env, seed: MPPI(env, seed=seed, mode="open-loop"),
+}
 FIGURES = Path(__file__).resolve().parent / "figures"
 
 
@@ -37,7 +44,7 @@ def run(robot: str, seeds: int, preset: str) -> dict:
     env = make_env(robot)
     costs, times = [], []
     for s in range(seeds):
-        agent = MPPI.paper(env, seed=s) if preset == "paper" else MPPI(env, seed=s)
+        agent = PRESETS[preset](env, s)
         res = agent.plan()
         costs.append(res.cost)
         times.append(res.wall_time)
@@ -82,17 +89,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=100)
     parser.add_argument("--robots", nargs="+", default=["pendulum", "acrobot"])
-    parser.add_argument("--paper", action="store_true", help="also run the paper's preset")
+    parser.add_argument("--presets", nargs="+", default=["default"], choices=sorted(PRESETS))
     args = parser.parse_args()
     FIGURES.mkdir(exist_ok=True)
     out_path = FIGURES / "mppi_quality.json"
-    results = json.loads(out_path.read_text()) if out_path.exists() else {}
-    presets = ["default"] + (["paper"] if args.paper else [])
+    presets = args.presets
     for robot in args.robots:
         for preset in presets:
             t0 = time.perf_counter()
             r = run(robot, args.seeds, preset)
             path = histogram(r)
+            # re-read before writing: keep what other runs of this script stored meanwhile
+            results = json.loads(out_path.read_text()) if out_path.exists() else {}
             results[f"{robot}/{preset}"] = r
             print(
                 f"{robot:8s} {preset:7s} seeds={r['seeds']} mean={r['mean']:.2f} std={r['std']:.2f} "
