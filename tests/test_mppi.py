@@ -101,6 +101,40 @@ def test_weights_match_a_hand_computation_of_algorithm_2():
     np.testing.assert_allclose(np.einsum("k,tjk->tj", out.weights, noise), update, rtol=1e-12)
 
 
+def test_one_iteration_of_the_agent_is_algorithm_2(monkeypatch):
+    # record the batch the agent rolls out, then redo the update by hand
+    seen = []
+    real = mppi_module.rollout_costs
+
+    def record(system, design, x0, controls):
+        costs = real(system, design, x0, controls)
+        seen.append((controls.copy(), costs.copy()))
+        return costs
+
+    monkeypatch.setattr(mppi_module, "rollout_costs", record)
+    env, k, lam, sigma = pendulum(4), 16, 40.0, 2.0
+    init = np.array([[3.0], [-1.0], [2.0], [0.5]])
+    agent = MPPI(
+        env,
+        num_samples=k,
+        seed=11,
+        mode="open-loop",
+        iterations=1,
+        temperature="fixed",
+        lambda_=lam,
+        sigma=sigma,
+        keep_best=False,
+    )
+    res = agent.plan(init=init)
+    batch, costs = seen[0]
+    noise = batch[:, 0, :k] - init  # (T, K), what was applied
+    np.testing.assert_array_equal(batch[:, 0, k], init[:, 0])  # the nominal column
+    s = costs[:k] + lam * (init[:, 0] / sigma**2) @ noise  # J_k + lambda sum_t u_t Sigma^-1 eps_t
+    w = np.exp(-(s - s.min()) / lam)
+    w /= w.sum()
+    np.testing.assert_allclose(res.controls[:, 0], init[:, 0] + noise @ w, rtol=1e-12, atol=1e-12)
+
+
 def test_adaptive_temperature_hits_the_target_ess():
     rng = np.random.default_rng(1)
     k = 500
