@@ -2,7 +2,19 @@
 
 from .base import Planner, PlanResult
 from .evaluation import EvaluationResult, evaluate
+from .ilqr import ILQR, ILQRResult, ILQRSettings
 from .mppi import MPPI, MPPIResult
 from .zero import ZeroTorque
 
-__all__ = ["EvaluationResult", "ZeroTorque", "evaluate", "MPPI", "MPPIResult", "PlanResult", "Planner"]
+__all__ = [
+    "EvaluationResult",
+    "ZeroTorque",
+    "evaluate",
+    "ILQR",
+    "ILQRResult",
+    "ILQRSettings",
+    "MPPI",
+    "MPPIResult",
+    "PlanResult",
+    "Planner",
+]

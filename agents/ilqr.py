@@ -1,0 +1,1043 @@
+"""iLQR (paper Algorithm 1): batched, regularized, line-searched, multi-start, on an env's twin.
+
+The problem, for one start state ``x_0`` and one design::
+
+    min_{u_0..u_{H-1}}  J = sum_{t<H} l(x_t, u_t) + l_f(x_H)
+    s.t.  x_{t+1} = f(x_t, u_t; design),   lo <= u_t <= hi  (optional)
+
+Each iteration linearizes ``f`` and takes second-order expansions of ``l`` and
+``l_f`` along the current trajectory (Gauss-Newton: no second derivatives of
+``f``), runs the backward Riccati pass of Algorithm 1 to get feedforward terms
+``k_t`` and feedback gains ``K_t``, and then the closed-loop forward pass
+``u_t = u_bar_t + alpha k_t + K_t (x_t - x_bar_t)`` on the nonlinear model.
+
+Where each part runs, and why (measured on this project's 2-core machines):
+
+* Derivatives: torch autograd on the twin's own functions (``system.step``,
+  ``stage_cost``, ``final_cost`` with torch components), for every time step
+  and every batch member in **one** vectorized call per iteration.  The inputs
+  are replicated ``nx`` times and one reverse pass with one-hot output weights
+  returns all Jacobian rows at once (cheaper than ``vmap(jacrev)`` and much
+  cheaper than ``jacfwd`` at these sizes).  Cost Hessians come from a second
+  (double-backward) pass; when autograd itself finds that Hessian independent
+  of the trajectory (the paper's quadratic costs), it is computed once per
+  planner and reused, while the cost gradient is still differentiated every
+  iteration.
+* Backward pass: NumPy, batched over members with ``matmul``, using the
+  homogeneous form of the Riccati recursion (state augmented by a constant 1,
+  so ``V_x``, ``V_xx`` and the expected-reduction bookkeeping are one matrix).
+* Forward passes (line search): the same ``system.step`` on Python floats when
+  few rollouts are needed (an acrobot RK4 rollout costs ~0.4 ms on floats but
+  ~5 ms on small NumPy arrays, whose per-call overhead dominates), on NumPy
+  arrays over all members and step sizes at once when many are needed.  Both
+  run identical arithmetic and pick the same step size (the first acceptable
+  one of ``step_sizes``), so batched and individual solves agree.
+
+Regularization: ``Q_uu + mu I`` (Algorithm 1's lambda) with the bounded
+schedule of Tassa, Erez and Todorov (IROS 2012): ``mu`` grows by a growing
+factor after a rejected step or a non-positive-definite ``Q_uu`` and shrinks
+after an accepted one, within ``[reg_min, reg_max]``; passing ``reg_max`` ends
+that member with ``converged=False`` and its best (last accepted) iterate.
+
+Convergence: after an accepted step, when the relative cost decrease of that
+step **and** the model's expected reduction at the new iterate are both below
+``tolerance`` (so the returned gains belong to the returned trajectory).
+
+Local minima (multi-start): by default every problem is solved from several
+initial control sequences at once, as members of one batch, and the best final
+cost wins (ties: the earlier start).  ``"zero"``: zero controls;
+``"lqr"``: the controls of a time-varying LQR stabilizer about the target
+(linearized at ``(target, u = 0)``, with the task's own cost Hessians),
+rolled out on the nonlinear model from ``x_0`` and clipped to the control box
+(or the env's torque limit); ``"random"``: seeded Gaussian controls with
+standard deviation ``init_scale``.  On the acrobot as printed, zero controls
+lead to the local minimum J = 4780.06 and the LQR start to J = 1470.97.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import operator
+import time
+from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from pendular_envs import PendularEnv
+from pendular_envs.designs import Design
+
+from .base import Planner, PlanResult, unwrap
+
+DTYPE = torch.float64
+START_KINDS = ("zero", "lqr", "random")
+MODES = ("closed-loop", "mpc")
+
+
+@dataclass
+class ILQRResult(PlanResult):
+    """Outcome of :meth:`ILQR.plan` (see :class:`~agents.base.PlanResult`).
+
+    ``gains (..., H, nu, nx)``: feedback gains ``K_t`` of the last backward pass
+    at the returned trajectory, for ``u_t = controls_t + K_t (x_t - states_t)``.
+    ``info``: ``"start"`` (name of the winning start per problem),
+    ``"start_costs"`` (final cost of every start, ``(..., S)``),
+    ``"regularization"`` (final ``mu``), ``"settings"``.
+    """
+
+    gains: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class ILQRSettings:
+    """Settings of :class:`ILQR` (every keyword of its constructor)."""
+
+    #: cap on iterations (backward passes) per member
+    max_iterations: int = 100
+    #: relative tolerance on the last accepted step's cost decrease and on the expected reduction
+    tolerance: float = 1e-7
+    #: ``None`` (unconstrained, as the paper), ``"env"`` (the env's action box) or ``(lo, hi)``
+    control_limits: Any = None
+    #: initial control sequences solved side by side (``"zero"``, ``"lqr"``, ``"random"``)
+    starts: tuple[str, ...] = ("zero", "lqr", "random")
+    #: standard deviation [N m] of the ``"random"`` starts
+    init_scale: float = 5.0
+    #: seed of the ``"random"`` starts (a ``numpy.random.Generator`` per call: deterministic)
+    seed: int = 0
+    #: ``predict`` mode: ``"closed-loop"`` (plan once per episode, track with K_t) or ``"mpc"``
+    mode: str = "closed-loop"
+    #: MPC planning window (control steps); ``None``: to the end of the episode (shrinking)
+    mpc_horizon: int | None = None
+    #: iteration cap of the warm-started MPC re-plans
+    mpc_iterations: int = 10
+    #: line-search step sizes, tried in this order; the first acceptable one is taken
+    step_sizes: tuple[float, ...] = (1.0, 0.5, 0.25, 0.125, 0.0625, 0.03125, 0.0078125, 0.001953125)
+    #: accept a step when actual reduction >= accept_ratio * expected reduction (and J decreases)
+    accept_ratio: float = 1e-4
+    #: initial, minimal and maximal regularization mu, and the base growth factor (Tassa 2012)
+    reg_init: float = 0.0
+    reg_min: float = 1e-6
+    reg_max: float = 1e10
+    reg_factor: float = 2.0
+    #: stop a start once another start of the same problem has converged below its current cost
+    prune_starts: bool = True
+    #: forward passes run on Python floats up to this many rollouts per stage, on NumPy above
+    float_rollouts_max: int = 12
+
+
+class ILQR(Planner):
+    """Iterative LQR on the twin of a pendular env (or on any twin-like model).
+
+    ``ILQR(env, **settings)``: ``env`` is an env of this package (wrapped or
+    not) or an object with ``.system`` and ``.design`` like
+    :class:`~pendular_envs.Twin` (then ``predict`` is unavailable).  Keywords
+    are the fields of :class:`ILQRSettings`.
+
+    ``plan(x0=None, design=None, init=None)`` solves from ``x0 (nx,)`` or
+    ``(B, nx)`` (default: the task's start state), for ``design`` (``None``: the
+    env's current design; a design, a dict of fields, or a batch of designs
+    whose fields are arrays/tensors of shape ``(B,)``), from ``init`` controls
+    ``(H, nu)`` or ``(B, H, nu)`` (a warm start that replaces the multi-start;
+    never modified).  Any batched input gives batched outputs with leading
+    ``B``.  Returns an :class:`ILQRResult`.
+    """
+
+    def __init__(self, env: Any, **settings: Any) -> None:
+        unknown = set(settings) - {f.name for f in dataclasses.fields(ILQRSettings)}
+        if unknown:
+            known = [f.name for f in dataclasses.fields(ILQRSettings)]
+            raise ValueError(f"unknown ILQR setting(s) {sorted(unknown)}; known: {known}")
+        self.settings = _check_settings(ILQRSettings(**settings))
+        if isinstance(getattr(env, "unwrapped", env), PendularEnv) or isinstance(env, gym.Env):
+            super().__init__(env)
+            self._model: Any = None
+        elif hasattr(env, "system") and hasattr(env, "design"):
+            self.env = None
+            self.base_env = None
+            self._model = env
+        else:
+            unwrap(env)  # raises the base class's error
+        self._hessian_cache: dict[str, Any] = {}
+        self._episode: dict[str, Any] = {}
+
+    # ---- model access ---------------------------------------------------------------------
+    @property
+    def twin(self) -> Any:
+        return self._model if self._model is not None else self.base_env.twin
+
+    @property
+    def system(self) -> Any:
+        return self.twin.system
+
+    def _default_design(self) -> Any:
+        return self._model.design if self._model is not None else self.base_env.design
+
+    def _limits(self) -> tuple[np.ndarray, np.ndarray] | None:
+        lim = self.settings.control_limits
+        nu = self.system.nu
+        if lim is None:
+            return None
+        if isinstance(lim, str):
+            if self.base_env is None:
+                raise ValueError("control_limits='env' needs an env (this planner was given a model)")
+            space = self.base_env.action_space
+            return np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
+        lo = np.broadcast_to(np.asarray(lim[0], dtype=np.float64), (nu,)).copy()
+        hi = np.broadcast_to(np.asarray(lim[1], dtype=np.float64), (nu,)).copy()
+        return lo, hi
+
+    def _init_clip(self) -> tuple[np.ndarray, np.ndarray] | None:
+        # The LQR and random starts are clipped to the control box, or, for an
+        # unconstrained planner on an env, to the env's torque limit (a heuristic
+        # for the initial guess only).
+        lim = self._limits()
+        if lim is None and self.base_env is not None:
+            space = self.base_env.action_space
+            lim = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
+        return lim
+
+    # ---- public API -----------------------------------------------------------------------
+    def plan(self, x0: Any = None, design: Any = None, init: Any = None) -> ILQRResult:
+        start_time = time.perf_counter()
+        system = self.system
+        horizon = system.horizon
+        problem = self._problem(x0, design, init, horizon)
+        if problem.init is not None:
+            starts = [("init", problem.init)]
+        else:
+            starts = self._starts(problem, horizon)
+        out = self._solve(problem, starts, self.settings.max_iterations)
+        out.wall_time = time.perf_counter() - start_time
+        return out
+
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """SB3 predictor protocol: the action for ``observation`` at the env's current step.
+
+        ``"closed-loop"`` (default): at the start of an episode (step 0, or
+        ``episode_start`` true) plan from the observation, then act with
+        ``u_t = controls_t + K_t (x_t - states_t)``.  ``"mpc"``: re-plan at every
+        step from the observation over ``mpc_horizon`` steps (default: to the end
+        of the episode), warm-started with the previous plan shifted by one step,
+        and apply its first control.  The step index is the env's ``elapsed_steps``.
+        """
+        if self.base_env is None:
+            raise ValueError("predict() needs an env; this ILQR was built on a model")
+        obs = np.asarray(observation, dtype=np.float64)
+        nx = self.system.nx
+        if obs.shape not in ((nx,), (1, nx)):
+            raise ValueError(f"observation must have shape ({nx},) or (1, {nx}), got {obs.shape}")
+        x = obs.reshape(nx)
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"observation must be finite, got {observation!r}")
+        t = int(self.base_env.elapsed_steps)
+        horizon = self.base_env.horizon
+        if t >= horizon:
+            raise ValueError(f"the env's episode is over (elapsed_steps={t} >= horizon={horizon})")
+        new_episode = bool(np.any(episode_start)) if episode_start is not None else False
+        design = self.base_env.design
+        if self.settings.mode == "closed-loop":
+            u = self._closed_loop_action(x, t, design, new_episode)
+        else:
+            u = self._mpc_action(x, t, design, new_episode)
+        return (u.reshape(obs.shape[:-1] + (-1,)), state)
+
+    # ---- predict helpers --------------------------------------------------------------------
+    def _closed_loop_action(self, x: np.ndarray, t: int, design: Any, new_episode: bool) -> np.ndarray:
+        ep = self._episode
+        key = (design.to_dict() if isinstance(design, Design) else repr(design), self.base_env.horizon)
+        fresh = new_episode or t == 0 or ep.get("mode") != "closed-loop" or ep.get("key") != key
+        fresh = fresh or not (ep.get("t0", 10**9) <= t < ep.get("t_end", -1))
+        if fresh:
+            if t == 0 and ep.get("x0") is not None and np.array_equal(ep["x0"], x) and ep.get("key") == key:
+                pass  # the same episode start asked again: reuse the plan
+            else:
+                res = self._plan_window(x, design, self.base_env.horizon - t, init=None)
+                self._episode = {
+                    "mode": "closed-loop",
+                    "key": key,
+                    "x0": x.copy(),
+                    "t0": t,
+                    "t_end": self.base_env.horizon,
+                    "plan": res,
+                }
+                ep = self._episode
+        res = ep["plan"]
+        i = t - ep["t0"]
+        u = res.controls[i] + res.gains[i] @ (x - res.states[i])
+        return self._clip_action(u)
+
+    def _mpc_action(self, x: np.ndarray, t: int, design: Any, new_episode: bool) -> np.ndarray:
+        ep = self._episode
+        horizon = self.base_env.horizon
+        window = horizon - t if self.settings.mpc_horizon is None else min(self.settings.mpc_horizon, horizon - t)
+        init = None
+        if not (new_episode or t == 0) and ep.get("mode") == "mpc" and ep.get("t") == t - 1:
+            prev = ep["plan"].controls[1:]
+            if len(prev) == 0:
+                prev = ep["plan"].controls[-1:]
+            # warm start: the previous plan shifted by one step, its last control repeated
+            pad = np.repeat(prev[-1:], max(0, window - len(prev)), axis=0)
+            init = np.concatenate([prev, pad], axis=0)[:window]
+        res = self._plan_window(x, design, window, init=init)
+        self._episode = {"mode": "mpc", "t": t, "plan": res}
+        return self._clip_action(res.controls[0])
+
+    def _plan_window(self, x: np.ndarray, design: Any, window: int, init: np.ndarray | None) -> ILQRResult:
+        problem = self._problem(x, design, init, window)
+        starts = [("init", problem.init)] if problem.init is not None else self._starts(problem, window)
+        iters = self.settings.max_iterations if init is None else self.settings.mpc_iterations
+        return self._solve(problem, starts, iters)
+
+    def _clip_action(self, u: np.ndarray) -> np.ndarray:
+        space = self.base_env.action_space
+        return np.clip(u, space.low, space.high).astype(np.float64)
+
+    # ---- problem set-up -------------------------------------------------------------------------
+    def _problem(self, x0: Any, design: Any, init: Any, horizon: int) -> SimpleNamespace:
+        system = self.system
+        nx, nu = system.nx, system.nu
+        if x0 is None:
+            x0_arr = np.asarray(system.start, dtype=np.float64)
+        else:
+            x0_arr = _to_numpy("x0", x0)
+            if x0_arr.ndim not in (1, 2) or x0_arr.shape[-1] != nx:
+                raise ValueError(f"x0 must have shape ({nx},) or (B, {nx}), got {x0_arr.shape}")
+            if not np.all(np.isfinite(x0_arr)):
+                raise ValueError(f"x0 must be finite, got {x0!r}")
+        init_arr = None
+        if init is not None:
+            init_arr = _to_numpy("init", init).copy()
+            if init_arr.ndim not in (2, 3) or init_arr.shape[-2:] != (horizon, nu):
+                raise ValueError(
+                    f"init must have shape ({horizon}, {nu}) or (B, {horizon}, {nu}), got {init_arr.shape}"
+                )
+            if not np.all(np.isfinite(init_arr)):
+                raise ValueError("init must be finite")
+        fields, design_batch = self._design_fields(design)
+        sizes = {
+            "x0": x0_arr.shape[0] if x0_arr.ndim == 2 else None,
+            "design": design_batch,
+            "init": init_arr.shape[0] if init_arr is not None and init_arr.ndim == 3 else None,
+        }
+        given = {k: v for k, v in sizes.items() if v is not None}
+        if len(set(given.values())) > 1:
+            raise ValueError(f"batch sizes of x0, design and init must agree, got {given}")
+        batched = bool(given)
+        batch = next(iter(given.values())) if given else 1
+        if batch < 1:
+            raise ValueError(f"batch size must be at least 1, got {given}")
+        x0_b = np.broadcast_to(x0_arr if x0_arr.ndim == 2 else x0_arr[None], (batch, nx)).copy()
+        if init_arr is not None:
+            init_arr = np.broadcast_to(init_arr if init_arr.ndim == 3 else init_arr[None], (batch, horizon, nu))
+            init_arr = init_arr.copy()
+        if fields is not None:
+            fields = {k: np.broadcast_to(v, (batch,)).copy() for k, v in fields.items()}
+        return SimpleNamespace(
+            x0=x0_b,
+            fields=fields,
+            raw_design=None if fields is not None else design,
+            init=init_arr,
+            batch=batch,
+            batched=batched,
+            horizon=horizon,
+        )
+
+    def _design_fields(self, design: Any) -> tuple[dict[str, np.ndarray] | None, int | None]:
+        """Design as ``{field: float64 array (B,) or ()}`` (detached), and its batch size."""
+        base = self._default_design()
+        if not isinstance(base, Design):
+            # a model without a design dataclass: pass the design through unchanged
+            return None, None
+        cls = type(base)
+        if design is None:
+            d = base
+        elif isinstance(design, cls):
+            d = design
+        elif isinstance(design, dict):
+            d = cls.coerce({k: _to_numpy(f"design.{k}", v) for k, v in design.items()}, base)
+        else:
+            raise ValueError(f"design must be a {cls.__name__}, a dict of its fields or None, got {design!r}")
+        fields = {}
+        batch = None
+        for name in d.names():
+            v = _to_numpy(f"design.{name}", getattr(d, name))
+            if v.ndim > 1:
+                raise ValueError(f"design.{name} must be a number or have shape (B,), got shape {v.shape}")
+            if v.ndim == 1:
+                if batch is not None and v.shape[0] != batch:
+                    raise ValueError(f"design fields must share one batch size, got {v.shape[0]} and {batch}")
+                batch = v.shape[0]
+            fields[name] = v
+        if batch is not None:
+            cls.coerce({k: v for k, v in fields.items()}, base)  # validate the batch
+        return fields, batch
+
+    def _starts(self, problem: SimpleNamespace, horizon: int) -> list[tuple[str, np.ndarray]]:
+        nu = self.system.nu
+        batch = problem.batch
+        rng = np.random.default_rng(self.settings.seed)
+        clip = self._init_clip()
+        out = []
+        for kind in self.settings.starts:
+            if kind == "zero":
+                u = np.zeros((batch, horizon, nu))
+            elif kind == "random":
+                # one draw shared by all problems of a batch, so batched == individual
+                u = self.settings.init_scale * rng.standard_normal((horizon, nu))
+                if clip is not None:
+                    u = np.clip(u, clip[0], clip[1])
+                u = np.broadcast_to(u, (batch, horizon, nu)).copy()
+            else:
+                u = self._lqr_start(problem, horizon, clip)
+            out.append((kind, u))
+        return out
+
+    def _lqr_start(self, problem: SimpleNamespace, horizon: int, clip: Any) -> np.ndarray:
+        """Controls of a time-varying LQR stabilizer about ``(target, u = 0)``, from ``x_0``."""
+        system = self.system
+        nx, nu = system.nx, system.nu
+        batch = problem.batch
+        target = np.asarray(system.target, dtype=np.float64)
+        xs = np.broadcast_to(target, (batch, 2, nx)).copy()
+        us = np.zeros((batch, 1, nu))
+        deriv = self._derivatives(xs, us, problem.fields, problem.raw_design, np.arange(batch))
+        expand = {
+            k: v if k.startswith("lf_") else np.broadcast_to(v, (batch, horizon) + v.shape[2:])
+            for k, v in deriv.items()
+        }
+        fa, la, p_final = _augment(expand)
+        mu = np.zeros(batch)
+        bw = _backward(fa, la, p_final, mu, nx, nu, None, None)
+        xbar = np.broadcast_to(target, (batch, horizon + 1, nx))
+        ubar = np.zeros((batch, horizon, nu))
+        members = SimpleNamespace(
+            x0=problem.x0, fields=problem.fields, raw_design=problem.raw_design, index=np.arange(batch)
+        )
+        roll = self._rollouts(members, xbar, ubar, bw.gains, np.ones((batch, 1)), clip)
+        return roll.controls[:, 0]
+
+    # ---- the solver ------------------------------------------------------------------------------
+    def _solve(self, problem: SimpleNamespace, starts: list[tuple[str, np.ndarray]], max_iterations: int) -> ILQRResult:
+        s = self.settings
+        system = self.system
+        nx, nu = system.nx, system.nu
+        horizon = problem.horizon
+        batch = problem.batch
+        n_starts = len(starts)
+        n_members = batch * n_starts
+        limits = self._limits()
+        # member m <-> (problem m // S, start m % S)
+        prob_of = np.repeat(np.arange(batch), n_starts)
+        controls0 = np.stack([u for _, u in starts], axis=1).reshape(n_members, horizon, nu)
+        if limits is not None:
+            controls0 = np.clip(controls0, limits[0], limits[1])
+        members = SimpleNamespace(
+            x0=problem.x0[prob_of],
+            fields=None if problem.fields is None else {k: v[prob_of] for k, v in problem.fields.items()},
+            raw_design=problem.raw_design,
+            index=np.arange(n_members),
+        )
+        zero_gains = np.zeros((n_members, horizon, nu, nx + 1))
+        xbar0 = np.zeros((n_members, horizon + 1, nx))
+        first = self._rollouts(members, xbar0, controls0, zero_gains, np.ones((n_members, 1)), limits)
+        states = first.states[:, 0].copy()
+        controls = first.controls[:, 0].copy()
+        cost = first.costs[:, 0].copy()
+        history = [[c] for c in cost]
+        mu = np.full(n_members, s.reg_init)
+        delta = np.ones(n_members)
+        iterations = np.zeros(n_members, dtype=np.int64)
+        converged = np.zeros(n_members, dtype=bool)
+        active = np.isfinite(cost)
+        gains = np.zeros((n_members, horizon, nu, nx + 1))
+        steps = np.asarray(s.step_sizes, dtype=np.float64)
+
+        while True:
+            active &= iterations < max_iterations
+            idx = np.flatnonzero(active)
+            if idx.size == 0:
+                break
+            iterations[idx] += 1
+            deriv = self._derivatives(states[idx], controls[idx], members.fields, members.raw_design, idx)
+            fa, la, p_final = _augment(deriv)
+            lo_t = hi_t = None
+            if limits is not None:
+                lo_t = limits[0] - controls[idx]
+                hi_t = limits[1] - controls[idx]
+            bw = _backward(fa, la, p_final, mu[idx], nx, nu, lo_t, hi_t)
+            ok = bw.ok
+            # failed backward pass (Q_uu not positive definite, or overflow): raise mu
+            bad = idx[~ok]
+            _increase(mu, delta, bad, s)
+            good = idx[ok]
+            gains[good] = bw.gains[ok]
+            d1, d2 = bw.d1[ok], bw.d2[ok]
+            expected = -(d1 + 0.5 * d2)
+            scale = np.maximum(np.abs(cost[good]), 1e-12)
+            small = expected <= s.tolerance * scale
+            # the model predicts (almost) nothing more: converged at this iterate
+            no_descent = expected <= 1e-14 * scale
+            finished = good[no_descent]
+            converged[finished] = True
+            active[finished] = False
+            search = ~no_descent
+            cand = good[search]
+            if cand.size:
+                ls = self._line_search(
+                    members, cand, states, controls, gains, cost, d1[search], d2[search], steps, limits
+                )
+                acc = ls.accepted
+                acc_m = cand[acc]
+                rel = (cost[acc_m] - ls.cost[acc]) / np.maximum(np.abs(cost[acc_m]), 1e-12)
+                states[acc_m] = ls.states[acc]
+                controls[acc_m] = ls.controls[acc]
+                cost[acc_m] = ls.cost[acc]
+                _decrease(mu, delta, acc_m, s)
+                # converged: the accepted step changed J by less than the tolerance and the
+                # model expected no more (or no step helps although the model expects next
+                # to nothing)
+                flat = np.zeros(cand.size, dtype=bool)
+                flat[acc] = rel <= s.tolerance
+                flat = small[search] & (flat | ~acc)
+                converged[cand[flat]] = True
+                active[cand[flat]] = False
+                _increase(mu, delta, cand[~acc & ~flat], s)
+            for m in idx:
+                history[m].append(cost[m])
+            if s.prune_starts and n_starts > 1:
+                # race: once a start of a problem has converged, stop the starts of that
+                # problem that are still above its cost (their cost only decreases, but
+                # they are heading for a worse or equal local minimum as a rule)
+                best_conv = np.where(converged, cost, np.inf).reshape(batch, n_starts).min(axis=1)
+                losing = active & (cost >= best_conv[prob_of])
+                active[losing] = False
+            # mu beyond its bound: give up on that member (best iterate kept)
+            stuck = idx[mu[idx] > s.reg_max]
+            active[stuck] = False
+
+        # best start per problem (ties: earlier start)
+        cost_ps = cost.reshape(batch, n_starts)
+        safe = np.where(np.isfinite(cost_ps), cost_ps, np.inf)
+        win = np.argmin(safe, axis=1)
+        winners = np.arange(batch) * n_starts + win
+        n_hist = max(len(history[m]) for m in winners)
+        hist = np.array([[history[m][min(i, len(history[m]) - 1)] for i in range(n_hist)] for m in winners])
+        names = [starts[w][0] for w in win]
+
+        def pick(a: np.ndarray) -> Any:
+            return a if problem.batched else a[0]
+
+        result = ILQRResult(
+            states=pick(states[winners]),
+            controls=pick(controls[winners]),
+            cost=pick(cost[winners]) if problem.batched else float(cost[winners][0]),
+            cost_history=[pick(hist[:, i]) if problem.batched else float(hist[0, i]) for i in range(n_hist)],
+            iterations=pick(iterations[winners]) if problem.batched else int(iterations[winners][0]),
+            converged=pick(converged[winners]) if problem.batched else bool(converged[winners][0]),
+            wall_time=0.0,
+            gains=pick(gains[winners][..., :nx]),
+            info={
+                "start": names if problem.batched else names[0],
+                "start_costs": pick(cost_ps),
+                "regularization": pick(mu[winners]),
+                "feedforward": pick(gains[winners][..., nx]),
+                "settings": dataclasses.asdict(s),
+            },
+        )
+        return result
+
+    def _line_search(
+        self,
+        members: SimpleNamespace,
+        cand: np.ndarray,
+        states: np.ndarray,
+        controls: np.ndarray,
+        gains: np.ndarray,
+        cost: np.ndarray,
+        d1: np.ndarray,
+        d2: np.ndarray,
+        steps: np.ndarray,
+        limits: Any,
+    ) -> SimpleNamespace:
+        """First acceptable step size of ``steps`` for each candidate member."""
+        s = self.settings
+        n = cand.size
+        horizon = controls.shape[1]
+        nx, nu = states.shape[-1], controls.shape[-1]
+        out_cost = np.full(n, np.inf)
+        out_states = np.zeros((n, horizon + 1, nx))
+        out_controls = np.zeros((n, horizon, nu))
+        accepted = np.zeros(n, dtype=bool)
+        sub = _subset(members, cand)
+
+        def acceptable(j: np.ndarray, alpha: np.ndarray, new_cost: np.ndarray) -> np.ndarray:
+            exp_red = -(alpha * d1[j] + 0.5 * alpha * alpha * d2[j])
+            actual = cost[cand[j]] - new_cost
+            return np.isfinite(new_cost) & (actual > 0) & (actual >= s.accept_ratio * exp_red)
+
+        if n <= s.float_rollouts_max:
+            # sequential backtracking on floats: usually one rollout per member
+            for j in range(n):
+                m = cand[j]
+                one = _subset(sub, np.array([j]))
+                for alpha in steps:
+                    r = self._rollouts(
+                        one, states[m : m + 1], controls[m : m + 1], gains[m : m + 1], np.array([[alpha]]), limits
+                    )
+                    if acceptable(np.array([j]), np.array([alpha]), r.costs[:, 0])[0]:
+                        accepted[j] = True
+                        out_cost[j] = r.costs[0, 0]
+                        out_states[j] = r.states[0, 0]
+                        out_controls[j] = r.controls[0, 0]
+                        break
+            return SimpleNamespace(accepted=accepted, cost=out_cost, states=out_states, controls=out_controls)
+
+        # NumPy: first the full step for everyone, then all other step sizes at once
+        pending = np.arange(n)
+        for stage in (steps[:1], steps[1:]):
+            if pending.size == 0 or stage.size == 0:
+                break
+            m = cand[pending]
+            alphas = np.broadcast_to(stage, (pending.size, stage.size))
+            r = self._rollouts(_subset(sub, pending), states[m], controls[m], gains[m], alphas, limits)
+            ok = acceptable(pending[:, None], alphas, r.costs)
+            has = ok.any(axis=1)
+            first = np.argmax(ok, axis=1)
+            rows = np.flatnonzero(has)
+            j = pending[rows]
+            accepted[j] = True
+            out_cost[j] = r.costs[rows, first[rows]]
+            out_states[j] = r.states[rows, first[rows]]
+            out_controls[j] = r.controls[rows, first[rows]]
+            pending = pending[~has]
+        return SimpleNamespace(accepted=accepted, cost=out_cost, states=out_states, controls=out_controls)
+
+    # ---- rollouts (forward passes) ------------------------------------------------------------
+    def _rollouts(
+        self,
+        members: SimpleNamespace,
+        xbar: np.ndarray,
+        ubar: np.ndarray,
+        gains: np.ndarray,
+        alphas: np.ndarray,
+        limits: Any,
+    ) -> SimpleNamespace:
+        """Closed-loop rollouts ``u_t = clip(ubar_t + alpha k_t + K_t (x_t - xbar_t))``.
+
+        ``xbar (m, H+1, nx)``, ``ubar (m, H, nu)``, ``gains (m, H, nu, nx+1)`` ([K | k]),
+        ``alphas (m, A)``.  Returns ``costs (m, A)``, ``states (m, A, H+1, nx)``,
+        ``controls (m, A, H, nu)``; a diverging rollout has cost ``inf``.
+        """
+        n, n_alpha = alphas.shape
+        if n * n_alpha <= self.settings.float_rollouts_max:
+            return self._rollouts_float(members, xbar, ubar, gains, alphas, limits)
+        return self._rollouts_numpy(members, xbar, ubar, gains, alphas, limits)
+
+    def _rollouts_float(self, members, xbar, ubar, gains, alphas, limits) -> SimpleNamespace:  # noqa: ANN001
+        system = self.system
+        step, stage, final = system.step, system.stage_cost, system.final_cost
+        n, n_alpha = alphas.shape
+        horizon, nu = ubar.shape[1], ubar.shape[2]
+        nx = xbar.shape[-1]
+        costs = np.full((n, n_alpha), np.inf)
+        states = np.zeros((n, n_alpha, horizon + 1, nx))
+        controls = np.zeros((n, n_alpha, horizon, nu))
+        lo = hi = None
+        if limits is not None:
+            lo, hi = limits[0].tolist(), limits[1].tolist()
+        gain_k = gains[..., :nx]
+        # u_t = c_t + K_t x_t with c_t = u_bar_t + alpha k_t - K_t x_bar_t (vectorized here)
+        offset0 = ubar - np.einsum("mtji,mti->mtj", gain_k, xbar[:, :-1])
+        for i in range(n):
+            design = _member_design(members, i)
+            x0 = tuple(members.x0[i].tolist())
+            k_rows = gain_k[i].tolist()
+            for a in range(n_alpha):
+                alpha = float(alphas[i, a])
+                offset = (offset0[i] + alpha * gains[i, :, :, nx]).tolist()
+                x = x0
+                xs = [x]
+                us = []
+                total = 0.0
+                try:
+                    for t in range(horizon):
+                        if nu == 1:
+                            v = offset[t][0] + sum(map(operator.mul, k_rows[t][0], x))
+                            if lo is not None:
+                                v = min(max(v, lo[0]), hi[0])
+                            u = (v,)
+                        else:
+                            u = tuple(c + sum(map(operator.mul, kr, x)) for c, kr in zip(offset[t], k_rows[t]))
+                            if lo is not None:
+                                u = tuple(min(max(v, lj), hj) for v, lj, hj in zip(u, lo, hi))
+                        total += stage(x, u)
+                        x = step(x, u, design)
+                        xs.append(x)
+                        us.append(u)
+                    total += final(x)
+                except (OverflowError, ValueError, ZeroDivisionError):
+                    continue
+                if not math.isfinite(total):
+                    continue
+                costs[i, a] = total
+                states[i, a] = xs
+                controls[i, a] = us
+        return SimpleNamespace(costs=costs, states=states, controls=controls)
+
+    def _rollouts_numpy(self, members, xbar, ubar, gains, alphas, limits) -> SimpleNamespace:  # noqa: ANN001
+        system = self.system
+        n, n_alpha = alphas.shape
+        horizon, nu = ubar.shape[1], ubar.shape[2]
+        nx = xbar.shape[-1]
+        design = _numpy_design(members, (n, 1))
+        # time-major copies so that each per-step slice is contiguous
+        xb = np.ascontiguousarray(np.moveaxis(xbar, 1, 0))[..., None]  # (H+1, n, nx, 1)
+        ub = np.ascontiguousarray(np.moveaxis(ubar, 1, 0))[..., None]  # (H, n, nu, 1)
+        gk = np.ascontiguousarray(np.moveaxis(gains[..., :nx], 1, 0))[..., None]  # (H, n, nu, nx, 1)
+        ff = np.ascontiguousarray(np.moveaxis(gains[..., nx], 1, 0))[..., None] * alphas[:, None, :]
+        x = tuple(np.broadcast_to(members.x0[:, i : i + 1], (n, n_alpha)).copy() for i in range(nx))
+        xs = [x]
+        us = []
+        total = np.zeros((n, n_alpha))
+        with np.errstate(all="ignore"):
+            for t in range(horizon):
+                dx = [x[i] - xb[t, :, i] for i in range(nx)]
+                u = []
+                for j in range(nu):
+                    v = ub[t, :, j] + ff[t, :, j]
+                    for i in range(nx):
+                        v = v + gk[t, :, j, i] * dx[i]
+                    if limits is not None:
+                        v = np.clip(v, limits[0][j], limits[1][j])
+                    u.append(v)
+                u = tuple(u)
+                total = total + system.stage_cost(x, u)
+                x = system.step(x, u, design)
+                xs.append(x)
+                us.append(u)
+            total = total + system.final_cost(x)
+            states = np.stack([np.stack(np.broadcast_arrays(*xt), axis=-1) for xt in xs], axis=2)
+            controls = np.stack([np.stack(np.broadcast_arrays(*ut), axis=-1) for ut in us], axis=2)
+            finite = np.isfinite(total) & np.isfinite(states).all(axis=(2, 3))
+        costs = np.where(finite, total, np.inf)
+        return SimpleNamespace(costs=costs, states=states, controls=controls)
+
+    # ---- derivatives (torch autograd, one vectorized call) ------------------------------------
+    def _derivatives(
+        self, states: np.ndarray, controls: np.ndarray, fields: Any, raw_design: Any, index: np.ndarray
+    ) -> dict[str, np.ndarray]:
+        """Jacobians of ``f`` and expansions of ``l``, ``l_f`` at every time step of every member.
+
+        ``states (m, T+1, nx)``, ``controls (m, T, nu)``; returns ``fz (m, T, nx, nx+nu)``,
+        ``lz (m, T, n)``, ``lzz (m, T, n, n)``
+        and the final cost's ``lf_x (m, nx)``, ``lf_xx (m, nx, nx)``.
+        """
+        system = self.system
+        m, horizon, nu = controls.shape
+        nx = states.shape[-1]
+        n = nx + nu
+        z = torch.from_numpy(np.concatenate([states[:, :-1], controls], axis=-1))  # (m, T, n)
+        xh = torch.from_numpy(np.ascontiguousarray(states[:, -1]))  # (m, nx)
+        design = _torch_design(fields, raw_design, index)
+        # replicate the inputs nx times: replica i carries the output weight e_i, so one
+        # reverse pass returns row i of the Jacobian in replica i
+        zf = z.expand(nx, m, horizon, n).clone().requires_grad_(True)
+        zc = z.clone().requires_grad_(True)
+        xf = xh.clone().requires_grad_(True)
+        comps = zf.unbind(-1)
+        nxt = system.step(comps[:nx], comps[nx:], design)
+        cz = zc.unbind(-1)
+        stage = system.stage_cost(cz[:nx], cz[nx:])
+        final = system.final_cost(xf.unbind(-1))
+        const = self._hessian_cache.get("const")
+        if const is None:
+            const = self._cost_hessians(z, xh)
+        total = sum(nxt[i][i].sum() for i in range(nx)) + _tsum(stage) + _tsum(final)
+        jf, gz, gf = torch.autograd.grad(total, (zf, zc, xf), allow_unused=True, materialize_grads=True)
+        out = {
+            "fz": jf.permute(1, 2, 0, 3).numpy(),
+            "lz": gz.numpy(),
+            "lf_x": gf.numpy(),
+        }
+        if const:
+            h, hf = self._hessian_cache["lzz"], self._hessian_cache["lfxx"]
+            out["lzz"] = np.broadcast_to(h, (m, horizon, n, n))
+            out["lf_xx"] = np.broadcast_to(hf, (m, nx, nx))
+        else:
+            lzz, lfxx = self._cost_hessian_values(z, xh)
+            out["lzz"], out["lf_xx"] = lzz, lfxx
+        return out
+
+    def _cost_hessian_values(self, z: torch.Tensor, xh: torch.Tensor, keep_graph: bool = False) -> Any:
+        system = self.system
+        m, horizon, n = z.shape
+        nx = xh.shape[-1]
+        zc = z.expand(n, m, horizon, n).clone().requires_grad_(True)
+        xf = xh.expand(nx, m, nx).clone().requires_grad_(True)
+        cz = zc.unbind(-1)
+        stage = system.stage_cost(cz[:nx], cz[nx:])
+        final = system.final_cost(xf.unbind(-1))
+        g, gf = torch.autograd.grad(
+            (_tsum(stage), _tsum(final)), (zc, xf), create_graph=True, allow_unused=True, materialize_grads=True
+        )
+        sel = torch.diagonal(g, 0, 0, -1).sum() + torch.diagonal(gf, 0, 0, -1).sum()
+        if not sel.requires_grad:  # the cost is linear: zero Hessians
+            h, hf = torch.zeros_like(zc), torch.zeros_like(xf)
+        else:
+            h, hf = torch.autograd.grad(
+                sel, (zc, xf), create_graph=keep_graph, allow_unused=True, materialize_grads=True
+            )
+        if keep_graph:
+            return h, hf
+        return h.permute(1, 2, 0, 3).numpy(), hf.permute(1, 0, 2).numpy()
+
+    def _cost_hessians(self, z: torch.Tensor, xh: torch.Tensor) -> bool:
+        """Decide once, by autograd, whether the cost Hessians are constant; cache them if so."""
+        h, hf = self._cost_hessian_values(z, xh, keep_graph=True)
+        # autograd records no dependence of the Hessian on the inputs <=> constant Hessian
+        const = not (h.requires_grad or hf.requires_grad)
+        if const:
+            hz = h.detach().permute(1, 2, 0, 3)
+            hx = hf.detach().permute(1, 0, 2)
+            const = bool(torch.equal(hz, hz[:1, :1].expand_as(hz)) and torch.equal(hx, hx[:1].expand_as(hx)))
+            if const:
+                self._hessian_cache["lzz"] = hz[0, 0].numpy().copy()
+                self._hessian_cache["lfxx"] = hx[0].numpy().copy()
+        self._hessian_cache["const"] = const
+        return const
+
+
+# ---- the backward pass (NumPy) -----------------------------------------------------------------
+def _augment(d: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Homogeneous matrices of the LQ subproblem in the variable order ``z = [dx, 1, du]``.
+
+    Time-major: ``fa (T, m, nx+1, N)`` maps ``z`` to ``[dx', 1]``; ``la (T, m, N, N)``
+    holds the stage cost's expansion ``z' la z / 2``; ``p (m, nx+1, nx+1)`` the final cost's.
+    """
+    fz = np.swapaxes(d["fz"], 0, 1)
+    lz = np.swapaxes(d["lz"], 0, 1)
+    lzz = np.swapaxes(d["lzz"], 0, 1)
+    horizon, m, nx, n = fz.shape
+    a = nx + 1
+    big_n = n + 1
+    fa = np.zeros((horizon, m, a, big_n))
+    fa[..., :nx, :nx] = fz[..., :nx]
+    fa[..., :nx, a:] = fz[..., nx:]
+    fa[..., nx, nx] = 1.0
+    la = np.zeros((horizon, m, big_n, big_n))
+    la[..., :nx, :nx] = lzz[..., :nx, :nx]
+    la[..., :nx, a:] = lzz[..., :nx, nx:]
+    la[..., a:, :nx] = lzz[..., nx:, :nx]
+    la[..., a:, a:] = lzz[..., nx:, nx:]
+    la[..., :nx, nx] = lz[..., :nx]
+    la[..., nx, :nx] = lz[..., :nx]
+    la[..., a:, nx] = lz[..., nx:]
+    la[..., nx, a:] = lz[..., nx:]
+    p = np.zeros((m, a, a))
+    p[:, :nx, :nx] = d["lf_xx"]
+    p[:, :nx, nx] = d["lf_x"]
+    p[:, nx, :nx] = d["lf_x"]
+    return fa, la, p
+
+
+def _backward(
+    fa: np.ndarray,
+    la: np.ndarray,
+    p: np.ndarray,
+    mu: np.ndarray,
+    nx: int,
+    nu: int,
+    lo: np.ndarray | None,
+    hi: np.ndarray | None,
+) -> SimpleNamespace:
+    """Backward Riccati pass of Algorithm 1, batched over members, homogeneous form.
+
+    With ``z = [dx, 1, du]``, ``Q_t = la_t + fa_t' P_{t+1} fa_t`` holds Q_xx, Q_x, Q_u,
+    Q_uu, Q_ux at once; the policy ``du = K dx + k`` is ``G = [K | k] =
+    -(Q_uu + mu I)^-1 [Q_ux | Q_u]`` (box limits, ``lo``/``hi`` of shape ``(m, T, nu)``
+    relative to the current controls: ``k`` clamped and the rows of ``K`` of clamped
+    controls zeroed, the exact box-QP solution for ``nu = 1``), and ``P_t = M' Q_t M``
+    with ``M = [[I], [G]]`` is the value of that policy (Algorithm 1's V_x, V_xx).
+    ``P_t`` is never formed: ``Q_{t-1} = A' Q_t A + la_{t-1}`` with ``A = M fa_{t-1}``
+    (three small matmuls per step instead of four).
+    Returns ``gains (m, T, nu, nx+1)``, ``d1 = sum Q_u' k``, ``d2 = sum k' Q_uu k`` and
+    ``ok`` (all finite and ``Q_uu + mu I`` positive definite).
+    """
+    horizon, m = fa.shape[:2]
+    a = nx + 1
+    big_n = a + nu
+    qall = np.empty((horizon, m, big_n, big_n))
+    mm = np.zeros((horizon, m, big_n, a))
+    mm[:, :, :a, :a] = np.eye(a)
+    gains = mm[:, :, a:, :]  # a view: writing the gains fills M = [[I], [G]]
+    mu3 = mu.reshape(m, 1, 1)
+    neg_mu = -mu3
+    eye_u = np.eye(nu)
+    if lo is not None:
+        lo = np.swapaxes(lo, 0, 1)
+        hi = np.swapaxes(hi, 0, 1)
+    with np.errstate(all="ignore"):
+        last = horizon - 1
+        np.matmul(np.matmul(np.swapaxes(fa[last], -1, -2), p), fa[last], out=qall[last])
+        qall[last] += la[last]
+        for t in range(last, -1, -1):
+            q = qall[t]
+            g = gains[t]
+            if nu == 1:
+                np.divide(q[:, a:, :a], neg_mu - q[:, a:, a:], out=g)
+            else:
+                g[...] = -np.linalg.solve(q[:, a:, a:] + mu3 * eye_u, q[:, a:, :a])
+            if lo is not None:
+                k = g[:, :, nx]
+                kc = np.clip(k, lo[t], hi[t])
+                g[:, :, :nx] *= (kc == k)[:, :, None]
+                g[:, :, nx] = kc
+            if t:
+                am = np.matmul(mm[t], fa[t - 1])
+                np.matmul(np.matmul(np.swapaxes(am, -1, -2), q), am, out=qall[t - 1])
+                qall[t - 1] += la[t - 1]
+        k = gains[..., nx]  # (T, m, nu)
+        qu = qall[:, :, a:, nx]
+        quu = qall[:, :, a:, a:]
+        d1 = np.einsum("tmi,tmi->m", qu, k)
+        d2 = np.einsum("tmi,tmij,tmj->m", k, quu, k)
+        quu_reg = quu + mu3 * eye_u
+        if nu == 1:
+            pd = (quu_reg[..., 0, 0] > 0).all(axis=0)
+        else:
+            pd = (np.linalg.eigvalsh(quu_reg) > 0).all(axis=(0, 2))
+        out = np.ascontiguousarray(np.swapaxes(gains, 0, 1))
+        ok = pd & np.isfinite(out).all(axis=(1, 2, 3)) & np.isfinite(d1) & np.isfinite(d2)
+    return SimpleNamespace(gains=out, d1=d1, d2=d2, ok=ok)
+
+
+def _increase(mu: np.ndarray, delta: np.ndarray, idx: np.ndarray, s: ILQRSettings) -> None:
+    # Tassa et al. 2012, Sec. II-F: a growing factor, mu at least reg_min
+    if idx.size == 0:
+        return
+    delta[idx] = np.maximum(s.reg_factor, delta[idx] * s.reg_factor)
+    mu[idx] = np.maximum(s.reg_min, mu[idx] * delta[idx])
+
+
+def _decrease(mu: np.ndarray, delta: np.ndarray, idx: np.ndarray, s: ILQRSettings) -> None:
+    if idx.size == 0:
+        return
+    delta[idx] = np.minimum(1.0 / s.reg_factor, delta[idx] / s.reg_factor)
+    new = mu[idx] * delta[idx]
+    mu[idx] = np.where(new >= s.reg_min, new, 0.0)
+
+
+# ---- small helpers ----------------------------------------------------------------------------------
+def _to_numpy(name: str, value: Any) -> np.ndarray:
+    if isinstance(value, torch.Tensor):
+        value = value.detach().cpu().numpy()
+    try:
+        return np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an array of real numbers, got {value!r}") from None
+
+
+def _tsum(v: Any) -> Any:
+    return v.sum() if isinstance(v, torch.Tensor) else torch.tensor(float(v), dtype=DTYPE)
+
+
+def _subset(members: SimpleNamespace, rows: np.ndarray) -> SimpleNamespace:
+    return SimpleNamespace(
+        x0=members.x0[rows],
+        fields=None if members.fields is None else {k: v[rows] for k, v in members.fields.items()},
+        raw_design=members.raw_design,
+        index=members.index[rows],
+    )
+
+
+def _member_design(members: SimpleNamespace, i: int) -> Any:
+    if members.fields is None:
+        return members.raw_design
+    return SimpleNamespace(**{k: float(v[i]) for k, v in members.fields.items()})
+
+
+def _numpy_design(members: SimpleNamespace, shape: tuple[int, ...]) -> Any:
+    if members.fields is None:
+        return members.raw_design
+    return SimpleNamespace(**{k: _scalar_or(v, shape) for k, v in members.fields.items()})
+
+
+def _scalar_or(v: np.ndarray, shape: tuple[int, ...]) -> Any:
+    # a field equal for all members is passed as a float (cheaper in every backend)
+    if v.size and np.all(v == v[0]):
+        return float(v[0])
+    return v.reshape(shape)
+
+
+def _torch_design(fields: Any, raw_design: Any, index: np.ndarray) -> Any:
+    if fields is None:
+        return raw_design
+    out = {}
+    for k, v in fields.items():
+        sel = v[index]
+        if sel.size and np.all(sel == sel[0]):
+            out[k] = float(sel[0])
+        else:
+            out[k] = torch.from_numpy(np.ascontiguousarray(sel)).view(1, -1, 1)
+    return SimpleNamespace(**out)
+
+
+def _check_settings(s: ILQRSettings) -> ILQRSettings:
+    def positive_int(name: str, v: Any) -> None:
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise ValueError(f"{name} must be a positive integer (>= 1), got {v!r}")
+
+    def positive(name: str, v: Any, allow_zero: bool = False) -> None:
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+        ok = ok and (v >= 0 if allow_zero else v > 0)
+        if not ok:
+            rng = "[0, inf)" if allow_zero else "(0, inf)"
+            raise ValueError(f"{name} must be a finite number in {rng}, got {v!r}")
+
+    positive_int("max_iterations", s.max_iterations)
+    positive_int("mpc_iterations", s.mpc_iterations)
+    positive_int("float_rollouts_max", s.float_rollouts_max)
+    positive("tolerance", s.tolerance)
+    positive("init_scale", s.init_scale, allow_zero=True)
+    positive("reg_init", s.reg_init, allow_zero=True)
+    positive("reg_min", s.reg_min)
+    positive("reg_max", s.reg_max)
+    positive("accept_ratio", s.accept_ratio, allow_zero=True)
+    if not (isinstance(s.reg_factor, (int, float)) and s.reg_factor > 1 and math.isfinite(s.reg_factor)):
+        raise ValueError(f"reg_factor must be a finite number in (1, inf), got {s.reg_factor!r}")
+    if s.mpc_horizon is not None:
+        positive_int("mpc_horizon", s.mpc_horizon)
+    if s.mode not in MODES:
+        raise ValueError(f"mode must be one of {list(MODES)}, got {s.mode!r}")
+    starts = tuple(s.starts) if not isinstance(s.starts, str) else (s.starts,)
+    if not starts or any(k not in START_KINDS for k in starts):
+        raise ValueError(f"starts must be a non-empty sequence of {list(START_KINDS)}, got {s.starts!r}")
+    steps = tuple(float(a) for a in s.step_sizes)
+    if not steps or any(not (0 < a <= 1) for a in steps):
+        raise ValueError(f"step_sizes must be a non-empty sequence of numbers in (0, 1], got {s.step_sizes!r}")
+    if isinstance(s.seed, bool) or not isinstance(s.seed, (int, np.integer)):
+        raise ValueError(f"seed must be an integer, got {s.seed!r}")
+    lim = s.control_limits
+    if lim is not None and not (isinstance(lim, str) and lim == "env"):
+        try:
+            lo = np.asarray(lim[0], dtype=np.float64)
+            hi = np.asarray(lim[1], dtype=np.float64)
+            bad = len(lim) != 2 or np.isnan(lo).any() or np.isnan(hi).any() or not np.all(lo < hi)
+        except (TypeError, ValueError, IndexError):
+            bad = True
+        if bad:
+            raise ValueError(f"control_limits must be None, 'env' or (lo, hi) with lo < hi, got {lim!r}")
+    return dataclasses.replace(s, starts=starts, step_sizes=steps)
+
+
+__all__ = ["ILQR", "ILQRResult", "ILQRSettings"]

@@ -1,0 +1,266 @@
+"""iLQR: oracle tests (Riccati LQR, autograd gradient), batching, the paper's costs, predict, errors."""
+
+import math
+from types import SimpleNamespace
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import pendular_envs  # noqa: F401  (registers the envs)
+from agents import ILQR, ILQRResult
+from pendular_envs import PendulumDesign
+
+
+# ---- a linear system with a quadratic cost, behind the twin interface --------------------------
+class LinearSystem:
+    """``x' = A x + B u``, ``l = sum_i q_i x_i^2 + r |u|^2``, ``l_f = sum_i qf_i x_i^2``.
+
+    Written on components, so it runs on floats, NumPy arrays and torch tensors
+    like the package's own systems.
+    """
+
+    def __init__(self, a, b, q, r, qf, horizon, start):
+        self.a, self.b = np.asarray(a, float), np.asarray(b, float)
+        self.q, self.r, self.qf = list(q), float(r), list(qf)
+        self.nx, self.nu = self.b.shape
+        self.horizon = horizon
+        self.start = tuple(start)
+        self.target = (0.0,) * self.nx
+
+    def step(self, x, u, design):
+        out = []
+        for i in range(self.nx):
+            v = 0.0
+            for j in range(self.nx):
+                v = v + float(self.a[i, j]) * x[j]
+            for j in range(self.nu):
+                v = v + float(self.b[i, j]) * u[j]
+            out.append(v)
+        return tuple(out)
+
+    def stage_cost(self, x, u):
+        total = 0.0
+        for qi, xi in zip(self.q, x):
+            total = total + qi * xi * xi
+        for uj in u:
+            total = total + self.r * uj * uj
+        return total
+
+    def final_cost(self, x):
+        total = 0.0
+        for qi, xi in zip(self.qf, x):
+            total = total + qi * xi * xi
+        return total
+
+
+def riccati_lqr(sys_, horizon, x0):
+    """Textbook finite-horizon discrete LQR (Riccati), written independently of the planner."""
+    a, b = sys_.a, sys_.b
+    q, r, qf = 2 * np.diag(sys_.q), 2 * sys_.r * np.eye(sys_.nu), 2 * np.diag(sys_.qf)  # l = x'Qx/2
+    p = qf
+    gains = [None] * horizon
+    for t in reversed(range(horizon)):
+        k = -np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a)
+        gains[t] = k
+        p = q + a.T @ p @ (a + b @ k)
+    x = np.asarray(x0, float)
+    xs, us, cost = [x], [], 0.0
+    for t in range(horizon):
+        u = gains[t] @ x
+        cost += 0.5 * (x @ q @ x + u @ r @ u)
+        x = a @ x + b @ u
+        xs.append(x)
+        us.append(u)
+    cost += 0.5 * x @ qf @ x
+    return SimpleNamespace(states=np.array(xs), controls=np.array(us), gains=np.array(gains), cost=cost)
+
+
+@pytest.fixture(scope="module")
+def linear_model():
+    dt = 0.1
+    system = LinearSystem(
+        a=[[1.0, dt, 0.0], [0.0, 1.0, dt], [0.1, 0.0, 0.95]],
+        b=[[0.0, 0.0], [dt, 0.0], [0.0, 2 * dt]],
+        q=[3.0, 1.0, 0.5],
+        r=0.2,
+        qf=[10.0, 5.0, 1.0],
+        horizon=30,
+        start=(1.0, -0.5, 2.0),
+    )
+    return SimpleNamespace(system=system, design=None)
+
+
+def test_linear_quadratic_equals_riccati_lqr(linear_model):
+    res = ILQR(linear_model, starts=("zero",)).plan()
+    ref = riccati_lqr(linear_model.system, 30, linear_model.system.start)
+    assert isinstance(res, ILQRResult)
+    assert res.converged and res.iterations <= 2
+    np.testing.assert_allclose(res.controls, ref.controls, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(res.states, ref.states, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(res.gains, ref.gains, rtol=0, atol=1e-8)
+    assert res.cost == pytest.approx(ref.cost, rel=1e-10)
+    # the default multi-start finds the same (unique) optimum
+    res_all = ILQR(linear_model).plan()
+    np.testing.assert_allclose(res_all.controls, ref.controls, rtol=0, atol=1e-8)
+
+
+@pytest.fixture(scope="module")
+def pendulum():
+    env = gym.make("pendular/Pendulum-v0", horizon=49)
+    return env, ILQR(env).plan()
+
+
+@pytest.fixture(scope="module")
+def acrobot_code():
+    env = gym.make("pendular/Acrobot-v0", preset="authors-code", horizon=49)
+    return env, ILQR(env).plan()
+
+
+def test_paper_costs_pendulum(pendulum):
+    _, res = pendulum
+    assert res.converged
+    assert res.cost <= 1207.18  # paper 1207.17 (FACTS: 1207.1735 with the authors' +1e-6 term)
+    assert np.abs(res.controls).max() == pytest.approx(30.70, abs=0.01)
+    assert res.states.shape == (50, 2) and res.controls.shape == (49, 1) and res.gains.shape == (49, 1, 2)
+
+
+def test_paper_costs_acrobot_authors_code(acrobot_code):
+    _, res = acrobot_code
+    assert res.converged
+    assert res.cost <= 749.57  # paper 749.56
+    assert np.abs(res.controls).max() == pytest.approx(37.04, abs=0.01)
+
+
+def test_acrobot_as_printed_escapes_the_bad_local_minimum():
+    env = gym.make("pendular/Acrobot-v0")
+    res = ILQR(env).plan()
+    assert res.cost <= 1471.0  # zero controls alone end at 4780.06
+    assert res.info["start"] == "lqr"
+    zero_only = ILQR(env, starts=("zero",), max_iterations=200).plan()
+    assert zero_only.cost == pytest.approx(4780.06, abs=0.01)
+
+
+def test_cost_never_increases(pendulum, acrobot_code):
+    for _, res in (pendulum, acrobot_code):
+        hist = np.asarray(res.cost_history)
+        assert len(hist) == res.iterations + 1
+        assert np.all(np.diff(hist) <= 0)
+        assert hist[-1] == res.cost
+
+
+@pytest.mark.parametrize("tolerance, ratio", [(1e-7, 1e-3), (1e-12, 1e-6)])
+def test_gradient_vanishes_at_convergence(pendulum, acrobot_code, tolerance, ratio):
+    # first-order optimality, checked with the twin's autograd (an independent derivative)
+    for env, default in (pendulum, acrobot_code):
+        res = default if tolerance == 1e-7 else ILQR(env, tolerance=tolerance).plan()
+        assert res.converged
+        twin = env.unwrapped.twin
+        u = torch.tensor(res.controls, requires_grad=True)
+        j = twin.trajectory_cost(twin.x0, u)
+        (grad,) = torch.autograd.grad(j, u)
+        assert j.item() == pytest.approx(res.cost, rel=1e-12)
+        u0 = torch.zeros_like(u, requires_grad=True)
+        (grad0,) = torch.autograd.grad(twin.trajectory_cost(twin.x0, u0), u0)
+        assert grad.abs().max() < ratio * grad0.abs().max()
+
+
+def test_batched_equals_individual_and_deterministic():
+    env = gym.make("pendular/Pendulum-v0", horizon=49)
+    agent = ILQR(env)
+    masses = np.array([0.5, 1.0, 2.0])
+    lengths = np.array([1.5, 2.0, 2.5])
+    batch = agent.plan(design=PendulumDesign(m=torch.tensor(masses, requires_grad=True), l=lengths))
+    assert batch.states.shape == (3, 50, 2) and batch.gains.shape == (3, 49, 1, 2)
+    assert batch.cost.shape == (3,) and batch.converged.shape == (3,)
+    for i in range(3):
+        one = agent.plan(design={"m": masses[i], "l": lengths[i]})
+        assert batch.cost[i] == pytest.approx(one.cost, rel=1e-9)
+        np.testing.assert_allclose(batch.controls[i], one.controls, atol=1e-6)
+        assert batch.iterations[i] == one.iterations
+    again = agent.plan(design=PendulumDesign(m=masses, l=lengths))
+    np.testing.assert_array_equal(again.controls, batch.controls)
+    # a batch of start states, and a warm start that is left untouched
+    x0 = np.array([[0.0, 0.0], [0.3, -0.2]])
+    init = np.zeros((2, 49, 1))
+    res = agent.plan(x0=x0, init=init)
+    assert res.cost.shape == (2,) and np.all(init == 0)
+    np.testing.assert_allclose(res.states[:, 0], x0)
+
+
+def test_control_limits_respected():
+    env = gym.make("pendular/Pendulum-v0", horizon=49)
+    res = ILQR(env, control_limits=(-12.0, 12.0)).plan()
+    assert np.abs(res.controls).max() <= 12.0 + 1e-12
+    assert np.all(np.diff(res.cost_history) <= 0) and math.isfinite(res.cost)
+    free = ILQR(env).plan()
+    assert res.cost > free.cost
+    twin = env.unwrapped.twin
+    j = float(twin.trajectory_cost(twin.x0, torch.as_tensor(res.controls)))
+    assert j == pytest.approx(res.cost, rel=1e-10)
+    small = gym.make("pendular/Pendulum-v0", horizon=49, max_torque=20.0)
+    res_env = ILQR(small, control_limits="env").plan()
+    assert np.abs(res_env.controls).max() <= 20.0 + 1e-12
+
+
+def run_episode(env, agent):
+    obs, _ = env.reset()
+    total, done = 0.0, False
+    while not done:
+        action, _ = agent.predict(obs)
+        obs, reward, terminated, truncated, _ = env.step(action)
+        total += reward
+        done = terminated or truncated
+    return total
+
+
+def test_closed_loop_predict_reproduces_the_plan(pendulum):
+    env, res = pendulum
+    agent = ILQR(env)
+    assert run_episode(env, agent) == pytest.approx(-res.cost, rel=1e-9)
+    # a second episode re-uses the plan and gives the same return
+    assert run_episode(env, agent) == pytest.approx(-res.cost, rel=1e-9)
+
+
+def test_mpc_predict_tracks_the_optimum():
+    env = gym.make("pendular/Pendulum-v0", horizon=49)
+    best = ILQR(env).plan().cost
+    total = run_episode(env, ILQR(env, mode="mpc"))
+    assert -total == pytest.approx(best, rel=1e-4)
+
+
+def test_divergence_or_cap_gives_best_iterate():
+    env = gym.make("pendular/Acrobot-v0")
+    res = ILQR(env, max_iterations=2, starts=("zero",)).plan()
+    assert not res.converged and res.iterations == 2
+    assert math.isfinite(res.cost) and np.all(np.isfinite(res.controls))
+    assert res.cost == min(res.cost_history)
+
+
+def test_bad_input_names_the_parameter():
+    env = gym.make("pendular/Pendulum-v0", horizon=49)
+    agent = ILQR(env)
+    with pytest.raises(ValueError, match="x0"):
+        agent.plan(x0=[float("nan"), 0.0])
+    with pytest.raises(ValueError, match="x0"):
+        agent.plan(x0=[0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="init"):
+        agent.plan(init=np.zeros((48, 1)))
+    with pytest.raises(ValueError, match="init"):
+        agent.plan(init=np.full((49, 1), np.inf))
+    with pytest.raises(ValueError, match="batch"):
+        agent.plan(x0=np.zeros((2, 2)), design={"m": np.ones(3)})
+    with pytest.raises(ValueError, match="m"):
+        agent.plan(design={"m": -1.0})
+    for bad in (0, -3, 2.5, True):
+        with pytest.raises(ValueError, match="max_iterations"):
+            ILQR(env, max_iterations=bad)
+    with pytest.raises(ValueError, match="control_limits"):
+        ILQR(env, control_limits=(1.0, -1.0))
+    with pytest.raises(ValueError, match="starts"):
+        ILQR(env, starts=("nope",))
+    with pytest.raises(ValueError, match="mode"):
+        ILQR(env, mode="open")
+    with pytest.raises(ValueError, match="unknown ILQR setting"):
+        ILQR(env, iterations=3)
