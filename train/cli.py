@@ -18,6 +18,8 @@ COMMANDS = {
     "evaluate": "train.commands_rl",
     "compare": "train.commands_rl",
     "codesign": "train.commands_codesign",
+    "sweep": "train.commands_sweep",
+    "reproduce": "train.reproduce",
 }
 
 
