@@ -34,9 +34,7 @@ class PlanResult:
 def unwrap(env: gym.Env | PendularEnv) -> PendularEnv:
     base = getattr(env, "unwrapped", env)
     if not isinstance(base, PendularEnv):
-        raise ValueError(
-            f"planners need an env of this package (pendular_envs.PendularEnv), got {type(base).__name__}"
-        )
+        raise ValueError(f"planners need an env of this package (pendular_envs.PendularEnv), got {type(base).__name__}")
     return base
 
 

@@ -25,8 +25,7 @@ def resolve_env_id(name: str) -> str:
     if name in gym.registry:
         return name
     raise ValueError(
-        f"unknown env {name!r}; use one of {sorted(ENV_IDS)} or a registered id such as "
-        f"{sorted(ENV_IDS.values())}"
+        f"unknown env {name!r}; use one of {sorted(ENV_IDS)} or a registered id such as {sorted(ENV_IDS.values())}"
     )
 
 

@@ -107,9 +107,7 @@ class Design:
             raise ValueError(f"a {cls.__name__} must be given as a dict, got {values!r}")
         unknown = set(values) - set(cls.names())
         if unknown:
-            raise ValueError(
-                f"unknown {cls.__name__} parameter(s) {sorted(unknown)}; known: {list(cls.names())}"
-            )
+            raise ValueError(f"unknown {cls.__name__} parameter(s) {sorted(unknown)}; known: {list(cls.names())}")
         if base is not None:
             return dataclasses.replace(base, **values)
         return cls(**values)

@@ -83,9 +83,7 @@ PENDULUM = Robot(
     xdot=physics.pendulum_xdot,
     points=physics.pendulum_points,
     start=(0.0, 0.0),
-    cost=QuadraticCost(
-        target=(math.pi, 0.0), state_weights=(10.0, 1.0), control_weight=0.1, final_weights=(10.0, 1.0)
-    ),
+    cost=QuadraticCost(target=(math.pi, 0.0), state_weights=(10.0, 1.0), control_weight=0.1, final_weights=(10.0, 1.0)),
     integrator="euler",
 )
 
