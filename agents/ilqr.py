@@ -750,24 +750,26 @@ class ILQR(Planner):
         xh = torch.from_numpy(np.ascontiguousarray(states[:, -1]))  # (m, nx)
         design = _torch_design(fields, raw_design, index)
         # replicate the inputs nx times: replica i carries the output weight e_i, so one
-        # reverse pass returns row i of the Jacobian in replica i
-        zf = z.expand(nx, m, horizon, n).clone().requires_grad_(True)
-        zc = z.clone().requires_grad_(True)
-        xf = xh.clone().requires_grad_(True)
-        comps = zf.unbind(-1)
+        # reverse pass returns row i of the Jacobian in replica i.  Component-major
+        # layout (n, nx, m, T): every component is a contiguous tensor (strided views
+        # made torch's sin/cos over 10x slower at large batches)
+        zf = z.permute(2, 0, 1).unsqueeze(1).expand(n, nx, m, horizon).clone().requires_grad_(True)
+        zc = z.permute(2, 0, 1).clone().requires_grad_(True)
+        xf = xh.t().clone().requires_grad_(True)
+        comps = zf.unbind(0)
         nxt = system.step(comps[:nx], comps[nx:], design)
-        cz = zc.unbind(-1)
+        cz = zc.unbind(0)
         stage = system.stage_cost(cz[:nx], cz[nx:])
-        final = system.final_cost(xf.unbind(-1))
+        final = system.final_cost(xf.unbind(0))
         const = self._hessian_cache.get("const")
         if const is None:
             const = self._cost_hessians(z, xh)
         total = sum(nxt[i][i].sum() for i in range(nx)) + _tsum(stage) + _tsum(final)
         jf, gz, gf = torch.autograd.grad(total, (zf, zc, xf), allow_unused=True, materialize_grads=True)
         out = {
-            "fz": jf.permute(1, 2, 0, 3).numpy(),
-            "lz": gz.numpy(),
-            "lf_x": gf.numpy(),
+            "fz": jf.permute(2, 3, 1, 0).numpy(),
+            "lz": gz.permute(1, 2, 0).numpy(),
+            "lf_x": gf.t().numpy(),
         }
         if const:
             h, hf = self._hessian_cache["lzz"], self._hessian_cache["lfxx"]

@@ -1,0 +1,166 @@
+"""Planner benchmarks: solve quality and speed, medians of several runs.
+
+Usage::
+
+    .venv/bin/python bench/agents.py            # full
+    .venv/bin/python bench/agents.py --quick    # fewer repetitions and a smaller batch
+    .venv/bin/python bench/agents.py --planners ilqr
+
+Each planner has one ``bench_<name>(args)`` function that prints its table and
+returns a dict of numbers; ``main`` runs the selected ones.  "First call" is timed
+in a fresh Python process (imports excluded, the whole first ``plan()`` included,
+nothing compiled); "warm" numbers are medians over repeated calls in one process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+# the problems of issue 3: (label, env id, make kwargs)
+ILQR_PROBLEMS = [
+    ("pendulum, 49 controls", "pendular/Pendulum-v0", {"horizon": 49}),
+    ("acrobot authors'-code, 49 controls", "pendular/Acrobot-v0", {"preset": "authors-code", "horizon": 49}),
+    ("acrobot as printed, 50 controls", "pendular/Acrobot-v0", {}),
+]
+
+FIRST_CALL_SNIPPET = """
+import json, time, gymnasium as gym, pendular_envs, torch
+torch.set_num_threads({threads})
+from agents import ILQR
+env = gym.make({env_id!r}, **{kwargs!r})
+agent = ILQR(env)
+t = time.perf_counter()
+res = agent.plan()
+print(json.dumps({{"seconds": time.perf_counter() - t, "cost": float(res.cost)}}))
+"""
+
+
+def first_call_seconds(env_id: str, kwargs: dict[str, Any], repeats: int, threads: int) -> list[float]:
+    """Wall time of the first ``ILQR(env).plan()`` in fresh processes."""
+    out = []
+    for _ in range(repeats):
+        code = FIRST_CALL_SNIPPET.format(env_id=env_id, kwargs=kwargs, threads=threads)
+        proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+        out.append(json.loads(proc.stdout.strip().splitlines()[-1])["seconds"])
+    return out
+
+
+def bench_ilqr(args: argparse.Namespace) -> dict[str, Any]:
+    import gymnasium as gym
+    import numpy as np
+    import torch
+
+    # one torch thread (the fresh-process first calls too): on the shared 2-core machine,
+    # intra-op threads made the big batched Jacobian calls 20x slower under load
+    torch.set_num_threads(args.torch_threads)
+
+    import pendular_envs  # noqa: F401
+    from agents import ILQR
+
+    repeats = 5 if args.quick else 15
+    fresh = 3 if args.quick else 7
+    results: dict[str, Any] = {"problems": []}
+    print("## iLQR (default ILQR(env).plan(): starts zero + lqr + random, solved as one batch)")
+    print(f"{'problem':38s} {'J':>11s} {'iters':>5s} {'max|u|':>7s} {'first call':>11s} {'warm median':>12s}")
+    for label, env_id, kwargs in ILQR_PROBLEMS:
+        env = gym.make(env_id, **kwargs)
+        agent = ILQR(env)
+        res = agent.plan()
+        warm = []
+        for _ in range(repeats):
+            warm.append(agent.plan().wall_time)
+        first = first_call_seconds(env_id, kwargs, fresh, args.torch_threads)
+        row = {
+            "problem": label,
+            "cost": float(res.cost),
+            "iterations": int(res.iterations),
+            "converged": bool(res.converged),
+            "start": res.info["start"],
+            "max_abs_u": float(np.abs(res.controls).max()),
+            "first_call_ms": 1e3 * statistics.median(first),
+            "warm_ms": 1e3 * statistics.median(warm),
+        }
+        results["problems"].append(row)
+        print(
+            f"{label:38s} {row['cost']:11.4f} {row['iterations']:5d} {row['max_abs_u']:7.2f} "
+            f"{row['first_call_ms']:9.1f}ms {row['warm_ms']:10.1f}ms"
+        )
+
+    # a batch of different designs in one call vs one call per design
+    n_designs = 16 if args.quick else 64
+    batch_results = []
+    for label, env_id, kwargs, fields in (
+        ("pendulum", "pendular/Pendulum-v0", {"horizon": 49}, ("m", "l")),
+        ("acrobot authors'-code", "pendular/Acrobot-v0", {"preset": "authors-code", "horizon": 49}, ("l1", "l2")),
+    ):
+        env = gym.make(env_id, **kwargs)
+        agent = ILQR(env)
+        base = env.unwrapped.design.to_dict()
+        rng = np.random.default_rng(0)
+        # designs within +-30% of the env's design (fields scaled independently)
+        design = {f: base[f] * rng.uniform(0.7, 1.3, n_designs) for f in fields}
+        agent.plan(design={f: v[:2] for f, v in design.items()})  # warm-up of the batched path
+        reps = 1 if args.quick else 3
+        t_batch = []
+        for _ in range(reps):
+            t = time.perf_counter()
+            batch = agent.plan(design=design)
+            t_batch.append(time.perf_counter() - t)
+        t_single = []
+        costs = []
+        for _ in range(1 if args.quick else 2):
+            t = time.perf_counter()
+            costs = [agent.plan(design={f: float(v[i]) for f, v in design.items()}).cost for i in range(n_designs)]
+            t_single.append(time.perf_counter() - t)
+        tb, ts = statistics.median(t_batch), statistics.median(t_single)
+        agree = float(np.max(np.abs(np.asarray(costs) - batch.cost) / np.asarray(costs)))
+        row = {
+            "problem": label,
+            "designs": n_designs,
+            "batched_s": tb,
+            "separate_s": ts,
+            "speedup": ts / tb,
+            "converged": int(np.sum(batch.converged)),
+            "max_rel_cost_difference": agree,
+        }
+        batch_results.append(row)
+        print(
+            f"batch of {n_designs} {label} designs: one call {tb * 1e3:.0f} ms, {n_designs} calls "
+            f"{ts * 1e3:.0f} ms, speed-up {ts / tb:.1f}x, converged {row['converged']}/{n_designs}, "
+            f"max rel. cost difference {agree:.1e}"
+        )
+    results["batch"] = batch_results
+    return results
+
+
+PLANNERS = {"ilqr": bench_ilqr}
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repetitions, smaller batch")
+    parser.add_argument("--planners", nargs="+", default=list(PLANNERS), choices=list(PLANNERS))
+    parser.add_argument("--torch-threads", type=int, default=1, help="torch.set_num_threads (default 1)")
+    parser.add_argument("--json", type=Path, default=None, help="also write the numbers to this file")
+    args = parser.parse_args(argv)
+    out = {}
+    for name in args.planners:
+        out[name] = PLANNERS[name](args)
+        print()
+    if args.json is not None:
+        args.json.write_text(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
