@@ -32,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="pendular", description="Design and control co-optimization of pendular robots."
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in COMMANDS.values():
+    for module in dict.fromkeys(COMMANDS.values()):  # a module may define several commands
         importlib.import_module(module).add_parser(sub)
     return parser
 
