@@ -37,7 +37,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _torch_threads() -> None:
+    # The planners' tensors are tiny: torch's intra-op threads only add contention
+    # (measured 3-150x slower batched rollouts with 2 threads on a 2-core machine).
+    # An entry-point choice, overridable with PENDULAR_TORCH_THREADS.
+    import os
+
+    import torch
+
+    torch.set_num_threads(int(os.environ.get("PENDULAR_TORCH_THREADS", "1")))
+
+
 def main(argv: list[str] | None = None) -> int:
+    _torch_threads()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
