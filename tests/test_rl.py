@@ -11,6 +11,7 @@ import torch
 from agents import evaluate
 from agents.evaluation import EpisodeRecorder
 from train.cli import main
+from train.commands_rl import read_codesign_run
 from train.constraints import make_design_space
 from train.rl import RLConfig, choose_design, load_agent, train_rl
 from train.rl_wrappers import WrapperConfig, normalized_design, wrap
@@ -172,8 +173,14 @@ def test_cli_evaluate_and_compare(tmp_path, capsys):
     train_rl(RLConfig(timesteps=64, hparams=TINY["sac"], eval_every=0), run, progress=False)
     codesign = tmp_path / "codesign"
     codesign.mkdir()
-    (codesign / "result.json").write_text(json.dumps({"final_design": {"m": 0.13, "l": 5.56}}))
-    (codesign / "config.json").write_text(json.dumps({"env": "pendulum", "env_kwargs": {}}))
+    # the layout of `pendular codesign` run directories (settings nested under "config")
+    result = {
+        "env": "pendular/Pendulum-v0",
+        "initial_design": {"m": 1.0, "l": 2.0},
+        "final_design": {"m": 0.13, "l": 5.56},
+    }
+    (codesign / "result.json").write_text(json.dumps(result))
+    (codesign / "config.json").write_text(json.dumps({"config": {"env": "pendulum", "env_kwargs": {}}}))
     out = tmp_path / "eval.json"
     argv = ["evaluate", "--env", "pendulum", "--agents", "zero", str(run), "--design", '{"m": 0.13, "l": 5.56}']
     assert main([*argv, "--out", str(out)]) == 0
@@ -189,5 +196,15 @@ def test_cli_evaluate_and_compare(tmp_path, capsys):
     assert len(lines) == 3
     assert "| zero |" in (report / "compare.md").read_text()
     assert (report / "compare.png").stat().st_size > 1000
+    flat = tmp_path / "flat"
+    flat.mkdir()
+    (flat / "result.json").write_text(json.dumps({"final_design": {"l1": 1.5}}))
+    (flat / "config.json").write_text(json.dumps({"env": "acrobot", "env_kwargs": {"preset": "authors-code"}}))
+    assert read_codesign_run(flat) == {
+        "env": "acrobot",
+        "env_kwargs": {"preset": "authors-code"},
+        "initial_design": None,
+        "final_design": {"l1": 1.5},
+    }
     rl_row = lines[2].split(",")
     assert float(rl_row[5]) == pytest.approx(rows[1]["J"][0], rel=1e-12)

@@ -125,12 +125,15 @@ def resolve_agent(spec: str, seed: int = 0) -> Any:
         if spec == "ilqr":
             return lambda env: _named(cls(env), "ilqr")
         return lambda env: _named(cls(env, num_samples=1000, seed=seed), "mppi")
+    which = "final"
+    if spec.endswith("@best"):  # the run's best checkpoint instead of its final model
+        spec, which = spec[: -len("@best")], "best"
     path = Path(spec)
     if path.is_dir():
         from train.rl import load_agent
 
-        return load_agent(path)
-    raise ValueError(f"agent {spec!r} is neither one of {list(PLANNERS)} nor an RL run directory")
+        return load_agent(path, which=which)
+    raise ValueError(f"agent {spec!r} is neither one of {list(PLANNERS)} nor an RL run directory (DIR or DIR@best)")
 
 
 def _named(agent: Any, name: str) -> Any:
@@ -155,7 +158,12 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evaluate", help="score agents (ilqr, mppi, zero, RL run dirs) on the paper's J")
     p.add_argument("--env", default="pendulum", help="pendulum, acrobot or a registered id")
     p.add_argument("--env-kwargs", default=None, help="JSON object of env keywords")
-    p.add_argument("--agents", nargs="+", required=True, help="ilqr, mppi, zero and/or RL run directories")
+    p.add_argument(
+        "--agents",
+        nargs="+",
+        required=True,
+        help="ilqr, mppi, zero and/or RL run directories (DIR@best: best checkpoint)",
+    )
     p.add_argument("--design", default=None, help='JSON object of design fields, e.g. \'{"m": 0.13, "l": 5.56}\'')
     p.add_argument("--episodes", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
@@ -194,7 +202,7 @@ def _add_compare(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--env", default=None, help="env (default: the co-design run's)")
     p.add_argument("--codesign-run", required=True, help="co-design run directory (result.json, config.json)")
-    p.add_argument("--rl-runs", nargs="*", default=[], help="RL run directories")
+    p.add_argument("--rl-runs", nargs="*", default=[], help="RL run directories (DIR@best: best checkpoint)")
     p.add_argument("--agents", nargs="*", default=list(PLANNERS), help="planners to include (default: all)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output directory (compare.md, compare.csv, compare.png)")
@@ -218,11 +226,16 @@ def read_codesign_run(run_dir: str | Path) -> dict[str, Any]:
     result, config = out["result.json"], out["config.json"]
     if "final_design" not in result or not isinstance(result["final_design"], dict):
         raise ValueError(f"{run_dir / 'result.json'} has no final_design object")
-    if "env" not in config:
-        raise ValueError(f"{run_dir / 'config.json'} has no env")
+    # the co-design CLI nests its settings under "config"; accept both layouts
+    settings = config.get("config", config) if isinstance(config, dict) else {}
+    env = settings.get("env") or config.get("env") or result.get("env")
+    if not env:
+        raise ValueError(f"{run_dir / 'config.json'} names no env")
+    initial = result.get("initial_design")
     return {
-        "env": config["env"],
-        "env_kwargs": dict(config.get("env_kwargs") or {}),
+        "env": env,
+        "env_kwargs": dict(settings.get("env_kwargs") or config.get("env_kwargs") or {}),
+        "initial_design": {k: float(v) for k, v in initial.items()} if isinstance(initial, dict) else None,
         "final_design": {k: float(v) for k, v in result["final_design"].items()},
     }
 
@@ -234,8 +247,9 @@ def compare(
     agents: list[tuple[str, Any]],
     out: str | Path,
     seed: int = 0,
+    initial_design: dict[str, float] | None = None,
 ) -> list[dict[str, Any]]:
-    """Evaluate every agent on the env's initial design and on ``final_design``.
+    """Evaluate every agent on the initial design (default: the env's) and on ``final_design``.
 
     Writes ``compare.csv``, ``compare.md`` and ``compare.png`` in ``out``; returns the rows.
     """
@@ -245,7 +259,7 @@ def compare(
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     for spec, agent in agents:
-        initial = evaluate(agent, env, env_kwargs=env_kwargs, seed=seed, keep_trajectories=False)
+        initial = evaluate(agent, env, env_kwargs=env_kwargs, design=initial_design, seed=seed, keep_trajectories=False)
         final = evaluate(agent, env, env_kwargs=env_kwargs, design=final_design, seed=seed, keep_trajectories=False)
         rows.append(
             {
@@ -264,11 +278,13 @@ def compare(
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    initial_design = evaluate(agents[0][1], env, env_kwargs=env_kwargs, keep_trajectories=False).design
+    shown_initial = evaluate(
+        agents[0][1], env, env_kwargs=env_kwargs, design=initial_design, keep_trajectories=False
+    ).design
     lines = [
         f"# {env}: J on the initial and the co-designed design",
         "",
-        f"Initial design: `{json.dumps(initial_design)}`; co-designed: `{json.dumps(final_design)}`; "
+        f"Initial design: `{json.dumps(shown_initial)}`; co-designed: `{json.dumps(final_design)}`; "
         f"env_kwargs: `{json.dumps(env_kwargs)}`.",
         "J is the paper's total cost of the executed episode (= -sum of the env's rewards); "
         "success: final angles within 0.1 rad (wrapped) and velocities within 0.5 rad/s.",
@@ -318,11 +334,19 @@ def run_compare(args: argparse.Namespace) -> int:
         if spec not in PLANNERS:
             raise ValueError(f"--agents takes {list(PLANNERS)}, got {spec!r} (RL runs go to --rl-runs)")
     for spec in args.rl_runs:
-        if not Path(spec).is_dir():
+        if not Path(spec.removesuffix("@best")).is_dir():
             raise ValueError(f"--rl-runs {spec!r} is not a directory")
     agents = [(spec, resolve_agent(spec, args.seed)) for spec in [*args.agents, *args.rl_runs]]
     if not agents:
         raise ValueError("nothing to compare: give --agents and/or --rl-runs")
-    compare(env, run["env_kwargs"], run["final_design"], agents, args.out, seed=args.seed)
+    compare(
+        env,
+        run["env_kwargs"],
+        run["final_design"],
+        agents,
+        args.out,
+        seed=args.seed,
+        initial_design=run["initial_design"],
+    )
     print(f"wrote {Path(args.out) / 'compare.md'}, compare.csv, compare.png")
     return 0

@@ -200,6 +200,8 @@ class TrainResult:
     final: EvaluationResult
     best: EvaluationResult | None
     curve: list[dict[str, float]]
+    #: env steps actually trained (less than config.timesteps if interrupted)
+    steps: int = 0
     design_search: DesignSearchResult | None = None
 
     def to_dict(self) -> dict[str, Any]:
@@ -209,8 +211,9 @@ class TrainResult:
             "env_id": self.config.env_id,
             "seed": self.config.seed,
             "timesteps": self.config.timesteps,
+            "steps": self.steps,
             "train_time_s": self.train_time,
-            "steps_per_s": self.config.timesteps / self.train_time if self.train_time > 0 else math.nan,
+            "steps_per_s": self.steps / self.train_time if self.train_time > 0 else math.nan,
             "final": self.final.to_dict(trajectories=True),
             "best": self.best.to_dict(trajectories=True) if self.best is not None else None,
             "curve": self.curve,
@@ -358,7 +361,11 @@ def train_rl(config: RLConfig, run_dir: str | Path, *, progress: bool = True, th
     model = _build_model(config, run_dir, verbose=0)
     callback, curve = _make_callback(config, run_dir, progress)
     start = time.perf_counter()
-    model.learn(total_timesteps=config.timesteps, callback=callback)
+    try:
+        model.learn(total_timesteps=config.timesteps, callback=callback)
+    except KeyboardInterrupt:
+        # Ctrl-C ends training early; the run is still saved and evaluated
+        print(f"interrupted at step {model.num_timesteps}: saving and evaluating", flush=True)
     train_time = time.perf_counter() - start
     model.save(run_dir / "model.zip")
     agent = RLAgent(model, config)
@@ -367,7 +374,7 @@ def train_rl(config: RLConfig, run_dir: str | Path, *, progress: bool = True, th
     if (run_dir / "best_model.zip").exists():
         best_agent = load_agent(run_dir, which="best")
         best = evaluate(best_agent, config.env_id, env_kwargs=config.env_kwargs, name=best_agent.name)
-    result = TrainResult(run_dir, config, train_time, final, best, curve)
+    result = TrainResult(run_dir, config, train_time, final, best, curve, steps=int(model.num_timesteps))
     if config.wrappers.design_conditioning is not None:
         result.design_search = choose_design(agent, points=config.design_grid)
         (run_dir / "design_search.json").write_text(json.dumps(result.design_search.to_dict(), indent=2) + "\n")
