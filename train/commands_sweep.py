@@ -1,0 +1,46 @@
+"""``pendular sweep``: the command-line face of :mod:`train.sweep`."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .sweep import BACKENDS, create_sweep, load_sweep, run_sweep, summary_text
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "sweep",
+        help="run a grid / random sweep of co-design, control or RL jobs (local pool or Ray)",
+        description=(
+            "Expand a sweep file (YAML or TOML: base, grid, random, seeds) into jobs, validate them all, "
+            "then run them on a local process pool or a Ray cluster. Each job writes DIR/jobs/<id>/; "
+            "DIR/jobs.jsonl grows as jobs finish; DIR/summary.{csv,md,png} at the end."
+        ),
+    )
+    p.add_argument("file", nargs="?", help="sweep file (.yaml, .yml or .toml)")
+    p.add_argument("--out", help="sweep directory (required with FILE)")
+    p.add_argument("--resume", metavar="DIR", help="run the missing and failed jobs of an existing sweep directory")
+    p.add_argument("--backend", choices=BACKENDS, default="local", help="local process pool (default) or ray")
+    p.add_argument("--address", default=None, help="Ray cluster to join (e.g. auto); none: start a local Ray")
+    p.add_argument("--workers", type=int, default=None, help="parallel jobs (default: all local cores / cluster CPUs)")
+    p.add_argument("--force", action="store_true", help="clear an existing sweep directory first")
+    p.add_argument("--quiet", action="store_true", help="no line per finished job")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.resume is not None:
+        if args.file is not None or args.out is not None:
+            raise ValueError("--resume DIR takes no sweep FILE and no --out (the jobs are in DIR/sweep.json)")
+        out = Path(args.resume)
+    else:
+        if args.file is None or args.out is None:
+            raise ValueError("give a sweep FILE and --out DIR, or --resume DIR")
+        out = Path(args.out)
+        jobs = create_sweep(load_sweep(args.file), out, force=args.force)
+        print(f"{len(jobs)} jobs validated, written to {out / 'sweep.json'}", file=sys.stderr)
+    result = run_sweep(out, backend=args.backend, workers=args.workers, address=args.address, progress=not args.quiet)
+    print(summary_text(result))
+    return 0 if not result.failed else 1

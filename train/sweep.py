@@ -1,0 +1,999 @@
+"""Sweeps: many co-design, control or RL runs from one file, on a process pool or a Ray cluster.
+
+A sweep file (YAML or TOML) holds a ``base`` config, a ``grid`` (cartesian
+product) and/or ``random`` samples, and seeds; :func:`expand` turns it into
+jobs, each a complete config with a stable id derived from its contents.  Every
+job is validated (``CoDesign(config)`` / ``RLConfig(...)``) before anything runs.
+
+Layout of a sweep directory ``DIR``::
+
+    DIR/sweep.json            the spec and the expanded jobs (the source of truth on resume)
+    DIR/jobs.jsonl            one record per finished attempt, appended as jobs finish
+    DIR/jobs/<job-id>/        each job's run directory (the co-design format; RL: train_rl's)
+    DIR/summary.csv|.md|.png  the table of the latest record of every job, and final J vs each swept parameter
+
+Backends
+--------
+``local`` (default)
+    a ``ProcessPoolExecutor`` with the *forkserver* context (*spawn* where there is
+    none): workers are forked from a clean server process that imported torch and
+    the runners once, never from the caller; one torch thread per worker.  As with
+    any spawn/forkserver pool, a script calling :func:`sweep` needs the
+    ``if __name__ == "__main__":`` guard.
+``ray``
+    each job is one plain Ray task (``@ray.remote(num_cpus=1)``), not a Ray Tune
+    trial.  Why tasks: a job is a fixed, independent configuration, so there is no
+    search algorithm to drive and no scheduler that would stop trials early (the
+    co-design loop reports nothing Tune could act on); Tune would impose its own
+    trial directories, experiment state and ``Tuner.restore`` resume next to the
+    run-directory format, ``jobs.jsonl`` and resume-by-id that this module must
+    keep anyway, and it would add ``ray[tune]``.  Tasks give what is needed: Ray
+    packs one job per CPU across the cluster and ``ray.wait`` yields results as
+    they finish.  The driver owns ``DIR``: a task runs its job in a temporary
+    directory on whichever node it lands, and returns the run directory's files
+    (a few kB) with its record; the driver writes them to ``DIR/jobs/<id>/``.  No
+    shared filesystem is needed, and there is one writer of ``DIR``.
+
+Failures: a job's exception is caught in the worker and recorded (status
+``failed``, the error, the traceback's tail); the other jobs go on.  Resume runs
+every job whose latest record is not ``ok`` (or whose run directory lost its
+result): failed jobs start over, jobs that were interrupted mid-run (a co-design
+``checkpoint.pt`` but no record) continue from their checkpoint.
+
+Determinism: a job's result depends only on its config (seeds are config
+fields) and one torch thread, so both backends give the same numbers.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import dataclasses
+import hashlib
+import io
+import itertools
+import json
+import math
+import os
+import re
+import shutil
+import socket
+import sys
+import tempfile
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+KINDS = ("codesign", "control", "rl")
+BACKENDS = ("local", "ray")
+DISTRIBUTIONS = ("uniform", "loguniform", "choice")
+SPEC_KEYS = ("name", "description", "kind", "base", "grid", "random", "seeds", "repeats", "figures")
+RANDOM_KEYS = ("samples", "seed", "params")
+#: options whose value is a mapping, so that ``option.key`` may be swept
+NESTED = {
+    "codesign": ("env_kwargs", "controller_kwargs", "optimizer_kwargs", "bounds", "initial_design"),
+    "control": ("env_kwargs", "controller_kwargs", "optimizer_kwargs", "bounds", "initial_design"),
+    "rl": ("env_kwargs", "hparams", "wrappers"),
+}
+#: the file in a job's run directory that says the job finished
+RESULT_FILE = {"codesign": "result.json", "control": "result.json", "rl": "evaluation.json"}
+
+
+# ---------------------------------------------------------------------------------------------
+# The sweep file
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RandomParam:
+    """One randomly sampled option: ``{uniform: [low, high]}``, ``{loguniform: [low, high]}``
+    or ``{choice: [a, b, ...]}``."""
+
+    key: str
+    dist: str
+    values: tuple[Any, ...]
+
+    def sample(self, rng: np.random.Generator, n: int) -> list[Any]:
+        if self.dist == "choice":
+            return [copy.deepcopy(self.values[int(i)]) for i in rng.integers(0, len(self.values), size=n)]
+        low, high = self.values
+        if self.dist == "uniform":
+            return [float(v) for v in rng.uniform(low, high, size=n)]
+        return [float(v) for v in np.exp(rng.uniform(math.log(low), math.log(high), size=n))]
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A parsed, validated sweep file (before expansion)."""
+
+    kind: str
+    base: dict[str, Any]
+    grid: dict[str, list[Any]]
+    random: list[RandomParam]
+    random_samples: int
+    random_seed: int
+    seeds: list[int] | None
+    figures: bool = False
+    name: str = "sweep"
+    description: str = ""
+    source: str = "<dict>"
+
+    @property
+    def swept(self) -> list[str]:
+        """Swept option names (dotted), in file order; ``seed`` last when seeds are swept."""
+        keys = list(self.grid) + [p.key for p in self.random]
+        return keys + (["seed"] if self.seeds is not None else [])
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"name": self.name, "description": self.description, "kind": self.kind}
+        out["base"] = self.base
+        out["grid"] = self.grid
+        if self.random:
+            out["random"] = {
+                "samples": self.random_samples,
+                "seed": self.random_seed,
+                "params": {p.key: {p.dist: list(p.values)} for p in self.random},
+            }
+        if self.seeds is not None:
+            out["seeds"] = self.seeds
+        out["figures"] = self.figures
+        return out
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    """Read a sweep file (``.yaml``/``.yml`` or ``.toml``); ``ValueError`` naming any bad key."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"sweep file {path} does not exist")
+    text = path.read_text()
+    suffix = path.suffix.lower()
+    if suffix in (".yaml", ".yml"):
+        import yaml
+
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ValueError(f"{path}: not valid YAML: {exc}") from None
+    elif suffix == ".toml":
+        import tomllib
+
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+    else:
+        raise ValueError(f"sweep file must end in .yaml, .yml or .toml, got {path.name!r}")
+    return parse_sweep(data, source=str(path))
+
+
+def parse_sweep(data: Any, source: str = "<dict>") -> SweepSpec:
+    """Validate the structure of a sweep mapping (option names are checked per kind)."""
+    where = f"{source}:"
+    if not isinstance(data, dict):
+        raise ValueError(
+            f"{where} a sweep file must be a mapping with keys {list(SPEC_KEYS)}, got {type(data).__name__}"
+        )
+    unknown = [k for k in data if k not in SPEC_KEYS]
+    if unknown:
+        raise ValueError(f"{where} unknown key(s) {unknown}; known: {list(SPEC_KEYS)}")
+    kind = data.get("kind", "codesign")
+    if kind not in KINDS:
+        raise ValueError(f"{where} kind must be one of {list(KINDS)}, got {kind!r}")
+    fields = _option_names(kind)
+    base = data.get("base", {}) or {}
+    if not isinstance(base, dict):
+        raise ValueError(f"{where} base must be a mapping of {kind} options, got {base!r}")
+    for key in base:
+        if key not in fields:
+            raise ValueError(f"{where} base.{key}: unknown {kind} option; known: {sorted(fields)}")
+    grid = data.get("grid", {}) or {}
+    if not isinstance(grid, dict):
+        raise ValueError(f"{where} grid must be a mapping of option -> list of values, got {grid!r}")
+    for key, values in grid.items():
+        _check_key(key, kind, f"{where} grid.{key}")
+        if not isinstance(values, list) or not values:
+            raise ValueError(f"{where} grid.{key} must be a non-empty list of values, got {values!r}")
+    random, samples, rseed = _parse_random(data.get("random"), kind, where)
+    for p in random:
+        if p.key in grid:
+            raise ValueError(f"{where} random.params.{p.key}: also in grid; sweep an option in one of them")
+    seeds = _parse_seeds(data, where)
+    if seeds is not None and ("seed" in grid or any(p.key == "seed" for p in random)):
+        raise ValueError(f"{where} seeds/repeats: seed is also swept in grid or random; use one")
+    if kind == "control":
+        for key in ("iterations", "lr", "optimizer", "optimizer_kwargs", "tol", "grad_tol"):
+            if key in base or key in grid or any(p.key == key for p in random):
+                raise ValueError(
+                    f"{where} {key}: a control sweep solves the control problem once per job at its design "
+                    "(no design updates); use kind: codesign to sweep design-optimizer options"
+                )
+    figures = data.get("figures", False)
+    if not isinstance(figures, bool):
+        raise ValueError(f"{where} figures must be true or false, got {figures!r}")
+    name = data.get("name", Path(source).stem if source != "<dict>" else "sweep")
+    return SweepSpec(
+        kind=kind,
+        base=copy.deepcopy(base),
+        grid={k: copy.deepcopy(v) for k, v in grid.items()},
+        random=random,
+        random_samples=samples,
+        random_seed=rseed,
+        seeds=seeds,
+        figures=figures,
+        name=str(name),
+        description=str(data.get("description", "")),
+        source=source,
+    )
+
+
+def _option_names(kind: str) -> set[str]:
+    if kind == "rl":
+        from .rl import RLConfig
+
+        return {f.name for f in dataclasses.fields(RLConfig)}
+    from .codesign import CodesignConfig
+
+    return {f.name for f in dataclasses.fields(CodesignConfig)}
+
+
+def _check_key(key: Any, kind: str, where: str) -> None:
+    if not isinstance(key, str) or not key:
+        raise ValueError(f"{where}: option names must be non-empty strings, got {key!r}")
+    head, _, rest = key.partition(".")
+    fields = _option_names(kind)
+    if head not in fields:
+        raise ValueError(f"{where}: unknown {kind} option {head!r}; known: {sorted(fields)}")
+    if rest and head not in NESTED[kind]:
+        raise ValueError(f"{where}: {head!r} is not a mapping; dotted keys work under {list(NESTED[kind])}")
+    if rest and any(not part for part in rest.split(".")):
+        raise ValueError(f"{where}: empty component in dotted key {key!r}")
+
+
+def _parse_random(value: Any, kind: str, where: str) -> tuple[list[RandomParam], int, int]:
+    if value is None:
+        return [], 0, 0
+    if not isinstance(value, dict):
+        raise ValueError(f"{where} random must be a mapping with keys {list(RANDOM_KEYS)}, got {value!r}")
+    unknown = [k for k in value if k not in RANDOM_KEYS]
+    if unknown:
+        raise ValueError(f"{where} random: unknown key(s) {unknown}; known: {list(RANDOM_KEYS)}")
+    samples = value.get("samples")
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+        raise ValueError(f"{where} random.samples must be an integer >= 1, got {samples!r}")
+    seed = value.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"{where} random.seed must be an integer >= 0, got {seed!r}")
+    params = value.get("params")
+    if not isinstance(params, dict) or not params:
+        raise ValueError(f"{where} random.params must be a non-empty mapping of option -> distribution")
+    out = []
+    for key, dist in params.items():
+        here = f"{where} random.params.{key}"
+        _check_key(key, kind, here)
+        if not isinstance(dist, dict) or len(dist) != 1 or next(iter(dist)) not in DISTRIBUTIONS:
+            raise ValueError(
+                f"{here} must be one of {{uniform: [low, high]}}, {{loguniform: [low, high]}}, "
+                f"{{choice: [values]}}; got {dist!r}"
+            )
+        name, args = next(iter(dist.items()))
+        if name == "choice":
+            if not isinstance(args, list) or not args:
+                raise ValueError(f"{here}.choice must be a non-empty list, got {args!r}")
+        else:
+            ok = isinstance(args, list) and len(args) == 2 and all(_is_number(a) for a in args)
+            if not ok or not args[0] < args[1] or (name == "loguniform" and args[0] <= 0):
+                need = "0 < low < high" if name == "loguniform" else "low < high"
+                raise ValueError(f"{here}.{name} must be [low, high] with {need}, got {args!r}")
+            args = [float(a) for a in args]
+        out.append(RandomParam(key, name, tuple(args)))
+    return out, samples, seed
+
+
+def _parse_seeds(data: dict[str, Any], where: str) -> list[int] | None:
+    if "seeds" in data and "repeats" in data:
+        raise ValueError(f"{where} seeds and repeats: give one (repeats: n means seeds base.seed .. base.seed + n - 1)")
+    if "seeds" in data:
+        seeds = data["seeds"]
+        if not isinstance(seeds, list) or not seeds or not all(_is_int(s) and s >= 0 for s in seeds):
+            raise ValueError(f"{where} seeds must be a non-empty list of integers >= 0, got {seeds!r}")
+        if len(set(seeds)) != len(seeds):
+            raise ValueError(f"{where} seeds has duplicates: {seeds!r}")
+        return list(seeds)
+    if "repeats" in data:
+        n = data["repeats"]
+        if not _is_int(n) or n < 1:
+            raise ValueError(f"{where} repeats must be an integer >= 1, got {n!r}")
+        first = (data.get("base") or {}).get("seed", 0)
+        if not _is_int(first):
+            raise ValueError(f"{where} base.seed must be an integer, got {first!r}")
+        return list(range(first, first + n))
+    return None
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+# ---------------------------------------------------------------------------------------------
+# Jobs
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Job:
+    """One run of a sweep: its swept values and its complete config."""
+
+    id: str
+    kind: str
+    params: dict[str, Any]
+    config: dict[str, Any]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"id": self.id, "kind": self.kind, "params": self.params, "config": self.config}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Job:
+        return cls(id=d["id"], kind=d["kind"], params=d["params"], config=d["config"])
+
+
+def expand(spec: SweepSpec, validate: bool = True) -> list[Job]:
+    """All jobs of ``spec``: grid (cartesian, file order) x random samples x seeds.
+
+    With ``validate`` every job's config is checked by the class that will run it;
+    a bad value raises ``ValueError`` naming the job's swept values and the option.
+    """
+    grid_keys = list(spec.grid)
+    combos = [dict(zip(grid_keys, values)) for values in itertools.product(*spec.grid.values())]
+    samples: list[dict[str, Any]] = [{}]
+    if spec.random:
+        rng = np.random.default_rng(spec.random_seed)
+        drawn = {p.key: p.sample(rng, spec.random_samples) for p in spec.random}
+        samples = [{k: drawn[k][i] for k in drawn} for i in range(spec.random_samples)]
+    seeds: list[dict[str, Any]] = [{}] if spec.seeds is None else [{"seed": s} for s in spec.seeds]
+    jobs: list[Job] = []
+    seen: dict[str, Job] = {}
+    for combo, sample, seed in itertools.product(combos, samples, seeds):
+        params = {**combo, **sample, **seed}
+        config = copy.deepcopy(spec.base)
+        for key, value in params.items():
+            _set_dotted(config, key, copy.deepcopy(value), spec.kind)
+        if spec.kind == "control":
+            config["iterations"] = 1
+        job = Job(id=job_id(spec.kind, params, config), kind=spec.kind, params=params, config=config)
+        if job.id in seen:
+            raise ValueError(
+                f"{spec.source}: jobs {_fmt_params(seen[job.id].params)} and {_fmt_params(params)} have the same "
+                "config (duplicate values in grid or random?)"
+            )
+        seen[job.id] = job
+        jobs.append(job)
+    if validate:
+        for job in jobs:
+            try:
+                validate_job(job)
+            except (ValueError, TypeError) as exc:
+                label = _fmt_params(job.params) or "the base config"
+                raise ValueError(f"{spec.source}: job {job.id} ({label}): {exc}") from None
+    return jobs
+
+
+def _set_dotted(config: dict[str, Any], key: str, value: Any, kind: str) -> None:
+    parts = key.split(".")
+    node = config
+    for i, part in enumerate(parts[:-1]):
+        child = node.get(part)
+        if child is None:
+            child = node[part] = {}
+        if not isinstance(child, dict):
+            raise ValueError(f"{'.'.join(parts[: i + 1])} is {child!r} in base, not a mapping: cannot set {key}")
+        node = child
+    node[parts[-1]] = value
+
+
+def job_id(kind: str, params: dict[str, Any], config: dict[str, Any]) -> str:
+    """``<readable swept values>-<hash of the whole config>``: stable across runs and machines."""
+    canonical = json.dumps({"kind": kind, "config": config}, sort_keys=True, separators=(",", ":"))
+    digest = hashlib.sha256(canonical.encode()).hexdigest()[:8]
+    parts = [f"{k.split('.')[-1]}={_fmt_value(v)}" for k, v in params.items()]
+    slug = re.sub(r"[^A-Za-z0-9._=+-]+", "-", "_".join(parts)).strip("-")[:72] or "job"
+    return f"{slug}-{digest}"
+
+
+def _fmt_value(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, (dict, list)):
+        return json.dumps(v, separators=(",", ":"))
+    return str(v)
+
+
+def _fmt_params(params: dict[str, Any]) -> str:
+    return " ".join(f"{k}={_fmt_value(v)}" for k, v in params.items())
+
+
+def validate_job(job: Job) -> None:
+    """Build the job's runner object (checks every option, env and controller keyword)."""
+    if job.kind == "rl":
+        from .rl import RLConfig
+
+        RLConfig(**job.config)
+        return
+    from .codesign import CoDesign, CodesignConfig
+
+    CoDesign(CodesignConfig.from_dict(job.config))
+
+
+# ---------------------------------------------------------------------------------------------
+# Running one job (in a worker process)
+# ---------------------------------------------------------------------------------------------
+def run_job(job: dict[str, Any], run_dir: str, mode: str = "fresh", figures: bool = False) -> dict[str, Any]:
+    """Run one job into ``run_dir`` and return its record; never raises for the job's own errors.
+
+    ``mode``: ``fresh`` (the directory is new or empty) or ``continue`` (a co-design
+    interrupted mid-run: resume from its checkpoint).
+    """
+    t0 = time.perf_counter()
+    record: dict[str, Any] = {"id": job["id"], "params": job["params"], "status": "ok", "error": None}
+    record.update(initial_cost=None, final_cost=None, final_design=None, stop_reason=None, run_time=None)
+    out = Path(run_dir)
+    try:
+        if job["kind"] == "rl":
+            record.update(_run_rl(job, out))
+        else:
+            record.update(_run_codesign(job, out, mode, figures))
+    except Exception as exc:  # a job's failure is data, the other jobs go on
+        record["status"] = "failed"
+        record["error"] = f"{type(exc).__name__}: {exc}"
+        record["traceback"] = traceback.format_exc()[-3000:]
+    record.update(
+        wall_time=time.perf_counter() - t0,
+        host=socket.gethostname(),
+        pid=os.getpid(),
+        mode=mode,
+        finished_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    )
+    return record
+
+
+def _run_codesign(job: dict[str, Any], out: Path, mode: str, figures: bool) -> dict[str, Any]:
+    from .codesign import CoDesign, CodesignConfig, RunStore, global_check, resume, write_figures
+
+    if mode == "continue" and (out / "config.json").exists():
+        cd, result = resume(out, progress=False)
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        cd = CoDesign(CodesignConfig.from_dict(job["config"]))
+        result = cd.run(out, progress=False)
+    if cd.config.check_global:  # as `pendular codesign --check-global` does
+        result.global_check = global_check(cd, result)
+        RunStore(out).write_result(result)
+    if figures:
+        write_figures(cd, result, out, gif=False)
+    return {
+        "initial_cost": result.initial_cost,
+        "final_cost": result.final_cost,
+        "final_design": result.final_design,
+        "stop_reason": result.stop_reason,
+        "run_time": result.wall_time,
+    }
+
+
+def _run_rl(job: dict[str, Any], out: Path) -> dict[str, Any]:
+    from .rl import RLConfig, train_rl
+
+    result = train_rl(RLConfig(**job["config"]), out, progress=False, threads=1)
+    design = result.design_search.design if result.design_search is not None else result.final.design
+    return {
+        "final_cost": float(result.final.J[0]),
+        "final_design": dict(design),
+        "stop_reason": "timesteps",
+        "run_time": result.train_time,
+    }
+
+
+def _worker_init() -> None:
+    # Sweep workers are processes this module owns: one job per core, so torch's
+    # intra-op threads would only oversubscribe the cores (and change nothing in
+    # the results, which are computed with one thread on every backend).
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import torch
+
+    torch.set_num_threads(1)
+    # Import the runners once per worker, so that a job's wall time is its own work.
+    import agents  # noqa: F401
+
+    from . import codesign  # noqa: F401
+
+
+def _ray_job(job: dict[str, Any], mode: str, figures: bool, partial: dict[str, bytes]) -> dict[str, Any]:
+    """Body of the Ray task: run in a node-local temporary directory, return record + files."""
+    _worker_init()
+    with tempfile.TemporaryDirectory(prefix=f"pendular-{job['id'][:40]}-") as tmp:
+        run_dir = Path(tmp) / "run"
+        unpack_dir(partial, run_dir)
+        record = run_job(job, str(run_dir), mode, figures)
+        return {"record": record, "files": pack_dir(run_dir)}
+
+
+def pack_dir(path: Path) -> dict[str, bytes]:
+    """Every file under ``path`` as ``{relative posix path: bytes}`` (empty if missing)."""
+    if not path.is_dir():
+        return {}
+    return {p.relative_to(path).as_posix(): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+def unpack_dir(files: dict[str, bytes], path: Path) -> None:
+    path.mkdir(parents=True, exist_ok=True)
+    for name, data in files.items():
+        target = path / name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes(data)
+
+
+# ---------------------------------------------------------------------------------------------
+# The sweep directory
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class SweepResult:
+    """Outcome of :func:`run_sweep`: the latest record of every job, in job order."""
+
+    out: Path
+    jobs: list[Job]
+    records: dict[str, dict[str, Any]]
+    ran: list[str]
+    backend: str
+    wall_time: float
+    summary: dict[str, Path] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> list[str]:
+        return [j.id for j in self.jobs if self.records.get(j.id, {}).get("status") == "ok"]
+
+    @property
+    def failed(self) -> list[str]:
+        return [j.id for j in self.jobs if self.records.get(j.id, {}).get("status") == "failed"]
+
+    @property
+    def missing(self) -> list[str]:
+        return [j.id for j in self.jobs if j.id not in self.records]
+
+
+def create_sweep(spec: SweepSpec, out: str | Path, force: bool = False) -> list[Job]:
+    """Expand and validate ``spec``, then write ``out/sweep.json`` (nothing runs yet)."""
+    jobs = expand(spec)  # validates every job before anything is written
+    out = Path(out)
+    if out.exists() and any(out.iterdir()):
+        if not force:
+            raise ValueError(f"sweep directory {out} exists and is not empty: use --resume {out} or --force")
+        if not (out / "sweep.json").exists():
+            raise ValueError(f"refusing to clear {out} with --force: it is not a sweep directory (no sweep.json)")
+        shutil.rmtree(out)
+    (out / "jobs").mkdir(parents=True, exist_ok=True)
+    from .codesign import package_versions
+
+    data = {
+        "spec": spec.to_dict(),
+        "source": spec.source,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "versions": package_versions(),
+        "jobs": [j.to_dict() for j in jobs],
+    }
+    _write_json(out / "sweep.json", data)
+    return jobs
+
+
+def read_sweep(out: str | Path) -> tuple[SweepSpec, list[Job]]:
+    """The spec and jobs stored in ``out/sweep.json``."""
+    path = Path(out) / "sweep.json"
+    if not path.is_file():
+        raise ValueError(f"{out} is not a sweep directory (no sweep.json)")
+    try:
+        data = json.loads(path.read_text())
+        spec = parse_sweep(data["spec"], source=data.get("source", str(path)))
+        jobs = [Job.from_dict(j) for j in data["jobs"]]
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path} is malformed: {exc}") from None
+    return spec, jobs
+
+
+def read_records(out: str | Path) -> dict[str, dict[str, Any]]:
+    """Latest record per job id from ``jobs.jsonl`` (a line torn by a kill is ignored)."""
+    path = Path(out) / "jobs.jsonl"
+    records: dict[str, dict[str, Any]] = {}
+    if not path.exists():
+        return records
+    for line in path.read_text().splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(rec, dict) and "id" in rec:
+            records[rec["id"]] = rec
+    return records
+
+
+def pending(out: str | Path, jobs: list[Job]) -> dict[str, str]:
+    """Jobs still to run, ``{id: mode}``: everything without an ``ok`` record and a result file."""
+    out = Path(out)
+    records = read_records(out)
+    todo: dict[str, str] = {}
+    for job in jobs:
+        run_dir = out / "jobs" / job.id
+        rec = records.get(job.id)
+        if rec is not None and rec.get("status") == "ok" and (run_dir / RESULT_FILE[job.kind]).is_file():
+            continue
+        interrupted = rec is None and job.kind != "rl" and (run_dir / "config.json").is_file()
+        todo[job.id] = "continue" if interrupted else "fresh"
+    return todo
+
+
+def run_sweep(
+    out: str | Path,
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+    progress: bool = True,
+) -> SweepResult:
+    """Run every pending job of the sweep in ``out`` (all of them the first time), then summarize."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
+    if workers is not None and (not _is_int(workers) or workers < 1):
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    if address is not None and backend != "ray":
+        raise ValueError("address is a Ray cluster address: use it with backend 'ray'")
+    out = Path(out)
+    spec, jobs = read_sweep(out)
+    for job in jobs:  # configs may have been written by another version: check before running
+        try:
+            validate_job(job)
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"{out / 'sweep.json'}: job {job.id}: {exc}") from None
+    todo = pending(out, jobs)
+    by_id = {j.id: j for j in jobs}
+    tasks = []
+    for jid, mode in todo.items():
+        run_dir = out / "jobs" / jid
+        if mode == "fresh" and (run_dir.exists() or run_dir.is_symlink()):
+            _remove(run_dir)  # a failed or half-written attempt: start over
+        tasks.append(_Task(by_id[jid], mode, run_dir))
+    t0 = time.perf_counter()
+    log = _Log(out / "jobs.jsonl", total=len(tasks), progress=progress, backend=backend)
+    if tasks:
+        if backend == "local":
+            _run_local(tasks, workers, spec.figures, log.add)
+        else:
+            _run_ray(tasks, workers, address, spec.figures, log.add)
+    wall = time.perf_counter() - t0
+    records = read_records(out)
+    result = SweepResult(out, jobs, records, [t.job.id for t in tasks], backend, wall)
+    result.summary = write_summary(out, spec, jobs, records)
+    return result
+
+
+def sweep(
+    spec: SweepSpec | str | Path,
+    out: str | Path,
+    backend: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+    force: bool = False,
+    progress: bool = False,
+) -> SweepResult:
+    """Create the sweep directory ``out`` from a spec (or sweep file) and run every job."""
+    if not isinstance(spec, SweepSpec):
+        spec = load_sweep(spec)
+    create_sweep(spec, out, force=force)
+    return run_sweep(out, backend=backend, workers=workers, address=address, progress=progress)
+
+
+@dataclass
+class _Task:
+    job: Job
+    mode: str
+    run_dir: Path
+
+
+class _Log:
+    """Appends each finished job's record to ``jobs.jsonl`` (flushed) and prints a line."""
+
+    def __init__(self, path: Path, total: int, progress: bool, backend: str) -> None:
+        self.path, self.total, self.progress, self.backend, self.done = path, total, progress, backend, 0
+        self.attempts = {k: r.get("attempt", 1) for k, r in read_records(path.parent).items()}
+        if path.exists() and path.stat().st_size > 0:
+            with open(path, "rb+") as f:
+                f.seek(-1, os.SEEK_END)
+                if f.read(1) != b"\n":  # a line torn by a kill: end it, so the next record starts clean
+                    f.write(b"\n")
+
+    def add(self, record: dict[str, Any]) -> None:
+        self.attempts[record["id"]] = self.attempts.get(record["id"], 0) + 1
+        record = {**record, "backend": self.backend, "attempt": self.attempts[record["id"]]}
+        with open(self.path, "a") as f:
+            f.write(json.dumps(record, default=_json_default) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        self.done += 1
+        if self.progress:
+            what = (
+                f"J {record['final_cost']:.2f}"
+                if record["status"] == "ok" and record["final_cost"] is not None
+                else record["error"] or "no final cost"
+            )
+            label = _fmt_params(record["params"]) or record["id"]
+            print(
+                f"[{self.done}/{self.total}] {record['status']:6s} {label}: {what} ({record['wall_time']:.1f} s)",
+                file=sys.stderr,
+                flush=True,
+            )
+
+
+def _failed_record(task: _Task, error: str) -> dict[str, Any]:
+    return {
+        "id": task.job.id,
+        "params": task.job.params,
+        "status": "failed",
+        "error": error,
+        "initial_cost": None,
+        "final_cost": None,
+        "final_design": None,
+        "stop_reason": None,
+        "run_time": None,
+        "wall_time": 0.0,
+        "mode": task.mode,
+    }
+
+
+def _run_local(tasks: list[_Task], workers: int | None, figures: bool, on_done: Callable[[dict], None]) -> None:
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    n = min(workers or _cpu_count(), len(tasks))
+    pool = ProcessPoolExecutor(max_workers=n, mp_context=_pool_context(), initializer=_worker_init)
+    try:
+        futures = {
+            pool.submit(run_job, t.job.to_dict(), str(t.run_dir), t.mode, figures): t
+            for t in tasks  # submitted in job order; the pool hands them out as workers free up
+        }
+        for fut in as_completed(futures):
+            task = futures[fut]
+            try:
+                on_done(fut.result())
+            except BrokenProcessPool as exc:
+                # A worker died hard (killed, out of memory): the pool cannot say which job
+                # did it, so every unfinished job is recorded as failed; --resume reruns them.
+                on_done(_failed_record(task, f"worker process died: {exc}"))
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _pool_context() -> Any:
+    import multiprocessing as mp
+
+    if "forkserver" not in mp.get_all_start_methods():  # Windows
+        return mp.get_context("spawn")
+    # Never fork the caller (it may hold threads, locks or a Ray connection); fork a
+    # server that imported torch and the runners once instead, so that each worker
+    # starts in milliseconds rather than re-importing everything (spawn).
+    ctx = mp.get_context("forkserver")
+    # (torch._dynamo: the first torch.optim optimizer imports it, 1-2 s per process.)
+    ctx.set_forkserver_preload(["train.sweep", "train.codesign", "agents", "torch._dynamo"])
+    return ctx
+
+
+def _run_ray(
+    tasks: list[_Task], workers: int | None, address: str | None, figures: bool, on_done: Callable[[dict], None]
+) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise ValueError(
+            "the ray backend needs Ray: pip install 'pendular-codesign[ray]' (or pip install 'ray[default]')"
+        ) from None
+    started = False
+    if not ray.is_initialized():
+        if address is None:
+            ray.init(num_cpus=workers or _cpu_count(), include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+        started = True
+    try:
+        # One CPU per job; a worker lost with its node is retried once, a job's own
+        # exception is caught inside run_job and never retried.
+        remote = ray.remote(num_cpus=1, max_retries=1)(_ray_job)
+        limit = workers or len(tasks)  # default: let Ray's scheduler fill the cluster
+        queue = list(tasks)
+        running: dict[Any, _Task] = {}
+        while queue or running:
+            while queue and len(running) < limit:
+                t = queue.pop(0)
+                partial = pack_dir(t.run_dir) if t.mode == "continue" else {}
+                running[remote.remote(t.job.to_dict(), t.mode, figures, partial)] = t
+            ready, _ = ray.wait(list(running), num_returns=1)
+            task = running.pop(ready[0])
+            try:
+                reply = ray.get(ready[0])
+            except Exception as exc:  # the task's process or node died (RayError and subclasses)
+                on_done(_failed_record(task, f"ray task failed: {type(exc).__name__}: {exc}"))
+                continue
+            _replace_dir(task.run_dir, reply["files"])
+            on_done(reply["record"])
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _replace_dir(path: Path, files: dict[str, bytes]) -> None:
+    """Write a job's returned run directory next to ``path``, then swap it in."""
+    tmp = path.with_name(f".{path.name}.incoming")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    unpack_dir(files, tmp)
+    if path.exists():
+        _remove(path)
+    os.replace(tmp, path)
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    else:
+        path.unlink()
+
+
+def _cpu_count() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def _write_json(path: Path, data: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=_json_default) + "\n")
+    os.replace(tmp, path)
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return value.item()
+    raise TypeError(f"not JSON serializable: {type(value).__name__}")
+
+
+# ---------------------------------------------------------------------------------------------
+# Summary
+# ---------------------------------------------------------------------------------------------
+def summary_rows(jobs: list[Job], records: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per job (job order): swept values, status, J, final design, time, error."""
+    rows = []
+    for job in jobs:
+        rec = records.get(job.id, {})
+        row: dict[str, Any] = {"job": job.id, "status": rec.get("status", "missing")}
+        row.update(job.params)
+        row["initial_J"] = rec.get("initial_cost")
+        row["final_J"] = rec.get("final_cost")
+        for k, v in (rec.get("final_design") or {}).items():
+            row[f"design.{k}"] = v
+        row["wall_time_s"] = rec.get("wall_time")
+        row["error"] = rec.get("error")
+        rows.append(row)
+    return rows
+
+
+def write_summary(
+    out: str | Path, spec: SweepSpec, jobs: list[Job], records: dict[str, dict[str, Any]]
+) -> dict[str, Path]:
+    """``summary.csv``, ``summary.md`` and ``summary.png`` (final J vs each swept option)."""
+    out = Path(out)
+    rows = summary_rows(jobs, records)
+    columns: list[str] = []
+    for row in rows:
+        columns.extend(k for k in row if k not in columns)
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: _csv_value(row.get(k)) for k in columns})
+    (out / "summary.csv").write_text(buf.getvalue())
+    (out / "summary.md").write_text(_markdown(spec, rows))
+    paths = {"csv": out / "summary.csv", "md": out / "summary.md"}
+    plot = plot_summary(spec, rows, out / "summary.png")
+    if plot is not None:
+        paths["plot"] = plot
+    return paths
+
+
+def _csv_value(v: Any) -> Any:
+    if isinstance(v, (dict, list)):
+        return json.dumps(v, separators=(",", ":"))
+    return "" if v is None else v
+
+
+def _md_value(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return str(_csv_value(v)).replace("|", "\\|")
+
+
+def _markdown(spec: SweepSpec, rows: list[dict[str, Any]]) -> str:
+    ok = [r for r in rows if r["status"] == "ok" and r["final_J"] is not None]
+    failed = [r for r in rows if r["status"] == "failed"]
+    missing = [r for r in rows if r["status"] == "missing"]
+    lines = [f"# Sweep {spec.name} ({spec.kind})", ""]
+    if spec.description:
+        lines += [spec.description, ""]
+    lines.append(f"{len(rows)} jobs: {len(ok)} ok, {len(failed)} failed, {len(missing)} not run.")
+    if ok:
+        best = min(ok, key=lambda r: r["final_J"])
+        lines.append(f"Best final J = {best['final_J']:.6g}: {_fmt_params({k: best[k] for k in spec.swept})}.")
+    lines.append("")
+    design_cols = sorted({k for r in rows for k in r if k.startswith("design.")})
+    header = ["job", "status", *spec.swept, "initial J", "final J", "final design", "time [s]", "error"]
+    lines.append("| " + " | ".join(header) + " |")
+    lines.append("|" + "---|" * len(header))
+    for r in rows:
+        design = ", ".join(f"{c[7:]}={r[c]:.4g}" for c in design_cols if r.get(c) is not None)
+        cells = [r["job"], r["status"], *[r.get(k) for k in spec.swept]]
+        cells += [r["initial_J"], r["final_J"], design, r["wall_time_s"], r["error"]]
+        lines.append("| " + " | ".join(_md_value(c) for c in cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_summary(spec: SweepSpec, rows: list[dict[str, Any]], path: Path) -> Path | None:
+    """Final J of every finished job against each swept option (mean over the other options as a line)."""
+    keys = [k for k in spec.swept if k != "seed"] or spec.swept
+    ok = [r for r in rows if r["status"] == "ok" and r["final_J"] is not None and math.isfinite(r["final_J"])]
+    if not keys or not ok:
+        return None
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4.2 * len(keys), 3.6), dpi=110, layout="constrained")
+    axes = fig.subplots(1, len(keys), squeeze=False)[0]
+    for ax, key in zip(axes, keys):
+        values = [r.get(key) for r in ok]
+        numeric = all(_is_number(v) for v in values)
+        if numeric:
+            xs = [float(v) for v in values]
+            if min(xs) > 0 and max(xs) / min(xs) >= 20:
+                ax.set_xscale("log")
+        else:
+            labels = list(dict.fromkeys(_fmt_value(v) for v in values))
+            xs = [labels.index(_fmt_value(v)) for v in values]
+            ax.set_xticks(range(len(labels)), labels, rotation=20 if len(labels) > 3 else 0)
+        ys = [r["final_J"] for r in ok]
+        ax.scatter(xs, ys, s=18, alpha=0.7, label="jobs")
+        groups = sorted(set(xs))
+        if len(groups) < len(xs):  # repeated values: mean over seeds and the other options
+            means = [float(np.mean([y for x, y in zip(xs, ys) if x == g])) for g in groups]
+            ax.plot(groups, means, color="C1", marker="_", label="mean")
+            ax.legend(fontsize=8)
+        ax.set_xlabel(key)
+        ax.set_ylabel("final J*")
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"sweep {spec.name}: final J* ({len(ok)} of {len(rows)} jobs)")
+    fig.savefig(path)
+    return path
+
+
+def summary_text(result: SweepResult) -> str:
+    """A few lines for the terminal: counts, best job, failures, files."""
+    ok, failed, missing = result.ok, result.failed, result.missing
+    lines = [
+        f"{len(result.jobs)} jobs ({len(result.ran)} run now in {result.wall_time:.1f} s, {result.backend} backend): "
+        f"{len(ok)} ok, {len(failed)} failed, {len(missing)} not run"
+    ]
+    finals = [(result.records[j]["final_cost"], j) for j in ok if result.records[j]["final_cost"] is not None]
+    if finals:
+        best_j, best_id = min(finals)
+        lines.append(f"best final J {best_j:.4f}: {best_id}")
+    lines += [f"failed {jid}: {result.records[jid]['error']}" for jid in failed]
+    lines.append("summary: " + ", ".join(str(p) for p in result.summary.values()))
+    return "\n".join(lines)
