@@ -505,7 +505,7 @@ def plot_histograms(groups: dict[str, list[float]], marks: dict[str, float], pat
         lo, hi = min(costs), max(costs)
         for i, (mark, value) in enumerate(marks.items()):
             # a reference line is drawn only near this panel's data (else the axis spans both)
-            if lo / 3 <= value <= 3 * hi:
+            if lo / 1.5 <= value <= 1.5 * hi:
                 ax.axvline(value, color=f"C{i + 2}", ls="--", lw=1.2, label=mark)
         ax.set_title(label, fontsize=9)
         ax.set_xlabel("total cost J")
@@ -880,7 +880,8 @@ def differences_text(pa: dict, aa: dict, ap: dict, dif: dict, old: dict) -> list
         f"the current code gives {AUTHORS_CODE['pendulum_mppi_mean']}, authors' code) "
         f"| paper's MPPI preset, {m_old['n']} trials: current cost {m_cur['mean']:.2f}; planning with the old "
         f"weight, J under the old cost {m_old['mean']:.2f}, under the current cost "
-        f"{m_old['measured']['mean']:.2f} |",
+        f"{m_old['measured']['mean']:.2f} ({m_old['measured']['mean'] - m_cur['mean']:+.2f}; paper minus "
+        f"authors' current code: {PAPER['pendulum_mppi_mean'] - AUTHORS_CODE['pendulum_mppi_mean']:+.2f}) |",
         "| MPPI | Algorithm 2 with the λ u'Σ⁻¹ε term, receding | K = 1000, window 10, σ = 10, λ = 1, no λ term, "
         "one noise draw reused at all steps | `MPPI.paper`: K = 1000, window 10, σ = 10, λ = 1, temperature λ, "
         "*with* the λ term and fresh noise (Algorithm 2 as printed); the default MPPI adapts the temperature and "
