@@ -156,6 +156,11 @@ def test_failed_solve_is_recorded_not_nan(monkeypatch):
         (["--bounds", '{"m1": [1, 2]}'], "unknown design parameter"),
         (["--gradient", "closed-loop", "--controller", "mppi"], "closed-loop"),
         (["--env-kwargs", '{"m": -1}'], "m must be"),
+        (["--optimizer", "LBFGS"], "cannot take plain gradient steps"),
+        (["--optimizer", "Adamm"], "optimizer must be a torch.optim class"),
+        (["--optimizer-kwargs", '{"betas": 3}'], "cannot take plain gradient steps"),
+        (["--env", "acrobot", "--constraint", "none", "--check-global"], "check_global needs 1 or 2"),
+        (["--iterations", "0"], "iterations must be"),
     ],
 )
 def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, message):

@@ -160,38 +160,42 @@ def test_local_and_ray_backends_give_identical_results(tmp_path):
 
 
 def test_failing_job_is_recorded_and_resume_runs_only_missing_and_failed(tmp_path):
-    # LBFGS passes validation but needs a closure in step(): it fails at the first design update.
-    data = {"base": {"env": "pendulum", "iterations": 3}, "grid": {"optimizer": ["Adam", "LBFGS", "SGD"]}}
+    # A valid config that fails at run time: an MPPI batch of 10^12 samples cannot be allocated.
+    data = {
+        "base": {"env": "pendulum", "iterations": 3, "controller": "mppi"},
+        "grid": {"controller_kwargs.num_samples": [16, 10**12, 32]},
+    }
     (tmp_path / "s.yaml").write_text(json.dumps(data))  # JSON is YAML
     out = tmp_path / "out"
     assert main(["sweep", str(tmp_path / "s.yaml"), "--out", str(out), "--workers", "2", "--quiet"]) == 1
-    jobs = {j.params["optimizer"]: j.id for j in expand(parse_sweep(data))}
+    names = {16: "small", 10**12: "huge", 32: "medium"}
+    jobs = {names[j.params["controller_kwargs.num_samples"]]: j.id for j in expand(parse_sweep(data))}
     records = read_records(out)
-    assert records[jobs["Adam"]]["status"] == records[jobs["SGD"]]["status"] == "ok"
-    assert records[jobs["LBFGS"]]["status"] == "failed"
-    assert "closure" in records[jobs["LBFGS"]]["error"]
+    assert records[jobs["small"]]["status"] == records[jobs["medium"]]["status"] == "ok"
+    assert records[jobs["huge"]]["status"] == "failed"
+    assert "allocate" in records[jobs["huge"]]["error"].lower()
     summary = (out / "summary.csv").read_text()
     assert summary.count("\n") == 4 and ",failed," in summary
     assert (out / "summary.md").exists() and (out / "summary.png").exists()
-    sgd_cost = records[jobs["SGD"]]["final_cost"]
+    sgd_cost = records[jobs["medium"]]["final_cost"]
 
     # Simulate a kill during the SGD job: its record and result were never written,
     # its config and checkpoint were (the co-design store writes them as it goes).
     lines = (out / "jobs.jsonl").read_text().splitlines()
-    keep = [line for line in lines if json.loads(line)["id"] != jobs["SGD"]]
+    keep = [line for line in lines if json.loads(line)["id"] != jobs["medium"]]
     (out / "jobs.jsonl").write_text("\n".join(keep) + "\n" + '{"id": "torn')  # and a torn last line
-    (out / "jobs" / jobs["SGD"] / "result.json").unlink()
-    adam_result = out / "jobs" / jobs["Adam"] / "result.json"
+    (out / "jobs" / jobs["medium"] / "result.json").unlink()
+    adam_result = out / "jobs" / jobs["small"] / "result.json"
     adam_mtime = os.stat(adam_result).st_mtime_ns
 
     result = run_sweep(out, workers=2, progress=False)
-    assert sorted(result.ran) == sorted([jobs["LBFGS"], jobs["SGD"]])
+    assert sorted(result.ran) == sorted([jobs["huge"], jobs["medium"]])
     assert os.stat(adam_result).st_mtime_ns == adam_mtime  # the finished job was not touched
     records = read_records(out)
-    assert records[jobs["SGD"]]["status"] == "ok" and records[jobs["SGD"]]["mode"] == "continue"
-    assert records[jobs["SGD"]]["final_cost"] == sgd_cost  # continued from its checkpoint, same result
-    assert records[jobs["LBFGS"]]["attempt"] == 2 and records[jobs["LBFGS"]]["mode"] == "fresh"
-    assert result.failed == [jobs["LBFGS"]] and result.ok == [jobs["Adam"], jobs["SGD"]]
+    assert records[jobs["medium"]]["status"] == "ok" and records[jobs["medium"]]["mode"] == "continue"
+    assert records[jobs["medium"]]["final_cost"] == sgd_cost  # continued from its checkpoint, same result
+    assert records[jobs["huge"]]["attempt"] == 2 and records[jobs["huge"]]["mode"] == "fresh"
+    assert result.failed == [jobs["huge"]] and result.ok == [jobs["small"], jobs["medium"]]
 
 
 def test_create_refuses_an_existing_directory(tmp_path):

@@ -161,6 +161,20 @@ class CodesignConfig:
         return cls(**values)
 
 
+def _check_optimizer(c: CodesignConfig) -> None:
+    """Build the optimizer on a dummy parameter and take one step, so that bad keywords or an
+    optimizer that needs a closure (LBFGS) or sparse gradients fail now, not mid-run."""
+    p = torch.zeros(1, dtype=torch.float64, requires_grad=True)
+    p.grad = torch.ones_like(p)
+    try:
+        getattr(torch.optim, c.optimizer)([p], lr=c.lr, **c.optimizer_kwargs).step()
+    except (TypeError, RuntimeError, ValueError) as exc:
+        raise ValueError(
+            f"optimizer {c.optimizer} with optimizer_kwargs {c.optimizer_kwargs} cannot take plain gradient "
+            f"steps on the design: {exc}"
+        ) from None
+
+
 def _robot_name(env_id: str, env_kwargs: dict[str, Any]) -> str:
     env = make_env(env_id, env_kwargs)
     return env.unwrapped.robot.name
@@ -228,7 +242,12 @@ class CoDesign:
         self.phi0 = phi0
         # Validates controller kwargs now, before anything is written.
         self._controller_for(0)
-        getattr(torch.optim, c.optimizer)([torch.zeros(1, requires_grad=True)], lr=c.lr, **c.optimizer_kwargs)
+        _check_optimizer(c)
+        if c.check_global and self.space.dim > 2:
+            raise ValueError(
+                f"check_global needs 1 or 2 free design parameters; constraint {c.constraint!r} leaves "
+                f"{self.space.dim} ({', '.join(self.space.free_names)})"
+            )
 
     # ---- pieces ----------------------------------------------------------------------------
     def _controller_for(self, iteration: int) -> Any:
