@@ -9,4 +9,4 @@ if [ ! -x .venv/bin/python ]; then
 fi
 # torch is pinned in pyproject.toml to the CPU wheel (torch==2.13.0).
 .venv/bin/python -m pip install --quiet --upgrade pip >/dev/null 2>&1 || true
-.venv/bin/python -m pip install --quiet -e ".[dev]"
+.venv/bin/python -m pip install --quiet -e ".[dev,ray]"
