@@ -20,22 +20,15 @@ Then quality side by side on the 49-control problems: pytorch_mppi open loop (50
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
-# run as a script, this folder would come first on sys.path and bench/agents.py would shadow
-# the agents package: put the repository root there instead
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [str(_HERE.parent)] + [p for p in sys.path if Path(p or ".").resolve() != _HERE]
+import gymnasium as gym
+import numpy as np
+import torch
 
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-
-import pendular_envs  # noqa: E402, F401  (registers the envs)
-from agents import MPPI  # noqa: E402
-from agents.mppi import rollout_costs  # noqa: E402
+import pendular_envs  # noqa: F401  (registers the envs)
+from agents import MPPI
+from agents.mppi import rollout_costs
 
 K, T = 1000, 50
 

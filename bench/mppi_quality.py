@@ -15,20 +15,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
-# run as a script, this folder would come first on sys.path and bench/agents.py would shadow
-# the agents package: put the repository root there instead
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [str(_HERE.parent)] + [p for p in sys.path if Path(p or ".").resolve() != _HERE]
+import gymnasium as gym
+import numpy as np
 
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
-
-import pendular_envs  # noqa: E402, F401  (registers the envs)
-from agents import MPPI  # noqa: E402
+import pendular_envs  # noqa: F401  (registers the envs)
+from agents import MPPI
 
 ILQR_OPTIMUM = {"pendulum": 1207.17, "acrobot": 749.565}
 PAPER_MPPI_MEAN = {"pendulum": 1916.33, "acrobot": 7460.87}

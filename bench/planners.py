@@ -2,9 +2,9 @@
 
 Usage::
 
-    .venv/bin/python bench/agents.py            # full
-    .venv/bin/python bench/agents.py --quick    # fewer repetitions and a smaller batch
-    .venv/bin/python bench/agents.py --planners ilqr
+    .venv/bin/python bench/planners.py            # full
+    .venv/bin/python bench/planners.py --quick    # fewer repetitions and a smaller batch
+    .venv/bin/python bench/planners.py --planners ilqr
 
 Each planner has one ``bench_<name>(args)`` function that prints its table and
 returns a dict of numbers; ``main`` runs the selected ones.  "First call" is timed
