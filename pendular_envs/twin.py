@@ -75,14 +75,19 @@ class Twin:
         return torch.tensor(self.system.target, dtype=DTYPE)
 
     def resolve_design(self, design: Any = None) -> Design:
-        """Return a validated design whose fields are float64 tensors (grad kept)."""
+        """Return a validated design whose fields are float64 tensors (grad kept) or Python floats.
+
+        Plain floats stay floats: torch broadcasts them for free, while 0-d tensors
+        cost a dispatch per operation (about 30% of an acrobot rollout).
+        """
         d = self.system.robot.design_cls.coerce(design, self.design)
         return d.map(_to_tensor)
 
     def design_tensor(self, design: Any = None) -> torch.Tensor:
         """Design as a tensor ``(..., n_design)`` in field order."""
         d = self.resolve_design(design)
-        return torch.stack(torch.broadcast_tensors(*(getattr(d, n) for n in d.names())), dim=-1)
+        fields = [torch.as_tensor(getattr(d, n), dtype=DTYPE) for n in d.names()]
+        return torch.stack(torch.broadcast_tensors(*fields), dim=-1)
 
     def design_from_tensor(self, values: torch.Tensor) -> Design:
         """Inverse of :meth:`design_tensor` (validated)."""
@@ -155,7 +160,9 @@ class Twin:
         return f"Twin({self.system.robot.name}, design={self.design})"
 
 
-def _to_tensor(value: Any) -> torch.Tensor:
+def _to_tensor(value: Any) -> Any:
+    if isinstance(value, float):
+        return value
     if isinstance(value, torch.Tensor):
         return value if value.dtype == DTYPE else value.to(DTYPE)
     return torch.as_tensor(value, dtype=DTYPE)
