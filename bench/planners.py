@@ -34,10 +34,15 @@ ILQR_PROBLEMS = [
     ("acrobot as printed, 50 controls", "pendular/Acrobot-v0", {}),
 ]
 
+# ``freeze``: gc.freeze() after the imports (as the ``pendular`` CLI does). Without it the
+# first solve of a process also pays Python's first full garbage collection of torch's import
+# heap (about 40 ms here), which cProfile attributes to whatever code allocates at that moment.
 FIRST_CALL_SNIPPET = """
-import json, time, gymnasium as gym, pendular_envs, torch
+import gc, json, time, gymnasium as gym, pendular_envs, torch
 torch.set_num_threads({threads})
 from agents import ILQR
+if {freeze}:
+    gc.freeze()
 env = gym.make({env_id!r}, **{kwargs!r})
 agent = ILQR(env)
 t = time.perf_counter()
@@ -46,11 +51,13 @@ print(json.dumps({{"seconds": time.perf_counter() - t, "cost": float(res.cost)}}
 """
 
 
-def first_call_seconds(env_id: str, kwargs: dict[str, Any], repeats: int, threads: int) -> list[float]:
+def first_call_seconds(
+    env_id: str, kwargs: dict[str, Any], repeats: int, threads: int, freeze: bool = False
+) -> list[float]:
     """Wall time of the first ``ILQR(env).plan()`` in fresh processes."""
     out = []
     for _ in range(repeats):
-        code = FIRST_CALL_SNIPPET.format(env_id=env_id, kwargs=kwargs, threads=threads)
+        code = FIRST_CALL_SNIPPET.format(env_id=env_id, kwargs=kwargs, threads=threads, freeze=freeze)
         proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
         out.append(json.loads(proc.stdout.strip().splitlines()[-1])["seconds"])
     return out
@@ -72,7 +79,10 @@ def bench_ilqr(args: argparse.Namespace) -> dict[str, Any]:
     fresh = 3 if args.quick else 7
     results: dict[str, Any] = {"problems": []}
     print("## iLQR (default ILQR(env).plan(): starts zero + lqr + random, solved as one batch)")
-    print(f"{'problem':38s} {'J':>11s} {'iters':>5s} {'max|u|':>7s} {'first call':>11s} {'warm median':>12s}")
+    print(
+        f"{'problem':38s} {'J':>11s} {'iters':>5s} {'max|u|':>7s} {'first call':>11s} "
+        f"{'first+freeze':>12s} {'warm median':>12s}"
+    )
     for label, env_id, kwargs in ILQR_PROBLEMS:
         env = gym.make(env_id, **kwargs)
         agent = ILQR(env)
@@ -81,6 +91,7 @@ def bench_ilqr(args: argparse.Namespace) -> dict[str, Any]:
         for _ in range(repeats):
             warm.append(agent.plan().wall_time)
         first = first_call_seconds(env_id, kwargs, fresh, args.torch_threads)
+        first_frozen = first_call_seconds(env_id, kwargs, fresh, args.torch_threads, freeze=True)
         row = {
             "problem": label,
             "cost": float(res.cost),
@@ -89,12 +100,13 @@ def bench_ilqr(args: argparse.Namespace) -> dict[str, Any]:
             "start": res.info["start"],
             "max_abs_u": float(np.abs(res.controls).max()),
             "first_call_ms": 1e3 * statistics.median(first),
+            "first_call_frozen_ms": 1e3 * statistics.median(first_frozen),
             "warm_ms": 1e3 * statistics.median(warm),
         }
         results["problems"].append(row)
         print(
             f"{label:38s} {row['cost']:11.4f} {row['iterations']:5d} {row['max_abs_u']:7.2f} "
-            f"{row['first_call_ms']:9.1f}ms {row['warm_ms']:10.1f}ms"
+            f"{row['first_call_ms']:9.1f}ms {row['first_call_frozen_ms']:10.1f}ms {row['warm_ms']:10.1f}ms"
         )
 
     # a batch of different designs in one call vs one call per design

@@ -51,6 +51,11 @@ def _torch_threads() -> None:
 def main(argv: list[str] | None = None) -> int:
     _torch_threads()
     parser = build_parser()
+    # Everything imported so far (torch above all) lives for the whole process: freezing it
+    # spares the first solve Python's first full collection of that heap (about 40 ms).
+    import gc
+
+    gc.freeze()
     args = parser.parse_args(argv)
     try:
         return int(args.run(args) or 0)
