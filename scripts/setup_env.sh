@@ -1,12 +1,23 @@
 #!/usr/bin/env bash
-# Create .venv (if missing) and install pendular-codesign with its test tools.
-# Used by the README's two commands and by CI.
+# Create .venv (if missing) and install pendular-codesign with its test tools and the Ray extra.
+# Used by the README's two commands and by CI. Re-runs are quick: the install is skipped while
+# pyproject.toml is unchanged since the last successful install.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
   "$PY" -m venv .venv
 fi
+STAMP=.venv/.pendular-installed
+WANT=$(sha256sum pyproject.toml | cut -d' ' -f1)
+if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$WANT" ]; then
+  exit 0
+fi
+LOG=.venv/install.log
 # torch is pinned in pyproject.toml to the CPU wheel (torch==2.13.0).
-.venv/bin/python -m pip install --quiet --upgrade pip >/dev/null 2>&1 || true
-.venv/bin/python -m pip install --quiet -e ".[dev,ray]"
+if ! { .venv/bin/python -m pip install --upgrade pip && .venv/bin/python -m pip install -e ".[dev,ray]"; } >"$LOG" 2>&1; then
+  tail -n 40 "$LOG" >&2
+  echo "setup_env.sh: installation failed; full log in $LOG" >&2
+  exit 1
+fi
+echo "$WANT" >"$STAMP"
