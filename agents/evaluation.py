@@ -63,7 +63,7 @@ class EpisodeRecorder(gym.Wrapper):
         self.rewards.append(float(reward))
         self.controls.append(np.asarray(info["torque"], dtype=np.float64).reshape(-1))
         self.states.append(_base(self.env).state)
-        return obs, reward, terminated, truncated, info
+        return obs, float(reward), terminated, truncated, info
 
     @property
     def cost(self) -> float:

@@ -156,8 +156,8 @@ class ILQR(Planner):
             super().__init__(env)
             self._model: Any = None
         elif hasattr(env, "system") and hasattr(env, "design"):
-            self.env = None
-            self.base_env = None
+            self.env = None  # type: ignore[assignment]  # a bare model: no env to act in
+            self.base_env = None  # type: ignore[assignment]
             self._model = env
         else:
             unwrap(env)  # raises the base class's error
@@ -184,7 +184,7 @@ class ILQR(Planner):
         if isinstance(lim, str):
             if self.base_env is None:
                 raise ValueError("control_limits='env' needs an env (this planner was given a model)")
-            space = self.base_env.action_space
+            space: Any = self.base_env.action_space
             return np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
         lo = np.broadcast_to(np.asarray(lim[0], dtype=np.float64), (nu,)).copy()
         hi = np.broadcast_to(np.asarray(lim[1], dtype=np.float64), (nu,)).copy()
@@ -196,7 +196,7 @@ class ILQR(Planner):
         # for the initial guess only).
         lim = self._limits()
         if lim is None and self.base_env is not None:
-            space = self.base_env.action_space
+            space: Any = self.base_env.action_space
             lim = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
         return lim
 
@@ -299,7 +299,7 @@ class ILQR(Planner):
         return self._solve(problem, starts, iters)
 
     def _clip_action(self, u: np.ndarray) -> np.ndarray:
-        space = self.base_env.action_space
+        space: Any = self.base_env.action_space
         return np.clip(u, space.low, space.high).astype(np.float64)
 
     # ---- problem set-up -------------------------------------------------------------------------
@@ -607,18 +607,18 @@ class ILQR(Planner):
         for stage in (steps[:1], steps[1:]):
             if pending.size == 0 or stage.size == 0:
                 break
-            m = cand[pending]
+            rows_m = cand[pending]
             alphas = np.broadcast_to(stage, (pending.size, stage.size))
-            r = self._rollouts(_subset(sub, pending), states[m], controls[m], gains[m], alphas, limits)
+            r = self._rollouts(_subset(sub, pending), states[rows_m], controls[rows_m], gains[rows_m], alphas, limits)
             ok = acceptable(pending[:, None], alphas, r.costs)
             has = ok.any(axis=1)
             first = np.argmax(ok, axis=1)
             rows = np.flatnonzero(has)
-            j = pending[rows]
-            accepted[j] = True
-            out_cost[j] = r.costs[rows, first[rows]]
-            out_states[j] = r.states[rows, first[rows]]
-            out_controls[j] = r.controls[rows, first[rows]]
+            done = pending[rows]
+            accepted[done] = True
+            out_cost[done] = r.costs[rows, first[rows]]
+            out_states[done] = r.states[rows, first[rows]]
+            out_controls[done] = r.controls[rows, first[rows]]
             pending = pending[~has]
         return SimpleNamespace(accepted=accepted, cost=out_cost, states=out_states, controls=out_controls)
 
@@ -652,7 +652,8 @@ class ILQR(Planner):
         costs = np.full((n, n_alpha), np.inf)
         states = np.zeros((n, n_alpha, horizon + 1, nx))
         controls = np.zeros((n, n_alpha, horizon, nu))
-        lo = hi = None
+        lo: Any = None
+        hi: Any = None
         if limits is not None:
             lo, hi = limits[0].tolist(), limits[1].tolist()
         gain_k = gains[..., :nx]
@@ -712,15 +713,15 @@ class ILQR(Planner):
         with np.errstate(all="ignore"):
             for t in range(horizon):
                 dx = [x[i] - xb[t, :, i] for i in range(nx)]
-                u = []
+                u_list = []
                 for j in range(nu):
                     v = ub[t, :, j] + ff[t, :, j]
                     for i in range(nx):
                         v = v + gk[t, :, j, i] * dx[i]
                     if limits is not None:
                         v = np.clip(v, limits[0][j], limits[1][j])
-                    u.append(v)
-                u = tuple(u)
+                    u_list.append(v)
+                u = tuple(u_list)
                 total = total + system.stage_cost(x, u)
                 x = system.step(x, u, design)
                 xs.append(x)
@@ -886,6 +887,7 @@ def _backward(
     neg_mu = -mu3
     eye_u = np.eye(nu)
     if lo is not None:
+        assert hi is not None
         lo = np.swapaxes(lo, 0, 1)
         hi = np.swapaxes(hi, 0, 1)
     with np.errstate(all="ignore"):
@@ -899,7 +901,7 @@ def _backward(
                 np.divide(q[:, a:, :a], neg_mu - q[:, a:, a:], out=g)
             else:
                 g[...] = -np.linalg.solve(q[:, a:, a:] + mu3 * eye_u, q[:, a:, :a])
-            if lo is not None:
+            if lo is not None and hi is not None:
                 k = g[:, :, nx]
                 kc = np.clip(k, lo[t], hi[t])
                 g[:, :, :nx] *= (kc == k)[:, :, None]
@@ -984,7 +986,7 @@ def _scalar_or(v: np.ndarray, shape: tuple[int, ...]) -> Any:
 def _torch_design(fields: Any, raw_design: Any, index: np.ndarray) -> Any:
     if fields is None:
         return raw_design
-    out = {}
+    out: dict[str, Any] = {}
     for k, v in fields.items():
         sel = v[index]
         if sel.size and np.all(sel == sel[0]):

@@ -117,7 +117,8 @@ def _scale(max_reach: float, size: tuple[int, int]) -> float:
 
 
 def _blend(color: tuple[int, int, int], alpha: float) -> tuple[int, int, int]:
-    return tuple(int(round(alpha * c + (1 - alpha) * b)) for c, b in zip(color, BACKGROUND))
+    r, g, b = (int(round(alpha * c + (1 - alpha) * bg)) for c, bg in zip(color, BACKGROUND))
+    return (r, g, b)
 
 
 # ---- drawing ----------------------------------------------------------------------------------
