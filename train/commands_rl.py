@@ -303,14 +303,13 @@ def compare(
 
 
 def _plot(rows: list[dict[str, Any]], path: Path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")  # inside the function: no import-time side effect
-    import matplotlib.pyplot as plt
+    # matplotlib's OO API: no pyplot state, no backend selection, works headless
+    from matplotlib.figure import Figure
 
     x = range(len(rows))
     width = 0.38
-    fig, ax = plt.subplots(figsize=(max(5.0, 1.2 * len(rows) + 2), 3.6))
+    fig = Figure(figsize=(max(5.0, 1.2 * len(rows) + 2), 3.6))
+    ax = fig.subplots()
     ax.bar([i - width / 2 for i in x], [r["J_initial"] for r in rows], width, label="initial design")
     ax.bar([i + width / 2 for i in x], [r["J_codesigned"] for r in rows], width, label="co-designed")
     ax.set_xticks(list(x), [r["agent"] for r in rows], rotation=20, ha="right")
@@ -321,7 +320,6 @@ def _plot(rows: list[dict[str, Any]], path: Path, title: str) -> None:
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 def run_compare(args: argparse.Namespace) -> int:
