@@ -62,6 +62,9 @@ def main(argv: list[str] | None = None) -> int:
     except (UsageError, ValueError) as exc:
         print(f"pendular {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except FloatingPointError as exc:  # an integrator diverged (the env names where and why)
+        print(f"pendular {args.command}: simulation diverged: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"pendular {args.command}: interrupted", file=sys.stderr)
         return 130
