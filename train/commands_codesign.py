@@ -94,7 +94,14 @@ def run(args: argparse.Namespace) -> int:
         cd = CoDesign(config)  # validates everything before anything is written
         out = Path(args.out)
         RunStore.prepare(out, args.force)
-        result = cd.run(out, progress=not args.quiet)
+        try:
+            result = cd.run(out, progress=not args.quiet)
+        except KeyboardInterrupt:
+            print(
+                f"\nsaved up to the last finished iteration; continue with: pendular codesign --resume {out}",
+                file=sys.stderr,
+            )
+            raise
     if cd.config.check_global:
         result.global_check = global_check(cd, result)
         RunStore(out).write_result(result)
