@@ -271,3 +271,16 @@ def test_early_stop_on_tolerance():
     costs = r.costs()
     assert len(costs) < 200
     assert abs(costs[-1] - costs[-2]) / costs[-1] < 1e-3
+
+
+def test_run_directory_in_use_is_refused(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli(["codesign", "--iterations", "2", "--out", str(out), "--quiet", "--no-plots"]) == 0
+    before = (out / "history.jsonl").read_text()
+    with RunStore(out).locked():  # as if another process were running in it
+        assert cli(["codesign", "--resume", str(out), "--quiet", "--no-plots"]) == 2
+        assert "in use" in capsys.readouterr().err
+        assert cli(["codesign", "--iterations", "2", "--out", str(out), "--force", "--quiet"]) == 2
+        assert "in use" in capsys.readouterr().err
+    assert (out / "history.jsonl").read_text() == before
+    assert cli(["codesign", "--resume", str(out), "--quiet", "--no-plots"]) == 0  # free again

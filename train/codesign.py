@@ -36,6 +36,8 @@ import os
 import platform
 import shutil
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -312,8 +314,20 @@ class CoDesign:
 
     # ---- the loop --------------------------------------------------------------------------
     def run(self, out: str | Path | None = None, *, resume: bool = False, progress: bool = True) -> CodesignResult:
-        """Run (or resume) the co-design; write the run directory if ``out`` is given."""
-        store = RunStore(Path(out)) if out is not None else None
+        """Run (or resume) the co-design; write the run directory if ``out`` is given.
+
+        The run directory is locked for the duration (a second process trying to run or
+        resume in it gets a ``ValueError``); the lock dies with the process, even on SIGKILL.
+        """
+        if out is None:
+            return self._run(None, resume=resume, progress=progress)
+        store = RunStore(Path(out))
+        if not resume:
+            RunStore.prepare(store.path, force=False)  # never overwrite a run
+        with store.locked():
+            return self._run(store, resume=resume, progress=progress)
+
+    def _run(self, store: RunStore | None, *, resume: bool, progress: bool) -> CodesignResult:
         c = self.config
         phi = torch.tensor(self.phi0, dtype=torch.float64, requires_grad=True)
         optimizer = getattr(torch.optim, c.optimizer)([phi], lr=c.lr, **c.optimizer_kwargs)
@@ -334,7 +348,6 @@ class CoDesign:
                 failures = ckpt.get("failures", 0)
             history = store.truncate_history(start_iteration)
         elif store is not None:
-            RunStore.prepare(store.path, force=False)  # never overwrite a run
             store.write_config(self)
         bar = _progress(c.iterations, start_iteration, progress, self.env_id)
         stop_reason = "iterations"
@@ -565,16 +578,50 @@ class RunStore:
     def __init__(self, path: Path) -> None:
         self.path = path
 
+    LOCK = ".lock"
+
     @staticmethod
     def prepare(path: Path, force: bool) -> None:
         """Refuse an existing non-empty directory unless ``force`` (then clear a run dir only)."""
-        if path.exists() and any(path.iterdir()):
+        if path.exists() and any(p.name != RunStore.LOCK for p in path.iterdir()):
             if not force:
                 raise ValueError(f"run directory {path} exists and is not empty: use --force or --resume")
             if not (path / "config.json").exists():
                 raise ValueError(f"refusing to clear {path} with --force: it is not a co-design run directory")
+            with RunStore(path).locked():  # refuses a directory that a running process holds
+                pass
             shutil.rmtree(path)
         path.mkdir(parents=True, exist_ok=True)
+
+    @contextmanager
+    def locked(self) -> Iterator[None]:
+        """Hold an exclusive advisory lock on the run directory (released when the process dies)."""
+        self.path.mkdir(parents=True, exist_ok=True)
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX: no locking
+            yield
+            return
+        f = open(self.path / self.LOCK, "a+")
+        try:
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                f.seek(0)
+                holder = f.read().strip() or "another process"
+                raise ValueError(
+                    f"run directory {self.path} is in use by process {holder}; wait for it to finish or stop it"
+                ) from None
+            f.seek(0)
+            f.truncate()
+            f.write(str(os.getpid()))
+            f.flush()
+            try:
+                yield
+            finally:
+                fcntl.flock(f, fcntl.LOCK_UN)
+        finally:
+            f.close()
 
     def write_json(self, name: str, data: Any) -> None:
         tmp = self.path / f".{name}.tmp"
