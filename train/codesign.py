@@ -619,6 +619,8 @@ class RunStore:
             try:
                 yield
             finally:
+                # remove the file while still holding the lock, so no stale lock file stays behind
+                (self.path / self.LOCK).unlink(missing_ok=True)
                 fcntl.flock(f, fcntl.LOCK_UN)
         finally:
             f.close()
