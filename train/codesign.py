@@ -57,6 +57,10 @@ GRADIENTS = ("envelope", "closed-loop")
 #: The authors' settings per robot (paper section VI-C, released code): used when
 #: ``iterations`` / ``lr`` are left unset.
 ROBOT_DEFAULTS = {"pendulum": {"iterations": 30, "lr": 0.03}, "acrobot": {"iterations": 50, "lr": 0.01}}
+#: iLQR convergence tolerance used by co-design unless ``controller_kwargs`` sets one: at the
+#: planner's default (1e-7) dJ/dm at the paper's pendulum is 2e-4 off the re-solved optimum's
+#: derivative, at 1e-9 1e-5 off, for about 5 % more solve time.
+ILQR_CODESIGN_TOLERANCE = 1e-9
 RUN_FILES = ("config.json", "history.jsonl", "result.json", "checkpoint.pt")
 
 
@@ -71,7 +75,8 @@ class CodesignConfig:
     controller: str = "ilqr"
     """Control optimizer: ``ilqr`` or ``mppi``."""
     controller_kwargs: dict[str, Any] = field(default_factory=dict)
-    """Keyword arguments of the controller's constructor."""
+    """Keyword arguments of the controller's constructor. For iLQR, ``tolerance`` defaults to
+    :data:`ILQR_CODESIGN_TOLERANCE` here (the envelope gradient is exact only at a converged optimum)."""
     iterations: int | None = None
     """Outer iterations: each solves the control problem and logs J; the design is updated
     between consecutive iterations (``iterations - 1`` updates), as in the authors' runs.
@@ -254,7 +259,10 @@ class CoDesign:
     # ---- pieces ----------------------------------------------------------------------------
     def _controller_for(self, iteration: int) -> Any:
         seed = int(np.random.SeedSequence([self.config.seed, iteration]).generate_state(1)[0])
-        return make_controller(self.config.controller, self.env, self.config.controller_kwargs, seed=seed)
+        kwargs = dict(self.config.controller_kwargs)
+        if self.config.controller == "ilqr":
+            kwargs.setdefault("tolerance", ILQR_CODESIGN_TOLERANCE)
+        return make_controller(self.config.controller, self.env, kwargs, seed=seed)
 
     def designs(self, phi: np.ndarray) -> list[Design]:
         """Float designs of each row of ``phi (N, k)``."""
