@@ -226,6 +226,7 @@ class Solve:
     converged: list[bool]
     solve_time: float
     grad_time: float
+    designs: list[Design]
     gains: np.ndarray | None = None
 
 
@@ -266,9 +267,7 @@ class CoDesign:
 
     def designs(self, phi: np.ndarray) -> list[Design]:
         """Float designs of each row of ``phi (N, k)``."""
-        with torch.no_grad():
-            d = self.space.to_design(torch.as_tensor(phi, dtype=torch.float64))
-        return [type(d)(**{n: float(getattr(d, n)[i]) for n in d.names()}) for i in range(phi.shape[0])]
+        return self.space.designs(phi)
 
     def solve(self, phi: np.ndarray, warm: np.ndarray | None, iteration: int) -> Solve:
         """Solve the control problem at every design of ``phi (N, k)``; gradient of J."""
@@ -278,10 +277,7 @@ class CoDesign:
         controller = self._controller_for(iteration)
         t0 = time.perf_counter()
         if c.controller == "ilqr" and n > 1:
-            batch = type(designs[0])(
-                **{k: np.array([float(getattr(d, k)) for d in designs]) for k in designs[0].names()}
-            )
-            res = controller.plan(design=batch, init=warm)
+            res = controller.plan(design=self.space.numpy_design(phi), init=warm)
             controls = np.asarray(res.controls).reshape(n, -1, self.twin.nu)
             states = np.asarray(res.states).reshape(n, -1, self.twin.nx)
             gains = np.asarray(res.gains) if getattr(res, "gains", None) is not None else None
@@ -299,7 +295,8 @@ class CoDesign:
         solve_time = time.perf_counter() - t0
         t1 = time.perf_counter()
         cost, grad = self.design_gradient(phi, states, controls, gains)
-        return Solve(cost, grad, controls, states, iters, conv, solve_time, time.perf_counter() - t1, gains)
+        grad_time = time.perf_counter() - t1
+        return Solve(cost, grad, controls, states, iters, conv, solve_time, grad_time, designs, gains)
 
     def design_gradient(
         self, phi: np.ndarray, states: np.ndarray, controls: np.ndarray, gains: np.ndarray | None
@@ -369,7 +366,7 @@ class CoDesign:
             t0 = time.perf_counter()
             s = self.solve(phi_np, warm, it)
             finite = np.isfinite(s.cost) & np.all(np.isfinite(s.grad), axis=-1)
-            designs = self.designs(phi_np)
+            designs = s.designs
             pg = self.projected_gradient(phi_np, np.where(np.isfinite(s.grad), s.grad, 0.0))
             lines = []
             for k in range(phi_np.shape[0]):
@@ -557,7 +554,7 @@ def global_check(cd: CoDesign, result: CodesignResult) -> dict[str, Any]:
     points = cd.config.grid_points if space.dim == 1 else min(cd.config.grid_points, 21)
     grid = space.grid(points)
     designs = cd.designs(grid)
-    batch = type(designs[0])(**{k: np.array([float(getattr(d, k)) for d in designs]) for k in designs[0].names()})
+    batch = space.numpy_design(grid)
     controller = make_controller("ilqr", cd.env, cd.config.controller_kwargs if cd.config.controller == "ilqr" else {})
     t0 = time.perf_counter()
     res = controller.plan(design=batch)
@@ -633,13 +630,17 @@ class RunStore:
         finally:
             f.close()
 
-    def write_json(self, name: str, data: Any) -> None:
+    def _write_atomic(self, name: str, text: str) -> None:
+        """Write a file whole or not at all: a temporary file, fsync, then rename."""
         tmp = self.path / f".{name}.tmp"
         with open(tmp, "w") as f:
-            json.dump(data, f, indent=2, default=_json_default)
+            f.write(text)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, self.path / name)
+
+    def write_json(self, name: str, data: Any) -> None:
+        self._write_atomic(name, json.dumps(data, indent=2, default=_json_default))
 
     def write_config(self, cd: CoDesign) -> None:
         self.write_json(
@@ -687,13 +688,7 @@ class RunStore:
     def truncate_history(self, next_iteration: int) -> list[dict[str, Any]]:
         """Keep the lines of finished iterations only (what the checkpoint covers)."""
         rows = [r for r in self.read_history() if r["iteration"] < next_iteration]
-        tmp = self.path / ".history.jsonl.tmp"
-        with open(tmp, "w") as f:
-            for r in rows:
-                f.write(json.dumps(r, default=_json_default) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.path / "history.jsonl")
+        self._write_atomic("history.jsonl", "".join(json.dumps(r, default=_json_default) + "\n" for r in rows))
         return rows
 
     def save_checkpoint(self, state: dict[str, Any]) -> None:

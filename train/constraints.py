@@ -85,6 +85,17 @@ class DesignSpace:
             clamped[name] = value + (value.clamp(lo, hi) - value).detach()
         return self.design_cls(**clamped)
 
+    def numpy_design(self, phi: np.ndarray) -> Design:
+        """Design with NumPy fields of shape ``(N,)`` for the rows of ``phi (N, k)`` (no gradient)."""
+        with torch.no_grad():
+            d = self.to_design(torch.as_tensor(phi, dtype=torch.float64))
+        return self.design_cls(**{n: getattr(d, n).numpy().copy() for n in d.names()})
+
+    def designs(self, phi: np.ndarray) -> list[Design]:
+        """Float designs, one per row of ``phi (N, k)``."""
+        batch = self.numpy_design(phi)
+        return [self.design_cls(**{n: float(getattr(batch, n)[i]) for n in batch.names()}) for i in range(len(phi))]
+
     def from_design(self, design: Design) -> np.ndarray:
         """Free parameters of a (float) design, shape ``(k,)``."""
         return np.array([float(getattr(design, n)) for n in self.free_names], dtype=np.float64)

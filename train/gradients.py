@@ -38,7 +38,7 @@ from .constraints import DesignSpace
 DTYPE = torch.float64
 
 
-def rollout_states(twin: Twin, controls: np.ndarray, design: Design, gains: Any = None) -> np.ndarray:
+def rollout_states(twin: Twin, controls: np.ndarray, design: Design) -> np.ndarray:
     """Open-loop states ``(N, H+1, nx)`` of ``controls (N, H, nu)`` (NumPy, same physics)."""
     system = twin.system
     n, h, _ = controls.shape
@@ -68,7 +68,7 @@ def autograd(
     u_nom = torch.as_tensor(controls, dtype=DTYPE)
     if gains is not None:
         with torch.no_grad():
-            nominal = torch.as_tensor(rollout_states(twin, controls, _float_design(space, phi)), dtype=DTYPE)
+            nominal = torch.as_tensor(rollout_states(twin, controls, space.numpy_design(phi)), dtype=DTYPE)
         k_gain = torch.as_tensor(gains, dtype=DTYPE)
     x = tuple(torch.full((phi.shape[0],), v, dtype=DTYPE) for v in system.start)
     total: Any = 0.0
@@ -92,7 +92,7 @@ def adjoint(
     system = twin.system
     nx, nu = system.nx, system.nu
     n, h, _ = controls.shape
-    fdesign = _float_design(space, phi)
+    fdesign = space.numpy_design(phi)
     states = rollout_states(twin, controls, fdesign)
     names = fdesign.names()
     p_dim = len(names)
@@ -142,10 +142,3 @@ def adjoint(
     _, theta = _design_rows(space, p)
     (grad_phi,) = torch.autograd.grad(theta, p, grad_outputs=torch.as_tensor(grad_theta, dtype=DTYPE))
     return cost, grad_phi.numpy()
-
-
-def _float_design(space: DesignSpace, phi: np.ndarray) -> Design:
-    """Design with NumPy fields ``(N,)`` for the rows of ``phi``."""
-    with torch.no_grad():
-        d = space.to_design(torch.as_tensor(phi, dtype=DTYPE))
-    return type(d)(**{k: getattr(d, k).numpy().copy() for k in d.names()})
