@@ -35,6 +35,7 @@ import math
 import os
 import platform
 import shutil
+import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -51,6 +52,7 @@ from pendular_envs import Design
 
 from . import gradients
 from .constraints import PRESETS, DesignSpace, make_design_space
+from .jsonio import json_default, write_atomic
 
 CONTROLLERS = ("ilqr", "mppi")
 GRADIENTS = ("envelope", "closed-loop")
@@ -630,17 +632,8 @@ class RunStore:
         finally:
             f.close()
 
-    def _write_atomic(self, name: str, text: str) -> None:
-        """Write a file whole or not at all: a temporary file, fsync, then rename."""
-        tmp = self.path / f".{name}.tmp"
-        with open(tmp, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.path / name)
-
     def write_json(self, name: str, data: Any) -> None:
-        self._write_atomic(name, json.dumps(data, indent=2, default=_json_default))
+        write_atomic(self.path / name, json.dumps(data, indent=2, default=json_default))
 
     def write_config(self, cd: CoDesign) -> None:
         self.write_json(
@@ -652,7 +645,7 @@ class RunStore:
                 "initial_design": cd.initial_design.to_dict(),
                 "design_space": cd.space.to_dict(),
                 "versions": package_versions(),
-                "command": os.environ.get("PENDULAR_COMMAND"),
+                "argv": sys.argv,
             },
         )
 
@@ -669,7 +662,7 @@ class RunStore:
     def append_history(self, lines: list[dict[str, Any]]) -> None:
         with open(self.path / "history.jsonl", "a") as f:
             for line in lines:
-                f.write(json.dumps(line, default=_json_default) + "\n")
+                f.write(json.dumps(line, default=json_default) + "\n")
             f.flush()
             os.fsync(f.fileno())
 
@@ -688,7 +681,7 @@ class RunStore:
     def truncate_history(self, next_iteration: int) -> list[dict[str, Any]]:
         """Keep the lines of finished iterations only (what the checkpoint covers)."""
         rows = [r for r in self.read_history() if r["iteration"] < next_iteration]
-        self._write_atomic("history.jsonl", "".join(json.dumps(r, default=_json_default) + "\n" for r in rows))
+        write_atomic(self.path / "history.jsonl", "".join(json.dumps(r, default=json_default) + "\n" for r in rows))
         return rows
 
     def save_checkpoint(self, state: dict[str, Any]) -> None:
@@ -723,18 +716,6 @@ def package_versions() -> dict[str, str]:
         except md.PackageNotFoundError:
             out[pkg] = "not installed"
     return out
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, np.bool_):
-        return bool(value)
-    if isinstance(value, torch.Tensor):
-        return value.detach().tolist()
-    raise TypeError(f"not JSON serializable: {type(value).__name__}")
 
 
 def _progress(total: int, initial: int, enabled: bool, label: str) -> Any:

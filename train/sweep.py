@@ -69,6 +69,8 @@ from typing import Any
 
 import numpy as np
 
+from .jsonio import json_default, write_atomic
+
 KINDS = ("codesign", "control", "rl")
 BACKENDS = ("local", "ray")
 DISTRIBUTIONS = ("uniform", "loguniform", "choice")
@@ -714,7 +716,7 @@ class _Log:
         self.attempts[record["id"]] = self.attempts.get(record["id"], 0) + 1
         record = {**record, "backend": self.backend, "attempt": self.attempts[record["id"]]}
         with open(self.path, "a") as f:
-            f.write(json.dumps(record, default=_json_default) + "\n")
+            f.write(json.dumps(record, default=json_default) + "\n")
             f.flush()
             os.fsync(f.fileno())
         self.done += 1
@@ -853,17 +855,7 @@ def _cpu_count() -> int:
 
 
 def _write_json(path: Path, data: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=_json_default) + "\n")
-    os.replace(tmp, path)
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating, np.integer, np.bool_)):
-        return value.item()
-    raise TypeError(f"not JSON serializable: {type(value).__name__}")
+    write_atomic(path, json.dumps(data, indent=2, default=json_default) + "\n")
 
 
 # ---------------------------------------------------------------------------------------------
