@@ -70,12 +70,14 @@ import torch
 
 from pendular_envs import PendularEnv
 from pendular_envs.designs import Design
+from pendular_envs.kernels import Kernels, kernels
 
 from .base import Planner, PlanResult, unwrap
 
 DTYPE = torch.float64
 START_KINDS = ("zero", "lqr", "random")
 MODES = ("closed-loop", "mpc")
+DERIVATIVES = ("forward", "autograd")
 
 
 @dataclass
@@ -127,6 +129,10 @@ class ILQRSettings:
     prune_starts: bool = True
     #: forward passes run on Python floats up to this many rollouts per stage, on NumPy above
     float_rollouts_max: int = 12
+    #: derivatives by ``"forward"``-mode AD through the system's traced kernels (NumPy), or by
+    #: ``"autograd"`` (torch reverse mode through the generic functions); both give the same
+    #: derivatives to rounding, forward mode is faster at these sizes
+    derivatives: str = "forward"
 
 
 class ILQR(Planner):
@@ -645,7 +651,7 @@ class ILQR(Planner):
 
     def _rollouts_float(self, members, xbar, ubar, gains, alphas, limits) -> SimpleNamespace:  # noqa: ANN001
         system = self.system
-        step, stage, final = system.step, system.stage_cost, system.final_cost
+        kern = kernels(system, "math")
         n, n_alpha = alphas.shape
         horizon, nu = ubar.shape[1], ubar.shape[2]
         nx = xbar.shape[-1]
@@ -661,6 +667,7 @@ class ILQR(Planner):
         offset0 = ubar - np.einsum("mtji,mti->mtj", gain_k, xbar[:, :-1])
         for i in range(n):
             design = _member_design(members, i)
+            step_cost, final = _step_cost_final(system, kern, design)
             x0 = tuple(members.x0[i].tolist())
             k_rows = gain_k[i].tolist()
             for a in range(n_alpha):
@@ -681,8 +688,8 @@ class ILQR(Planner):
                             u = tuple(c + sum(map(operator.mul, kr, x)) for c, kr in zip(offset[t], k_rows[t]))
                             if lo is not None:
                                 u = tuple(min(max(v, lj), hj) for v, lj, hj in zip(u, lo, hi))
-                        total += stage(x, u)
-                        x = step(x, u, design)
+                        x, cost_t = step_cost(x, u)
+                        total += cost_t
                         xs.append(x)
                         us.append(u)
                     total += final(x)
@@ -701,6 +708,7 @@ class ILQR(Planner):
         horizon, nu = ubar.shape[1], ubar.shape[2]
         nx = xbar.shape[-1]
         design = _numpy_design(members, (n, 1))
+        step_cost, final = _step_cost_final(system, kernels(system, "numpy"), design)
         # time-major copies so that each per-step slice is contiguous
         xb = np.ascontiguousarray(np.moveaxis(xbar, 1, 0))[..., None]  # (H+1, n, nx, 1)
         ub = np.ascontiguousarray(np.moveaxis(ubar, 1, 0))[..., None]  # (H, n, nu, 1)
@@ -722,11 +730,11 @@ class ILQR(Planner):
                         v = np.clip(v, limits[0][j], limits[1][j])
                     u_list.append(v)
                 u = tuple(u_list)
-                total = total + system.stage_cost(x, u)
-                x = system.step(x, u, design)
+                x, cost_t = step_cost(x, u)
+                total = total + cost_t
                 xs.append(x)
                 us.append(u)
-            total = total + system.final_cost(x)
+            total = total + final(x)
             states = np.stack([np.stack(np.broadcast_arrays(*xt), axis=-1) for xt in xs], axis=2)
             controls = np.stack([np.stack(np.broadcast_arrays(*ut), axis=-1) for ut in us], axis=2)
             finite = np.isfinite(total) & np.isfinite(states).all(axis=(2, 3))
@@ -743,6 +751,57 @@ class ILQR(Planner):
         ``lz (m, T, n)``, ``lzz (m, T, n, n)``
         and the final cost's ``lf_x (m, nx)``, ``lf_xx (m, nx, nx)``.
         """
+        kern = kernels(self.system, "numpy") if self.settings.derivatives == "forward" else None
+        if kern is not None:
+            design = _numpy_design(_members_at(fields, raw_design, index), (index.size, 1))
+            h = _hoisted(kern, design)
+            if h is not None:
+                return self._derivatives_forward(kern, h, states, controls)
+        return self._derivatives_autograd(states, controls, fields, raw_design, index)
+
+    def _derivatives_forward(
+        self, kern: Kernels, h: tuple[Any, ...], states: np.ndarray, controls: np.ndarray
+    ) -> dict[str, np.ndarray]:
+        """Forward-mode AD through the traced kernels, all steps and members in one call."""
+        m, horizon, nu = controls.shape
+        nx = states.shape[-1]
+        n = nx + nu
+        eye = np.eye(n)
+        seeds = tuple(eye[k].reshape(n, 1, 1) for k in range(n))
+        z = np.concatenate([states[:, :-1], controls], axis=-1).transpose(2, 0, 1).copy()  # (n, m, T)
+        with np.errstate(all="ignore"):
+            _, _, dnext, dstage = kern.step_cost_jvp(tuple(z[:nx]), tuple(z[nx:]), h, seeds)
+            xh = np.ascontiguousarray(states[:, -1].T)  # (nx, m)
+            _, dfinal = kern.final_jvp(tuple(xh), tuple(e[..., 0] for e in seeds))
+        fz = np.empty((m, horizon, nx, n))
+        for i, d in enumerate(dnext):
+            fz[:, :, i, :] = np.moveaxis(np.broadcast_to(d, (n, m, horizon)), 0, -1)
+        out = {
+            "fz": fz,
+            "lz": np.moveaxis(np.broadcast_to(dstage, (n, m, horizon)), 0, -1),
+            "lf_x": np.broadcast_to(dfinal, (n, m))[:nx].T,
+        }
+        self._cost_expansions(out, torch.from_numpy(np.moveaxis(z, 0, -1)), torch.from_numpy(xh.T))
+        return out
+
+    def _cost_expansions(self, out: dict[str, Any], zt: torch.Tensor, xt: torch.Tensor) -> None:
+        """Add the cost Hessians ``lzz (m, T, n, n)``, ``lf_xx (m, nx, nx)`` to ``out``, at
+        ``zt (m, T, n)`` and ``xt (m, nx)``: cached when autograd finds them constant."""
+        m, horizon, n = zt.shape
+        nx = xt.shape[-1]
+        const = self._hessian_cache.get("const")
+        if const is None:
+            const = self._cost_hessians(zt, xt)
+        if const:
+            out["lzz"] = np.broadcast_to(self._hessian_cache["lzz"], (m, horizon, n, n))
+            out["lf_xx"] = np.broadcast_to(self._hessian_cache["lfxx"], (m, nx, nx))
+        else:
+            out["lzz"], out["lf_xx"] = self._cost_hessian_values(zt, xt)
+
+    def _derivatives_autograd(
+        self, states: np.ndarray, controls: np.ndarray, fields: Any, raw_design: Any, index: np.ndarray
+    ) -> dict[str, np.ndarray]:
+        """Reverse-mode AD (torch autograd) through the system's generic functions."""
         system = self.system
         m, horizon, nu = controls.shape
         nx = states.shape[-1]
@@ -762,9 +821,6 @@ class ILQR(Planner):
         cz = zc.unbind(0)
         stage = system.stage_cost(cz[:nx], cz[nx:])
         final = system.final_cost(xf.unbind(0))
-        const = self._hessian_cache.get("const")
-        if const is None:
-            const = self._cost_hessians(z, xh)
         total = sum(nxt[i][i].sum() for i in range(nx)) + _tsum(stage) + _tsum(final)
         jf, gz, gf = torch.autograd.grad(total, (zf, zc, xf), allow_unused=True, materialize_grads=True)
         out = {
@@ -772,13 +828,7 @@ class ILQR(Planner):
             "lz": gz.permute(1, 2, 0).numpy(),
             "lf_x": gf.t().numpy(),
         }
-        if const:
-            h, hf = self._hessian_cache["lzz"], self._hessian_cache["lfxx"]
-            out["lzz"] = np.broadcast_to(h, (m, horizon, n, n))
-            out["lf_xx"] = np.broadcast_to(hf, (m, nx, nx))
-        else:
-            lzz, lfxx = self._cost_hessian_values(z, xh)
-            out["lzz"], out["lf_xx"] = lzz, lfxx
+        self._cost_expansions(out, z, xh)
         return out
 
     def _cost_hessian_values(self, z: torch.Tensor, xh: torch.Tensor, keep_graph: bool = False) -> Any:
@@ -964,6 +1014,38 @@ def _subset(members: SimpleNamespace, rows: np.ndarray) -> SimpleNamespace:
     )
 
 
+def _hoisted(kern: Kernels | None, design: Any) -> tuple[Any, ...] | None:
+    """The kernel's design-only intermediates for ``design``, or ``None`` (no kernel, or a
+    model whose design lacks the traced fields)."""
+    if kern is None:
+        return None
+    try:
+        return kern.hoist(design)
+    except AttributeError:
+        return None
+
+
+def _step_cost_final(system: Any, kern: Kernels | None, design: Any) -> tuple[Any, Any]:
+    """``(step_cost(x, u) -> (x', l), final(x))`` for one design: the system's traced
+    kernels with the design's lumped parameters hoisted, or its generic functions."""
+    h = _hoisted(kern, design)
+    if kern is not None and h is not None:
+        step_cost = kern.step_cost
+        return (lambda x, u: step_cost(x, u, h)), kern.final
+
+    def generic(x: Any, u: Any) -> tuple[Any, Any]:
+        cost = system.stage_cost(x, u)
+        return system.step(x, u, design), cost
+
+    return generic, system.final_cost
+
+
+def _members_at(fields: Any, raw_design: Any, index: np.ndarray) -> SimpleNamespace:
+    return SimpleNamespace(
+        fields=None if fields is None else {k: v[index] for k, v in fields.items()}, raw_design=raw_design
+    )
+
+
 def _member_design(members: SimpleNamespace, i: int) -> Any:
     if members.fields is None:
         return members.raw_design
@@ -1021,6 +1103,8 @@ def _check_settings(s: ILQRSettings) -> ILQRSettings:
         raise ValueError(f"reg_factor must be a finite number in (1, inf), got {s.reg_factor!r}")
     if s.mpc_horizon is not None:
         positive_int("mpc_horizon", s.mpc_horizon)
+    if s.derivatives not in DERIVATIVES:
+        raise ValueError(f"derivatives must be one of {list(DERIVATIVES)}, got {s.derivatives!r}")
     if s.mode not in MODES:
         raise ValueError(f"mode must be one of {list(MODES)}, got {s.mode!r}")
     starts = tuple(s.starts) if not isinstance(s.starts, str) else (s.starts,)

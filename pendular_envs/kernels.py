@@ -1,0 +1,398 @@
+"""Straight-line kernels of a :class:`~pendular_envs.systems.System`, traced from its physics.
+
+The generic functions of :mod:`pendular_envs.physics` pay for their generality on
+every call: a function call per integrator stage, generator expressions building
+tuples, a type dispatch for ``sin``/``cos``, and (for batched designs) arithmetic
+on design-only quantities such as ``m2 l1 lc2`` redone at every stage of every
+step.  Planners evaluate the same step millions of times, so this module traces
+the system's own ``step``, ``stage_cost`` and ``final_cost`` once, with symbolic
+inputs, and emits Python source for them:
+
+* ``hoist(p0, p1, ...)``: every intermediate that depends on the design only
+  (lumped parameters), computed once per design;
+* ``step(x, u, h)``: the next state, one sequence of assignments (``h``: the
+  hoisted tuple); ``step_cost(x, u, h)``: the next state and the stage cost
+  ``l(x, u)`` together;
+* ``final(x)``: the final cost ``l_f(x)``.
+
+Nothing is rewritten algebraically: the emitted code performs the traced
+operations in the traced order, with the traced constants (``repr`` round-trips
+floats exactly), and only (a) evaluates design-only operations up front,
+(b) evaluates each repeated identical operation once and (c) drops operations
+whose results are unused.  So a kernel returns bit-for-bit what the generic
+functions return, for Python floats, NumPy arrays and torch tensors alike (the
+namespace of ``sin``/``cos`` is chosen per kernel: ``math``, ``numpy`` or
+``torch``).  The physics stays written once; a kernel is a faster way to run it.
+
+A system whose functions use anything but ``+ - * /``, unary minus, ``sin`` and
+``cos`` of their inputs (a branch on a state value, say) cannot be traced:
+:func:`kernels` then returns ``None`` and callers keep the generic functions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+#: dependency levels of a traced value: the design only, or the state/control too
+_DESIGN, _STATE = 1, 2
+
+
+class TraceError(TypeError):
+    """The system's functions did something a trace cannot record."""
+
+
+class _Var:
+    """A symbolic scalar: a name in the emitted code and its dependency level."""
+
+    __slots__ = ("tape", "name", "level")
+
+    def __init__(self, tape: _Tape, name: str, level: int) -> None:
+        self.tape = tape
+        self.name = name
+        self.level = level
+
+    # arithmetic records an operation (``other`` may be a Python number)
+    def __add__(self, other: Any) -> _Var:
+        return self.tape.binary("+", self, other)
+
+    def __radd__(self, other: Any) -> _Var:
+        return self.tape.binary("+", other, self)
+
+    def __sub__(self, other: Any) -> _Var:
+        return self.tape.binary("-", self, other)
+
+    def __rsub__(self, other: Any) -> _Var:
+        return self.tape.binary("-", other, self)
+
+    def __mul__(self, other: Any) -> _Var:
+        return self.tape.binary("*", self, other)
+
+    def __rmul__(self, other: Any) -> _Var:
+        return self.tape.binary("*", other, self)
+
+    def __truediv__(self, other: Any) -> _Var:
+        return self.tape.binary("/", self, other)
+
+    def __rtruediv__(self, other: Any) -> _Var:
+        return self.tape.binary("/", other, self)
+
+    def __neg__(self) -> _Var:
+        return self.tape.op("neg", (self,))
+
+    # physics.trig() falls back to ``type(value).sin`` / ``.cos`` for non-float inputs
+    def sin(self) -> _Var:
+        return self.tape.op("sin", (self,))
+
+    def cos(self) -> _Var:
+        return self.tape.op("cos", (self,))
+
+    def __bool__(self) -> bool:
+        raise TraceError("a branch on a traced value (the physics must be straight-line arithmetic)")
+
+    def _compare(self, other: Any) -> bool:
+        raise TraceError("a comparison of a traced value (a branch: the physics must be straight-line arithmetic)")
+
+    __lt__ = __le__ = __gt__ = __ge__ = __eq__ = __ne__ = _compare
+    __hash__ = object.__hash__
+
+    def __repr__(self) -> str:
+        return f"_Var({self.name})"
+
+
+def _literal(value: Any) -> str:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TraceError(f"cannot trace an operation with a constant of type {type(value).__name__}")
+    value = float(value) if isinstance(value, float) else int(value)
+    if isinstance(value, float) and not math.isfinite(value):
+        raise TraceError(f"cannot trace the non-finite constant {value!r}")
+    return f"({value!r})"
+
+
+def _is(value: Any, target: float) -> bool:
+    return isinstance(value, float) and value == target and math.copysign(1.0, value) == 1.0
+
+
+@dataclass(frozen=True)
+class _Line:
+    """One recorded operation ``name = kind(args)``; ``args`` are names or literals."""
+
+    name: str
+    kind: str  # "+", "-", "*", "/", "neg", "sin", "cos"
+    args: tuple[str, ...]
+    level: int
+    operands: tuple[str, ...]  # the args that are traced values
+
+    @property
+    def expr(self) -> str:
+        if self.kind == "neg":
+            return f"-{self.args[0]}"
+        if self.kind in ("sin", "cos"):
+            return f"{self.kind}({self.args[0]})"
+        return f"{self.args[0]} {self.kind} {self.args[1]}"
+
+
+class _Tape:
+    """Records operations as assignments ``v<i> = <expr>``, one per distinct expression."""
+
+    def __init__(self) -> None:
+        self.lines: list[_Line] = []
+        self.memo: dict[str, _Var] = {}
+
+    def input(self, name: str, level: int) -> _Var:
+        return _Var(self, name, level)
+
+    def op(self, kind: str, args: tuple[Any, ...]) -> _Var:
+        operands = tuple(v for v in args if isinstance(v, _Var))
+        if any(v.tape is not self for v in operands):
+            raise TraceError("values of two different traces were mixed")
+        names = tuple(v.name if isinstance(v, _Var) else _literal(v) for v in args)
+        line = _Line("", kind, names, max(v.level for v in operands), tuple(v.name for v in operands))
+        hit = self.memo.get(line.expr)
+        if hit is not None:
+            return hit
+        var = _Var(self, f"v{len(self.lines)}", line.level)
+        self.lines.append(dataclasses.replace(line, name=var.name))
+        self.memo[line.expr] = var
+        return var
+
+    def binary(self, symbol: str, a: Any, b: Any) -> Any:
+        # identities that hold exactly in IEEE arithmetic for every x (signed zeros,
+        # infinities and NaN included): x - (+0.0), 1.0 * x, x * 1.0, x / 1.0
+        if isinstance(a, _Var) and not isinstance(b, _Var) and _is(b, 1.0) and symbol in "*/":
+            return a
+        if isinstance(a, _Var) and not isinstance(b, _Var) and _is(b, 0.0) and symbol == "-":
+            return a
+        if isinstance(b, _Var) and not isinstance(a, _Var) and _is(a, 1.0) and symbol == "*":
+            return b
+        return self.op(symbol, (a, b))
+
+    def needed(self, outputs: list[Any]) -> list[_Line]:
+        """The lines that ``outputs`` depend on, in tape order."""
+        deps = {ln.name: ln.operands for ln in self.lines}
+        seen: set[str] = set()
+        todo = [v.name for v in outputs if isinstance(v, _Var) and v.name in deps]
+        while todo:
+            name = todo.pop()
+            if name not in seen:
+                seen.add(name)
+                todo.extend(o for o in deps[name] if o in deps)
+        return [ln for ln in self.lines if ln.name in seen]
+
+
+def _out(value: Any) -> str:
+    return value.name if isinstance(value, _Var) else _literal(value)
+
+
+def _tangent_lines(lines: list[_Line], tangents: dict[str, str], tape: _Tape) -> list[str]:
+    """Forward-mode derivative code for ``lines`` (value lines interleaved with tangent lines).
+
+    ``tangents`` maps a value to the name of its tangent (the seeds of the inputs on
+    entry; values missing from it have zero tangent, such as design-only values) and is
+    updated.  Tangents carry every direction at once (a leading axis), so each line
+    costs a few array operations whatever the number of directions.  Plain chain rule:
+    ``d(a b) = da b + a db``, ``d(a / b) = (da - (a / b) db) / b``, ``d sin a = cos a da``,
+    ``d cos a = -(sin a) da``.
+    """
+    out: list[str] = []
+    done = set(tangents)
+    for ln in lines:
+        out.append(f"{ln.name} = {ln.expr}")
+        done.add(ln.name)
+        a = ln.args[0]
+        b = ln.args[1] if len(ln.args) > 1 else ""
+        da, db = tangents.get(a), tangents.get(b)
+        k = ln.kind
+        expr: str | None
+        if da is None and db is None:
+            continue
+        if k == "+":
+            expr = f"{da} + {db}" if da and db else (da or db)
+        elif k == "-":
+            expr = f"{da} - {db}" if da and db else (da if da else f"-{db}")
+        elif k == "*":
+            expr = f"{da} * {b} + {a} * {db}" if da and db else (f"{da} * {b}" if da else f"{a} * {db}")
+        elif k == "/":
+            if da and db:
+                expr = f"({da} - {ln.name} * {db}) / {b}"
+            else:
+                expr = f"{da} / {b}" if da else f"-({ln.name} * {db}) / {b}"
+        elif k == "neg":
+            expr = f"-{da}"
+        else:  # sin, cos: reuse the other function's value where the trace computed it already
+            other = "cos" if k == "sin" else "sin"
+            hit = tape.memo.get(f"{other}({a})")
+            if hit is not None and hit.name in done:
+                ref = hit.name
+            else:
+                ref = f"{other}_{ln.name}"
+                out.append(f"{ref} = {other}({a})")
+            expr = f"{ref} * {da}" if k == "sin" else f"-({ref} * {da})"
+        assert expr is not None
+        if expr == da or expr == db:
+            tangents[ln.name] = expr
+        else:
+            tangents[ln.name] = f"d{ln.name}"
+            out.append(f"d{ln.name} = {expr}")
+    return out
+
+
+@dataclass(frozen=True)
+class Kernels:
+    """The traced functions of one system for one array namespace (see the module docstring).
+
+    ``hoist(design) -> h``; ``step(x, u, h) -> x_next``;
+    ``step_cost(x, u, h) -> (x_next, l(x, u))``; ``final(x) -> l_f(x)``.
+    States and controls are tuples of components.
+
+    Forward-mode derivatives (``e``: one seed per input direction, ``nx + nu`` of them,
+    each an array with the directions on its leading axis, one-hot):
+    ``step_cost_jvp(x, u, h, e) -> (x_next, l, dx_next, dl)`` and
+    ``final_jvp(x, e) -> (l_f, dl_f)``, where ``dx_next[i][k]`` is the derivative of
+    component ``i`` of the next state along direction ``k`` (``x`` then ``u``).
+    ``source``: the generated Python code (for reading and debugging).
+    """
+
+    fields: tuple[str, ...]
+    hoist_fields: Callable[..., tuple[Any, ...]]
+    step: Callable[[tuple[Any, ...], tuple[Any, ...], tuple[Any, ...]], tuple[Any, ...]]
+    step_cost: Callable[[tuple[Any, ...], tuple[Any, ...], tuple[Any, ...]], tuple[tuple[Any, ...], Any]]
+    final: Callable[[tuple[Any, ...]], Any]
+    step_cost_jvp: Callable[..., tuple[Any, Any, Any, Any]]
+    final_jvp: Callable[..., tuple[Any, Any]]
+    source: str
+
+    def hoist(self, design: Any) -> tuple[Any, ...]:
+        """Design-only intermediates for ``design`` (any object with the design's fields)."""
+        return self.hoist_fields(*(getattr(design, f) for f in self.fields))
+
+
+def trace_source(system: Any) -> tuple[tuple[str, ...], str]:
+    """Trace ``system`` and return its design field names and the generated source."""
+    try:
+        robot = system.robot
+        nx, nu = robot.nx, robot.nu
+        fields = tuple(robot.design_cls.names())
+    except AttributeError as exc:
+        raise TraceError(f"not a pendular System: {exc}") from exc
+    tape = _Tape()
+    x = tuple(tape.input(f"x{i}", _STATE) for i in range(nx))
+    u = tuple(tape.input(f"u{j}", _STATE) for j in range(nu))
+    params = tuple(tape.input(f"p{k}", _DESIGN) for k in range(len(fields)))
+    design = SimpleNamespace(**dict(zip(fields, params)))
+    try:
+        nxt = tuple(system.step(x, u, design))
+        stage = system.stage_cost(x, u)
+        final = system.final_cost(x)
+    except TraceError:
+        raise
+    except (TypeError, AttributeError, ValueError) as exc:  # an operation _Var does not support
+        raise TraceError(f"cannot trace {robot.name}: {exc}") from exc
+    if len(nxt) != nx:
+        raise TraceError(f"step returned {len(nxt)} components, expected {nx}")
+    used = tape.needed([*nxt, stage])
+    hoisted = [ln for ln in used if ln.level == _DESIGN]
+    body = [ln for ln in used if ln.level == _STATE]
+    step_body = {ln.name for ln in tape.needed(list(nxt))}
+    final_body = tape.needed([final])
+    if any(ln.level == _DESIGN for ln in final_body) or (isinstance(final, _Var) and final.level == _DESIGN):
+        raise TraceError("the final cost depends on the design")
+    # hoisted values (and design fields) that the per-step code or its outputs read
+    read = {o for ln in body for o in ln.operands} | {v.name for v in (*nxt, stage) if isinstance(v, _Var)}
+    carried = [n for n in [p.name for p in params] + [ln.name for ln in hoisted] if n in read]
+
+    def tup(names: list[str]) -> str:
+        return "(" + ", ".join(names) + ("," if names else "") + ")"
+
+    xs = tup([f"x{i}" for i in range(nx)])
+    us = tup([f"u{j}" for j in range(nu)])
+    seeds = tup([f"dx{i}" for i in range(nx)] + [f"du{j}" for j in range(nu)])
+    hs = tup(carried)
+    x_next = tup([_out(v) for v in nxt])
+    head = [f"    {xs} = x", f"    {us} = u"] + ([f"    {hs} = h"] if carried else [])
+    src = [f"# traced from {robot.name}: {system.integrator} step, dt = {system.dt!r}"]
+    src += [f"def hoist({', '.join(p.name for p in params)}):"]
+    src += [f"    {ln.name} = {ln.expr}" for ln in hoisted] + [f"    return {hs}", ""]
+    src += ["def step(x, u, h):", *head]
+    src += [f"    {ln.name} = {ln.expr}" for ln in body if ln.name in step_body] + [f"    return {x_next}", ""]
+    src += ["def step_cost(x, u, h):", *head]
+    src += [f"    {ln.name} = {ln.expr}" for ln in body] + [f"    return {x_next}, {_out(stage)}", ""]
+    src += ["def final(x):", f"    {xs} = x"]
+    src += [f"    {ln.name} = {ln.expr}" for ln in final_body] + [f"    return {_out(final)}", ""]
+
+    def tangent_of(value: Any, tangents: dict[str, str]) -> str:
+        if isinstance(value, _Var) and value.name in tangents:
+            return tangents[value.name]
+        return "(0.0 * dx0)"  # a value that does not depend on the inputs
+
+    tangents = {f"x{i}": f"dx{i}" for i in range(nx)} | {f"u{j}": f"du{j}" for j in range(nu)}
+    lines = _tangent_lines(body, tangents, tape)
+    dx_next = tup([tangent_of(v, tangents) for v in nxt])
+    src += ["def step_cost_jvp(x, u, h, e):", *head, f"    {seeds} = e"]
+    src += [f"    {line}" for line in lines]
+    src += [f"    return {x_next}, {_out(stage)}, {dx_next}, {tangent_of(stage, tangents)}", ""]
+    tangents = {f"x{i}": f"dx{i}" for i in range(nx)}
+    lines = _tangent_lines(final_body, tangents, tape)
+    src += ["def final_jvp(x, e):", f"    {xs} = x", f"    {seeds} = e"]
+    src += [f"    {line}" for line in lines] + [f"    return {_out(final)}, {tangent_of(final, tangents)}"]
+    return fields, "\n".join(src) + "\n"
+
+
+_NAMESPACES: dict[str, dict[str, Any]] = {
+    "math": {"sin": math.sin, "cos": math.cos},
+    "numpy": {"sin": np.sin, "cos": np.cos},
+}
+_CACHE: dict[tuple[Any, str], Kernels | None] = {}
+_CACHE_SIZE = 256
+
+
+def kernels(system: Any, namespace: str = "math") -> Kernels | None:
+    """The traced kernels of ``system`` for ``namespace`` (``"math"``: Python floats,
+    ``"numpy"``: arrays, ``"torch"``: tensors); ``None`` if the system cannot be traced.
+
+    Cached per (system, namespace): tracing and compiling take about a millisecond.
+    """
+    key = (system, namespace)
+    try:
+        if key in _CACHE:
+            return _CACHE[key]
+    except TypeError:  # an unhashable system-like model: not a System of this package
+        return None
+    if namespace == "torch":
+        import torch
+
+        ns: dict[str, Any] = {"sin": torch.sin, "cos": torch.cos}
+    elif namespace in _NAMESPACES:
+        ns = dict(_NAMESPACES[namespace])
+    else:
+        raise ValueError(f"namespace must be one of ['math', 'numpy', 'torch'], got {namespace!r}")
+    try:
+        fields, source = trace_source(system)
+    except TraceError:
+        _CACHE[key] = None
+        return None
+    if len(_CACHE) >= _CACHE_SIZE:
+        _CACHE.clear()
+    code = compile(source, f"<pendular kernels: {system.robot.name}>", "exec")
+    exec(code, ns)  # noqa: S102 - our own generated source
+    out = Kernels(
+        fields=fields,
+        hoist_fields=ns["hoist"],
+        step=ns["step"],
+        step_cost=ns["step_cost"],
+        final=ns["final"],
+        step_cost_jvp=ns["step_cost_jvp"],
+        final_jvp=ns["final_jvp"],
+        source=source,
+    )
+    _CACHE[key] = out
+    return out
+
+
+__all__ = ["Kernels", "TraceError", "kernels", "trace_source"]

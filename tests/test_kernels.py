@@ -1,0 +1,191 @@
+"""Traced kernels (pendular_envs.kernels) against the generic physics they are traced from.
+
+Oracles: the generic ``System.step`` / ``stage_cost`` / ``final_cost`` (the kernels
+must return the same bits, for floats, NumPy arrays and torch tensors), torch
+autograd and central finite differences (for the forward-mode derivatives).
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from pendular_envs import kernels as kmod
+from pendular_envs.designs import AcrobotConstants, PendulumConstants
+from pendular_envs.kernels import TraceError, kernels, trace_source
+from pendular_envs.systems import ACROBOT, PENDULUM, System, physics
+
+SYSTEMS = {
+    "pendulum": System(PENDULUM, PendulumConstants()),
+    "acrobot": System(ACROBOT, AcrobotConstants()),
+    "acrobot-euler-kappa1": System(ACROBOT, AcrobotConstants(inertia_coeff=1.0), integrator="euler", dt=0.05),
+}
+
+
+def random_design(system: System, rng: np.random.Generator, shape: tuple[int, ...] = ()) -> SimpleNamespace:
+    names = system.robot.design_cls.names()
+    return SimpleNamespace(
+        **{f: rng.uniform(0.3, 3.0, shape) if shape else float(rng.uniform(0.3, 3.0)) for f in names}
+    )
+
+
+@pytest.mark.parametrize("name", sorted(SYSTEMS))
+def test_float_kernels_are_bit_identical_to_the_generic_functions(name: str) -> None:
+    system = SYSTEMS[name]
+    k = kernels(system, "math")
+    assert k is not None
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        design = random_design(system, rng)
+        x = tuple(rng.normal(0.0, 3.0, system.nx).tolist())
+        u = tuple(rng.normal(0.0, 10.0, system.nu).tolist())
+        h = k.hoist(design)
+        nxt, cost = k.step_cost(x, u, h)
+        assert nxt == system.step(x, u, design)
+        assert k.step(x, u, h) == nxt
+        assert cost == system.stage_cost(x, u)
+        assert k.final(x) == system.final_cost(x)
+        assert all(type(v) is float for v in nxt)
+
+
+@pytest.mark.parametrize("name", sorted(SYSTEMS))
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+def test_array_kernels_are_bit_identical_with_batched_designs(name: str, backend: str) -> None:
+    system = SYSTEMS[name]
+    k = kernels(system, backend)
+    assert k is not None
+    rng = np.random.default_rng(2)
+    x = tuple(rng.normal(0.0, 3.0, (system.nx, 5, 7)))
+    u = tuple(rng.normal(0.0, 10.0, (system.nu, 5, 7)))
+    design = random_design(system, rng, (5, 1))
+    if backend == "torch":
+        x = tuple(torch.from_numpy(v) for v in x)
+        u = tuple(torch.from_numpy(v) for v in u)
+        design = SimpleNamespace(**{f: torch.from_numpy(v) for f, v in vars(design).items()})
+    nxt, cost = k.step_cost(x, u, k.hoist(design))
+    ref = system.step(x, u, design)
+    for a, b in zip(nxt, ref):
+        assert np.array_equal(np.asarray(a), np.asarray(b))
+    assert np.array_equal(np.asarray(cost), np.asarray(system.stage_cost(x, u)))
+    assert np.array_equal(np.asarray(k.final(x)), np.asarray(system.final_cost(x)))
+
+
+def test_design_only_work_is_hoisted_out_of_the_step() -> None:
+    fields, source = trace_source(SYSTEMS["acrobot"])
+    assert fields == ("m1", "m2", "l1", "l2")
+    step_src = source.split("def step(")[1].split("def step_cost(")[0]
+    hoist_src = source.split("def hoist(")[1].split("def step(")[0]
+    # every line of the step reads a state or a control; the lumped parameters are in hoist()
+    for line in step_src.splitlines()[4:-1]:
+        assert any(tok in line for tok in ("x", "u", "v")), line
+    assert "p2 * p2" in hoist_src or "* p2" in hoist_src  # kappa m1 l1^2 and friends
+    # RK4 evaluates the dynamics 4 times: each evaluation is cheaper than the generic one
+    n_step = sum(1 for line in step_src.splitlines() if " = " in line and "= x" not in line and "= u" not in line)
+    n_hoist = sum(1 for line in hoist_src.splitlines() if " = " in line)
+    assert n_hoist >= 15 and n_step < 4 * 50
+
+
+@pytest.mark.parametrize("name", sorted(SYSTEMS))
+def test_forward_mode_derivatives_match_autograd_and_finite_differences(name: str) -> None:
+    system = SYSTEMS[name]
+    nx, nu = system.nx, system.nu
+    n = nx + nu
+    k = kernels(system, "numpy")
+    assert k is not None
+    rng = np.random.default_rng(3)
+    z = rng.normal(0.0, 2.0, (n, 4, 6))
+    design = random_design(system, rng, (4, 1))
+    seeds = tuple(np.eye(n)[i].reshape(n, 1, 1) for i in range(n))
+    nxt, cost, dnext, dcost = k.step_cost_jvp(tuple(z[:nx]), tuple(z[nx:]), k.hoist(design), seeds)
+    jac = np.stack([np.broadcast_to(d, (n, 4, 6)) for d in dnext])  # (nx, n, 4, 6)
+    # values: the same bits as the plain kernel
+    ref_next, ref_cost = k.step_cost(tuple(z[:nx]), tuple(z[nx:]), k.hoist(design))
+    assert all(np.array_equal(a, b) for a, b in zip(nxt, ref_next)) and np.array_equal(cost, ref_cost)
+    # oracle 1: torch autograd through the generic functions
+    zt = torch.from_numpy(z).requires_grad_(True)
+    dt = SimpleNamespace(**{f: torch.from_numpy(v) for f, v in vars(design).items()})
+    out = system.step(tuple(zt[:nx]), tuple(zt[nx:]), dt)
+    for i in range(nx):
+        (g,) = torch.autograd.grad(out[i].sum(), zt, retain_graph=True)
+        np.testing.assert_allclose(jac[i], g.numpy(), rtol=1e-12, atol=1e-12)
+    (g,) = torch.autograd.grad(system.stage_cost(tuple(zt[:nx]), tuple(zt[nx:])).sum(), zt)
+    np.testing.assert_allclose(np.broadcast_to(dcost, (n, 4, 6)), g.numpy(), rtol=1e-12, atol=1e-12)
+    # oracle 2: central differences of the generic float step
+    d = SimpleNamespace(**{f: float(v[1, 0]) for f, v in vars(design).items()})
+    z0 = z[:, 1, 2]
+    eps = 1e-6
+    for j in range(n):
+        zp, zm = z0.copy(), z0.copy()
+        zp[j] += eps
+        zm[j] -= eps
+        fp = np.array(system.step(tuple(zp[:nx]), tuple(zp[nx:]), d))
+        fm = np.array(system.step(tuple(zm[:nx]), tuple(zm[nx:]), d))
+        np.testing.assert_allclose(jac[:, j, 1, 2], (fp - fm) / (2 * eps), rtol=1e-6, atol=1e-6)
+    # the final cost's gradient
+    xh = rng.normal(0.0, 2.0, (nx, 3))
+    lf, dlf = k.final_jvp(tuple(xh), tuple(e[..., 0] for e in seeds))
+    xt = torch.from_numpy(xh).requires_grad_(True)
+    (g,) = torch.autograd.grad(system.final_cost(tuple(xt)).sum(), xt)
+    np.testing.assert_allclose(np.broadcast_to(dlf, (n, 3))[:nx], g.numpy(), rtol=1e-13, atol=1e-13)
+    np.testing.assert_array_equal(lf, system.final_cost(tuple(xh)))
+
+
+def test_exact_identities_only() -> None:
+    # x - 0.0, 1.0 * x and x / 1.0 are dropped (exact for every float); 0.0 + x is not (-0.0)
+    tape = kmod._Tape()
+    x = tape.input("x0", kmod._STATE)
+    assert (x - 0.0) is x and (1.0 * x) is x and (x * 1.0) is x and (x / 1.0) is x
+    assert (x - -0.0) is not x and (0.0 + x) is not x
+    assert (x * 2.0).name == (x * 2.0).name  # one line per distinct expression
+
+
+def test_untraceable_systems_fall_back_to_none() -> None:
+    class Branchy:
+        robot = PENDULUM
+
+        def step(self, x, u, design):  # noqa: ANN001, ANN201
+            return (x[0] if x[0] > 0 else -x[0], x[1])
+
+        def stage_cost(self, x, u):  # noqa: ANN001, ANN201
+            return x[0] * x[0]
+
+        def final_cost(self, x):  # noqa: ANN001, ANN201
+            return x[0]
+
+    with pytest.raises(TraceError, match="branch"):
+        trace_source(Branchy())
+    assert kernels(Branchy()) is None
+
+    class Unhashable(Branchy):
+        __hash__ = None  # type: ignore[assignment]
+
+    assert kernels(Unhashable()) is None
+    with pytest.raises(ValueError, match="namespace"):
+        kernels(SYSTEMS["pendulum"], "jax")
+
+
+def test_a_custom_integrator_is_traced_too() -> None:
+    # the trace follows whatever the system's step does: a semi-implicit Euler here
+    def semi_implicit(xdot, dt):  # noqa: ANN001, ANN202
+        def step(x, u, design, consts):  # noqa: ANN001, ANN202
+            k = xdot(x, u, design, consts)
+            v = x[1] + dt * k[1]
+            return (x[0] + dt * v, v)
+
+        return step
+
+    physics.INTEGRATORS["semi-implicit-test"] = semi_implicit
+    try:
+        system = System(PENDULUM, PendulumConstants(), integrator="semi-implicit-test")
+        k = kernels(system, "math")
+        assert k is not None
+        d = SimpleNamespace(m=0.7, l=1.3)
+        x, u = (0.3, -1.2), (2.5,)
+        assert k.step(x, u, k.hoist(d)) == system.step(x, u, d)
+        assert math.isfinite(k.final(x))
+    finally:
+        del physics.INTEGRATORS["semi-implicit-test"]
