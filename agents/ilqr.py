@@ -57,8 +57,8 @@ lead to the local minimum J = 4780.06 and the LQR start to J = 1470.97.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
-import operator
 import time
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -167,8 +167,10 @@ class ILQR(Planner):
             self._model = env
         else:
             unwrap(env)  # raises the base class's error
-        self._hessian_cache: dict[str, Any] = {}
+        self._own_hessians: dict[int, dict[str, Any]] = {}
+        self._kernel_cache: dict[str, tuple[Any, Kernels | None]] = {}
         self._episode: dict[str, Any] = {}
+        self._prepare()
 
     # ---- model access ---------------------------------------------------------------------
     @property
@@ -205,6 +207,40 @@ class ILQR(Planner):
             space: Any = self.base_env.action_space
             lim = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
         return lim
+
+    def _prepare(self) -> None:
+        """One-time work for the model's system, done here rather than in the first solve:
+        trace and compile its kernels (about 1 ms for the pendulum, 7 ms for the acrobot,
+        once per process) and decide by autograd whether its cost Hessians are constant
+        (once per system and process)."""
+        system = self.system
+        self._kernels("math")
+        kern = self._kernels("numpy")
+        if kern is not None and self.settings.derivatives == "forward":
+            kern.step_cost_jvp  # noqa: B018 - compiles the derivative code
+        if "const" not in self._hessian_cache:
+            try:
+                nx, nu = system.nx, system.nu
+                target = np.asarray(system.target, dtype=np.float64)
+                start = np.asarray(getattr(system, "start", target), dtype=np.float64)
+            except (AttributeError, TypeError, ValueError):
+                return  # a model without them: decided at the first solve
+            xs = np.stack([start, target])  # two different points
+            z = np.concatenate([xs, np.zeros((2, nu))], axis=-1).reshape(2, 1, nx + nu)
+            self._cost_hessians(torch.from_numpy(z), torch.from_numpy(xs))
+
+    @property
+    def _hessian_cache(self) -> dict[str, Any]:
+        """Cost-Hessian cache of the current system (shared by planners on equal systems)."""
+        return _shared_hessian_cache(self.system, self._own_hessians)
+
+    def _kernels(self, namespace: str) -> Kernels | None:
+        # the kernels of the current system (looked up again if the model's system changes)
+        system = self.system
+        hit = self._kernel_cache.get(namespace)
+        if hit is None or hit[0] is not system:
+            hit = self._kernel_cache[namespace] = (system, kernels(system, namespace))
+        return hit[1]
 
     # ---- public API -----------------------------------------------------------------------
     def plan(self, x0: Any = None, design: Any = None, init: Any = None) -> ILQRResult:
@@ -651,7 +687,7 @@ class ILQR(Planner):
 
     def _rollouts_float(self, members, xbar, ubar, gains, alphas, limits) -> SimpleNamespace:  # noqa: ANN001
         system = self.system
-        kern = kernels(system, "math")
+        kern = self._kernels("math")
         n, n_alpha = alphas.shape
         horizon, nu = ubar.shape[1], ubar.shape[2]
         nx = xbar.shape[-1]
@@ -663,36 +699,22 @@ class ILQR(Planner):
         if limits is not None:
             lo, hi = limits[0].tolist(), limits[1].tolist()
         gain_k = gains[..., :nx]
-        # u_t = c_t + K_t x_t with c_t = u_bar_t + alpha k_t - K_t x_bar_t (vectorized here)
-        offset0 = ubar - np.einsum("mtji,mti->mtj", gain_k, xbar[:, :-1])
+        # u_t = (u_bar_t + alpha k_t) + sum_i K_ti (x_ti - x_bar_ti), term by term in the
+        # same order as the NumPy rollouts, so that both give the same bits
         for i in range(n):
             design = _member_design(members, i)
-            step_cost, final = _step_cost_final(system, kern, design)
+            step_cost, h, final = _step_cost_final(system, kern, design)
+            if kern is not None and step_cost is kern.step_cost:
+                run = kern.rollout  # the traced rollout: one straight-line loop
+            else:
+                run = functools.partial(_generic_rollout, step_cost, final)
             x0 = tuple(members.x0[i].tolist())
             k_rows = gain_k[i].tolist()
+            xb = xbar[i].tolist()
             for a in range(n_alpha):
-                alpha = float(alphas[i, a])
-                offset = (offset0[i] + alpha * gains[i, :, :, nx]).tolist()
-                x = x0
-                xs = [x]
-                us = []
-                total = 0.0
+                ff = (ubar[i] + gains[i, :, :, nx] * alphas[i, a]).tolist()
                 try:
-                    for t in range(horizon):
-                        if nu == 1:
-                            v = offset[t][0] + sum(map(operator.mul, k_rows[t][0], x))
-                            if lo is not None:
-                                v = min(max(v, lo[0]), hi[0])
-                            u = (v,)
-                        else:
-                            u = tuple(c + sum(map(operator.mul, kr, x)) for c, kr in zip(offset[t], k_rows[t]))
-                            if lo is not None:
-                                u = tuple(min(max(v, lj), hj) for v, lj, hj in zip(u, lo, hi))
-                        x, cost_t = step_cost(x, u)
-                        total += cost_t
-                        xs.append(x)
-                        us.append(u)
-                    total += final(x)
+                    total, xs, us = run(x0, ff, k_rows, xb, h, lo, hi)
                 except (OverflowError, ValueError, ZeroDivisionError):
                     continue
                 if not math.isfinite(total):
@@ -708,7 +730,7 @@ class ILQR(Planner):
         horizon, nu = ubar.shape[1], ubar.shape[2]
         nx = xbar.shape[-1]
         design = _numpy_design(members, (n, 1))
-        step_cost, final = _step_cost_final(system, kernels(system, "numpy"), design)
+        step_cost, h, final = _step_cost_final(system, self._kernels("numpy"), design)
         # time-major copies so that each per-step slice is contiguous
         xb = np.ascontiguousarray(np.moveaxis(xbar, 1, 0))[..., None]  # (H+1, n, nx, 1)
         ub = np.ascontiguousarray(np.moveaxis(ubar, 1, 0))[..., None]  # (H, n, nu, 1)
@@ -730,7 +752,7 @@ class ILQR(Planner):
                         v = np.clip(v, limits[0][j], limits[1][j])
                     u_list.append(v)
                 u = tuple(u_list)
-                x, cost_t = step_cost(x, u)
+                x, cost_t = step_cost(x, u, h)
                 total = total + cost_t
                 xs.append(x)
                 us.append(u)
@@ -751,7 +773,7 @@ class ILQR(Planner):
         ``lz (m, T, n)``, ``lzz (m, T, n, n)``
         and the final cost's ``lf_x (m, nx)``, ``lf_xx (m, nx, nx)``.
         """
-        kern = kernels(self.system, "numpy") if self.settings.derivatives == "forward" else None
+        kern = self._kernels("numpy") if self.settings.derivatives == "forward" else None
         if kern is not None:
             design = _numpy_design(_members_at(fields, raw_design, index), (index.size, 1))
             h = _hoisted(kern, design)
@@ -942,11 +964,13 @@ def _backward(
         hi = np.swapaxes(hi, 0, 1)
     with np.errstate(all="ignore"):
         last = horizon - 1
-        np.matmul(np.matmul(np.swapaxes(fa[last], -1, -2), p), fa[last], out=qall[last])
+        np.matmul(np.matmul(fa[last].transpose(0, 2, 1), p), fa[last], out=qall[last])
         qall[last] += la[last]
+        # per-step views made once (indexing in the loop costs as much as the arithmetic)
+        q_t, g_t, m_t, fa_t, la_t = list(qall), list(gains), list(mm), list(fa), list(la)
         for t in range(last, -1, -1):
-            q = qall[t]
-            g = gains[t]
+            q = q_t[t]
+            g = g_t[t]
             if nu == 1:
                 np.divide(q[:, a:, :a], neg_mu - q[:, a:, a:], out=g)
             else:
@@ -957,9 +981,10 @@ def _backward(
                 g[:, :, :nx] *= (kc == k)[:, :, None]
                 g[:, :, nx] = kc
             if t:
-                am = np.matmul(mm[t], fa[t - 1])
-                np.matmul(np.matmul(np.swapaxes(am, -1, -2), q), am, out=qall[t - 1])
-                qall[t - 1] += la[t - 1]
+                am = np.matmul(m_t[t], fa_t[t - 1])
+                out = q_t[t - 1]
+                np.matmul(np.matmul(am.transpose(0, 2, 1), q), am, out=out)
+                out += la_t[t - 1]
         k = gains[..., nx]  # (T, m, nu)
         qu = qall[:, :, a:, nx]
         quu = qall[:, :, a:, a:]
@@ -1014,6 +1039,17 @@ def _subset(members: SimpleNamespace, rows: np.ndarray) -> SimpleNamespace:
     )
 
 
+_HESSIANS: dict[Any, dict[str, Any]] = {}
+
+
+def _shared_hessian_cache(system: Any, own: dict[int, dict[str, Any]]) -> dict[str, Any]:
+    """The cost-Hessian cache of ``system``, shared by all planners on an equal system."""
+    try:
+        return _HESSIANS.setdefault(system, {})
+    except TypeError:  # an unhashable model: a cache of the planner's own (``own``, by id)
+        return own.setdefault(id(system), {})
+
+
 def _hoisted(kern: Kernels | None, design: Any) -> tuple[Any, ...] | None:
     """The kernel's design-only intermediates for ``design``, or ``None`` (no kernel, or a
     model whose design lacks the traced fields)."""
@@ -1025,19 +1061,43 @@ def _hoisted(kern: Kernels | None, design: Any) -> tuple[Any, ...] | None:
         return None
 
 
-def _step_cost_final(system: Any, kern: Kernels | None, design: Any) -> tuple[Any, Any]:
-    """``(step_cost(x, u) -> (x', l), final(x))`` for one design: the system's traced
-    kernels with the design's lumped parameters hoisted, or its generic functions."""
+def _generic_rollout(step_cost, final, x0, ff, k_rows, xb, h, lo, hi) -> tuple[float, list[Any], list[Any]]:  # noqa: ANN001
+    """The traced ``rollout`` (see :mod:`pendular_envs.kernels`) for untraceable models."""
+    x = x0
+    xs = [x]
+    us = []
+    total = 0.0
+    for t in range(len(ff)):
+        u_list = []
+        for j in range(len(ff[t])):
+            v = ff[t][j]
+            for kij, xi, xbi in zip(k_rows[t][j], x, xb[t]):
+                v = v + kij * (xi - xbi)
+            if lo is not None:
+                v = min(max(v, lo[j]), hi[j])
+            u_list.append(v)
+        u = tuple(u_list)
+        x, cost_t = step_cost(x, u, h)
+        total += cost_t
+        xs.append(x)
+        us.append(u)
+    total += final(x)
+    return total, xs, us
+
+
+def _step_cost_final(system: Any, kern: Kernels | None, design: Any) -> tuple[Any, Any, Any]:
+    """``(step_cost, h, final)`` for one design, called as ``step_cost(x, u, h) -> (x', l)``
+    and ``final(x)``: the system's traced kernels with the design's lumped parameters
+    ``h``, or its generic functions."""
     h = _hoisted(kern, design)
     if kern is not None and h is not None:
-        step_cost = kern.step_cost
-        return (lambda x, u: step_cost(x, u, h)), kern.final
+        return kern.step_cost, h, kern.final
 
-    def generic(x: Any, u: Any) -> tuple[Any, Any]:
+    def generic(x: Any, u: Any, design: Any) -> tuple[Any, Any]:
         cost = system.stage_cost(x, u)
         return system.step(x, u, design), cost
 
-    return generic, system.final_cost
+    return generic, design, system.final_cost
 
 
 def _members_at(fields: Any, raw_design: Any, index: np.ndarray) -> SimpleNamespace:

@@ -31,10 +31,8 @@ A system whose functions use anything but ``+ - * /``, unary minus, ``sin`` and
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
 
@@ -119,23 +117,26 @@ def _is(value: Any, target: float) -> bool:
     return isinstance(value, float) and value == target and math.copysign(1.0, value) == 1.0
 
 
-@dataclass(frozen=True)
 class _Line:
-    """One recorded operation ``name = kind(args)``; ``args`` are names or literals."""
+    """One recorded operation ``name = expr``: ``kind`` applied to ``args`` (names or literals)."""
 
-    name: str
-    kind: str  # "+", "-", "*", "/", "neg", "sin", "cos"
-    args: tuple[str, ...]
-    level: int
-    operands: tuple[str, ...]  # the args that are traced values
+    __slots__ = ("name", "kind", "args", "level", "operands", "expr")
 
-    @property
-    def expr(self) -> str:
-        if self.kind == "neg":
-            return f"-{self.args[0]}"
-        if self.kind in ("sin", "cos"):
-            return f"{self.kind}({self.args[0]})"
-        return f"{self.args[0]} {self.kind} {self.args[1]}"
+    def __init__(self, name: str, kind: str, args: tuple[str, ...], level: int, operands: tuple[str, ...]) -> None:
+        self.name = name
+        self.kind = kind  # "+", "-", "*", "/", "neg", "sin", "cos"
+        self.args = args
+        self.level = level
+        self.operands = operands  # the args that are traced values
+        self.expr = _expression(kind, args)
+
+
+def _expression(kind: str, args: tuple[str, ...]) -> str:
+    if kind == "neg":
+        return f"-{args[0]}"
+    if kind in ("sin", "cos"):
+        return f"{kind}({args[0]})"
+    return f"{args[0]} {kind} {args[1]}"
 
 
 class _Tape:
@@ -149,17 +150,25 @@ class _Tape:
         return _Var(self, name, level)
 
     def op(self, kind: str, args: tuple[Any, ...]) -> _Var:
-        operands = tuple(v for v in args if isinstance(v, _Var))
-        if any(v.tape is not self for v in operands):
-            raise TraceError("values of two different traces were mixed")
-        names = tuple(v.name if isinstance(v, _Var) else _literal(v) for v in args)
-        line = _Line("", kind, names, max(v.level for v in operands), tuple(v.name for v in operands))
-        hit = self.memo.get(line.expr)
+        names = []
+        operands = []
+        level = 0
+        for v in args:
+            if isinstance(v, _Var):
+                if v.tape is not self:
+                    raise TraceError("values of two different traces were mixed")
+                names.append(v.name)
+                operands.append(v.name)
+                level = max(level, v.level)
+            else:
+                names.append(_literal(v))
+        expr = _expression(kind, tuple(names))
+        hit = self.memo.get(expr)
         if hit is not None:
             return hit
-        var = _Var(self, f"v{len(self.lines)}", line.level)
-        self.lines.append(dataclasses.replace(line, name=var.name))
-        self.memo[line.expr] = var
+        var = _Var(self, f"v{len(self.lines)}", level)
+        self.lines.append(_Line(var.name, kind, tuple(names), level, tuple(operands)))
+        self.memo[expr] = var
         return var
 
     def binary(self, symbol: str, a: Any, b: Any) -> Any:
@@ -184,6 +193,48 @@ class _Tape:
                 seen.add(name)
                 todo.extend(o for o in deps[name] if o in deps)
         return [ln for ln in self.lines if ln.name in seen]
+
+
+def _rollout_source(
+    nx: int,
+    nu: int,
+    carried: list[str],
+    body: list[_Line],
+    final_body: list[_Line],
+    nxt: tuple[Any, ...],
+    stage: Any,
+    final: Any,
+) -> list[str]:
+    """Source of ``rollout``: a whole closed-loop rollout on Python floats, one function.
+
+    ``rollout(x, ff, gains, xbar, h, lo, hi) -> (J, states, controls)`` applies
+    ``u_tj = clip(ff_tj + sum_i K_tji (x_ti - xbar_ti))`` (terms added in ``i`` order,
+    ``lo``/``hi``: ``None`` or per-control bounds) for ``t < len(ff)`` and returns the
+    total cost ``sum_t l(x_t, u_t) + l_f(x_H)`` and the visited states and controls.
+    """
+    xs = ", ".join(f"x{i}" for i in range(nx)) + ","
+    us = ", ".join(f"u{j}" for j in range(nu)) + ","
+    lines = ["def rollout(x, ff, gains, xbar, h, lo, hi):", f"    ({xs}) = x"]
+    if carried:
+        lines.append(f"    ({', '.join(carried)},) = h")
+    lines += ["    states = [x]", "    controls = []", "    total = 0.0", "    for t in range(len(ff)):"]
+    lines.append(f"        ({', '.join(f'xb{i}' for i in range(nx))},) = xbar[t]")
+    lines.append("        k = gains[t]")
+    lines.append("        f = ff[t]")
+    for j in range(nu):
+        lines.append(f"        ({', '.join(f'k{j}_{i}' for i in range(nx))},) = k[{j}]")
+        lines.append(f"        u{j} = f[{j}]")
+        lines += [f"        u{j} = u{j} + k{j}_{i} * (x{i} - xb{i})" for i in range(nx)]
+        lines.append("        if lo is not None:")
+        lines.append(f"            u{j} = min(max(u{j}, lo[{j}]), hi[{j}])")
+    lines += [f"        {ln.name} = {ln.expr}" for ln in body]
+    lines.append(f"        total += {_out(stage)}")
+    lines.append(f"        controls.append(({us}))")
+    lines.append(f"        ({xs}) = ({', '.join(_out(v) for v in nxt)},)")
+    lines.append(f"        states.append(({xs}))")
+    lines += [f"    {ln.name} = {ln.expr}" for ln in final_body]
+    lines += [f"    total += {_out(final)}", "    return total, states, controls", ""]
+    return lines
 
 
 def _out(value: Any) -> str:
@@ -243,7 +294,6 @@ def _tangent_lines(lines: list[_Line], tangents: dict[str, str], tape: _Tape) ->
     return out
 
 
-@dataclass(frozen=True)
 class Kernels:
     """The traced functions of one system for one array namespace (see the module docstring).
 
@@ -255,26 +305,64 @@ class Kernels:
     each an array with the directions on its leading axis, one-hot):
     ``step_cost_jvp(x, u, h, e) -> (x_next, l, dx_next, dl)`` and
     ``final_jvp(x, e) -> (l_f, dl_f)``, where ``dx_next[i][k]`` is the derivative of
-    component ``i`` of the next state along direction ``k`` (``x`` then ``u``).
+    component ``i`` of the next state along direction ``k`` (``x`` then ``u``).  They are
+    compiled on first use (most of the code is theirs).
     ``source``: the generated Python code (for reading and debugging).
     """
 
-    fields: tuple[str, ...]
-    hoist_fields: Callable[..., tuple[Any, ...]]
-    step: Callable[[tuple[Any, ...], tuple[Any, ...], tuple[Any, ...]], tuple[Any, ...]]
-    step_cost: Callable[[tuple[Any, ...], tuple[Any, ...], tuple[Any, ...]], tuple[tuple[Any, ...], Any]]
-    final: Callable[[tuple[Any, ...]], Any]
-    step_cost_jvp: Callable[..., tuple[Any, Any, Any, Any]]
-    final_jvp: Callable[..., tuple[Any, Any]]
-    source: str
+    def __init__(self, traced: _Traced, namespace: dict[str, Any]) -> None:
+        self._traced = traced
+        self._ns = namespace
+        exec(traced.code("values"), namespace)  # noqa: S102 - our own generated source
+        self.fields: tuple[str, ...] = traced.fields
+        self.hoist_fields: Callable[..., tuple[Any, ...]] = namespace["hoist"]
+        self.step: Callable[[Any, Any, Any], tuple[Any, ...]] = namespace["step"]
+        self.step_cost: Callable[[Any, Any, Any], tuple[tuple[Any, ...], Any]] = namespace["step_cost"]
+        self.final: Callable[[Any], Any] = namespace["final"]
+        #: whole closed-loop rollouts on Python floats (``"math"`` kernels)
+        self.rollout: Callable[..., tuple[float, list[Any], list[Any]]] = namespace["rollout"]
+
+    @property
+    def source(self) -> str:
+        return self._traced.sources["values"] + "\n" + self._traced.sources["jvp"]
+
+    def _jvp(self, name: str) -> Callable[..., Any]:
+        if "final_jvp" not in self._ns:
+            exec(self._traced.code("jvp"), self._ns)  # noqa: S102 - our own generated source
+        fn: Callable[..., Any] = self._ns[name]
+        return fn
+
+    @property
+    def step_cost_jvp(self) -> Callable[..., tuple[Any, Any, Any, Any]]:
+        return self._jvp("step_cost_jvp")
+
+    @property
+    def final_jvp(self) -> Callable[..., tuple[Any, Any]]:
+        return self._jvp("final_jvp")
 
     def hoist(self, design: Any) -> tuple[Any, ...]:
         """Design-only intermediates for ``design`` (any object with the design's fields)."""
         return self.hoist_fields(*(getattr(design, f) for f in self.fields))
 
 
-def trace_source(system: Any) -> tuple[tuple[str, ...], str]:
-    """Trace ``system`` and return its design field names and the generated source."""
+class _Traced:
+    """One system's trace: its sources, compiled once each on demand, shared by all namespaces."""
+
+    def __init__(self, name: str, fields: tuple[str, ...], values: str, jvp: str) -> None:
+        self.name = name
+        self.fields = fields
+        self.sources = {"values": values, "jvp": jvp}
+        self._codes: dict[str, Any] = {}
+
+    def code(self, group: str) -> Any:
+        if group not in self._codes:
+            self._codes[group] = compile(self.sources[group], f"<pendular kernels: {self.name} {group}>", "exec")
+        return self._codes[group]
+
+
+def trace_source(system: Any) -> tuple[tuple[str, ...], str, str]:
+    """Trace ``system``: its design field names, the source of ``hoist``, ``step``,
+    ``step_cost`` and ``final``, and the source of the two ``*_jvp`` functions."""
     try:
         robot = system.robot
         nx, nu = robot.nx, robot.nu
@@ -325,6 +413,7 @@ def trace_source(system: Any) -> tuple[tuple[str, ...], str]:
     src += [f"    {ln.name} = {ln.expr}" for ln in body] + [f"    return {x_next}, {_out(stage)}", ""]
     src += ["def final(x):", f"    {xs} = x"]
     src += [f"    {ln.name} = {ln.expr}" for ln in final_body] + [f"    return {_out(final)}", ""]
+    src += _rollout_source(nx, nu, carried, body, final_body, nxt, stage, final)
 
     def tangent_of(value: Any, tangents: dict[str, str]) -> str:
         if isinstance(value, _Var) and value.name in tangents:
@@ -334,6 +423,7 @@ def trace_source(system: Any) -> tuple[tuple[str, ...], str]:
     tangents = {f"x{i}": f"dx{i}" for i in range(nx)} | {f"u{j}": f"du{j}" for j in range(nu)}
     lines = _tangent_lines(body, tangents, tape)
     dx_next = tup([tangent_of(v, tangents) for v in nxt])
+    values = len(src)
     src += ["def step_cost_jvp(x, u, h, e):", *head, f"    {seeds} = e"]
     src += [f"    {line}" for line in lines]
     src += [f"    return {x_next}, {_out(stage)}, {dx_next}, {tangent_of(stage, tangents)}", ""]
@@ -341,57 +431,53 @@ def trace_source(system: Any) -> tuple[tuple[str, ...], str]:
     lines = _tangent_lines(final_body, tangents, tape)
     src += ["def final_jvp(x, e):", f"    {xs} = x", f"    {seeds} = e"]
     src += [f"    {line}" for line in lines] + [f"    return {_out(final)}, {tangent_of(final, tangents)}"]
-    return fields, "\n".join(src) + "\n"
+    return fields, "\n".join(src[:values]) + "\n", "\n".join(src[values:]) + "\n"
 
 
-_NAMESPACES: dict[str, dict[str, Any]] = {
-    "math": {"sin": math.sin, "cos": math.cos},
-    "numpy": {"sin": np.sin, "cos": np.cos},
-}
-_CACHE: dict[tuple[Any, str], Kernels | None] = {}
+_NAMESPACES = ("math", "numpy", "torch")
 _CACHE_SIZE = 256
+_TRACES: dict[Any, _Traced | None] = {}
+_KERNELS: dict[tuple[Any, str], Kernels] = {}
+
+
+def _namespace(name: str) -> dict[str, Any]:
+    if name == "math":
+        return {"sin": math.sin, "cos": math.cos}
+    if name == "numpy":
+        return {"sin": np.sin, "cos": np.cos}
+    import torch
+
+    return {"sin": torch.sin, "cos": torch.cos}
 
 
 def kernels(system: Any, namespace: str = "math") -> Kernels | None:
     """The traced kernels of ``system`` for ``namespace`` (``"math"``: Python floats,
     ``"numpy"``: arrays, ``"torch"``: tensors); ``None`` if the system cannot be traced.
 
-    Cached per (system, namespace): tracing and compiling take about a millisecond.
+    Cached: a system is traced once (a few milliseconds for the acrobot) and each
+    group of functions compiled once, whatever the number of namespaces.
     """
-    key = (system, namespace)
+    if namespace not in _NAMESPACES:
+        raise ValueError(f"namespace must be one of {list(_NAMESPACES)}, got {namespace!r}")
     try:
-        if key in _CACHE:
-            return _CACHE[key]
+        hit = _KERNELS.get((system, namespace))
     except TypeError:  # an unhashable system-like model: not a System of this package
         return None
-    if namespace == "torch":
-        import torch
-
-        ns: dict[str, Any] = {"sin": torch.sin, "cos": torch.cos}
-    elif namespace in _NAMESPACES:
-        ns = dict(_NAMESPACES[namespace])
-    else:
-        raise ValueError(f"namespace must be one of ['math', 'numpy', 'torch'], got {namespace!r}")
-    try:
-        fields, source = trace_source(system)
-    except TraceError:
-        _CACHE[key] = None
+    if hit is not None:
+        return hit
+    if system not in _TRACES:
+        if len(_TRACES) >= _CACHE_SIZE:
+            _TRACES.clear()
+            _KERNELS.clear()
+        try:
+            fields, values, jvp = trace_source(system)
+            _TRACES[system] = _Traced(system.robot.name, fields, values, jvp)
+        except TraceError:
+            _TRACES[system] = None
+    traced = _TRACES[system]
+    if traced is None:
         return None
-    if len(_CACHE) >= _CACHE_SIZE:
-        _CACHE.clear()
-    code = compile(source, f"<pendular kernels: {system.robot.name}>", "exec")
-    exec(code, ns)  # noqa: S102 - our own generated source
-    out = Kernels(
-        fields=fields,
-        hoist_fields=ns["hoist"],
-        step=ns["step"],
-        step_cost=ns["step_cost"],
-        final=ns["final"],
-        step_cost_jvp=ns["step_cost_jvp"],
-        final_jvp=ns["final_jvp"],
-        source=source,
-    )
-    _CACHE[key] = out
+    out = _KERNELS[(system, namespace)] = Kernels(traced, _namespace(namespace))
     return out
 
 

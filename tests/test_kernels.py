@@ -75,7 +75,7 @@ def test_array_kernels_are_bit_identical_with_batched_designs(name: str, backend
 
 
 def test_design_only_work_is_hoisted_out_of_the_step() -> None:
-    fields, source = trace_source(SYSTEMS["acrobot"])
+    fields, source, _ = trace_source(SYSTEMS["acrobot"])
     assert fields == ("m1", "m2", "l1", "l2")
     step_src = source.split("def step(")[1].split("def step_cost(")[0]
     hoist_src = source.split("def hoist(")[1].split("def step(")[0]
