@@ -125,10 +125,14 @@ class ILQRSettings:
     reg_min: float = 1e-6
     reg_max: float = 1e10
     reg_factor: float = 2.0
-    #: stop a start once another start of the same problem has converged below its current cost
+    #: stop a start once another start of the same problem has converged below its current
+    #: cost, and the start either would need more than ``prune_catch_up`` steps like its last
+    #: one to get below it, or is within ``prune_margin`` (relative) of it
     prune_starts: bool = True
+    prune_catch_up: float = 5.0
+    prune_margin: float = 1e-4
     #: forward passes run on Python floats up to this many rollouts per stage, on NumPy above
-    float_rollouts_max: int = 12
+    float_rollouts_max: int = 32
     #: derivatives by ``"forward"``-mode AD through the system's traced kernels (NumPy), or by
     #: ``"autograd"`` (torch reverse mode through the generic functions); both give the same
     #: derivatives to rounding, forward mode is faster at these sizes
@@ -158,6 +162,7 @@ class ILQR(Planner):
             known = [f.name for f in dataclasses.fields(ILQRSettings)]
             raise ValueError(f"unknown ILQR setting(s) {sorted(unknown)}; known: {known}")
         self.settings = _check_settings(ILQRSettings(**settings))
+        self._settings_dict: tuple[ILQRSettings, dict[str, Any]] | None = None
         if isinstance(getattr(env, "unwrapped", env), PendularEnv) or isinstance(env, gym.Env):
             super().__init__(env)
             self._model: Any = None
@@ -169,6 +174,7 @@ class ILQR(Planner):
             unwrap(env)  # raises the base class's error
         self._own_hessians: dict[int, dict[str, Any]] = {}
         self._kernel_cache: dict[str, tuple[Any, Kernels | None]] = {}
+        self._seeds: dict[int, tuple[np.ndarray, ...]] = {}
         self._episode: dict[str, Any] = {}
         self._prepare()
 
@@ -228,6 +234,12 @@ class ILQR(Planner):
             xs = np.stack([start, target])  # two different points
             z = np.concatenate([xs, np.zeros((2, nu))], axis=-1).reshape(2, 1, nx + nu)
             self._cost_hessians(torch.from_numpy(z), torch.from_numpy(xs))
+
+    def _settings_as_dict(self) -> dict[str, Any]:
+        # dataclasses.asdict costs about 0.1 ms: once per settings object
+        if self._settings_dict is None or self._settings_dict[0] is not self.settings:
+            self._settings_dict = (self.settings, dataclasses.asdict(self.settings))
+        return dict(self._settings_dict[1])
 
     @property
     def _hessian_cache(self) -> dict[str, Any]:
@@ -510,6 +522,7 @@ class ILQR(Planner):
             if idx.size == 0:
                 break
             iterations[idx] += 1
+            previous = cost.copy()
             deriv = self._derivatives(states[idx], controls[idx], members.fields, members.raw_design, idx)
             fa, la, p_final = _augment(deriv)
             lo_t = hi_t = None
@@ -557,11 +570,15 @@ class ILQR(Planner):
             for m in idx:
                 history[m].append(cost[m])
             if s.prune_starts and n_starts > 1:
-                # race: once a start of a problem has converged, stop the starts of that
-                # problem that are still above its cost (their cost only decreases, but
-                # they are heading for a worse or equal local minimum as a rule)
+                # race: once a start of a problem has converged, stop each start of that
+                # problem that is above its cost and either cannot catch up soon (at its
+                # last decrease, more than prune_catch_up steps away) or is within
+                # prune_margin of it (heading for the same minimum, as a rule)
                 best_conv = np.where(converged, cost, np.inf).reshape(batch, n_starts).min(axis=1)
-                losing = active & (cost >= best_conv[prob_of])
+                gap = cost - best_conv[prob_of]
+                same = gap <= s.prune_margin * np.abs(best_conv[prob_of])
+                hopeless = gap > s.prune_catch_up * (previous - cost)
+                losing = active & (gap >= 0) & (same | hopeless)
                 active[losing] = False
             # mu beyond its bound: give up on that member (best iterate kept)
             stuck = idx[mu[idx] > s.reg_max]
@@ -593,7 +610,7 @@ class ILQR(Planner):
                 "start_costs": pick(cost_ps),
                 "regularization": pick(mu[winners]),
                 "feedforward": pick(gains[winners][..., nx]),
-                "settings": dataclasses.asdict(s),
+                "settings": self._settings_as_dict(),
             },
         )
         return result
@@ -627,28 +644,35 @@ class ILQR(Planner):
             actual = cost[cand[j]] - new_cost
             return np.isfinite(new_cost) & (actual > 0) & (actual >= s.accept_ratio * exp_red)
 
-        if n <= s.float_rollouts_max:
-            # sequential backtracking on floats: usually one rollout per member
-            for j in range(n):
-                m = cand[j]
-                one = _subset(sub, np.array([j]))
-                for alpha in steps:
-                    r = self._rollouts(
-                        one, states[m : m + 1], controls[m : m + 1], gains[m : m + 1], np.array([[alpha]]), limits
-                    )
-                    if acceptable(np.array([j]), np.array([alpha]), r.costs[:, 0])[0]:
-                        accepted[j] = True
-                        out_cost[j] = r.costs[0, 0]
-                        out_states[j] = r.states[0, 0]
-                        out_controls[j] = r.controls[0, 0]
-                        break
-            return SimpleNamespace(accepted=accepted, cost=out_cost, states=out_states, controls=out_controls)
+        def backtrack(j: int, alphas: list[float]) -> None:
+            # sequential backtracking on floats (the arithmetic of acceptable(), on floats)
+            m = cand[j]
+            run = self._float_rollout(sub, j, states[m], controls[m], gains[m], limits)
+            c0, d1j, d2j = float(cost[m]), float(d1[j]), float(d2[j])
+            for alpha in alphas:
+                r = run(alpha)
+                if r is None:
+                    continue
+                exp_red = -(alpha * d1j + 0.5 * alpha * alpha * d2j)
+                actual = c0 - r[0]
+                if actual > 0 and actual >= s.accept_ratio * exp_red:
+                    accepted[j] = True
+                    out_cost[j], out_states[j], out_controls[j] = r
+                    return
 
-        # NumPy: first the full step for everyone, then all other step sizes at once
+        # few candidates: backtrack on floats (usually one rollout each); many: the full
+        # step for all of them as one NumPy rollout, then all other step sizes at once for
+        # those it did not suit (on floats again if they are few)
         pending = np.arange(n)
-        for stage in (steps[:1], steps[1:]):
-            if pending.size == 0 or stage.size == 0:
+        step_list = steps.tolist()
+        for start, stop in ((0, 1), (1, len(step_list))):
+            if pending.size == 0 or start >= stop:
                 break
+            if pending.size <= s.float_rollouts_max:
+                for j in pending.tolist():
+                    backtrack(j, step_list[start:])
+                break
+            stage = steps[start:stop]
             rows_m = cand[pending]
             alphas = np.broadcast_to(stage, (pending.size, stage.size))
             r = self._rollouts(_subset(sub, pending), states[rows_m], controls[rows_m], gains[rows_m], alphas, limits)
@@ -686,43 +710,51 @@ class ILQR(Planner):
         return self._rollouts_numpy(members, xbar, ubar, gains, alphas, limits)
 
     def _rollouts_float(self, members, xbar, ubar, gains, alphas, limits) -> SimpleNamespace:  # noqa: ANN001
-        system = self.system
-        kern = self._kernels("math")
         n, n_alpha = alphas.shape
         horizon, nu = ubar.shape[1], ubar.shape[2]
         nx = xbar.shape[-1]
         costs = np.full((n, n_alpha), np.inf)
         states = np.zeros((n, n_alpha, horizon + 1, nx))
         controls = np.zeros((n, n_alpha, horizon, nu))
+        for i in range(n):
+            run = self._float_rollout(members, i, xbar[i], ubar[i], gains[i], limits)
+            for a in range(n_alpha):
+                r = run(float(alphas[i, a]))
+                if r is not None:
+                    costs[i, a], states[i, a], controls[i, a] = r
+        return SimpleNamespace(costs=costs, states=states, controls=controls)
+
+    def _float_rollout(self, members, i, xbar, ubar, gains, limits) -> Any:  # noqa: ANN001
+        """``run(alpha) -> (J, states, controls)`` or ``None`` (diverged): member ``i``'s
+        closed-loop rollout on Python floats, ``u_t = (u_bar_t + alpha k_t) + sum_i
+        K_ti (x_ti - x_bar_ti)`` term by term in the order of the NumPy rollouts, so that
+        both give the same bits."""
+        system = self.system
+        kern = self._kernels("math")
+        nx = xbar.shape[-1]
+        step_cost, h, final = _step_cost_final(system, kern, _member_design(members, i))
+        if kern is not None and step_cost is kern.step_cost:
+            rollout = kern.rollout  # the traced rollout: one straight-line loop
+        else:
+            rollout = functools.partial(_generic_rollout, step_cost, final)
         lo: Any = None
         hi: Any = None
         if limits is not None:
             lo, hi = limits[0].tolist(), limits[1].tolist()
-        gain_k = gains[..., :nx]
-        # u_t = (u_bar_t + alpha k_t) + sum_i K_ti (x_ti - x_bar_ti), term by term in the
-        # same order as the NumPy rollouts, so that both give the same bits
-        for i in range(n):
-            design = _member_design(members, i)
-            step_cost, h, final = _step_cost_final(system, kern, design)
-            if kern is not None and step_cost is kern.step_cost:
-                run = kern.rollout  # the traced rollout: one straight-line loop
-            else:
-                run = functools.partial(_generic_rollout, step_cost, final)
-            x0 = tuple(members.x0[i].tolist())
-            k_rows = gain_k[i].tolist()
-            xb = xbar[i].tolist()
-            for a in range(n_alpha):
-                ff = (ubar[i] + gains[i, :, :, nx] * alphas[i, a]).tolist()
-                try:
-                    total, xs, us = run(x0, ff, k_rows, xb, h, lo, hi)
-                except (OverflowError, ValueError, ZeroDivisionError):
-                    continue
-                if not math.isfinite(total):
-                    continue
-                costs[i, a] = total
-                states[i, a] = xs
-                controls[i, a] = us
-        return SimpleNamespace(costs=costs, states=states, controls=controls)
+        x0 = tuple(members.x0[i].tolist())
+        k_rows = gains[..., :nx].tolist()
+        xb = xbar.tolist()
+        feedforward = gains[..., nx]
+
+        def run(alpha: float) -> tuple[float, list[Any], list[Any]] | None:
+            ff = (ubar + feedforward * alpha).tolist()
+            try:
+                total, xs, us = rollout(x0, ff, k_rows, xb, h, lo, hi)
+            except (OverflowError, ValueError, ZeroDivisionError):
+                return None
+            return (total, xs, us) if math.isfinite(total) else None
+
+        return run
 
     def _rollouts_numpy(self, members, xbar, ubar, gains, alphas, limits) -> SimpleNamespace:  # noqa: ANN001
         system = self.system
@@ -788,35 +820,43 @@ class ILQR(Planner):
         m, horizon, nu = controls.shape
         nx = states.shape[-1]
         n = nx + nu
-        eye = np.eye(n)
-        seeds = tuple(eye[k].reshape(n, 1, 1) for k in range(n))
+        seeds = self._seeds.get(n)
+        if seeds is None:
+            eye = np.eye(n)
+            seeds = self._seeds[n] = tuple(eye[k].reshape(n, 1, 1) for k in range(n))
         z = np.concatenate([states[:, :-1], controls], axis=-1).transpose(2, 0, 1).copy()  # (n, m, T)
+        xh = np.ascontiguousarray(states[:, -1].T)  # (nx, m)
         with np.errstate(all="ignore"):
             _, _, dnext, dstage = kern.step_cost_jvp(tuple(z[:nx]), tuple(z[nx:]), h, seeds)
-            xh = np.ascontiguousarray(states[:, -1].T)  # (nx, m)
             _, dfinal = kern.final_jvp(tuple(xh), tuple(e[..., 0] for e in seeds))
+        full = (n, m, horizon)
         fz = np.empty((m, horizon, nx, n))
         for i, d in enumerate(dnext):
-            fz[:, :, i, :] = np.moveaxis(np.broadcast_to(d, (n, m, horizon)), 0, -1)
+            fz[:, :, i, :] = (d if d.shape == full else np.broadcast_to(d, full)).transpose(1, 2, 0)
         out = {
             "fz": fz,
-            "lz": np.moveaxis(np.broadcast_to(dstage, (n, m, horizon)), 0, -1),
+            "lz": (dstage if dstage.shape == full else np.broadcast_to(dstage, full)).transpose(1, 2, 0),
             "lf_x": np.broadcast_to(dfinal, (n, m))[:nx].T,
         }
-        self._cost_expansions(out, torch.from_numpy(np.moveaxis(z, 0, -1)), torch.from_numpy(xh.T))
+        self._cost_expansions(out, z.transpose(1, 2, 0), xh.T)
         return out
 
-    def _cost_expansions(self, out: dict[str, Any], zt: torch.Tensor, xt: torch.Tensor) -> None:
+    def _cost_expansions(self, out: dict[str, Any], z: Any, xh: Any) -> None:
         """Add the cost Hessians ``lzz (m, T, n, n)``, ``lf_xx (m, nx, nx)`` to ``out``, at
-        ``zt (m, T, n)`` and ``xt (m, nx)``: cached when autograd finds them constant."""
-        m, horizon, n = zt.shape
-        nx = xt.shape[-1]
-        const = self._hessian_cache.get("const")
-        if const is None:
-            const = self._cost_hessians(zt, xt)
+        ``z (m, T, n)`` and ``xh (m, nx)`` (arrays or tensors): cached when autograd finds
+        them constant."""
+        m, horizon, n = z.shape
+        nx = xh.shape[-1]
+        cache = self._hessian_cache
+        const = cache.get("const")
+        if const is None or not const:
+            zt = torch.as_tensor(z)
+            xt = torch.as_tensor(xh)
+            if const is None:
+                const = self._cost_hessians(zt, xt)
         if const:
-            out["lzz"] = np.broadcast_to(self._hessian_cache["lzz"], (m, horizon, n, n))
-            out["lf_xx"] = np.broadcast_to(self._hessian_cache["lfxx"], (m, nx, nx))
+            out["lzz"] = np.broadcast_to(cache["lzz"], (m, horizon, n, n))
+            out["lf_xx"] = np.broadcast_to(cache["lfxx"], (m, nx, nx))
         else:
             out["lzz"], out["lf_xx"] = self._cost_hessian_values(zt, xt)
 
@@ -1159,6 +1199,8 @@ def _check_settings(s: ILQRSettings) -> ILQRSettings:
     positive("reg_min", s.reg_min)
     positive("reg_max", s.reg_max)
     positive("accept_ratio", s.accept_ratio, allow_zero=True)
+    positive("prune_catch_up", s.prune_catch_up, allow_zero=True)
+    positive("prune_margin", s.prune_margin, allow_zero=True)
     if not (isinstance(s.reg_factor, (int, float)) and s.reg_factor > 1 and math.isfinite(s.reg_factor)):
         raise ValueError(f"reg_factor must be a finite number in (1, inf), got {s.reg_factor!r}")
     if s.mpc_horizon is not None:

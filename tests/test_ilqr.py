@@ -189,6 +189,41 @@ def test_batched_equals_individual_and_deterministic():
     np.testing.assert_allclose(res.states[:, 0], x0)
 
 
+def test_batched_acrobot_solves_are_bit_identical_to_individual_ones():
+    # A batch this size runs its line search on NumPy arrays, individual solves on Python
+    # floats; both evaluate the same traced operations in the same order, so every
+    # accepted step, every pruning decision and every result bit agree.  Design 28 of
+    # this sample once ended in another local minimum in the batch (1e-11 rounding
+    # differences, amplified over 21 iterations, changed when its start was pruned).
+    env = gym.make("pendular/Acrobot-v0", preset="authors-code", horizon=49)
+    agent = ILQR(env)
+    base = env.unwrapped.design
+    rng = np.random.default_rng(0)
+    l1 = base.l1 * rng.uniform(0.7, 1.3, 64)
+    l2 = base.l2 * rng.uniform(0.7, 1.3, 64)
+    pick = np.array([28, 0, 5, 11, 17, 40, 52, 63])
+    batch = agent.plan(design={"l1": l1[pick], "l2": l2[pick]})
+    for b, i in enumerate(pick):
+        one = agent.plan(design={"l1": float(l1[i]), "l2": float(l2[i])})
+        assert batch.cost[b] == one.cost
+        np.testing.assert_array_equal(batch.controls[b], one.controls)
+        np.testing.assert_array_equal(batch.gains[b], one.gains)
+        assert batch.iterations[b] == one.iterations
+    assert batch.cost[0] == pytest.approx(1181.8075, abs=1e-3)
+
+
+@pytest.mark.parametrize("env_id, kwargs", [("pendular/Pendulum-v0", {"horizon": 49}), ("pendular/Acrobot-v0", {})])
+def test_forward_mode_and_autograd_derivatives_solve_alike(env_id, kwargs):
+    env = gym.make(env_id, **kwargs)
+    fwd = ILQR(env).plan()
+    rev = ILQR(env, derivatives="autograd").plan()
+    assert fwd.cost == pytest.approx(rev.cost, rel=1e-9)
+    assert fwd.iterations == rev.iterations and fwd.info["start"] == rev.info["start"]
+    np.testing.assert_allclose(fwd.controls, rev.controls, rtol=0, atol=1e-5)
+    with pytest.raises(ValueError, match="derivatives must be one of"):
+        ILQR(env, derivatives="finite-differences")
+
+
 def test_control_limits_respected():
     env = gym.make("pendular/Pendulum-v0", horizon=49)
     res = ILQR(env, control_limits=(-12.0, 12.0)).plan()
