@@ -1093,12 +1093,7 @@ def _shared_hessian_cache(system: Any, own: dict[int, dict[str, Any]]) -> dict[s
 def _hoisted(kern: Kernels | None, design: Any) -> tuple[Any, ...] | None:
     """The kernel's design-only intermediates for ``design``, or ``None`` (no kernel, or a
     model whose design lacks the traced fields)."""
-    if kern is None:
-        return None
-    try:
-        return kern.hoist(design)
-    except AttributeError:
-        return None
+    return None if kern is None else kern.try_hoist(design)
 
 
 def _generic_rollout(step_cost, final, x0, ff, k_rows, xb, h, lo, hi) -> tuple[float, list[Any], list[Any]]:  # noqa: ANN001

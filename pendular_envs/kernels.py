@@ -32,6 +32,7 @@ A system whose functions use anything but ``+ - * /``, unary minus, ``sin`` and
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from types import SimpleNamespace
 from typing import Any
@@ -199,8 +200,8 @@ def _rollout_source(
     nx: int,
     nu: int,
     carried: list[str],
-    body: list[_Line],
-    final_body: list[_Line],
+    body: list[str],
+    final_body: list[str],
     nxt: tuple[Any, ...],
     stage: Any,
     final: Any,
@@ -227,14 +228,17 @@ def _rollout_source(
         lines += [f"        u{j} = u{j} + k{j}_{i} * (x{i} - xb{i})" for i in range(nx)]
         lines.append("        if lo is not None:")
         lines.append(f"            u{j} = min(max(u{j}, lo[{j}]), hi[{j}])")
-    lines += [f"        {ln.name} = {ln.expr}" for ln in body]
-    lines.append(f"        total += {_out(stage)}")
-    lines.append(f"        controls.append(({us}))")
-    lines.append(f"        ({xs}) = ({', '.join(_out(v) for v in nxt)},)")
-    lines.append(f"        states.append(({xs}))")
-    lines += [f"    {ln.name} = {ln.expr}" for ln in final_body]
-    lines += [f"    total += {_out(final)}", "    return total, states, controls", ""]
-    return lines
+    tail = "\n".join(
+        [
+            f"total += {_out(stage)}",
+            f"controls.append(({us}))",
+            f"({xs}) = ({', '.join(_out(v) for v in nxt)},)",
+            f"states.append(({xs}))",
+        ]
+    )
+    lines += _reuse_names(body, tail, indent="        ")
+    lines += _reuse_names(final_body, f"total += {_out(final)}\nreturn total, states, controls")
+    return lines + [""]
 
 
 def _out(value: Any) -> str:
@@ -344,6 +348,13 @@ class Kernels:
         """Design-only intermediates for ``design`` (any object with the design's fields)."""
         return self.hoist_fields(*(getattr(design, f) for f in self.fields))
 
+    def try_hoist(self, design: Any) -> tuple[Any, ...] | None:
+        """:meth:`hoist`, or ``None`` for a design object that lacks the traced fields."""
+        try:
+            return self.hoist(design)
+        except AttributeError:
+            return None
+
 
 class _Traced:
     """One system's trace: its sources, compiled once each on demand, shared by all namespaces."""
@@ -358,6 +369,49 @@ class _Traced:
         if group not in self._codes:
             self._codes[group] = compile(self.sources[group], f"<pendular kernels: {self.name} {group}>", "exec")
         return self._codes[group]
+
+
+_TEMPORARY = re.compile(r"(?:v|dv|cos_v|sin_v)\d+")
+_IDENTIFIER = re.compile(r"[A-Za-z_]\w*")
+
+
+def _reuse_names(statements: list[str], tail: str, indent: str = "    ") -> list[str]:
+    """``statements`` (``"name = expr"``, straight-line) and then ``tail`` (code that reads
+    some of the names), with every temporary renamed to a register ``r<k>`` that is reused
+    once its value is dead.  Rebinding a register releases the array it held, so NumPy
+    can recycle hot memory instead of keeping every intermediate of the step alive (at
+    K = 1000 samples the acrobot's 250 live arrays overflowed the cache: 10% slower than
+    the generic functions; nothing changes for Python floats)."""
+    parsed = [st.split(" = ", 1) for st in statements]
+    last: dict[str, float] = {}
+    for i, (_, expr) in enumerate(parsed):
+        for name in _IDENTIFIER.findall(expr):
+            last[name] = i
+    for name in _IDENTIFIER.findall(tail):
+        last[name] = math.inf  # read after the statements
+
+    def rename(text: str) -> str:
+        return _IDENTIFIER.sub(lambda mt: mapping.get(mt.group(0), mt.group(0)), text)
+
+    mapping: dict[str, str] = {}
+    free: list[str] = []
+    n_registers = 0
+    out = []
+    for i, (target, expr) in enumerate(parsed):
+        new_expr = rename(expr)
+        for name in set(_IDENTIFIER.findall(expr)):
+            if name in mapping and last.get(name) == i:
+                free.append(mapping.pop(name))
+        if _TEMPORARY.fullmatch(target):
+            if free:
+                register = free.pop()
+            else:
+                register = f"r{n_registers}"
+                n_registers += 1
+            mapping[target] = register
+            target = register
+        out.append(f"{indent}{target} = {new_expr}")
+    return out + [f"{indent}{line}" for line in rename(tail).split("\n")]
 
 
 def trace_source(system: Any) -> tuple[tuple[str, ...], str, str]:
@@ -404,16 +458,20 @@ def trace_source(system: Any) -> tuple[tuple[str, ...], str, str]:
     hs = tup(carried)
     x_next = tup([_out(v) for v in nxt])
     head = [f"    {xs} = x", f"    {us} = u"] + ([f"    {hs} = h"] if carried else [])
+
+    def code(lines: list[_Line]) -> list[str]:
+        return [f"{ln.name} = {ln.expr}" for ln in lines]
+
     src = [f"# traced from {robot.name}: {system.integrator} step, dt = {system.dt!r}"]
     src += [f"def hoist({', '.join(p.name for p in params)}):"]
     src += [f"    {ln.name} = {ln.expr}" for ln in hoisted] + [f"    return {hs}", ""]
     src += ["def step(x, u, h):", *head]
-    src += [f"    {ln.name} = {ln.expr}" for ln in body if ln.name in step_body] + [f"    return {x_next}", ""]
+    src += _reuse_names(code([ln for ln in body if ln.name in step_body]), f"return {x_next}") + [""]
     src += ["def step_cost(x, u, h):", *head]
-    src += [f"    {ln.name} = {ln.expr}" for ln in body] + [f"    return {x_next}, {_out(stage)}", ""]
+    src += _reuse_names(code(body), f"return {x_next}, {_out(stage)}") + [""]
     src += ["def final(x):", f"    {xs} = x"]
-    src += [f"    {ln.name} = {ln.expr}" for ln in final_body] + [f"    return {_out(final)}", ""]
-    src += _rollout_source(nx, nu, carried, body, final_body, nxt, stage, final)
+    src += _reuse_names(code(final_body), f"return {_out(final)}") + [""]
+    src += _rollout_source(nx, nu, carried, code(body), code(final_body), nxt, stage, final)
 
     def tangent_of(value: Any, tangents: dict[str, str]) -> str:
         if isinstance(value, _Var) and value.name in tangents:
@@ -425,12 +483,12 @@ def trace_source(system: Any) -> tuple[tuple[str, ...], str, str]:
     dx_next = tup([tangent_of(v, tangents) for v in nxt])
     values = len(src)
     src += ["def step_cost_jvp(x, u, h, e):", *head, f"    {seeds} = e"]
-    src += [f"    {line}" for line in lines]
-    src += [f"    return {x_next}, {_out(stage)}, {dx_next}, {tangent_of(stage, tangents)}", ""]
+    src += _reuse_names(lines, f"return {x_next}, {_out(stage)}, {dx_next}, {tangent_of(stage, tangents)}")
+    src.append("")
     tangents = {f"x{i}": f"dx{i}" for i in range(nx)}
     lines = _tangent_lines(final_body, tangents, tape)
     src += ["def final_jvp(x, e):", f"    {xs} = x", f"    {seeds} = e"]
-    src += [f"    {line}" for line in lines] + [f"    return {_out(final)}, {tangent_of(final, tangents)}"]
+    src += _reuse_names(lines, f"return {_out(final)}, {tangent_of(final, tangents)}")
     return fields, "\n".join(src[:values]) + "\n", "\n".join(src[values:]) + "\n"
 
 

@@ -8,6 +8,7 @@ autograd and central finite differences (for the forward-mode derivatives).
 from __future__ import annotations
 
 import math
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -79,14 +80,20 @@ def test_design_only_work_is_hoisted_out_of_the_step() -> None:
     assert fields == ("m1", "m2", "l1", "l2")
     step_src = source.split("def step(")[1].split("def step_cost(")[0]
     hoist_src = source.split("def hoist(")[1].split("def step(")[0]
-    # every line of the step reads a state or a control; the lumped parameters are in hoist()
-    for line in step_src.splitlines()[4:-1]:
-        assert any(tok in line for tok in ("x", "u", "v")), line
-    assert "p2 * p2" in hoist_src or "* p2" in hoist_src  # kappa m1 l1^2 and friends
-    # RK4 evaluates the dynamics 4 times: each evaluation is cheaper than the generic one
-    n_step = sum(1 for line in step_src.splitlines() if " = " in line and "= x" not in line and "= u" not in line)
-    n_hoist = sum(1 for line in hoist_src.splitlines() if " = " in line)
-    assert n_hoist >= 15 and n_step < 4 * 50
+    statements = [line.strip() for line in step_src.splitlines()[1:] if " = " in line and "= x" not in line]
+    statements = [st for st in statements if not st.startswith("(")]  # the unpacking of x, u, h
+    # every statement of the step reads the state or the control (or a value computed from
+    # them, a register r<k>); the lumped parameters (kappa m1 l1^2, m2 l1 lc2, ...) are in hoist()
+    for st in statements:
+        rhs = st.split(" = ", 1)[1]
+        assert re.search(r"\b(x|u|r)\d+\b", rhs), st
+    n_hoisted = sum(1 for line in hoist_src.splitlines() if " = " in line)
+    assert n_hoisted >= 15
+    # RK4 evaluates the dynamics 4 times: fewer than 50 operations each, integrator included
+    assert len(statements) < 4 * 50
+    # registers are reused: far fewer names than statements
+    registers = set(re.findall(r"\br\d+\b", step_src))
+    assert len(registers) < len(statements) / 4
 
 
 @pytest.mark.parametrize("name", sorted(SYSTEMS))
