@@ -769,8 +769,10 @@ class ILQR(Planner):
         gk = np.ascontiguousarray(np.moveaxis(gains[..., :nx], 1, 0))[..., None]  # (H, n, nu, nx, 1)
         ff = np.ascontiguousarray(np.moveaxis(gains[..., nx], 1, 0))[..., None] * alphas[:, None, :]
         x = tuple(np.broadcast_to(members.x0[:, i : i + 1], (n, n_alpha)).copy() for i in range(nx))
-        xs = [x]
-        us = []
+        # component-major buffers, filled step by step (broadcasting each component)
+        xs = np.empty((horizon + 1, nx, n, n_alpha))
+        us = np.empty((horizon, nu, n, n_alpha))
+        xs[0] = x
         total = np.zeros((n, n_alpha))
         with np.errstate(all="ignore"):
             for t in range(horizon):
@@ -786,11 +788,13 @@ class ILQR(Planner):
                 u = tuple(u_list)
                 x, cost_t = step_cost(x, u, h)
                 total = total + cost_t
-                xs.append(x)
-                us.append(u)
+                for i in range(nx):
+                    xs[t + 1, i] = x[i]
+                for j in range(nu):
+                    us[t, j] = u[j]
             total = total + final(x)
-            states = np.stack([np.stack(np.broadcast_arrays(*xt), axis=-1) for xt in xs], axis=2)
-            controls = np.stack([np.stack(np.broadcast_arrays(*ut), axis=-1) for ut in us], axis=2)
+            states = xs.transpose(2, 3, 0, 1)  # (n, A, H+1, nx)
+            controls = us.transpose(2, 3, 0, 1)
             finite = np.isfinite(total) & np.isfinite(states).all(axis=(2, 3))
         costs = np.where(finite, total, np.inf)
         return SimpleNamespace(costs=costs, states=states, controls=controls)
@@ -949,11 +953,16 @@ def _augment(d: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarr
     fa[..., :nx, :nx] = fz[..., :nx]
     fa[..., :nx, a:] = fz[..., nx:]
     fa[..., nx, nx] = 1.0
-    la = np.zeros((horizon, m, big_n, big_n))
-    la[..., :nx, :nx] = lzz[..., :nx, :nx]
-    la[..., :nx, a:] = lzz[..., :nx, nx:]
-    la[..., a:, :nx] = lzz[..., nx:, :nx]
-    la[..., a:, a:] = lzz[..., nx:, nx:]
+    la = np.empty((horizon, m, big_n, big_n))
+    if lzz.ndim == 4 and lzz.strides[:2] == (0, 0):
+        # one Hessian for every step and member (the paper's costs): fill by broadcasting
+        la[...] = _augment_hessian(lzz[0, 0], nx, a)
+    else:
+        la[...] = 0.0
+        la[..., :nx, :nx] = lzz[..., :nx, :nx]
+        la[..., :nx, a:] = lzz[..., :nx, nx:]
+        la[..., a:, :nx] = lzz[..., nx:, :nx]
+        la[..., a:, a:] = lzz[..., nx:, nx:]
     la[..., :nx, nx] = lz[..., :nx]
     la[..., nx, :nx] = lz[..., :nx]
     la[..., a:, nx] = lz[..., nx:]
@@ -963,6 +972,17 @@ def _augment(d: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarr
     p[:, :nx, nx] = d["lf_x"]
     p[:, nx, :nx] = d["lf_x"]
     return fa, la, p
+
+
+def _augment_hessian(lzz: np.ndarray, nx: int, a: int) -> np.ndarray:
+    """``lzz (n, n)`` in the homogeneous order ``[dx, 1, du]`` (zero row/column for the 1)."""
+    n = lzz.shape[-1]
+    out = np.zeros((n + 1, n + 1))
+    out[:nx, :nx] = lzz[:nx, :nx]
+    out[:nx, a:] = lzz[:nx, nx:]
+    out[a:, :nx] = lzz[nx:, :nx]
+    out[a:, a:] = lzz[nx:, nx:]
+    return out
 
 
 def _backward(
