@@ -127,10 +127,13 @@ class ILQRSettings:
     reg_factor: float = 2.0
     #: stop a start once another start of the same problem has converged below its current
     #: cost, and the start either would need more than ``prune_catch_up`` steps like its last
-    #: one to get below it, or is within ``prune_margin`` (relative) of it
+    #: one to get below it, or is within ``prune_margin`` (relative) of it.  On 3 x 64 designs
+    #: (bench/planners.py's samples, pendulum and both acrobots) no problem ended above its
+    #: unpruned solve; stopping every start above the converged one at once lost 14 % of the
+    #: total cost of the 64 authors'-code acrobot designs
     prune_starts: bool = True
     prune_catch_up: float = 5.0
-    prune_margin: float = 1e-4
+    prune_margin: float = 0.02
     #: forward passes run on Python floats up to this many rollouts per stage, on NumPy above
     float_rollouts_max: int = 32
     #: derivatives by ``"forward"``-mode AD through the system's traced kernels (NumPy), or by
@@ -575,9 +578,10 @@ class ILQR(Planner):
                 # last decrease, more than prune_catch_up steps away) or is within
                 # prune_margin of it (heading for the same minimum, as a rule)
                 best_conv = np.where(converged, cost, np.inf).reshape(batch, n_starts).min(axis=1)
-                gap = cost - best_conv[prob_of]
-                same = gap <= s.prune_margin * np.abs(best_conv[prob_of])
-                hopeless = gap > s.prune_catch_up * (previous - cost)
+                with np.errstate(invalid="ignore"):  # inf - inf where nothing converged yet
+                    gap = cost - best_conv[prob_of]
+                    same = gap <= s.prune_margin * np.abs(best_conv[prob_of])
+                    hopeless = gap > s.prune_catch_up * (previous - cost)
                 losing = active & (gap >= 0) & (same | hopeless)
                 active[losing] = False
             # mu beyond its bound: give up on that member (best iterate kept)
@@ -1028,11 +1032,12 @@ def _backward(
         qall[last] += la[last]
         # per-step views made once (indexing in the loop costs as much as the arithmetic)
         q_t, g_t, m_t, fa_t, la_t = list(qall), list(gains), list(mm), list(fa), list(la)
+        qua_t, quu_t = list(qall[:, :, a:, :a]), list(qall[:, :, a:, a:])
         for t in range(last, -1, -1):
             q = q_t[t]
             g = g_t[t]
             if nu == 1:
-                np.divide(q[:, a:, :a], neg_mu - q[:, a:, a:], out=g)
+                np.divide(qua_t[t], neg_mu - quu_t[t], out=g)
             else:
                 g[...] = -np.linalg.solve(q[:, a:, a:] + mu3 * eye_u, q[:, a:, :a])
             if lo is not None and hi is not None:
