@@ -13,25 +13,31 @@ Each iteration linearizes ``f`` and takes second-order expansions of ``l`` and
 
 Where each part runs, and why (measured on this project's 2-core machines):
 
-* Derivatives: torch autograd on the twin's own functions (``system.step``,
-  ``stage_cost``, ``final_cost`` with torch components), for every time step
-  and every batch member in **one** vectorized call per iteration.  The inputs
-  are replicated ``nx`` times and one reverse pass with one-hot output weights
-  returns all Jacobian rows at once (cheaper than ``vmap(jacrev)`` and much
-  cheaper than ``jacfwd`` at these sizes).  Cost Hessians come from a second
-  (double-backward) pass; when autograd itself finds that Hessian independent
-  of the trajectory (the paper's quadratic costs), it is computed once per
-  planner and reused, while the cost gradient is still differentiated every
-  iteration.
+* Derivatives (default ``derivatives="forward"``): forward-mode automatic
+  differentiation through the system's traced kernels
+  (:mod:`pendular_envs.kernels`: the twin's own ``step`` and ``stage_cost``
+  traced once into straight-line code, each operation followed by its
+  chain-rule tangent), for every time step and every batch member in **one**
+  vectorized NumPy call per iteration; all ``nx + nu`` directions ride on one
+  leading axis, so each traced operation costs a few array operations.  At
+  these sizes (5 inputs, one call per iteration) this is 4-6x faster than
+  torch's reverse mode, which stays available as ``derivatives="autograd"``
+  (the inputs replicated ``nx`` times, one backward pass returning all
+  Jacobian rows; tests hold the two to 1e-12).  Cost Hessians come from a
+  torch double-backward pass; when autograd finds them independent of the
+  trajectory (the paper's quadratic costs) they are computed once per system
+  (in the constructor) and reused, while the cost gradient is still
+  differentiated every iteration.
 * Backward pass: NumPy, batched over members with ``matmul``, using the
   homogeneous form of the Riccati recursion (state augmented by a constant 1,
   so ``V_x``, ``V_xx`` and the expected-reduction bookkeeping are one matrix).
-* Forward passes (line search): the same ``system.step`` on Python floats when
-  few rollouts are needed (an acrobot RK4 rollout costs ~0.4 ms on floats but
-  ~5 ms on small NumPy arrays, whose per-call overhead dominates), on NumPy
-  arrays over all members and step sizes at once when many are needed.  Both
-  run identical arithmetic and pick the same step size (the first acceptable
-  one of ``step_sizes``), so batched and individual solves agree.
+* Forward passes (line search): the traced kernels on Python floats when few
+  rollouts are needed (a whole closed-loop rollout is one generated loop: about
+  50 us for the pendulum, 0.3 ms for the acrobot), on NumPy arrays over all
+  members and step sizes at once when many are needed.  Both evaluate the same
+  operations in the same order, so they return the same bits: batched and
+  individual solves pick the same step sizes, prune the same starts and agree
+  exactly.
 
 Regularization: ``Q_uu + mu I`` (Algorithm 1's lambda) with the bounded
 schedule of Tassa, Erez and Todorov (IROS 2012): ``mu`` grows by a growing
@@ -45,7 +51,9 @@ step **and** the model's expected reduction at the new iterate are both below
 
 Local minima (multi-start): by default every problem is solved from several
 initial control sequences at once, as members of one batch, and the best final
-cost wins (ties: the earlier start).  ``"zero"``: zero controls;
+cost wins (ties: the earlier start).  A start is stopped early once another
+start of its problem has converged below it and it either cannot catch up soon
+or is within 2 % of it (``prune_*`` settings).  ``"zero"``: zero controls;
 ``"lqr"``: the controls of a time-varying LQR stabilizer about the target
 (linearized at ``(target, u = 0)``, with the task's own cost Hessians),
 rolled out on the nonlinear model from ``x_0`` and clipped to the control box
