@@ -136,7 +136,7 @@ class ILQRSettings:
     #: stop a start once another start of the same problem has converged below its current
     #: cost, and the start either would need more than ``prune_catch_up`` steps like its last
     #: one to get below it, or is within ``prune_margin`` (relative) of it.  On 3 x 64 designs
-    #: (bench/planners.py's samples, pendulum and both acrobots) no problem ended above its
+    #: (bench/agents.py's samples, pendulum and both acrobots) no problem ended above its
     #: unpruned solve; stopping every start above the converged one at once lost 14 % of the
     #: total cost of the 64 authors'-code acrobot designs
     prune_starts: bool = True

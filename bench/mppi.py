@@ -149,7 +149,7 @@ def quality(robot: str, seeds: int) -> dict:
     return res
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--quality-seeds", type=int, default=3)
@@ -157,7 +157,7 @@ def main() -> None:
     parser.add_argument(
         "--threads", type=int, default=1, help="torch intra-op threads (2 oversubscribe this shared machine)"
     )
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)  # a benchmark script, not library code
     print(f"torch threads: {torch.get_num_threads()}; K = {K}, T = {T}; medians of {args.repeats}")
     print("| robot | twin.rollout | numpy rollout | MPPI iteration | iter / twin | iter / numpy | pytorch_mppi |")

@@ -1,15 +1,18 @@
-"""Planner benchmarks: solve quality and speed, medians of several runs.
+"""Planner benchmarks (issue 3): iLQR and MPPI quality and speed, medians of several runs.
 
 Usage::
 
-    .venv/bin/python bench/planners.py            # full
-    .venv/bin/python bench/planners.py --quick    # fewer repetitions and a smaller batch
-    .venv/bin/python bench/planners.py --planners ilqr
+    .venv/bin/python bench/agents.py                    # iLQR, then MPPI (bench/mppi.py)
+    .venv/bin/python bench/agents.py --quick            # fewer repetitions and a smaller batch
+    .venv/bin/python bench/agents.py --planners ilqr
 
-Each planner has one ``bench_<name>(args)`` function that prints its table and
-returns a dict of numbers; ``main`` runs the selected ones.  "First call" is timed
-in a fresh Python process (imports excluded, the whole first ``plan()`` included,
-nothing compiled); "warm" numbers are medians over repeated calls in one process.
+"First call" is timed in fresh Python processes: ``ILQR(env)`` (it traces and compiles the
+system's kernels and checks its cost Hessians, once per process) and then the whole first
+``plan()``, imports excluded, nothing else warmed up; "bare" is a plain process, "freeze"
+one that calls ``gc.freeze()`` after its imports, as the ``pendular`` CLI does.  "Warm"
+numbers are medians over repeated calls in one process.  MPPI speed and the pytorch_mppi
+comparison are bench/mppi.py's (run from here with ``--planners mppi``); its 100-seed
+quality distributions are bench/mppi_quality.py's.
 """
 
 from __future__ import annotations
@@ -24,8 +27,11 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+HERE = Path(__file__).resolve().parent
+# run as a script, this file's folder comes first on sys.path and its name would shadow the
+# ``agents`` package: drop the folder, put the repository root first
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != HERE]
+sys.path.insert(0, str(ROOT))
 
 # the problems of issue 3: (label, env id, make kwargs)
 ILQR_PROBLEMS = [
@@ -44,23 +50,27 @@ from agents import ILQR
 if {freeze}:
     gc.freeze()
 env = gym.make({env_id!r}, **{kwargs!r})
+t0 = time.perf_counter()
 agent = ILQR(env)
-t = time.perf_counter()
+t1 = time.perf_counter()
 res = agent.plan()
-print(json.dumps({{"seconds": time.perf_counter() - t, "cost": float(res.cost)}}))
+t2 = time.perf_counter()
+print(json.dumps({{"construct": t1 - t0, "seconds": t2 - t1, "cost": float(res.cost)}}))
 """
 
 
 def first_call_seconds(
     env_id: str, kwargs: dict[str, Any], repeats: int, threads: int, freeze: bool = False
-) -> list[float]:
-    """Wall time of the first ``ILQR(env).plan()`` in fresh processes."""
-    out = []
+) -> tuple[list[float], list[float]]:
+    """``ILQR(env)`` and the first ``plan()`` in fresh processes: (construct, plan) seconds."""
+    construct, first = [], []
     for _ in range(repeats):
         code = FIRST_CALL_SNIPPET.format(env_id=env_id, kwargs=kwargs, threads=threads, freeze=freeze)
         proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
-        out.append(json.loads(proc.stdout.strip().splitlines()[-1])["seconds"])
-    return out
+        row = json.loads(proc.stdout.strip().splitlines()[-1])
+        construct.append(row["construct"])
+        first.append(row["seconds"])
+    return construct, first
 
 
 def bench_ilqr(args: argparse.Namespace) -> dict[str, Any]:
@@ -80,18 +90,19 @@ def bench_ilqr(args: argparse.Namespace) -> dict[str, Any]:
     results: dict[str, Any] = {"problems": []}
     print("## iLQR (default ILQR(env).plan(): starts zero + lqr + random, solved as one batch)")
     print(
-        f"{'problem':38s} {'J':>11s} {'iters':>5s} {'max|u|':>7s} {'first call':>11s} "
-        f"{'first+freeze':>12s} {'warm median':>12s}"
+        f"{'problem':38s} {'J':>11s} {'iters':>5s} {'ILQR(env)':>10s} {'first bare':>11s} "
+        f"{'first+freeze':>12s} {'warm':>8s} {'autograd':>9s}"
     )
     for label, env_id, kwargs in ILQR_PROBLEMS:
         env = gym.make(env_id, **kwargs)
         agent = ILQR(env)
         res = agent.plan()
-        warm = []
-        for _ in range(repeats):
-            warm.append(agent.plan().wall_time)
-        first = first_call_seconds(env_id, kwargs, fresh, args.torch_threads)
-        first_frozen = first_call_seconds(env_id, kwargs, fresh, args.torch_threads, freeze=True)
+        warm = [agent.plan().wall_time for _ in range(repeats)]
+        reverse = ILQR(env, derivatives="autograd")
+        reverse.plan()
+        warm_autograd = [reverse.plan().wall_time for _ in range(repeats)]
+        construct, first = first_call_seconds(env_id, kwargs, fresh, args.torch_threads)
+        _, first_frozen = first_call_seconds(env_id, kwargs, fresh, args.torch_threads, freeze=True)
         row = {
             "problem": label,
             "cost": float(res.cost),
@@ -99,14 +110,17 @@ def bench_ilqr(args: argparse.Namespace) -> dict[str, Any]:
             "converged": bool(res.converged),
             "start": res.info["start"],
             "max_abs_u": float(np.abs(res.controls).max()),
+            "construct_ms": 1e3 * statistics.median(construct),
             "first_call_ms": 1e3 * statistics.median(first),
             "first_call_frozen_ms": 1e3 * statistics.median(first_frozen),
             "warm_ms": 1e3 * statistics.median(warm),
+            "warm_autograd_ms": 1e3 * statistics.median(warm_autograd),
         }
         results["problems"].append(row)
         print(
-            f"{label:38s} {row['cost']:11.4f} {row['iterations']:5d} {row['max_abs_u']:7.2f} "
-            f"{row['first_call_ms']:9.1f}ms {row['first_call_frozen_ms']:10.1f}ms {row['warm_ms']:10.1f}ms"
+            f"{label:38s} {row['cost']:11.4f} {row['iterations']:5d} {row['construct_ms']:8.1f}ms "
+            f"{row['first_call_ms']:9.1f}ms {row['first_call_frozen_ms']:10.1f}ms {row['warm_ms']:6.1f}ms "
+            f"{row['warm_autograd_ms']:7.1f}ms"
         )
 
     # a batch of different designs in one call vs one call per design
@@ -124,19 +138,19 @@ def bench_ilqr(args: argparse.Namespace) -> dict[str, Any]:
         design = {f: base[f] * rng.uniform(0.7, 1.3, n_designs) for f in fields}
         agent.plan(design={f: v[:2] for f, v in design.items()})  # warm-up of the batched path
         reps = 1 if args.quick else 3
-        t_batch = []
-        for _ in range(reps):
+        t_batch, t_single = [], []
+        costs: list[float] = []
+        for _ in range(reps):  # alternated, so that load changes hit both alike
             t = time.perf_counter()
             batch = agent.plan(design=design)
             t_batch.append(time.perf_counter() - t)
-        t_single = []
-        costs = []
-        for _ in range(1 if args.quick else 2):
             t = time.perf_counter()
             costs = [agent.plan(design={f: float(v[i]) for f, v in design.items()}).cost for i in range(n_designs)]
             t_single.append(time.perf_counter() - t)
         tb, ts = statistics.median(t_batch), statistics.median(t_single)
         agree = float(np.max(np.abs(np.asarray(costs) - batch.cost) / np.asarray(costs)))
+        # what the race between starts costs in quality: the same batch without pruning
+        unpruned = ILQR(env, prune_starts=False).plan(design=design)
         row = {
             "problem": label,
             "designs": n_designs,
@@ -145,18 +159,35 @@ def bench_ilqr(args: argparse.Namespace) -> dict[str, Any]:
             "speedup": ts / tb,
             "converged": int(np.sum(batch.converged)),
             "max_rel_cost_difference": agree,
+            "total_cost": float(np.sum(batch.cost)),
+            "total_cost_unpruned": float(np.sum(unpruned.cost)),
+            "worse_than_unpruned": int(np.sum(batch.cost > unpruned.cost * (1 + 1e-6))),
         }
         batch_results.append(row)
         print(
             f"batch of {n_designs} {label} designs: one call {tb * 1e3:.0f} ms, {n_designs} calls "
             f"{ts * 1e3:.0f} ms, speed-up {ts / tb:.1f}x, converged {row['converged']}/{n_designs}, "
-            f"max rel. cost difference {agree:.1e}"
+            f"max rel. cost difference {agree:.1e}; total J {row['total_cost']:.2f} "
+            f"(without pruning {row['total_cost_unpruned']:.2f}, {row['worse_than_unpruned']} designs worse)"
         )
     results["batch"] = batch_results
     return results
 
 
-PLANNERS = {"ilqr": bench_ilqr}
+def bench_mppi(args: argparse.Namespace) -> dict[str, Any]:
+    """bench/mppi.py: one MPPI iteration vs one batched twin rollout, and pytorch_mppi."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_mppi", HERE / "mppi.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    print("## MPPI (bench/mppi.py)")
+    module.main(["--repeats", "5" if args.quick else "15", "--quality-seeds", "1" if args.quick else "3"])
+    return {}
+
+
+PLANNERS = {"ilqr": bench_ilqr, "mppi": bench_mppi}
 
 
 def main(argv: list[str] | None = None) -> None:
