@@ -26,12 +26,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
-HERE = Path(__file__).resolve().parent
-# run as a script, this file's folder comes first on sys.path and its name would shadow the
-# ``agents`` package: drop the folder, put the repository root first
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != HERE]
-sys.path.insert(0, str(ROOT))
+from _path import HERE, ROOT  # first: this file's name must not shadow the agents package
 
 # the problems of issue 3: (label, env id, make kwargs)
 ILQR_PROBLEMS = [
@@ -175,15 +170,11 @@ def bench_ilqr(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def bench_mppi(args: argparse.Namespace) -> dict[str, Any]:
-    """bench/mppi.py: one MPPI iteration vs one batched twin rollout, and pytorch_mppi."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("bench_mppi", HERE / "mppi.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    print("## MPPI (bench/mppi.py)")
-    module.main(["--repeats", "5" if args.quick else "15", "--quality-seeds", "1" if args.quick else "3"])
+    """bench/mppi.py (its own process): one MPPI iteration vs one batched twin rollout, pytorch_mppi."""
+    print("## MPPI (bench/mppi.py)", flush=True)
+    cmd = [sys.executable, str(HERE / "mppi.py"), "--repeats", "5" if args.quick else "15"]
+    cmd += ["--quality-seeds", "1" if args.quick else "3", "--threads", str(args.torch_threads)]
+    subprocess.run(cmd, cwd=ROOT, check=True)
     return {}
 
 

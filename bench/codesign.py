@@ -14,6 +14,7 @@ import argparse
 import statistics
 import time
 
+import _path  # noqa: F401  (first: the repository root on sys.path, not bench/)
 import torch
 
 from train.codesign import CoDesign, CodesignConfig

@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import time
 
+import _path  # noqa: F401  (first: the repository root on sys.path, not bench/)
 import gymnasium as gym
 import numpy as np
 import torch

@@ -18,6 +18,7 @@ import json
 import time
 from pathlib import Path
 
+import _path  # noqa: F401  (first: the repository root on sys.path, not bench/)
 import gymnasium as gym
 import numpy as np
 

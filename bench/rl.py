@@ -21,6 +21,7 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
+import _path  # noqa: F401  (first: the repository root on sys.path, not bench/)
 import numpy as np
 
 SHORT = {"pendulum": "pend", "acrobot": "acro"}

@@ -27,16 +27,13 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-# Running `python bench/sweep.py` puts bench/ first on sys.path (and spawned workers
-# inherit it), where bench scripts named like packages (agents.py) would shadow them.
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+import _path  # noqa: F401  (first: the repository root on sys.path, not bench/)
 
-from train.sweep import create_sweep, parse_sweep, run_sweep  # noqa: E402
+from train.sweep import create_sweep, parse_sweep, run_sweep
 
 LRS = [0.002, 0.004, 0.006, 0.008, 0.01, 0.012, 0.014, 0.016]
 
