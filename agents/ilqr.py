@@ -78,7 +78,7 @@ import torch
 
 from pendular_envs import PendularEnv
 from pendular_envs.designs import Design
-from pendular_envs.kernels import Kernels, kernels
+from pendular_envs.kernels import Kernels, constant_cost_hessians, kernels
 
 from .base import Planner, PlanResult, unwrap
 
@@ -228,23 +228,32 @@ class ILQR(Planner):
     def _prepare(self) -> None:
         """One-time work for the model's system, done here rather than in the first solve:
         trace and compile its kernels (about 1 ms for the pendulum, 7 ms for the acrobot,
-        once per process) and decide by autograd whether its cost Hessians are constant
-        (once per system and process)."""
+        once per process) and decide whether its cost Hessians are constant (once per
+        system and process: from the trace, else by torch autograd)."""
         system = self.system
         self._kernels("math")
         kern = self._kernels("numpy")
         if kern is not None and self.settings.derivatives == "forward":
             kern.step_cost_jvp  # noqa: B018 - compiles the derivative code
-        if "const" not in self._hessian_cache:
-            try:
-                nx, nu = system.nx, system.nu
-                target = np.asarray(system.target, dtype=np.float64)
-                start = np.asarray(getattr(system, "start", target), dtype=np.float64)
-            except (AttributeError, TypeError, ValueError):
-                return  # a model without them: decided at the first solve
-            xs = np.stack([start, target])  # two different points
-            z = np.concatenate([xs, np.zeros((2, nu))], axis=-1).reshape(2, 1, nx + nu)
-            self._cost_hessians(torch.from_numpy(z), torch.from_numpy(xs))
+        cache = self._hessian_cache
+        if "const" in cache:
+            return
+        if kern is not None:
+            # traced: decided by the trace itself, Hessians by second-order forward-mode AD
+            hessians = constant_cost_hessians(system)
+            cache["const"] = hessians is not None
+            if hessians is not None:
+                cache["lzz"], cache["lfxx"] = hessians
+            return
+        try:
+            nx, nu = system.nx, system.nu
+            target = np.asarray(system.target, dtype=np.float64)
+            start = np.asarray(getattr(system, "start", target), dtype=np.float64)
+        except (AttributeError, TypeError, ValueError):
+            return  # a model without them: decided at the first solve
+        xs = np.stack([start, target])  # two different points
+        z = np.concatenate([xs, np.zeros((2, nu))], axis=-1).reshape(2, 1, nx + nu)
+        self._cost_hessians(torch.from_numpy(z), torch.from_numpy(xs))
 
     def _settings_as_dict(self) -> dict[str, Any]:
         # dataclasses.asdict costs about 0.1 ms: once per settings object

@@ -371,6 +371,71 @@ class _Traced:
         return self._codes[group]
 
 
+def constant_cost_hessians(system: Any) -> tuple[np.ndarray, np.ndarray] | None:
+    """The Hessians of ``l(x, u)`` (``(nx+nu, nx+nu)``, order ``x`` then ``u``) and of
+    ``l_f(x)`` (``(nx, nx)``) when they are constant, else ``None``.
+
+    Constant means structurally: the traced costs are polynomials of degree at most 2 in
+    the state and control (``+``, ``-``, ``*``, division by constants; no ``sin``/``cos``
+    of them, no design).  Their Hessians are then obtained by second-order forward-mode
+    AD over the trace (each value carries its gradient and Hessian through the chain
+    rule), evaluated at the origin.  ``None`` also for a system that cannot be traced.
+    """
+    try:
+        nx, nu = system.robot.nx, system.robot.nu
+        tape = _Tape()
+        x = tuple(tape.input(f"x{i}", _STATE) for i in range(nx))
+        u = tuple(tape.input(f"u{j}", _STATE) for j in range(nu))
+        stage = system.stage_cost(x, u)
+        final = system.final_cost(x)
+    except (TraceError, TypeError, AttributeError, ValueError):
+        return None
+    n = nx + nu
+    values: dict[str, tuple[float, np.ndarray, np.ndarray, float]] = {}  # value, gradient, Hessian, degree
+    for k, var in enumerate((*x, *u)):
+        values[var.name] = (0.0, np.eye(n)[k], np.zeros((n, n)), 1.0)
+    zero_g, zero_h = np.zeros(n), np.zeros((n, n))
+
+    def get(arg: str) -> tuple[float, np.ndarray, np.ndarray, float]:
+        if arg in values:
+            return values[arg]
+        return (float(arg.strip("()")), zero_g, zero_h, 0.0)  # a literal
+
+    for ln in tape.needed([stage, final]):
+        if ln.level == _DESIGN:
+            return None  # the cost depends on the design
+        a = get(ln.args[0])
+        b = get(ln.args[1]) if len(ln.args) > 1 else a
+        (va, ga, ha, da), (vb, gb, hb, db) = a, b
+        if ln.kind == "+":
+            out = (va + vb, ga + gb, ha + hb, max(da, db))
+        elif ln.kind == "-":
+            out = (va - vb, ga - gb, ha - hb, max(da, db))
+        elif ln.kind == "*":
+            cross = np.outer(ga, gb)
+            out = (va * vb, ga * vb + va * gb, ha * vb + va * hb + cross + cross.T, da + db)
+        elif ln.kind == "/":
+            v = va / vb
+            g = (ga - v * gb) / vb
+            cross = np.outer(gb, g)
+            out = (v, g, (ha - v * hb - cross - cross.T) / vb, da if db == 0 else math.inf)
+        elif ln.kind == "neg":
+            out = (-va, -ga, -ha, da)
+        else:  # sin, cos of the state or control: not a polynomial
+            return None
+        values[ln.name] = out
+    hessians = []
+    for var, size in ((stage, n), (final, nx)):
+        if not isinstance(var, _Var):
+            hessians.append(np.zeros((size, size)))
+            continue
+        _, _, h, degree = values[var.name]
+        if degree > 2:
+            return None
+        hessians.append(h[:size, :size].copy())
+    return hessians[0], hessians[1]
+
+
 _TEMPORARY = re.compile(r"(?:v|dv|cos_v|sin_v)\d+")
 _IDENTIFIER = re.compile(r"[A-Za-z_]\w*")
 
@@ -539,4 +604,4 @@ def kernels(system: Any, namespace: str = "math") -> Kernels | None:
     return out
 
 
-__all__ = ["Kernels", "TraceError", "kernels", "trace_source"]
+__all__ = ["Kernels", "TraceError", "constant_cost_hessians", "kernels", "trace_source"]

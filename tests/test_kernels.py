@@ -196,3 +196,48 @@ def test_a_custom_integrator_is_traced_too() -> None:
         assert math.isfinite(k.final(x))
     finally:
         del physics.INTEGRATORS["semi-implicit-test"]
+
+
+@pytest.mark.parametrize("name", sorted(SYSTEMS))
+def test_constant_cost_hessians_equal_torch_double_backward(name: str) -> None:
+    system = SYSTEMS[name]
+    nx, nu = system.nx, system.nu
+    hessians = kmod.constant_cost_hessians(system)
+    assert hessians is not None
+    lzz, lfxx = hessians
+    # oracle: torch's Hessian of the generic cost functions, at a random point
+    z0 = torch.from_numpy(np.random.default_rng(4).normal(0.0, 2.0, nx + nu))
+    h = torch.autograd.functional.hessian(lambda z: system.stage_cost(tuple(z[:nx]), tuple(z[nx:])), z0)
+    hf = torch.autograd.functional.hessian(lambda x: system.final_cost(tuple(x)), z0[:nx])
+    np.testing.assert_array_equal(lzz, h.numpy())
+    np.testing.assert_array_equal(lfxx, hf.numpy())
+
+
+def test_non_quadratic_costs_have_no_constant_hessian() -> None:
+    class CosineCost:
+        robot = PENDULUM
+
+        def stage_cost(self, x, u):  # noqa: ANN001, ANN201
+            return (1.0 - x[0].cos()) + 0.1 * u[0] * u[0]
+
+        def final_cost(self, x):  # noqa: ANN001, ANN201
+            return x[1] * x[1]
+
+    class QuarticCost(CosineCost):
+        def stage_cost(self, x, u):  # noqa: ANN001, ANN201
+            return x[0] * x[0] * x[0] * x[0] + u[0] * u[0]
+
+    class RationalCost(CosineCost):
+        def stage_cost(self, x, u):  # noqa: ANN001, ANN201
+            return u[0] / (1.0 + x[0] * x[0])
+
+    class ScaledQuadratic(CosineCost):
+        def stage_cost(self, x, u):  # noqa: ANN001, ANN201
+            return (3.0 * x[0] - x[1]) * (x[0] + 2.0 * u[0]) / 4.0
+
+    for cls in (CosineCost, QuarticCost, RationalCost):
+        assert kmod.constant_cost_hessians(cls()) is None, cls.__name__
+    lzz, lfxx = kmod.constant_cost_hessians(ScaledQuadratic())
+    # l = (3 x0 - x1)(x0 + 2 u) / 4: d2l/dx0^2 = 6/4, d2l/dx0 dx1 = -1/4, d2l/dx0 du = 6/4, d2l/dx1 du = -2/4
+    np.testing.assert_allclose(lzz, [[1.5, -0.25, 1.5], [-0.25, 0.0, -0.5], [1.5, -0.5, 0.0]], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(lfxx, [[0.0, 0.0], [0.0, 2.0]])
