@@ -13,13 +13,23 @@ inputs, and emits Python source for them:
 * ``step(x, u, h)``: the next state, one sequence of assignments (``h``: the
   hoisted tuple); ``step_cost(x, u, h)``: the next state and the stage cost
   ``l(x, u)`` together;
-* ``final(x)``: the final cost ``l_f(x)``.
+* ``final(x)``: the final cost ``l_f(x)``;
+* ``rollout(...)``: a whole closed-loop rollout on Python floats, one loop;
+* ``step_cost_jvp`` and ``final_jvp``: the same with forward-mode derivatives
+  (every traced operation followed by its chain-rule tangent, all input
+  directions at once on a leading axis), compiled on first use.
+
+:func:`constant_cost_hessians` reads the traced costs once more: when they are
+polynomials of degree at most 2 in the state and control (the paper's), their
+constant Hessians by second-order forward-mode AD.
 
 Nothing is rewritten algebraically: the emitted code performs the traced
 operations in the traced order, with the traced constants (``repr`` round-trips
 floats exactly), and only (a) evaluates design-only operations up front,
-(b) evaluates each repeated identical operation once and (c) drops operations
-whose results are unused.  So a kernel returns bit-for-bit what the generic
+(b) evaluates each repeated identical operation once, (c) drops operations
+whose results are unused and the identities ``x - 0.0``, ``1.0 * x``, ``x / 1.0``
+(exact for every float) and (d) reuses variable names once a value is dead, so
+that NumPy recycles buffers instead of keeping every intermediate alive.  So a kernel returns bit-for-bit what the generic
 functions return, for Python floats, NumPy arrays and torch tensors alike (the
 namespace of ``sin``/``cos`` is chosen per kernel: ``math``, ``numpy`` or
 ``torch``).  The physics stays written once; a kernel is a faster way to run it.
