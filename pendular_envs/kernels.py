@@ -29,10 +29,11 @@ floats exactly), and only (a) evaluates design-only operations up front,
 (b) evaluates each repeated identical operation once, (c) drops operations
 whose results are unused and the identities ``x - 0.0``, ``1.0 * x``, ``x / 1.0``
 (exact for every float) and (d) reuses variable names once a value is dead, so
-that NumPy recycles buffers instead of keeping every intermediate alive.  So a kernel returns bit-for-bit what the generic
-functions return, for Python floats, NumPy arrays and torch tensors alike (the
-namespace of ``sin``/``cos`` is chosen per kernel: ``math``, ``numpy`` or
-``torch``).  The physics stays written once; a kernel is a faster way to run it.
+that NumPy recycles buffers instead of keeping every intermediate alive.  So a
+kernel returns bit-for-bit what the generic functions return, for Python floats,
+NumPy arrays and torch tensors alike (the namespace of ``sin``/``cos`` is chosen
+per kernel: ``math``, ``numpy`` or ``torch``).  The physics stays written once; a
+kernel is a faster way to run it.
 
 A system whose functions use anything but ``+ - * /``, unary minus, ``sin`` and
 ``cos`` of their inputs (a branch on a state value, say) cannot be traced:
@@ -354,6 +355,16 @@ class Kernels:
     def final_jvp(self) -> Callable[..., tuple[Any, Any]]:
         return self._jvp("final_jvp")
 
+    @property
+    def step_cost_jvp_design(self) -> Callable[..., tuple[Any, Any, Any, Any]]:
+        """``step_cost_jvp_design(x, u, p, e) -> (x_next, l, dx_next, dl)``: derivatives along
+        ``nx + nu + len(fields)`` directions (``x``, ``u``, then the design fields ``p``, in
+        :attr:`fields` order: here the design is an input, not hoisted).  Compiled on first use."""
+        if "step_cost_jvp_design" not in self._ns:
+            exec(self._traced.code("jvp_design"), self._ns)  # noqa: S102 - our own generated source
+        fn: Callable[..., tuple[Any, Any, Any, Any]] = self._ns["step_cost_jvp_design"]
+        return fn
+
     def hoist(self, design: Any) -> tuple[Any, ...]:
         """Design-only intermediates for ``design`` (any object with the design's fields)."""
         return self.hoist_fields(*(getattr(design, f) for f in self.fields))
@@ -369,16 +380,57 @@ class Kernels:
 class _Traced:
     """One system's trace: its sources, compiled once each on demand, shared by all namespaces."""
 
-    def __init__(self, name: str, fields: tuple[str, ...], values: str, jvp: str) -> None:
-        self.name = name
+    def __init__(self, system: Any, fields: tuple[str, ...], values: str, jvp: str) -> None:
+        self.name = system.robot.name
+        self.system = system
         self.fields = fields
         self.sources = {"values": values, "jvp": jvp}
         self._codes: dict[str, Any] = {}
 
     def code(self, group: str) -> Any:
+        if group == "jvp_design" and group not in self.sources:
+            self.sources[group] = trace_design_jvp_source(self.system)
         if group not in self._codes:
             self._codes[group] = compile(self.sources[group], f"<pendular kernels: {self.name} {group}>", "exec")
         return self._codes[group]
+
+
+def trace_design_jvp_source(system: Any) -> str:
+    """Source of ``step_cost_jvp_design`` (see :class:`Kernels`): the step and stage cost
+    traced with the design fields as inputs, and their forward-mode derivatives."""
+    robot = system.robot
+    nx, nu = robot.nx, robot.nu
+    fields = tuple(robot.design_cls.names())
+    tape = _Tape()
+    x = tuple(tape.input(f"x{i}", _STATE) for i in range(nx))
+    u = tuple(tape.input(f"u{j}", _STATE) for j in range(nu))
+    params = tuple(tape.input(f"p{k}", _STATE) for k in range(len(fields)))  # inputs, not hoisted
+    nxt = tuple(system.step(x, u, SimpleNamespace(**dict(zip(fields, params)))))
+    stage = system.stage_cost(x, u)
+    tangents = {f"x{i}": f"dx{i}" for i in range(nx)} | {f"u{j}": f"du{j}" for j in range(nu)}
+    tangents |= {f"p{k}": f"dp{k}" for k in range(len(fields))}
+    lines = _tangent_lines(tape.needed([*nxt, stage]), tangents, tape)
+
+    def tangent_of(value: Any) -> str:
+        if isinstance(value, _Var) and value.name in tangents:
+            return tangents[value.name]
+        return "(0.0 * dx0)"  # a value that does not depend on the inputs
+
+    def tup(names: list[str]) -> str:
+        return "(" + ", ".join(names) + ("," if names else "") + ")"
+
+    seeds = [f"dx{i}" for i in range(nx)] + [f"du{j}" for j in range(nu)] + [f"dp{k}" for k in range(len(fields))]
+    head = [
+        "def step_cost_jvp_design(x, u, p, e):",
+        f"    {tup([f'x{i}' for i in range(nx)])} = x",
+        f"    {tup([f'u{j}' for j in range(nu)])} = u",
+        f"    {tup([p.name for p in params])} = p",
+        f"    {tup(seeds)} = e",
+    ]
+    ret = (
+        f"return {tup([_out(v) for v in nxt])}, {_out(stage)}, {tup([tangent_of(v) for v in nxt])}, {tangent_of(stage)}"
+    )
+    return "\n".join(head + _reuse_names(lines, ret)) + "\n"
 
 
 def constant_cost_hessians(system: Any) -> tuple[np.ndarray, np.ndarray] | None:
@@ -604,7 +656,7 @@ def kernels(system: Any, namespace: str = "math") -> Kernels | None:
             _KERNELS.clear()
         try:
             fields, values, jvp = trace_source(system)
-            _TRACES[system] = _Traced(system.robot.name, fields, values, jvp)
+            _TRACES[system] = _Traced(system, fields, values, jvp)
         except TraceError:
             _TRACES[system] = None
     traced = _TRACES[system]
@@ -614,4 +666,4 @@ def kernels(system: Any, namespace: str = "math") -> Kernels | None:
     return out
 
 
-__all__ = ["Kernels", "TraceError", "constant_cost_hessians", "kernels", "trace_source"]
+__all__ = ["Kernels", "TraceError", "constant_cost_hessians", "kernels", "trace_design_jvp_source", "trace_source"]

@@ -63,3 +63,34 @@ def test_batched_rows_are_independent():
         ji, gi = gradients.adjoint(twin, space, phi[i : i + 1], controls[i : i + 1], gains[i : i + 1])
         np.testing.assert_allclose(jb[i], ji[0], rtol=1e-13)
         np.testing.assert_allclose(gb[i], gi[0], rtol=1e-11)
+
+
+@pytest.mark.parametrize("env, kwargs, cls, preset", CASES[::2])
+def test_forward_mode_jacobians_equal_torch_reverse_mode(env, kwargs, cls, preset):
+    # the adjoint's two Jacobian sources (traced kernels, forward mode; torch, reverse mode)
+    twin, space, phi, controls, _ = _setup(env, kwargs, cls, preset)
+    system = twin.system
+    fdesign = space.numpy_design(phi)
+    names = fdesign.names()
+    states = gradients.rollout_states(twin, controls, fdesign)
+    n, h, _ = controls.shape
+    theta = np.stack([np.broadcast_to(getattr(fdesign, k), (n,)) for k in names], -1)
+    z = np.concatenate([states[:, :-1], controls, np.broadcast_to(theta[:, None, :], (n, h, len(names)))], -1)
+    z = z.reshape(n * h, -1)
+    kern = gradients.kernels(system, "numpy")
+    fwd = gradients._jacobians_forward(kern, z, states[:, -1], system.nx, system.nu)
+    rev = gradients._jacobians_autograd(system, type(fdesign), names, z, states[:, -1])
+    for a, b in zip(fwd, rev):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-10)
+
+
+def test_rollout_states_float_and_numpy_paths_agree(monkeypatch):
+    twin, space, phi, controls, _ = _setup("acrobot", {"preset": "authors-code", "horizon": 49}, AcrobotDesign, "paper")
+    fdesign = space.numpy_design(phi)
+    floats = gradients.rollout_states(twin, controls, fdesign)
+    monkeypatch.setattr(gradients, "FLOAT_ROWS_MAX", 0)
+    arrays = gradients.rollout_states(twin, controls, fdesign)
+    np.testing.assert_allclose(floats, arrays, rtol=1e-13, atol=1e-13)
+    # oracle: the twin's own torch rollout
+    ref = twin.rollout(twin.x0, torch.as_tensor(controls), space.to_design(torch.as_tensor(phi)))
+    np.testing.assert_allclose(floats, ref.numpy(), rtol=1e-12, atol=1e-12)

@@ -195,6 +195,12 @@ def test_batched_acrobot_solves_are_bit_identical_to_individual_ones():
     # accepted step, every pruning decision and every result bit agree.  Design 28 of
     # this sample once ended in another local minimum in the batch (1e-11 rounding
     # differences, amplified over 21 iterations, changed when its start was pruned).
+    probe = np.random.default_rng(5).uniform(-20.0, 20.0, 10_000)
+    if not (
+        np.array_equal(np.sin(probe), [math.sin(v) for v in probe])
+        and np.array_equal(np.cos(probe), [math.cos(v) for v in probe])
+    ):
+        pytest.skip("NumPy's sin/cos differ from the C library's on this platform: equal to rounding only")
     env = gym.make("pendular/Acrobot-v0", preset="authors-code", horizon=49)
     agent = ILQR(env)
     base = env.unwrapped.design

@@ -26,12 +26,14 @@ Both return ``J`` and ``dJ/dphi`` for a batch of free-parameter vectors ``phi``
 
 from __future__ import annotations
 
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 import torch
 
 from pendular_envs import Design, Twin
+from pendular_envs.kernels import kernels
 
 from .constraints import DesignSpace
 
@@ -39,16 +41,43 @@ DTYPE = torch.float64
 
 
 def rollout_states(twin: Twin, controls: np.ndarray, design: Design) -> np.ndarray:
-    """Open-loop states ``(N, H+1, nx)`` of ``controls (N, H, nu)`` (NumPy, same physics)."""
+    """Open-loop states ``(N, H+1, nx)`` of ``controls (N, H, nu)`` (same physics as the twin).
+
+    Runs the system's traced kernels (the same bits as ``system.step``): on Python floats
+    row by row for a few rows (a NumPy step of one row costs as much as 30 float steps),
+    on NumPy arrays for many.
+    """
     system = twin.system
     n, h, _ = controls.shape
-    x = tuple(np.full(n, v) for v in system.start)
     out = np.empty((n, h + 1, system.nx))
-    out[:, 0] = np.stack(x, -1)
+    out[:, 0] = system.start
+    floats = kernels(system, "math") if n <= FLOAT_ROWS_MAX else None
+    if floats is not None:
+        for i in range(n):
+            row = SimpleNamespace(**{f: float(np.broadcast_to(getattr(design, f), (n,))[i]) for f in floats.fields})
+            hoisted = floats.try_hoist(row)
+            if hoisted is None:
+                break
+            x = tuple(system.start)
+            states = [x]
+            for u in controls[i].tolist():
+                x = floats.step(x, tuple(u), hoisted)
+                states.append(x)
+            out[i] = states
+        else:
+            return out
+    kern = kernels(system, "numpy")
+    hoisted = None if kern is None else kern.try_hoist(design)
+    x = tuple(np.full(n, v) for v in system.start)
     for t in range(h):
-        x = system.step(x, tuple(controls[:, t, j] for j in range(system.nu)), design)
-        out[:, t + 1] = np.stack(x, -1)
+        u = tuple(controls[:, t, j] for j in range(system.nu))
+        x = system.step(x, u, design) if kern is None or hoisted is None else kern.step(x, u, hoisted)
+        out[:, t + 1] = np.stack(np.broadcast_arrays(*x), -1)
     return out
+
+
+#: rollout_states runs up to this many rows on Python floats
+FLOAT_ROWS_MAX = 16
 
 
 def _design_rows(space: DesignSpace, phi: torch.Tensor) -> tuple[Design, torch.Tensor]:
@@ -85,6 +114,59 @@ def autograd(
     return total.detach().numpy(), grad.numpy()
 
 
+def _jacobians_forward(kern: Any, z: np.ndarray, x_final: np.ndarray, nx: int, nu: int) -> tuple[np.ndarray, ...]:
+    """Forward-mode AD through the system's traced kernels (design as an input).
+
+    ``z (M, nx+nu+p)`` rows ``[x, u, theta]``; returns ``jac (M, nx, nx+nu+p)``, the stage
+    cost's gradient ``(M, nx+nu+p)``, its values ``(M,)``, and the final cost's gradient
+    ``(N, nx)`` and values ``(N,)`` at ``x_final (N, nx)``.
+    """
+    m, d = z.shape
+    cols = np.ascontiguousarray(z.T)
+    eye = np.eye(d)
+    seeds = tuple(eye[k].reshape(d, 1) for k in range(d))
+    with np.errstate(all="ignore"):
+        _, stage, dnext, dstage = kern.step_cost_jvp_design(
+            tuple(cols[:nx]), tuple(cols[nx : nx + nu]), tuple(cols[nx + nu :]), seeds
+        )
+        # final_jvp takes the x and u seeds; its tangents keep all d directions
+        final, dfinal = kern.final_jvp(tuple(np.ascontiguousarray(x_final.T)), seeds[: nx + nu])
+    jac = np.stack([np.broadcast_to(di, (d, m)).T for di in dnext], axis=1)  # (M, nx, d)
+    lgrad = np.broadcast_to(dstage, (d, m)).T
+    lam = np.broadcast_to(dfinal, (d, x_final.shape[0]))[:nx].T.copy()
+    return jac, lgrad, np.broadcast_to(stage, (m,)), lam, np.broadcast_to(final, (x_final.shape[0],))
+
+
+def _jacobians_autograd(
+    system: Any, design_cls: Any, names: tuple[str, ...], z: np.ndarray, x_final: np.ndarray
+) -> tuple[np.ndarray, ...]:
+    """:func:`_jacobians_forward` by torch reverse mode through the generic functions."""
+    nx, nu = system.nx, system.nu
+    # One vectorized reverse pass for all Jacobians: replicate the inputs nx times
+    # and pull back the identity, row i giving d f_i / d (x, u, theta).
+    zr = torch.as_tensor(z, dtype=DTYPE).expand(nx, -1, -1).clone().requires_grad_(True)
+    xs = zr[..., :nx].unbind(-1)
+    us = zr[..., nx : nx + nu].unbind(-1)
+    design = design_cls(**{k: zr[..., nx + nu + i] for i, k in enumerate(names)})
+    nxt = system.step(xs, us, design)
+    out = torch.stack(torch.broadcast_tensors(*nxt), -1)  # (nx, M, nx)
+    sel = torch.eye(nx, dtype=DTYPE)[:, None, :].expand_as(out)
+    (jac,) = torch.autograd.grad(out, zr, grad_outputs=sel)
+    zs = torch.as_tensor(z, dtype=DTYPE).requires_grad_(True)
+    stage = system.stage_cost(zs[..., :nx].unbind(-1), zs[..., nx : nx + nu].unbind(-1))
+    (lgrad,) = torch.autograd.grad(stage.sum(), zs)
+    xf = torch.as_tensor(x_final, dtype=DTYPE).requires_grad_(True)
+    final = system.final_cost(xf.unbind(-1))
+    (lam,) = torch.autograd.grad(final.sum(), xf)
+    return (
+        np.transpose(jac.numpy(), (1, 0, 2)),
+        lgrad.numpy(),
+        stage.detach().numpy(),
+        lam.numpy(),
+        final.detach().numpy(),
+    )
+
+
 def adjoint(
     twin: Twin, space: DesignSpace, phi: np.ndarray, controls: np.ndarray, gains: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -98,33 +180,19 @@ def adjoint(
     p_dim = len(names)
     theta_np = np.stack([np.broadcast_to(getattr(fdesign, k), (n,)) for k in names], -1)  # (N, p)
 
-    # One vectorized reverse pass for all Jacobians: replicate the inputs nx times
-    # and pull back the identity, row i giving d f_i / d (x, u, theta).
     z = np.concatenate(
         [states[:, :-1], controls, np.broadcast_to(theta_np[:, None, :], (n, h, p_dim))], axis=-1
     ).reshape(n * h, nx + nu + p_dim)
-    zr = torch.as_tensor(z, dtype=DTYPE).expand(nx, -1, -1).clone().requires_grad_(True)
-    xs = zr[..., :nx].unbind(-1)
-    us = zr[..., nx : nx + nu].unbind(-1)
-    design = type(fdesign)(**{k: zr[..., nx + nu + i] for i, k in enumerate(names)})
-    nxt = system.step(xs, us, design)
-    out = torch.stack(torch.broadcast_tensors(*nxt), -1)  # (nx, N*H, nx)
-    sel = torch.eye(nx, dtype=DTYPE)[:, None, :].expand_as(out)
-    (jac,) = torch.autograd.grad(out, zr, grad_outputs=sel)
-    jac = jac.numpy()
-    zs = torch.as_tensor(z, dtype=DTYPE).requires_grad_(True)
-    stage_only = system.stage_cost(zs[..., :nx].unbind(-1), zs[..., nx : nx + nu].unbind(-1))
-    (lgrad,) = torch.autograd.grad(stage_only.sum(), zs)
-    lgrad = lgrad.numpy().reshape(n, h, -1)
-    jac = np.transpose(jac, (1, 0, 2)).reshape(n, h, nx, nx + nu + p_dim)
+    kern = kernels(system, "numpy")
+    if kern is not None and kern.fields == tuple(names):
+        jac, lgrad, stage_cost, lam, final_cost = _jacobians_forward(kern, z, states[:, -1], nx, nu)
+    else:
+        jac, lgrad, stage_cost, lam, final_cost = _jacobians_autograd(system, type(fdesign), names, z, states[:, -1])
+    lgrad = lgrad.reshape(n, h, -1)
+    jac = jac.reshape(n, h, nx, nx + nu + p_dim)
     fx, fu, fth = jac[..., :nx], jac[..., nx : nx + nu], jac[..., nx + nu :]
     lx, lu = lgrad[..., :nx], lgrad[..., nx : nx + nu]
-
-    xf = torch.as_tensor(states[:, -1], dtype=DTYPE).requires_grad_(True)
-    final = system.final_cost(xf.unbind(-1))
-    (lam,) = torch.autograd.grad(final.sum(), xf)
-    lam = lam.numpy()  # (N, nx)
-    cost = final.detach().numpy() + stage_only.detach().numpy().reshape(n, h).sum(-1)
+    cost = final_cost + stage_cost.reshape(n, h).sum(-1)
 
     grad_theta = np.zeros((n, p_dim))
     for t in range(h - 1, -1, -1):
