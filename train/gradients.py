@@ -11,7 +11,9 @@ is computed two ways:
 ``adjoint`` (default)
     the same chain rule organized as a costate recursion. All Jacobians
     ``f_x, f_u, f_theta`` and cost gradients at every time step come from one
-    vectorized autodiff call on the twin's step; the recursion
+    vectorized autodiff call on the twin's step (forward mode through the system's
+    traced kernels, with the design as an input; torch reverse mode for a system
+    that cannot be traced); the recursion
 
         lambda_H = d l_f / dx (x_H)
         lambda_t = l_x + K_t^T l_u + (f_x + f_u K_t)^T lambda_{t+1}     (K = 0: envelope)
