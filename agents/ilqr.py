@@ -255,6 +255,12 @@ class ILQR(Planner):
         z = np.concatenate([xs, np.zeros((2, nu))], axis=-1).reshape(2, 1, nx + nu)
         self._cost_hessians(torch.from_numpy(z), torch.from_numpy(xs))
 
+    def __getstate__(self) -> dict[str, Any]:
+        # compiled kernels are per process: looked up again after unpickling
+        state = self.__dict__.copy()
+        state["_kernel_cache"] = {}
+        return state
+
     def _settings_as_dict(self) -> dict[str, Any]:
         # dataclasses.asdict costs about 0.1 ms: once per settings object
         if self._settings_dict is None or self._settings_dict[0] is not self.settings:

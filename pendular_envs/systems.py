@@ -149,6 +149,10 @@ class System:
             object.__setattr__(self, "cost", self.robot.cost)
         object.__setattr__(self, "_step", physics.INTEGRATORS[integrator](self.robot.xdot, self.dt))
 
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        # pickle the fields only; the integrator closure is rebuilt by __post_init__
+        return (type(self), (self.robot, self.constants, self.dt, self.integrator, self.horizon, self.start, self.cost))
+
     @property
     def nx(self) -> int:
         return self.robot.nx

@@ -305,3 +305,22 @@ def test_bad_input_names_the_parameter():
         ILQR(env, mode="open")
     with pytest.raises(ValueError, match="unknown ILQR setting"):
         ILQR(env, iterations=3)
+
+
+def test_envs_and_planners_pickle():
+    # for process pools and Ray tasks: the env, its system and a used planner survive a
+    # pickle round trip (compiled kernels are rebuilt in the new process) and plan the same
+    import pickle
+
+    from agents import MPPI
+
+    env = gym.make("pendular/Acrobot-v0", preset="authors-code", horizon=49)
+    agent = ILQR(env)
+    res = agent.plan()
+    copy = pickle.loads(pickle.dumps(agent))
+    assert copy.system == agent.system and copy.system is not agent.system
+    assert copy.plan().cost == res.cost
+    env2 = pickle.loads(pickle.dumps(env))
+    assert env2.unwrapped.design == env.unwrapped.design
+    mppi = MPPI(env, num_samples=64, mode="open-loop", iterations=2, seed=3)
+    assert pickle.loads(pickle.dumps(mppi)).plan().cost == mppi.plan().cost
