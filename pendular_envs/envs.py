@@ -20,6 +20,7 @@ from gymnasium import spaces
 from gymnasium.wrappers import TimeLimit
 
 from .designs import AcrobotConstants, AcrobotDesign, Design, PendulumConstants, PendulumDesign
+from .kernels import kernels
 from .systems import ACROBOT, PENDULUM, Robot, System
 from .twin import Twin
 
@@ -155,8 +156,14 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
             raise RuntimeError(f"the episode ended after horizon={self.system.horizon} steps; call reset()")
         u = self._torque(action)
         x = self._state
-        cost = self.system.stage_cost(x, u)
-        nxt = self.system.step(x, u, self._design)
+        fast = self._fast
+        if fast is None or fast[0] is not self.system or fast[1] is not self._design:
+            fast = self._fast = _fast_step(self.system, self._design)
+        if fast[2] is not None:
+            nxt, cost = fast[2](x, u, fast[3])  # the traced kernel: the same bits, fewer operations
+        else:
+            cost = self.system.stage_cost(x, u)
+            nxt = self.system.step(x, u, self._design)
         # a sum is finite only if every term is: one check on the common path
         if not math.isfinite(sum(nxt)) and not all(math.isfinite(v) for v in nxt):
             raise FloatingPointError(
@@ -180,6 +187,13 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
             truncated,
             {"t": self._t, "torque": np.array(u), "cost": float(cost)},
         )
+
+    _fast: tuple[Any, ...] | None = None  # (system, design, kernel step_cost, hoisted), per process
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state.pop("_fast", None)  # compiled code: looked up again after unpickling
+        return state
 
     def _torque(self, action: Any) -> tuple[float, ...]:
         # Hot path (runs every step): one conversion, then plain floats; no NumPy
@@ -353,3 +367,13 @@ def make_pendulum(**kwargs: Any) -> gym.Env:
 def make_acrobot(**kwargs: Any) -> gym.Env:
     """Entry point of ``pendular/Acrobot-v0``."""
     return _with_time_limit(AcrobotEnv(**kwargs))
+
+
+def _fast_step(system: System, design: Any) -> tuple[Any, ...]:
+    """``(system, design, step_cost, hoisted)``: the system's float kernel for ``design``
+    (``step_cost`` is ``None`` where the system cannot be traced)."""
+    kern = kernels(system, "math")
+    hoisted = None if kern is None else kern.try_hoist(design)
+    if kern is None or hoisted is None:
+        return (system, design, None, None)
+    return (system, design, kern.step_cost, hoisted)

@@ -320,7 +320,11 @@ def test_envs_and_planners_pickle():
     copy = pickle.loads(pickle.dumps(agent))
     assert copy.system == agent.system and copy.system is not agent.system
     assert copy.plan().cost == res.cost
+    env.reset(seed=0)
+    env.step(np.array([1.0]))  # a stepped env holds its compiled step kernel
     env2 = pickle.loads(pickle.dumps(env))
     assert env2.unwrapped.design == env.unwrapped.design
+    np.testing.assert_array_equal(env2.unwrapped.state, env.unwrapped.state)
+    assert env2.step(np.array([0.5]))[1] == env.step(np.array([0.5]))[1]
     mppi = MPPI(env, num_samples=64, mode="open-loop", iterations=2, seed=3)
     assert pickle.loads(pickle.dumps(mppi)).plan().cost == mppi.plan().cost
