@@ -21,7 +21,7 @@ from gymnasium.wrappers import TimeLimit
 
 from .designs import AcrobotConstants, AcrobotDesign, Design, PendulumConstants, PendulumDesign
 from .kernels import kernels
-from .systems import ACROBOT, PENDULUM, Robot, System
+from .systems import ACROBOT, PENDULUM, QuadraticCost, Robot, System
 from .twin import Twin
 
 DEFAULT_MAX_TORQUE = 50.0
@@ -55,8 +55,22 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
         max_torque: float,
         start: Any = None,
         reset_noise: float = 0.0,
+        cost: Any = None,
         render_mode: str | None = None,
     ) -> None:
+        if isinstance(cost, dict):  # some of the paper's cost fields changed
+            cost = QuadraticCost.coerce(cost, robot.cost)
+        elif cost is not None and not isinstance(cost, QuadraticCost):
+            missing = [a for a in ("stage", "final", "target") if not hasattr(cost, a)]
+            if missing:
+                raise ValueError(
+                    "cost must be a QuadraticCost, a dict of its fields, or an object with stage(x, u), "
+                    f"final(x) and target; got {cost!r} (missing {missing})"
+                )
+        if cost is not None and len(cost.target) != robot.nx:
+            raise ValueError(
+                f"cost target must have {robot.nx} entries {robot.state_names}, got {tuple(cost.target)!r}"
+            )
         self.system = System(
             robot=robot,
             constants=constants,
@@ -64,6 +78,7 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
             integrator=integrator or "",
             horizon=horizon,
             start=tuple(start) if start is not None else (),
+            cost=cost,
         )
         self.robot = robot
         self._design = design
@@ -255,7 +270,9 @@ class PendulumEnv(PendularEnv):
 
     Keyword arguments: design ``m`` [kg], ``l`` [m]; ``g`` [m/s^2], ``damping``
     b [N m s], ``dt`` [s], ``integrator`` ("euler" or "rk4"), ``horizon``
-    (control steps per episode), ``max_torque`` [N m], ``start``, ``reset_noise``.
+    (control steps per episode), ``max_torque`` [N m], ``start``, ``reset_noise``,
+    ``cost`` (a :class:`~pendular_envs.systems.QuadraticCost`, a dict of some of its
+    fields, or any object with ``stage(x, u)``, ``final(x)`` and ``target``).
     """
 
     m = _design_property("m")
@@ -274,6 +291,7 @@ class PendulumEnv(PendularEnv):
         max_torque: float = DEFAULT_MAX_TORQUE,
         start: Any = None,
         reset_noise: float = 0.0,
+        cost: Any = None,
         render_mode: str | None = None,
     ) -> None:
         super().__init__(
@@ -286,6 +304,7 @@ class PendulumEnv(PendularEnv):
             max_torque=max_torque,
             start=start,
             reset_noise=reset_noise,
+            cost=cost,
             render_mode=render_mode,
         )
 
@@ -307,7 +326,7 @@ class AcrobotEnv(PendularEnv):
     ``inertia_coeff`` kappa (pivot inertia ``I_i = kappa m_i l_i^2``); ``preset``
     ("paper" or "authors-code", see :data:`ACROBOT_PRESETS`; explicit keywords
     override it); ``g``, ``dt``, ``integrator`` ("rk4" or "euler"), ``horizon``,
-    ``max_torque``, ``start``, ``reset_noise``.
+    ``max_torque``, ``start``, ``reset_noise``, ``cost`` (as for the pendulum).
     """
 
     m1 = _design_property("m1")
@@ -331,6 +350,7 @@ class AcrobotEnv(PendularEnv):
         max_torque: float = DEFAULT_MAX_TORQUE,
         start: Any = None,
         reset_noise: float = 0.0,
+        cost: Any = None,
         render_mode: str | None = None,
     ) -> None:
         if preset not in ACROBOT_PRESETS:
@@ -349,6 +369,7 @@ class AcrobotEnv(PendularEnv):
             max_torque=max_torque,
             start=start,
             reset_noise=reset_noise,
+            cost=cost,
             render_mode=render_mode,
         )
 

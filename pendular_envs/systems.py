@@ -9,6 +9,7 @@ arrays or torch tensors, broadcasting together) and call the pure functions of
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -31,6 +32,43 @@ class QuadraticCost:
     state_weights: tuple[float, ...]
     control_weight: float
     final_weights: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        vectors = {}
+        for name in ("target", "state_weights", "final_weights"):
+            value = getattr(self, name)
+            try:
+                vec = tuple(float(v) for v in value)
+            except (TypeError, ValueError):
+                raise ValueError(f"cost {name} must be a sequence of numbers, got {value!r}") from None
+            if not all(math.isfinite(v) for v in vec):
+                raise ValueError(f"cost {name} must be finite, got {value!r}")
+            if name != "target" and any(v < 0 for v in vec):
+                raise ValueError(f"cost {name} must be in [0, inf), got {value!r}")
+            vectors[name] = vec
+            object.__setattr__(self, name, vec)
+        if not len(vectors["target"]) == len(vectors["state_weights"]) == len(vectors["final_weights"]):
+            raise ValueError(
+                "cost target, state_weights and final_weights must have one entry per state component, got "
+                f"{len(vectors['target'])}, {len(vectors['state_weights'])} and {len(vectors['final_weights'])}"
+            )
+        r = self.control_weight
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not math.isfinite(r) or r < 0:
+            raise ValueError(f"cost control_weight must be a number in [0, inf), got {r!r}")
+        object.__setattr__(self, "control_weight", float(r))
+
+    @classmethod
+    def coerce(cls, value: Any, base: QuadraticCost) -> QuadraticCost:
+        """``value``: a :class:`QuadraticCost`, or a dict of some of its fields (the rest from ``base``)."""
+        if isinstance(value, cls):
+            return value
+        if not isinstance(value, dict):
+            raise ValueError(f"cost must be a QuadraticCost or a dict of its fields, got {value!r}")
+        known = [f.name for f in dataclasses.fields(cls)]
+        unknown = set(value) - set(known)
+        if unknown:
+            raise ValueError(f"unknown cost field(s) {sorted(unknown)}; known: {known}")
+        return dataclasses.replace(base, **value)
 
     def stage(self, x: physics.Components, u: physics.Components) -> Any:
         total = physics.quadratic(x, self.target, self.state_weights)
@@ -191,5 +229,5 @@ class System:
             "integrator": self.integrator,
             "horizon": self.horizon,
             "start": list(self.start),
-            "cost": self.cost.to_dict(),
+            "cost": self.cost.to_dict() if hasattr(self.cost, "to_dict") else {"custom": repr(self.cost)},
         }

@@ -348,3 +348,76 @@ def test_bad_twin_shapes():
         twin.rollout(twin.x0, torch.full((5, 1), float("nan")))
     with pytest.raises(ValueError, match="one more time step"):
         twin.cost(torch.zeros(5, 4), torch.zeros(5, 1))
+
+
+def _episode_return(env, controls):
+    env.reset(seed=0)
+    total = 0.0
+    for u in controls:
+        total += env.step(np.atleast_1d(u))[1]
+    return total
+
+
+@pytest.mark.parametrize("env_id", ["pendular/Pendulum-v0", "pendular/Acrobot-v0"])
+def test_cost_keyword_changes_rewards_twin_and_planners_alike(env_id):
+    from agents import ILQR
+    from pendular_envs import QuadraticCost
+
+    default = gym.make(env_id, horizon=20)
+    heavy = gym.make(
+        env_id, horizon=20, cost={"control_weight": 1.0, "final_weights": [50.0] * default.unwrapped.robot.nx}
+    )
+    cost = heavy.unwrapped.system.cost
+    assert isinstance(cost, QuadraticCost) and cost.control_weight == 1.0
+    assert cost.target == default.unwrapped.system.cost.target  # unchanged fields kept
+    controls = np.random.default_rng(0).uniform(-5.0, 5.0, (20, 1))
+    twin = heavy.unwrapped.twin
+    j = twin.trajectory_cost(twin.x0, torch.as_tensor(controls)).item()
+    assert _episode_return(heavy, controls) == pytest.approx(-j, rel=1e-12)
+    assert _episode_return(default, controls) != pytest.approx(-j, rel=1e-3)
+    # the planner reads the same cost: its J is what the env pays
+    res = ILQR(heavy).plan()
+    assert _episode_return(heavy, res.controls) == pytest.approx(-res.cost, rel=1e-10)
+
+
+def test_custom_cost_object_non_quadratic():
+    # any object with stage(x, u), final(x) and target; written generically (physics.trig) so
+    # that floats, NumPy and torch all work; its Hessian is not constant (iLQR differentiates it)
+    from agents import ILQR
+    from pendular_envs import physics
+
+    class SwingCost:
+        target = (math.pi, 0.0)
+
+        def stage(self, x, u):
+            _, cos = physics.trig(x[0])
+            return 10.0 * (1.0 + cos(x[0])) + 0.1 * x[1] * x[1] + 0.1 * u[0] * u[0]
+
+        def final(self, x):
+            _, cos = physics.trig(x[0])
+            return 100.0 * (1.0 + cos(x[0])) + x[1] * x[1]
+
+    env = gym.make("pendular/Pendulum-v0", horizon=30, cost=SwingCost())
+    agent = ILQR(env)
+    assert agent._hessian_cache["const"] is False
+    res = agent.plan()
+    assert res.converged and np.all(np.diff(res.cost_history) <= 0)
+    assert _episode_return(env, res.controls) == pytest.approx(-res.cost, rel=1e-10)
+    hanging = -_episode_return(env, np.zeros((30, 1)))  # 30 x 20 + 200 = 800
+    assert hanging == pytest.approx(800.0) and res.cost < 0.8 * hanging
+
+
+@pytest.mark.parametrize(
+    "cost, pattern",
+    [
+        ({"control_weight": -1.0}, "control_weight must be a number in \\[0, inf\\)"),
+        ({"state_weights": [1.0, float("nan")]}, "state_weights must be finite"),
+        ({"final_weights": [1.0, -2.0]}, "final_weights must be in \\[0, inf\\)"),
+        ({"target": [0.0, 0.0, 0.0]}, "one entry per state component"),
+        ({"weights": [1.0, 1.0]}, "unknown cost field"),
+        ("quadratic", "cost must be a QuadraticCost"),
+    ],
+)
+def test_bad_cost_names_the_field(cost, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        gym.make("pendular/Pendulum-v0", cost=cost)

@@ -114,7 +114,7 @@ def test_report_shows_the_numbers_and_its_figures_exist(report: dict) -> None:
 
 def test_old_final_weight_env_pays_the_old_final_cost() -> None:
     # Oracle: zero torque, so J differs from the current cost only by (1 - 0.1) * dtheta_H^2.
-    env = rp.with_final_weights(gym.make("pendular/Pendulum-v0"), rp.OLD_PENDULUM_FINAL_WEIGHTS)
+    env = rp.with_final_weights("pendulum", {}, rp.OLD_PENDULUM_FINAL_WEIGHTS)
     ref = gym.make("pendular/Pendulum-v0")
     costs = []
     for e in (env, ref):

@@ -154,17 +154,10 @@ def make_env(robot: str, kwargs: dict[str, Any], **extra: Any) -> gym.Env:
     return gym.make(f"pendular/{robot.capitalize()}-v0", **kwargs, **extra)
 
 
-def with_final_weights(env: gym.Env, weights: tuple[float, ...]) -> gym.Env:
-    """The same env with other final-cost weights (the authors' older pendulum cost).
-
-    The envs take no cost keyword, so the base env's frozen ``System`` is replaced by
-    a copy with the new :class:`~pendular_envs.systems.QuadraticCost`; the env's
-    rewards, its twin and every planner read the cost from that one object.
-    """
-    base = env.unwrapped
-    cost = dataclasses.replace(base.system.cost, final_weights=tuple(float(w) for w in weights))
-    base.system = dataclasses.replace(base.system, cost=cost)
-    return env
+def with_final_weights(robot: str, kwargs: dict[str, Any], weights: tuple[float, ...]) -> gym.Env:
+    """The env with other final-cost weights (the authors' older pendulum cost): the
+    ``cost`` keyword changes the rewards, the twin and every planner alike."""
+    return make_env(robot, kwargs, cost={"final_weights": tuple(float(w) for w in weights)})
 
 
 def success(env: gym.Env, final_state: Any) -> bool:
@@ -297,7 +290,7 @@ def old_weight_section(cfg: ReproduceConfig) -> dict[str, Any]:
     t0 = time.perf_counter()
     kwargs = env_kwargs("pendulum", "authors-code", "mppi")
     current = make_env("pendulum", kwargs).unwrapped.twin
-    env = with_final_weights(make_env("pendulum", kwargs), OLD_PENDULUM_FINAL_WEIGHTS)
+    env = with_final_weights("pendulum", kwargs, OLD_PENDULUM_FINAL_WEIGHTS)
 
     def current_cost(res: Any) -> float:
         states = torch.as_tensor(np.asarray(res.states), dtype=torch.float64)
