@@ -272,7 +272,8 @@ class PendulumEnv(PendularEnv):
     b [N m s], ``dt`` [s], ``integrator`` ("euler" or "rk4"), ``horizon``
     (control steps per episode), ``max_torque`` [N m], ``start``, ``reset_noise``,
     ``cost`` (a :class:`~pendular_envs.systems.QuadraticCost`, a dict of some of its
-    fields, or any object with ``stage(x, u)``, ``final(x)`` and ``target``).
+    fields, or any object with ``stage(x, u)``, ``final(x)`` and ``target``; it is
+    traced into the system's kernels once, so it must not change afterwards).
     """
 
     m = _design_property("m")
