@@ -78,7 +78,7 @@ import torch
 
 from pendular_envs import PendularEnv
 from pendular_envs.designs import Design
-from pendular_envs.kernels import Kernels, constant_cost_hessians, kernels
+from pendular_envs.kernels import Kernels, bind, constant_cost_hessians, kernels
 
 from .base import Planner, PlanResult, unwrap
 
@@ -756,14 +756,13 @@ class ILQR(Planner):
         closed-loop rollout on Python floats, ``u_t = (u_bar_t + alpha k_t) + sum_i
         K_ti (x_ti - x_bar_ti)`` term by term in the order of the NumPy rollouts, so that
         both give the same bits."""
-        system = self.system
-        kern = self._kernels("math")
         nx = xbar.shape[-1]
-        step_cost, h, final = _step_cost_final(system, kern, _member_design(members, i))
-        if kern is not None and step_cost is kern.step_cost:
-            rollout = kern.rollout  # the traced rollout: one straight-line loop
+        b = bind(self.system, self._kernels("math"), _member_design(members, i))
+        h = b.h
+        if b.kernels is not None:
+            rollout = b.kernels.rollout  # the traced rollout: one straight-line loop
         else:
-            rollout = functools.partial(_generic_rollout, step_cost, final)
+            rollout = functools.partial(_generic_rollout, b.step_cost, b.final)
         lo: Any = None
         hi: Any = None
         if limits is not None:
@@ -789,7 +788,8 @@ class ILQR(Planner):
         horizon, nu = ubar.shape[1], ubar.shape[2]
         nx = xbar.shape[-1]
         design = _numpy_design(members, (n, 1))
-        step_cost, h, final = _step_cost_final(system, self._kernels("numpy"), design)
+        bound = bind(system, self._kernels("numpy"), design)
+        step_cost, h, final = bound.step_cost, bound.h, bound.final
         # time-major copies so that each per-step slice is contiguous
         xb = np.ascontiguousarray(np.moveaxis(xbar, 1, 0))[..., None]  # (H+1, n, nx, 1)
         ub = np.ascontiguousarray(np.moveaxis(ubar, 1, 0))[..., None]  # (H, n, nu, 1)
@@ -839,7 +839,7 @@ class ILQR(Planner):
         kern = self._kernels("numpy") if self.settings.derivatives == "forward" else None
         if kern is not None:
             design = _numpy_design(_members_at(fields, raw_design, index), (index.size, 1))
-            h = _hoisted(kern, design)
+            h = kern.try_hoist(design)
             if h is not None:
                 return self._derivatives_forward(kern, h, states, controls)
         return self._derivatives_autograd(states, controls, fields, raw_design, index)
@@ -1138,12 +1138,6 @@ def _shared_hessian_cache(system: Any, own: dict[int, dict[str, Any]]) -> dict[s
         return own.setdefault(id(system), {})
 
 
-def _hoisted(kern: Kernels | None, design: Any) -> tuple[Any, ...] | None:
-    """The kernel's design-only intermediates for ``design``, or ``None`` (no kernel, or a
-    model whose design lacks the traced fields)."""
-    return None if kern is None else kern.try_hoist(design)
-
-
 def _generic_rollout(step_cost, final, x0, ff, k_rows, xb, h, lo, hi) -> tuple[float, list[Any], list[Any]]:  # noqa: ANN001
     """The traced ``rollout`` (see :mod:`pendular_envs.kernels`) for untraceable models."""
     x = x0
@@ -1166,21 +1160,6 @@ def _generic_rollout(step_cost, final, x0, ff, k_rows, xb, h, lo, hi) -> tuple[f
         us.append(u)
     total += final(x)
     return total, xs, us
-
-
-def _step_cost_final(system: Any, kern: Kernels | None, design: Any) -> tuple[Any, Any, Any]:
-    """``(step_cost, h, final)`` for one design, called as ``step_cost(x, u, h) -> (x', l)``
-    and ``final(x)``: the system's traced kernels with the design's lumped parameters
-    ``h``, or its generic functions."""
-    h = _hoisted(kern, design)
-    if kern is not None and h is not None:
-        return kern.step_cost, h, kern.final
-
-    def generic(x: Any, u: Any, design: Any) -> tuple[Any, Any]:
-        cost = system.stage_cost(x, u)
-        return system.step(x, u, design), cost
-
-    return generic, design, system.final_cost
 
 
 def _members_at(fields: Any, raw_design: Any, index: np.ndarray) -> SimpleNamespace:

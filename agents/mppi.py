@@ -68,7 +68,7 @@ import numpy as np
 import torch
 
 from pendular_envs import PendularEnv
-from pendular_envs.kernels import kernels
+from pendular_envs.kernels import bind, kernels
 
 from .base import Planner, PlanResult
 
@@ -188,20 +188,15 @@ def rollout_costs(system: Any, design: Any, x0: np.ndarray, controls: np.ndarray
     """
     k = controls.shape[-1]
     # the system's traced kernels (the same bits as its generic functions, fewer operations)
-    kern = kernels(system, "numpy")
-    h = None if kern is None else kern.try_hoist(design)
+    bound = bind(system, kernels(system, "numpy"), design)
+    step_cost, h, final = bound.step_cost, bound.h, bound.final
     with np.errstate(all="ignore"):
         x = tuple(np.full(k, float(v)) for v in x0)
         total = np.zeros(k)
         for t in range(controls.shape[0]):
-            u = tuple(controls[t])
-            if kern is not None and h is not None:
-                x, cost = kern.step_cost(x, u, h)
-                total = total + cost
-            else:
-                total = total + system.stage_cost(x, u)
-                x = system.step(x, u, design)
-        total = total + (kern.final(x) if kern is not None and h is not None else system.final_cost(x))
+            x, cost = step_cost(x, tuple(controls[t]), h)
+            total = total + cost
+        total = total + final(x)
     return np.where(np.isfinite(total), total, np.inf)
 
 

@@ -20,7 +20,7 @@ from gymnasium import spaces
 from gymnasium.wrappers import TimeLimit
 
 from .designs import AcrobotConstants, AcrobotDesign, Design, PendulumConstants, PendulumDesign
-from .kernels import kernels
+from .kernels import bind, kernels
 from .systems import ACROBOT, PENDULUM, QuadraticCost, Robot, System
 from .twin import Twin
 
@@ -173,12 +173,14 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
         x = self._state
         fast = self._fast
         if fast is None or fast[0] is not self.system or fast[1] is not self._design:
-            fast = self._fast = _fast_step(self.system, self._design)
-        if fast[2] is not None:
-            nxt, cost = fast[2](x, u, fast[3])  # the traced kernel: the same bits, fewer operations
-        else:
-            cost = self.system.stage_cost(x, u)
-            nxt = self.system.step(x, u, self._design)
+            # the system's float kernel for this design: the same bits, fewer operations
+            fast = self._fast = (
+                self.system,
+                self._design,
+                bind(self.system, kernels(self.system, "math"), self._design),
+            )
+        bound = fast[2]
+        nxt, cost = bound.step_cost(x, u, bound.h)
         # a sum is finite only if every term is: one check on the common path
         if not math.isfinite(sum(nxt)) and not all(math.isfinite(v) for v in nxt):
             raise FloatingPointError(
@@ -203,7 +205,7 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
             {"t": self._t, "torque": np.array(u), "cost": float(cost)},
         )
 
-    _fast: tuple[Any, ...] | None = None  # (system, design, kernel step_cost, hoisted), per process
+    _fast: tuple[Any, ...] | None = None  # (system, design, its kernels.Bound), per process
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -389,13 +391,3 @@ def make_pendulum(**kwargs: Any) -> gym.Env:
 def make_acrobot(**kwargs: Any) -> gym.Env:
     """Entry point of ``pendular/Acrobot-v0``."""
     return _with_time_limit(AcrobotEnv(**kwargs))
-
-
-def _fast_step(system: System, design: Any) -> tuple[Any, ...]:
-    """``(system, design, step_cost, hoisted)``: the system's float kernel for ``design``
-    (``step_cost`` is ``None`` where the system cannot be traced)."""
-    kern = kernels(system, "math")
-    hoisted = None if kern is None else kern.try_hoist(design)
-    if kern is None or hoisted is None:
-        return (system, design, None, None)
-    return (system, design, kern.step_cost, hoisted)

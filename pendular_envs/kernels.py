@@ -46,7 +46,7 @@ import math
 import re
 from collections.abc import Callable
 from types import SimpleNamespace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -377,6 +377,34 @@ class Kernels:
             return None
 
 
+class Bound(NamedTuple):
+    """One system and design, ready to step: ``step(x, u, h)``, ``step_cost(x, u, h) ->
+    (x', l(x, u))`` and ``final(x)``, called with ``h`` = :attr:`h`.  ``kernels`` is the
+    traced :class:`Kernels` in use, or ``None`` where the generic functions serve (a
+    system that cannot be traced, or a design without the traced fields; ``h`` is then
+    the design itself)."""
+
+    step: Callable[[Any, Any, Any], tuple[Any, ...]]
+    step_cost: Callable[[Any, Any, Any], tuple[tuple[Any, ...], Any]]
+    final: Callable[[Any], Any]
+    h: Any
+    kernels: Kernels | None
+
+
+def bind(system: Any, kern: Kernels | None, design: Any) -> Bound:
+    """``system``'s kernels ``kern`` (as returned by :func:`kernels`, ``None`` allowed) bound
+    to ``design``, falling back to the system's generic functions: the same bits either way."""
+    h = None if kern is None else kern.try_hoist(design)
+    if kern is not None and h is not None:
+        return Bound(kern.step, kern.step_cost, kern.final, h, kern)
+
+    def step_cost(x: Any, u: Any, design: Any) -> tuple[Any, Any]:
+        cost = system.stage_cost(x, u)
+        return system.step(x, u, design), cost
+
+    return Bound(system.step, step_cost, system.final_cost, design, None)
+
+
 class _Traced:
     """One system's trace: its sources, compiled once each on demand, shared by all namespaces."""
 
@@ -666,4 +694,13 @@ def kernels(system: Any, namespace: str = "math") -> Kernels | None:
     return out
 
 
-__all__ = ["Kernels", "TraceError", "constant_cost_hessians", "kernels", "trace_design_jvp_source", "trace_source"]
+__all__ = [
+    "Bound",
+    "Kernels",
+    "TraceError",
+    "bind",
+    "constant_cost_hessians",
+    "kernels",
+    "trace_design_jvp_source",
+    "trace_source",
+]

@@ -35,7 +35,7 @@ import numpy as np
 import torch
 
 from pendular_envs import Design, Twin
-from pendular_envs.kernels import kernels
+from pendular_envs.kernels import bind, kernels
 
 from .constraints import DesignSpace
 
@@ -53,27 +53,22 @@ def rollout_states(twin: Twin, controls: np.ndarray, design: Design) -> np.ndarr
     n, h, _ = controls.shape
     out = np.empty((n, h + 1, system.nx))
     out[:, 0] = system.start
-    floats = kernels(system, "math") if n <= FLOAT_ROWS_MAX else None
-    if floats is not None:
+    if n <= FLOAT_ROWS_MAX:
+        floats = kernels(system, "math")
         for i in range(n):
-            row = SimpleNamespace(**{f: float(np.broadcast_to(getattr(design, f), (n,))[i]) for f in floats.fields})
-            hoisted = floats.try_hoist(row)
-            if hoisted is None:
-                break
+            row = SimpleNamespace(**{f: float(np.broadcast_to(getattr(design, f), (n,))[i]) for f in design.names()})
+            b = bind(system, floats, row)
             x = tuple(system.start)
             states = [x]
             for u in controls[i].tolist():
-                x = floats.step(x, tuple(u), hoisted)
+                x = b.step(x, tuple(u), b.h)
                 states.append(x)
             out[i] = states
-        else:
-            return out
-    kern = kernels(system, "numpy")
-    hoisted = None if kern is None else kern.try_hoist(design)
+        return out
+    b = bind(system, kernels(system, "numpy"), design)
     x = tuple(np.full(n, v) for v in system.start)
     for t in range(h):
-        u = tuple(controls[:, t, j] for j in range(system.nu))
-        x = system.step(x, u, design) if kern is None or hoisted is None else kern.step(x, u, hoisted)
+        x = b.step(x, tuple(controls[:, t, j] for j in range(system.nu)), b.h)
         out[:, t + 1] = np.stack(np.broadcast_arrays(*x), -1)
     return out
 
