@@ -224,17 +224,17 @@ def _rollout_source(
     ``lo``/``hi``: ``None`` or per-control bounds) for ``t < len(ff)`` and returns the
     total cost ``sum_t l(x_t, u_t) + l_f(x_H)`` and the visited states and controls.
     """
-    xs = ", ".join(f"x{i}" for i in range(nx)) + ","
-    us = ", ".join(f"u{j}" for j in range(nu)) + ","
-    lines = ["def rollout(x, ff, gains, xbar, h, lo, hi):", f"    ({xs}) = x"]
+    xs = _tup([f"x{i}" for i in range(nx)])
+    us = _tup([f"u{j}" for j in range(nu)])
+    lines = ["def rollout(x, ff, gains, xbar, h, lo, hi):", f"    {xs} = x"]
     if carried:
-        lines.append(f"    ({', '.join(carried)},) = h")
+        lines.append(f"    {_tup(carried)} = h")
     lines += ["    states = [x]", "    controls = []", "    total = 0.0", "    for t in range(len(ff)):"]
-    lines.append(f"        ({', '.join(f'xb{i}' for i in range(nx))},) = xbar[t]")
+    lines.append(f"        {_tup([f'xb{i}' for i in range(nx)])} = xbar[t]")
     lines.append("        k = gains[t]")
     lines.append("        f = ff[t]")
     for j in range(nu):
-        lines.append(f"        ({', '.join(f'k{j}_{i}' for i in range(nx))},) = k[{j}]")
+        lines.append(f"        {_tup([f'k{j}_{i}' for i in range(nx)])} = k[{j}]")
         lines.append(f"        u{j} = f[{j}]")
         lines += [f"        u{j} = u{j} + k{j}_{i} * (x{i} - xb{i})" for i in range(nx)]
         lines.append("        if lo is not None:")
@@ -242,14 +242,26 @@ def _rollout_source(
     tail = "\n".join(
         [
             f"total += {_out(stage)}",
-            f"controls.append(({us}))",
-            f"({xs}) = ({', '.join(_out(v) for v in nxt)},)",
-            f"states.append(({xs}))",
+            f"controls.append({us})",
+            f"{xs} = {_tup([_out(v) for v in nxt])}",
+            f"states.append({xs})",
         ]
     )
     lines += _reuse_names(body, tail, indent="        ")
     lines += _reuse_names(final_body, f"total += {_out(final)}\nreturn total, states, controls")
     return lines + [""]
+
+
+def _tup(names: list[str]) -> str:
+    """Source of a tuple of ``names`` (one-element tuples included)."""
+    return "(" + ", ".join(names) + ("," if names else "") + ")"
+
+
+def _tangent_of(value: Any, tangents: dict[str, str]) -> str:
+    """Source of the tangent of a traced output (``tangents``: see :func:`_tangent_lines`)."""
+    if isinstance(value, _Var) and value.name in tangents:
+        return tangents[value.name]
+    return "(0.0 * dx0)"  # a value that does not depend on the inputs
 
 
 def _out(value: Any) -> str:
@@ -439,25 +451,16 @@ def trace_design_jvp_source(system: Any) -> str:
     tangents |= {f"p{k}": f"dp{k}" for k in range(len(fields))}
     lines = _tangent_lines(tape.needed([*nxt, stage]), tangents, tape)
 
-    def tangent_of(value: Any) -> str:
-        if isinstance(value, _Var) and value.name in tangents:
-            return tangents[value.name]
-        return "(0.0 * dx0)"  # a value that does not depend on the inputs
-
-    def tup(names: list[str]) -> str:
-        return "(" + ", ".join(names) + ("," if names else "") + ")"
-
     seeds = [f"dx{i}" for i in range(nx)] + [f"du{j}" for j in range(nu)] + [f"dp{k}" for k in range(len(fields))]
     head = [
         "def step_cost_jvp_design(x, u, p, e):",
-        f"    {tup([f'x{i}' for i in range(nx)])} = x",
-        f"    {tup([f'u{j}' for j in range(nu)])} = u",
-        f"    {tup([p.name for p in params])} = p",
-        f"    {tup(seeds)} = e",
+        f"    {_tup([f'x{i}' for i in range(nx)])} = x",
+        f"    {_tup([f'u{j}' for j in range(nu)])} = u",
+        f"    {_tup([p.name for p in params])} = p",
+        f"    {_tup(seeds)} = e",
     ]
-    ret = (
-        f"return {tup([_out(v) for v in nxt])}, {_out(stage)}, {tup([tangent_of(v) for v in nxt])}, {tangent_of(stage)}"
-    )
+    dx_next = _tup([_tangent_of(v, tangents) for v in nxt])
+    ret = f"return {_tup([_out(v) for v in nxt])}, {_out(stage)}, {dx_next}, {_tangent_of(stage, tangents)}"
     return "\n".join(head + _reuse_names(lines, ret)) + "\n"
 
 
@@ -604,14 +607,11 @@ def trace_source(system: Any) -> tuple[tuple[str, ...], str, str]:
     read = {o for ln in body for o in ln.operands} | {v.name for v in (*nxt, stage) if isinstance(v, _Var)}
     carried = [n for n in [p.name for p in params] + [ln.name for ln in hoisted] if n in read]
 
-    def tup(names: list[str]) -> str:
-        return "(" + ", ".join(names) + ("," if names else "") + ")"
-
-    xs = tup([f"x{i}" for i in range(nx)])
-    us = tup([f"u{j}" for j in range(nu)])
-    seeds = tup([f"dx{i}" for i in range(nx)] + [f"du{j}" for j in range(nu)])
-    hs = tup(carried)
-    x_next = tup([_out(v) for v in nxt])
+    xs = _tup([f"x{i}" for i in range(nx)])
+    us = _tup([f"u{j}" for j in range(nu)])
+    seeds = _tup([f"dx{i}" for i in range(nx)] + [f"du{j}" for j in range(nu)])
+    hs = _tup(carried)
+    x_next = _tup([_out(v) for v in nxt])
     head = [f"    {xs} = x", f"    {us} = u"] + ([f"    {hs} = h"] if carried else [])
 
     def code(lines: list[_Line]) -> list[str]:
@@ -628,22 +628,17 @@ def trace_source(system: Any) -> tuple[tuple[str, ...], str, str]:
     src += _reuse_names(code(final_body), f"return {_out(final)}") + [""]
     src += _rollout_source(nx, nu, carried, code(body), code(final_body), nxt, stage, final)
 
-    def tangent_of(value: Any, tangents: dict[str, str]) -> str:
-        if isinstance(value, _Var) and value.name in tangents:
-            return tangents[value.name]
-        return "(0.0 * dx0)"  # a value that does not depend on the inputs
-
     tangents = {f"x{i}": f"dx{i}" for i in range(nx)} | {f"u{j}": f"du{j}" for j in range(nu)}
     lines = _tangent_lines(body, tangents, tape)
-    dx_next = tup([tangent_of(v, tangents) for v in nxt])
+    dx_next = _tup([_tangent_of(v, tangents) for v in nxt])
     values = len(src)
     src += ["def step_cost_jvp(x, u, h, e):", *head, f"    {seeds} = e"]
-    src += _reuse_names(lines, f"return {x_next}, {_out(stage)}, {dx_next}, {tangent_of(stage, tangents)}")
+    src += _reuse_names(lines, f"return {x_next}, {_out(stage)}, {dx_next}, {_tangent_of(stage, tangents)}")
     src.append("")
     tangents = {f"x{i}": f"dx{i}" for i in range(nx)}
     lines = _tangent_lines(final_body, tangents, tape)
     src += ["def final_jvp(x, e):", f"    {xs} = x", f"    {seeds} = e"]
-    src += _reuse_names(lines, f"return {_out(final)}, {tangent_of(final, tangents)}")
+    src += _reuse_names(lines, f"return {_out(final)}, {_tangent_of(final, tangents)}")
     return fields, "\n".join(src[:values]) + "\n", "\n".join(src[values:]) + "\n"
 
 
