@@ -11,9 +11,9 @@ so it does the same work: the same member-iterations (one derivative evaluation 
 backward pass each) and the same closed-loop rollouts.  It can only do them more cheaply
 by doing many members at once.  This script counts that work in the 64 separate solves,
 then measures the cheapest per-member cost of each piece at any width up to the whole
-batch (rollouts: the whole batch times all step sizes).  Its lower bound on the batched
-call's time assumes every piece runs at that cheapest cost, with no Python overhead and no
-tail of slowly converging designs.  The bound on the speed-up, separate time divided by
+batch (see :func:`lower_bound`; rollouts may also try several step sizes at once).  Its
+lower bound on the batched call's time assumes every piece runs at that cheapest cost,
+with no Python overhead and no tail of slowly converging designs.  The bound on the speed-up, separate time divided by
 that lower bound, is therefore more than any implementation of this algorithm on these
 NumPy kernels can reach.  The measured batched call is printed beside it.
 """
@@ -29,14 +29,14 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from _path import HERE  # first: this file's name must not shadow the agents package
+import gymnasium as gym
+import numpy as np
+import torch
+from _path import HERE  # before agents: this file's name must not shadow the package
 
-import pendular_envs  # noqa: E402,F401
-from agents import ILQR  # noqa: E402
-from agents.ilqr import _augment, _backward  # noqa: E402
+import pendular_envs  # noqa: F401
+from agents import ILQR
+from agents.ilqr import _augment, _backward
 
 PROBLEMS = (
     ("pendulum", "pendular/Pendulum-v0", {"horizon": 49}, ("m", "l")),
@@ -89,8 +89,11 @@ def members_of(agent: ILQR, design: dict[str, np.ndarray], rows: np.ndarray, hor
     return SimpleNamespace(x0=prob.x0, fields=prob.fields, raw_design=prob.raw_design, index=np.arange(rows.size))
 
 
-def width_costs(agent: ILQR, mem: SimpleNamespace, states: np.ndarray, controls: np.ndarray, reps: int) -> tuple:
-    """Seconds per member at this width: derivatives + backward pass, NumPy rollout, float rollout."""
+def width_costs(
+    agent: ILQR, mem: SimpleNamespace, states: np.ndarray, controls: np.ndarray, reps: int, iterations: bool
+) -> tuple:
+    """Seconds per member at this width: derivatives + backward pass (if ``iterations``), NumPy
+    rollout, float rollout (at small widths)."""
     system = agent.system
     w = states.shape[0]
     idx = np.arange(w)
@@ -108,26 +111,47 @@ def width_costs(agent: ILQR, mem: SimpleNamespace, states: np.ndarray, controls:
     gains = iteration().gains
     alphas = np.ones((w, 1))
     args = (mem, states, controls, gains, alphas, limits)
-    t_iteration = median_time(iteration, reps) / w
+    t_iteration = median_time(iteration, reps) / w if iterations else None
     t_numpy = median_time(functools.partial(agent._rollouts_numpy, *args), reps) / w
     t_float = median_time(functools.partial(agent._rollouts_float, *args), reps) / w if w <= 8 else None
     return t_iteration, t_numpy, t_float
 
 
-def per_member_costs(agent: ILQR, design: dict[str, np.ndarray], plans: Any, widths: list[int], reps: int) -> dict:
-    """:func:`width_costs` at each width, for members at the batch's solutions."""
+def per_member_costs(
+    agent: ILQR, design: dict[str, np.ndarray], plans: Any, widths: list[int], width: int, reps: int
+) -> dict:
+    """:func:`width_costs` at each width (iterations up to ``width``), members at the batch's solutions."""
     states_all, controls_all = np.asarray(plans.states), np.asarray(plans.controls)
     n_designs, horizon = controls_all.shape[0], controls_all.shape[1]
     out: dict[str, dict[int, float]] = {"iteration": {}, "rollout_numpy": {}, "rollout_float": {}}
     for w in widths:
         rows = np.arange(w) % n_designs
         mem = members_of(agent, design, rows, horizon)
-        t_iteration, t_numpy, t_float = width_costs(agent, mem, states_all[rows], controls_all[rows], reps)
-        out["iteration"][w] = t_iteration
+        t_iteration, t_numpy, t_float = width_costs(agent, mem, states_all[rows], controls_all[rows], reps, w <= width)
+        if t_iteration is not None:
+            out["iteration"][w] = t_iteration
         out["rollout_numpy"][w] = t_numpy
         if t_float is not None:
             out["rollout_float"][w] = t_float
     return out
+
+
+def lower_bound(counter: Counter, cost: dict, width: int, n_steps: int) -> tuple[float, dict[str, float]]:
+    """Least time of a batched call that does the separate solves' work (see the module docstring).
+
+    Per member-iteration: one derivative evaluation and backward pass at the cheapest
+    per-member cost of any width up to the whole batch (``width``), and rollouts either
+    (a) the ``r`` that the separate solves needed on average, each at the cheapest cost of
+    any width up to ``width`` or on floats, or (b) ``s >= 2`` step sizes tried at once for
+    every member, ``s`` rollouts at the cost of width ``s * width``; whichever is cheaper
+    (more step sizes needed than tried are not charged).
+    """
+    r = counter.rollouts / counter.iterations
+    it = min(v for w, v in cost["iteration"].items() if w <= width)
+    one = min(min(cost["rollout_float"].values()), min(v for w, v in cost["rollout_numpy"].items() if w <= width))
+    spec = min(s * cost["rollout_numpy"][s * width] for s in range(2, n_steps + 1))
+    roll = min(r * one, spec)
+    return counter.iterations * (it + roll), {"iteration": it, "rollouts": roll, "rollouts_per_iteration": r}
 
 
 def separate_solves(agent: ILQR, design: dict[str, np.ndarray]) -> None:
@@ -160,11 +184,10 @@ def main() -> None:
         separate_solves(counter_agent, design)
         width = n_designs * n_starts
         n_steps = len(agent.settings.step_sizes)
-        widths = sorted({1, n_starts, 8, 32, width, width * n_steps})
-        cost = per_member_costs(agent, design, batch, widths, reps)
-        best_iteration = min(cost["iteration"][w] for w in widths if w <= width)
-        best_rollout = min(min(cost["rollout_numpy"].values()), min(cost["rollout_float"].values()))
-        lower = counter.iterations * best_iteration + counter.rollouts * best_rollout
+        wide = [width * k for k in range(2, n_steps + 1)]
+        widths = sorted({1, n_starts, 8, 32, width, *wide})
+        cost = per_member_costs(agent, design, batch, widths, width, reps)
+        lower, parts = lower_bound(counter, cost, width, n_steps)
         row = {
             "problem": label,
             "designs": n_designs,
@@ -177,6 +200,7 @@ def main() -> None:
             "separate_s": t_separate,
             "batched_s": t_batch,
             "batched_lower_bound_s": lower,
+            "bound_per_member_iteration_s": parts,
             "speedup_measured": t_separate / t_batch,
             "speedup_bound": t_separate / lower,
         }
@@ -185,14 +209,18 @@ def main() -> None:
         print(f"  work of the separate solves: {counter.iterations} member-iterations, {counter.rollouts} rollouts")
         print("  width   iteration/member   NumPy rollout/member   float rollout/member")
         for w in widths:
-            fl = cost["rollout_float"].get(w)
+            it, fl = cost["iteration"].get(w), cost["rollout_float"].get(w)
             print(
-                f"  {w:5d}   {1e6 * cost['iteration'][w]:11.1f} us   {1e6 * cost['rollout_numpy'][w]:15.1f} us"
-                f"   {'' if fl is None else f'{1e6 * fl:15.1f} us'}"
+                f"  {w:5d}   {'' if it is None else f'{1e6 * it:11.1f} us':>14s}   "
+                f"{1e6 * cost['rollout_numpy'][w]:15.1f} us   {'' if fl is None else f'{1e6 * fl:15.1f} us'}"
             )
         print(
             f"  separate {1e3 * t_separate:.0f} ms; batched: measured {1e3 * t_batch:.0f} ms "
             f"({t_separate / t_batch:.1f}x), lower bound {1e3 * lower:.0f} ms (at most {t_separate / lower:.1f}x)"
+        )
+        print(
+            f"  bound per member-iteration: derivatives + backward {1e6 * parts['iteration']:.1f} us, rollouts "
+            f"{1e6 * parts['rollouts']:.1f} us ({parts['rollouts_per_iteration']:.2f} needed per member-iteration)"
         )
     Path(args.out).write_text(json.dumps(rows, indent=2) + "\n")
     print(f"wrote {args.out}")
