@@ -790,38 +790,40 @@ class ILQR(Planner):
         design = _numpy_design(members, (n, 1))
         bound = bind(system, self._kernels("numpy"), design)
         step_cost, h, final = bound.step_cost, bound.h, bound.final
-        # time-major copies so that each per-step slice is contiguous
-        xb = np.ascontiguousarray(np.moveaxis(xbar, 1, 0))[..., None]  # (H+1, n, nx, 1)
-        ub = np.ascontiguousarray(np.moveaxis(ubar, 1, 0))[..., None]  # (H, n, nu, 1)
-        gk = np.ascontiguousarray(np.moveaxis(gains[..., :nx], 1, 0))[..., None]  # (H, n, nu, nx, 1)
-        ff = np.ascontiguousarray(np.moveaxis(gains[..., nx], 1, 0))[..., None] * alphas[:, None, :]
+        # component-major copies, split into per-step views once (``list()`` of an array makes
+        # its views at C speed; indexing inside the loop cost as much as the arithmetic)
+        xb = [list(c) for c in np.ascontiguousarray(np.moveaxis(xbar, (2, 1), (0, 1)))[..., None]]  # [nx][H+1] (n, 1)
+        ub = [list(c) for c in np.ascontiguousarray(np.moveaxis(ubar, (2, 1), (0, 1)))[..., None]]  # [nu][H] (n, 1)
+        gk = np.ascontiguousarray(np.moveaxis(gains[..., :nx], (2, 3, 1), (0, 1, 2)))[..., None]  # (nu, nx, H, n, 1)
+        gk_l = [[list(c) for c in row] for row in gk]  # [nu][nx][H] (n, 1)
+        ff = np.moveaxis(gains[..., nx], (2, 1), (0, 1))[..., None] * alphas[None, None]  # (nu, H, n, A)
+        ff_l = [list(c) for c in ff]
         x = tuple(np.broadcast_to(members.x0[:, i : i + 1], (n, n_alpha)).copy() for i in range(nx))
-        # component-major buffers, filled step by step (broadcasting each component)
-        xs = np.empty((horizon + 1, nx, n, n_alpha))
-        us = np.empty((horizon, nu, n, n_alpha))
-        xs[0] = x
+        xs = [x]
+        us = []
         total = np.zeros((n, n_alpha))
         with np.errstate(all="ignore"):
             for t in range(horizon):
-                dx = [x[i] - xb[t, :, i] for i in range(nx)]
+                dx = [x[i] - xb[i][t] for i in range(nx)]
                 u_list = []
                 for j in range(nu):
-                    v = ub[t, :, j] + ff[t, :, j]
+                    v = ub[j][t] + ff_l[j][t]
+                    gj = gk_l[j]
                     for i in range(nx):
-                        v = v + gk[t, :, j, i] * dx[i]
+                        v = v + gj[i][t] * dx[i]
                     if limits is not None:
                         v = np.clip(v, limits[0][j], limits[1][j])
                     u_list.append(v)
                 u = tuple(u_list)
                 x, cost_t = step_cost(x, u, h)
                 total = total + cost_t
-                for i in range(nx):
-                    xs[t + 1, i] = x[i]
-                for j in range(nu):
-                    us[t, j] = u[j]
+                xs.append(x)
+                us.append(u)
             total = total + final(x)
-            states = xs.transpose(2, 3, 0, 1)  # (n, A, H+1, nx)
-            controls = us.transpose(2, 3, 0, 1)
+            # (H+1, nx, n, A) -> (n, A, H+1, nx); a component that did not depend on the
+            # inputs may be a smaller (broadcastable) array
+            states = _stack_steps(xs, (n, n_alpha)).transpose(2, 3, 0, 1)
+            controls = _stack_steps(us, (n, n_alpha)).transpose(2, 3, 0, 1)
             finite = np.isfinite(total) & np.isfinite(states).all(axis=(2, 3))
         costs = np.where(finite, total, np.inf)
         return SimpleNamespace(costs=costs, states=states, controls=controls)
@@ -1136,6 +1138,18 @@ def _shared_hessian_cache(system: Any, own: dict[int, dict[str, Any]]) -> dict[s
         return _HESSIANS.setdefault(system, {})
     except TypeError:  # an unhashable model: a cache of the planner's own (``own``, by id)
         return own.setdefault(id(system), {})
+
+
+def _stack_steps(steps: list[tuple[Any, ...]], shape: tuple[int, ...]) -> np.ndarray:
+    """``steps[t][i]`` (arrays broadcastable to ``shape``) as one array ``(T, C) + shape``."""
+    out = np.empty((len(steps), len(steps[0]), *shape))
+    try:
+        out[...] = steps
+    except ValueError:  # ragged (a broadcast component): element by element
+        for t, comps in enumerate(steps):
+            for i, c in enumerate(comps):
+                out[t, i] = c
+    return out
 
 
 def _generic_rollout(step_cost, final, x0, ff, k_rows, xb, h, lo, hi) -> tuple[float, list[Any], list[Any]]:  # noqa: ANN001

@@ -195,11 +195,7 @@ def test_batched_acrobot_solves_are_bit_identical_to_individual_ones():
     # accepted step, every pruning decision and every result bit agree.  Design 28 of
     # this sample once ended in another local minimum in the batch (1e-11 rounding
     # differences, amplified over 21 iterations, changed when its start was pruned).
-    probe = np.random.default_rng(5).uniform(-20.0, 20.0, 10_000)
-    if not (
-        np.array_equal(np.sin(probe), [math.sin(v) for v in probe])
-        and np.array_equal(np.cos(probe), [math.cos(v) for v in probe])
-    ):
+    if not _libm_matches_numpy():
         pytest.skip("NumPy's sin/cos differ from the C library's on this platform: equal to rounding only")
     env = gym.make("pendular/Acrobot-v0", preset="authors-code", horizon=49)
     agent = ILQR(env)
@@ -216,6 +212,49 @@ def test_batched_acrobot_solves_are_bit_identical_to_individual_ones():
         np.testing.assert_array_equal(batch.gains[b], one.gains)
         assert batch.iterations[b] == one.iterations
     assert batch.cost[0] == pytest.approx(1181.8075, abs=1e-3)
+
+
+def _libm_matches_numpy() -> bool:
+    probe = np.random.default_rng(5).uniform(-20.0, 20.0, 10_000)
+    return np.array_equal(np.sin(probe), [math.sin(v) for v in probe]) and np.array_equal(
+        np.cos(probe), [math.cos(v) for v in probe]
+    )
+
+
+@pytest.mark.parametrize("limits", [None, (np.array([-3.0]), np.array([2.5]))])
+@pytest.mark.parametrize(
+    "env_id, kwargs, fields",
+    [("pendular/Pendulum-v0", {"horizon": 20}, ("m", "l")), ("pendular/Acrobot-v0", {"horizon": 20}, ("l1", "l2"))],
+)
+def test_float_and_numpy_rollouts_agree_bit_for_bit(env_id, kwargs, fields, limits):
+    # the line search runs on Python floats for a few members and on NumPy arrays for many:
+    # the two must give the same bits (closed-loop law, clipping, integration and cost)
+    if not _libm_matches_numpy():
+        pytest.skip("NumPy's sin/cos differ from the C library's on this platform: equal to rounding only")
+    env = gym.make(env_id, **kwargs)
+    agent = ILQR(env)
+    system = agent.system
+    nx, nu, horizon, n = system.nx, system.nu, 20, 5
+    rng = np.random.default_rng(3)
+    base = env.unwrapped.design.to_dict()
+    prob = agent._problem(
+        rng.normal(0, 0.3, (n, nx)), {f: base[f] * rng.uniform(0.8, 1.2, n) for f in fields}, None, horizon
+    )
+    members = SimpleNamespace(x0=prob.x0, fields=prob.fields, raw_design=prob.raw_design, index=np.arange(n))
+    xbar = rng.normal(0, 0.5, (n, horizon + 1, nx))
+    ubar = rng.normal(0, 2.0, (n, horizon, nu))
+    gains = rng.normal(0, 0.3, (n, horizon, nu, nx + 1))
+    alphas = np.broadcast_to(np.array([1.0, 0.5, 0.125]), (n, 3))
+    a = agent._rollouts_float(members, xbar, ubar, gains, alphas, limits)
+    b = agent._rollouts_numpy(members, xbar, ubar, gains, alphas, limits)
+    assert np.isfinite(a.costs).all()
+    np.testing.assert_array_equal(a.costs, b.costs)
+    np.testing.assert_array_equal(a.states, b.states)
+    np.testing.assert_array_equal(a.controls, b.controls)
+    assert b.states.shape == (n, 3, horizon + 1, nx) and b.controls.shape == (n, 3, horizon, nu)
+    if limits is not None:
+        assert b.controls.min() >= -3.0 and b.controls.max() <= 2.5
+        assert (b.controls == 2.5).any() and (b.controls == -3.0).any()  # the limits were active
 
 
 @pytest.mark.parametrize("env_id, kwargs", [("pendular/Pendulum-v0", {"horizon": 49}), ("pendular/Acrobot-v0", {})])
