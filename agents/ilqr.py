@@ -88,6 +88,10 @@ MODES = ("closed-loop", "mpc")
 DERIVATIVES = ("forward", "autograd")
 
 
+#: elements of one forward-mode derivative call's tangent arrays (directions x members x steps)
+_JVP_BLOCK_ELEMENTS = 40_000
+
+
 @dataclass
 class ILQRResult(PlanResult):
     """Outcome of :meth:`ILQR.plan` (see :class:`~agents.base.PlanResult`).
@@ -859,18 +863,22 @@ class ILQR(Planner):
             seeds = self._seeds[n] = tuple(eye[k].reshape(n, 1, 1) for k in range(n))
         z = np.concatenate([states[:, :-1], controls], axis=-1).transpose(2, 0, 1).copy()  # (n, m, T)
         xh = np.ascontiguousarray(states[:, -1].T)  # (nx, m)
-        with np.errstate(all="ignore"):
-            _, _, dnext, dstage = kern.step_cost_jvp(tuple(z[:nx]), tuple(z[nx:]), h, seeds)
-            _, dfinal = kern.final_jvp(tuple(xh), tuple(e[..., 0] for e in seeds))
-        full = (n, m, horizon)
         fz = np.empty((m, horizon, nx, n))
-        for i, d in enumerate(dnext):
-            fz[:, :, i, :] = (d if d.shape == full else np.broadcast_to(d, full)).transpose(1, 2, 0)
-        out = {
-            "fz": fz,
-            "lz": (dstage if dstage.shape == full else np.broadcast_to(dstage, full)).transpose(1, 2, 0),
-            "lf_x": np.broadcast_to(dfinal, (n, m))[:nx].T,
-        }
+        lz = np.empty((m, horizon, n))
+        # blocks of members: the tangents (n, members, T) of a block stay in cache (one call
+        # for 1536 acrobot members cost 1.5x per member what blocks of ~160 do)
+        block = max(1, _JVP_BLOCK_ELEMENTS // (n * horizon))
+        with np.errstate(all="ignore"):
+            for a in range(0, m, block):
+                b = min(m, a + block)
+                hb = h if (a, b) == (0, m) else tuple(_member_rows(v, m, a, b) for v in h)
+                _, _, dnext, dstage = kern.step_cost_jvp(tuple(z[:nx, a:b]), tuple(z[nx:, a:b]), hb, seeds)
+                full = (n, b - a, horizon)
+                for i, d in enumerate(dnext):
+                    fz[a:b, :, i, :] = np.broadcast_to(d, full).transpose(1, 2, 0)
+                lz[a:b] = np.broadcast_to(dstage, full).transpose(1, 2, 0)
+            _, dfinal = kern.final_jvp(tuple(xh), tuple(e[..., 0] for e in seeds))
+        out = {"fz": fz, "lz": lz, "lf_x": np.broadcast_to(dfinal, (n, m))[:nx].T}
         self._cost_expansions(out, z.transpose(1, 2, 0), xh.T)
         return out
 
@@ -1138,6 +1146,13 @@ def _shared_hessian_cache(system: Any, own: dict[int, dict[str, Any]]) -> dict[s
         return _HESSIANS.setdefault(system, {})
     except TypeError:  # an unhashable model: a cache of the planner's own (``own``, by id)
         return own.setdefault(id(system), {})
+
+
+def _member_rows(v: Any, m: int, a: int, b: int) -> Any:
+    """Rows ``a:b`` of a per-member value of ``m`` members (a float or a broadcast row: itself)."""
+    if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == m:
+        return v[a:b]
+    return v
 
 
 def _stack_steps(steps: list[tuple[Any, ...]], shape: tuple[int, ...]) -> np.ndarray:

@@ -367,3 +367,32 @@ def test_envs_and_planners_pickle():
     assert env2.step(np.array([0.5]))[1] == env.step(np.array([0.5]))[1]
     mppi = MPPI(env, num_samples=64, mode="open-loop", iterations=2, seed=3)
     assert pickle.loads(pickle.dumps(mppi)).plan().cost == mppi.plan().cost
+
+
+def test_forward_mode_derivatives_in_blocks_of_members_equal_one_call(monkeypatch):
+    # wide batches are differentiated in blocks of members (cache-sized tangents); each
+    # block must get its own members' designs, and the result must not depend on blocking
+    import agents.ilqr as ilqr_module
+
+    env = gym.make("pendular/Acrobot-v0", horizon=12)
+    agent = ILQR(env)
+    m = 7
+    rng = np.random.default_rng(2)
+    base = env.unwrapped.design
+    prob = agent._problem(
+        None, {"l1": base.l1 * rng.uniform(0.7, 1.3, m), "m2": base.m2 * rng.uniform(0.7, 1.3, m)}, None, 12
+    )
+    states = rng.normal(0, 0.5, (m, 13, 4))
+    controls = rng.normal(0, 2.0, (m, 12, 1))
+    idx = np.arange(m)
+    whole = agent._derivatives(states, controls, prob.fields, prob.raw_design, idx)
+    monkeypatch.setattr(ilqr_module, "_JVP_BLOCK_ELEMENTS", 2 * 5 * 12)  # blocks of 2 members
+    blocks = agent._derivatives(states, controls, prob.fields, prob.raw_design, idx)
+    for key in ("fz", "lz", "lf_x", "lzz", "lf_xx"):
+        np.testing.assert_array_equal(blocks[key], whole[key], err_msg=key)
+    # and each member's Jacobians are those of its own design
+    for i in (0, 3, 6):
+        one = agent._derivatives(
+            states[i : i + 1], controls[i : i + 1], {k: v[i : i + 1] for k, v in prob.fields.items()}, None, idx[:1]
+        )
+        np.testing.assert_array_equal(blocks["fz"][i], one["fz"][0])
