@@ -13,10 +13,12 @@ import pytest
 
 from train.cli import main
 from train.sweep import (
+    _ray_job_shared,
     create_sweep,
     expand,
     load_sweep,
     parse_sweep,
+    pending,
     read_records,
     run_sweep,
     sweep,
@@ -196,6 +198,87 @@ def test_failing_job_is_recorded_and_resume_runs_only_missing_and_failed(tmp_pat
     assert records[jobs["medium"]]["final_cost"] == sgd_cost  # continued from its checkpoint, same result
     assert records[jobs["huge"]]["attempt"] == 2 and records[jobs["huge"]]["mode"] == "fresh"
     assert result.failed == [jobs["huge"]] and result.ok == [jobs["small"], jobs["medium"]]
+
+
+def _forget(out: Path, job_id: str) -> None:
+    """Simulate a job killed with its worker: no record, no result (its checkpoint stays)."""
+    lines = (out / "jobs.jsonl").read_text().splitlines()
+    (out / "jobs.jsonl").write_text("".join(line + "\n" for line in lines if json.loads(line)["id"] != job_id))
+    (out / "jobs" / job_id / "result.json").unlink()
+
+
+def test_jobs_lost_with_their_worker_continue_from_their_checkpoint(tmp_path):
+    spec = parse_sweep(TINY)
+    out = tmp_path / "out"
+    first = sweep(spec, out, workers=2)
+    a, b = first.jobs[0].id, first.jobs[1].id
+    costs = {j: first.records[j]["final_cost"] for j in (a, b)}
+    # a: killed with the sweep (no record); b: its worker process or Ray node died (a "lost" record)
+    _forget(out, a)
+    lost = {**first.records[b], "status": "failed", "error": "worker process died", "lost": True}
+    (out / "jobs" / b / "result.json").unlink()
+    with open(out / "jobs.jsonl", "a") as f:
+        f.write(json.dumps(lost) + "\n")
+    assert pending(out, first.jobs) == {a: "continue", b: "continue"}
+    again = run_sweep(out, workers=2, progress=False)
+    assert sorted(again.ran) == sorted([a, b])
+    for j in (a, b):
+        assert again.records[j]["mode"] == "continue" and again.records[j]["final_cost"] == costs[j]
+    # a job's own failure is not a lost worker: it starts over
+    own = {**again.records[a], "status": "failed", "error": "ValueError: bad", "lost": False}
+    with open(out / "jobs.jsonl", "a") as f:
+        f.write(json.dumps(own) + "\n")
+    assert pending(out, first.jobs) == {a: "fresh"}
+
+
+def test_shared_storage_task_runs_in_place_and_continues_a_retried_job(tmp_path):
+    spec = parse_sweep(TINY)
+    out = tmp_path / "out"
+    done = sweep(spec, out, workers=1)
+    job = done.jobs[0]
+    run_dir = out / "jobs" / job.id
+    (run_dir / "result.json").unlink()
+    # Ray retries a task whose node died with mode "fresh" (the driver's): the task finds the
+    # lost attempt's checkpoint in the shared directory and continues it
+    record = _ray_job_shared(job.to_dict(), "fresh", False, str(run_dir))
+    assert record["status"] == "ok" and record["mode"] == "continue"
+    assert record["final_cost"] == done.records[job.id]["final_cost"] and (run_dir / "result.json").is_file()
+    with pytest.raises(RuntimeError, match="every Ray node mounts"):
+        _ray_job_shared(job.to_dict(), "fresh", False, str(tmp_path / "not-mounted" / "jobs" / job.id))
+
+
+def test_storage_option_is_checked_before_anything_is_written(tmp_path, capsys):
+    with pytest.raises(ValueError, match="storage must be one of"):
+        sweep(parse_sweep(TINY), tmp_path / "a", backend="ray", storage="nfs")
+    with pytest.raises(ValueError, match="use it with backend 'ray'"):
+        sweep(parse_sweep(TINY), tmp_path / "b", storage="shared")
+    (tmp_path / "s.yaml").write_text(json.dumps(TINY))
+    assert main(["sweep", str(tmp_path / "s.yaml"), "--out", str(tmp_path / "c"), "--storage", "shared"]) == 2
+    assert "use it with backend 'ray'" in capsys.readouterr().err
+    assert not any((tmp_path / d).exists() for d in "abc")
+
+
+def test_ray_shared_storage_gives_the_local_results_and_resumes_in_place(tmp_path):
+    ray = pytest.importorskip("ray", reason="Ray backend: pip install 'pendular-codesign[ray]'")
+    spec = parse_sweep(TINY)
+    local = sweep(spec, tmp_path / "local", workers=2)
+    out = tmp_path / "shared"
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        shared = sweep(spec, out, backend="ray", storage="shared")
+        assert len(shared.ok) == 4
+        for job in local.jobs:
+            assert shared.records[job.id]["final_cost"] == local.records[job.id]["final_cost"]
+            assert _history_costs(out / "jobs" / job.id) == _history_costs(tmp_path / "local" / "jobs" / job.id)
+        victim = shared.jobs[2].id
+        _forget(out, victim)
+        again = run_sweep(out, backend="ray", storage="shared", progress=False)
+    finally:
+        ray.shutdown()
+    assert again.ran == [victim]
+    rec = again.records[victim]
+    assert rec["mode"] == "continue" and rec["backend"] == "ray"
+    assert rec["final_cost"] == local.records[victim]["final_cost"]
 
 
 def test_create_refuses_an_existing_directory(tmp_path):

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .sweep import BACKENDS, create_sweep, load_sweep, run_sweep, summary_text
+from .sweep import BACKENDS, STORAGES, check_run_options, create_sweep, load_sweep, run_sweep, summary_text
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -24,6 +24,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--resume", metavar="DIR", help="run the missing and failed jobs of an existing sweep directory")
     p.add_argument("--backend", choices=BACKENDS, default="local", help="local process pool (default) or ray")
     p.add_argument("--address", default=None, help="Ray cluster to join (e.g. auto); none: start a local Ray")
+    p.add_argument(
+        "--storage",
+        choices=STORAGES,
+        default="copy",
+        help="ray: tasks send their run directories back to this command (copy, default: no shared filesystem "
+        "needed; an interrupted job starts over) or write them under --out directly (shared: --out must be "
+        "mounted at the same path on every node; an interrupted job continues from its checkpoint)",
+    )
     p.add_argument("--workers", type=int, default=None, help="parallel jobs (default: all local cores / cluster CPUs)")
     p.add_argument("--force", action="store_true", help="clear an existing sweep directory first")
     p.add_argument("--quiet", action="store_true", help="no line per finished job")
@@ -31,6 +39,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_run_options(args.backend, args.workers, args.address, args.storage)  # before anything is written
     if args.resume is not None:
         if args.file is not None or args.out is not None:
             raise ValueError("--resume DIR takes no sweep FILE and no --out (the jobs are in DIR/sweep.json)")
@@ -41,6 +50,13 @@ def run(args: argparse.Namespace) -> int:
         out = Path(args.out)
         jobs = create_sweep(load_sweep(args.file), out, force=args.force)
         print(f"{len(jobs)} jobs validated, written to {out / 'sweep.json'}", file=sys.stderr)
-    result = run_sweep(out, backend=args.backend, workers=args.workers, address=args.address, progress=not args.quiet)
+    result = run_sweep(
+        out,
+        backend=args.backend,
+        workers=args.workers,
+        address=args.address,
+        progress=not args.quiet,
+        storage=args.storage,
+    )
     print(summary_text(result))
     return 0 if not result.failed else 1

@@ -29,16 +29,28 @@ Backends
     run-directory format, ``jobs.jsonl`` and resume-by-id that this module must
     keep anyway, and it would add ``ray[tune]``.  Tasks give what is needed: Ray
     packs one job per CPU across the cluster and ``ray.wait`` yields results as
-    they finish.  The driver owns ``DIR``: a task runs its job in a temporary
-    directory on whichever node it lands, and returns the run directory's files
-    (a few kB) with its record; the driver writes them to ``DIR/jobs/<id>/``.  No
-    shared filesystem is needed, and there is one writer of ``DIR``.
+    they finish.  Where the run directories live (``storage``):
+
+    ``copy`` (default)
+        the driver owns ``DIR``: a task runs its job in a temporary directory on
+        whichever node it lands, and returns the run directory's files (a few kB)
+        with its record; the driver writes them to ``DIR/jobs/<id>/``.  No shared
+        filesystem is needed, and there is one writer of ``DIR``; but a job's
+        checkpoints reach ``DIR`` only when it ends, so a job interrupted on the
+        cluster (the driver stopped, say) starts over on resume.
+    ``shared``
+        ``DIR`` is on a filesystem that every node mounts at the same path (NFS,
+        Lustre, ...): a task writes its run directory there directly, as a local
+        worker does, so an interrupted job continues from its last checkpoint on
+        resume, and a task that Ray retries after losing its node continues too.
+        A node that cannot see ``DIR`` fails the job with a message that says so.
 
 Failures: a job's exception is caught in the worker and recorded (status
 ``failed``, the error, the traceback's tail); the other jobs go on.  Resume runs
 every job whose latest record is not ``ok`` (or whose run directory lost its
 result): failed jobs start over, jobs that were interrupted mid-run (a co-design
-``checkpoint.pt`` but no record) continue from their checkpoint.
+``checkpoint.pt`` but no record, or a record of a lost worker process or Ray node)
+continue from their checkpoint.
 
 Determinism: a job's result depends only on its config (seeds are config
 fields) and one torch thread, so both backends give the same numbers.
@@ -73,6 +85,7 @@ from .jsonio import json_default, write_atomic
 
 KINDS = ("codesign", "control", "rl")
 BACKENDS = ("local", "ray")
+STORAGES = ("copy", "shared")
 DISTRIBUTIONS = ("uniform", "loguniform", "choice")
 SPEC_KEYS = ("name", "description", "kind", "base", "grid", "random", "seeds", "repeats", "figures")
 RANDOM_KEYS = ("samples", "seed", "params")
@@ -522,6 +535,24 @@ def _ray_job(job: dict[str, Any], mode: str, figures: bool, partial: dict[str, b
         return {"record": record, "files": pack_dir(run_dir)}
 
 
+def _ray_job_shared(job: dict[str, Any], mode: str, figures: bool, run_dir: str) -> dict[str, Any]:
+    """Body of the Ray task with ``storage="shared"``: run in ``run_dir`` itself, return the record."""
+    _worker_init()
+    path = Path(run_dir)
+    if not path.parent.is_dir():
+        raise RuntimeError(
+            f"storage 'shared': {path.parent} does not exist on {socket.gethostname()}; the sweep directory "
+            "must be on a filesystem that every Ray node mounts at the same path (or use storage 'copy')"
+        )
+    if mode == "fresh" and (path.exists() or path.is_symlink()):
+        # the driver cleared it before submitting: this is Ray's retry of a task whose node was lost
+        if job["kind"] != "rl" and (path / "config.json").is_file():
+            mode = "continue"
+        else:
+            _remove(path)
+    return run_job(job, run_dir, mode, figures)
+
+
 def pack_dir(path: Path) -> dict[str, bytes]:
     """Every file under ``path`` as ``{relative posix path: bytes}`` (empty if missing)."""
     if not path.is_dir():
@@ -629,9 +660,24 @@ def pending(out: str | Path, jobs: list[Job]) -> dict[str, str]:
         rec = records.get(job.id)
         if rec is not None and rec.get("status") == "ok" and (run_dir / RESULT_FILE[job.kind]).is_file():
             continue
-        interrupted = rec is None and job.kind != "rl" and (run_dir / "config.json").is_file()
+        lost = rec is None or bool(rec.get("lost"))  # no record, or the worker or node died under it
+        interrupted = lost and job.kind != "rl" and (run_dir / "config.json").is_file()
         todo[job.id] = "continue" if interrupted else "fresh"
     return todo
+
+
+def check_run_options(backend: str, workers: int | None, address: str | None, storage: str) -> None:
+    """The checks of :func:`run_sweep`'s options, for callers that create the sweep directory first."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
+    if storage not in STORAGES:
+        raise ValueError(f"storage must be one of {list(STORAGES)}, got {storage!r}")
+    if storage != "copy" and backend != "ray":
+        raise ValueError("storage says where Ray tasks write their run directories: use it with backend 'ray'")
+    if workers is not None and (not _is_int(workers) or workers < 1):
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    if address is not None and backend != "ray":
+        raise ValueError("address is a Ray cluster address: use it with backend 'ray'")
 
 
 def run_sweep(
@@ -640,14 +686,12 @@ def run_sweep(
     workers: int | None = None,
     address: str | None = None,
     progress: bool = True,
+    storage: str = "copy",
 ) -> SweepResult:
-    """Run every pending job of the sweep in ``out`` (all of them the first time), then summarize."""
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
-    if workers is not None and (not _is_int(workers) or workers < 1):
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
-    if address is not None and backend != "ray":
-        raise ValueError("address is a Ray cluster address: use it with backend 'ray'")
+    """Run every pending job of the sweep in ``out`` (all of them the first time), then summarize.
+
+    ``storage`` (Ray only): ``"copy"`` or ``"shared"``, see the module docstring."""
+    check_run_options(backend, workers, address, storage)
     out = Path(out)
     spec, jobs = read_sweep(out)
     for job in jobs:  # configs may have been written by another version: check before running
@@ -669,7 +713,7 @@ def run_sweep(
         if backend == "local":
             _run_local(tasks, workers, spec.figures, log.add)
         else:
-            _run_ray(tasks, workers, address, spec.figures, log.add)
+            _run_ray(tasks, workers, address, spec.figures, log.add, storage)
     wall = time.perf_counter() - t0
     records = read_records(out)
     result = SweepResult(out, jobs, records, [t.job.id for t in tasks], backend, wall)
@@ -685,12 +729,14 @@ def sweep(
     address: str | None = None,
     force: bool = False,
     progress: bool = False,
+    storage: str = "copy",
 ) -> SweepResult:
     """Create the sweep directory ``out`` from a spec (or sweep file) and run every job."""
+    check_run_options(backend, workers, address, storage)
     if not isinstance(spec, SweepSpec):
         spec = load_sweep(spec)
     create_sweep(spec, out, force=force)
-    return run_sweep(out, backend=backend, workers=workers, address=address, progress=progress)
+    return run_sweep(out, backend=backend, workers=workers, address=address, progress=progress, storage=storage)
 
 
 @dataclass
@@ -734,7 +780,8 @@ class _Log:
             )
 
 
-def _failed_record(task: _Task, error: str) -> dict[str, Any]:
+def _failed_record(task: _Task, error: str, lost: bool = True) -> dict[str, Any]:
+    """The record of a job whose worker process or Ray task died (``lost``: resume continues it)."""
     return {
         "id": task.job.id,
         "params": task.job.params,
@@ -747,6 +794,7 @@ def _failed_record(task: _Task, error: str) -> dict[str, Any]:
         "run_time": None,
         "wall_time": 0.0,
         "mode": task.mode,
+        "lost": lost,
     }
 
 
@@ -788,7 +836,12 @@ def _pool_context() -> Any:
 
 
 def _run_ray(
-    tasks: list[_Task], workers: int | None, address: str | None, figures: bool, on_done: Callable[[dict], None]
+    tasks: list[_Task],
+    workers: int | None,
+    address: str | None,
+    figures: bool,
+    on_done: Callable[[dict], None],
+    storage: str = "copy",
 ) -> None:
     try:
         import ray
@@ -806,24 +859,34 @@ def _run_ray(
     try:
         # One CPU per job; a worker lost with its node is retried once, a job's own
         # exception is caught inside run_job and never retried.
-        remote = ray.remote(num_cpus=1, max_retries=1)(_ray_job)
+        shared = storage == "shared"
+        remote = ray.remote(num_cpus=1, max_retries=1)(_ray_job_shared if shared else _ray_job)
         limit = workers or len(tasks)  # default: let Ray's scheduler fill the cluster
         queue = list(tasks)
         running: dict[Any, _Task] = {}
         while queue or running:
             while queue and len(running) < limit:
                 t = queue.pop(0)
-                partial = pack_dir(t.run_dir) if t.mode == "continue" else {}
-                running[remote.remote(t.job.to_dict(), t.mode, figures, partial)] = t
+                if shared:
+                    where: Any = str(t.run_dir.resolve())
+                else:
+                    where = pack_dir(t.run_dir) if t.mode == "continue" else {}
+                running[remote.remote(t.job.to_dict(), t.mode, figures, where)] = t
             ready, _ = ray.wait(list(running), num_returns=1)
             task = running.pop(ready[0])
             try:
                 reply = ray.get(ready[0])
             except Exception as exc:  # the task's process or node died (RayError and subclasses)
-                on_done(_failed_record(task, f"ray task failed: {type(exc).__name__}: {exc}"))
+                # an exception of the task body itself (RayTaskError) is the job's failure;
+                # anything else lost the worker or the node under the job
+                lost = not isinstance(exc, ray.exceptions.RayTaskError)
+                on_done(_failed_record(task, f"ray task failed: {type(exc).__name__}: {exc}", lost=lost))
                 continue
-            _replace_dir(task.run_dir, reply["files"])
-            on_done(reply["record"])
+            if shared:
+                on_done(reply)
+            else:
+                _replace_dir(task.run_dir, reply["files"])
+                on_done(reply["record"])
     finally:
         if started:
             ray.shutdown()
