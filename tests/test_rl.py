@@ -208,3 +208,62 @@ def test_cli_evaluate_and_compare(tmp_path, capsys):
     }
     rl_row = lines[2].split(",")
     assert float(rl_row[5]) == pytest.approx(rows[1]["J"][0], rel=1e-12)
+
+
+class _Crash(Exception):
+    pass
+
+
+def test_interrupted_run_resumes_from_its_checkpoint_with_its_replay_buffer(tmp_path, monkeypatch, capsys):
+    from stable_baselines3.common.save_util import load_from_pkl
+
+    import train.rl as rl
+
+    run = tmp_path / "sac"
+    config = RLConfig(
+        env="pendulum", algo="sac", timesteps=300, seed=2, hparams=TINY["sac"], eval_every=50, checkpoints=3
+    )
+    real_evaluate = rl.evaluate
+
+    def crash_at_250(agent, *a, **k):  # a kill after the checkpoint at step 200
+        if agent.model.num_timesteps == 250:
+            raise _Crash
+        return real_evaluate(agent, *a, **k)
+
+    monkeypatch.setattr(rl, "evaluate", crash_at_250)
+    with pytest.raises(_Crash):
+        train_rl(config, run, progress=False)
+    monkeypatch.setattr(rl, "evaluate", real_evaluate)
+    assert not (run / "model.zip").exists() and not (run / "evaluation.json").exists()
+    state = json.loads((run / "checkpoints" / "resume.json").read_text())
+    assert state["steps"] == 200 and [p["step"] for p in state["curve"]] == [50, 100, 150, 200]
+    # SB3 stores a step's transition after calling back: the checkpoint at 200 holds 199
+    assert load_from_pkl(run / "checkpoints" / state["replay_buffer"]).size() == 199
+    assert not (run / "checkpoints" / "replay_buffer_100_steps.pkl").exists()  # only the latest buffer is kept
+
+    # the CLI continues it to the end (keeping its last replay buffer, to look at it)
+    drop = rl._drop_replay_buffer
+    monkeypatch.setattr(rl, "_drop_replay_buffer", lambda run_dir: None)
+    assert main(["train-rl", "--resume", str(run), "--quiet"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["steps"] == 300
+    saved = json.loads((run / "evaluation.json").read_text())
+    assert saved["steps"] == 300 and [p["step"] for p in saved["curve"]] == [50, 100, 150, 200, 250, 300]
+    assert saved["curve"][4]["time_s"] >= saved["curve"][3]["time_s"]  # one clock across the interruption
+    agent = load_agent(run)
+    assert agent.model.num_timesteps == 300
+    assert evaluate(agent, "pendulum").J[0] == saved["final"]["J"][0]
+    last = json.loads((run / "checkpoints" / "resume.json").read_text())
+    assert last["steps"] == 300
+    # 199 restored + 99 new (without the restore: 99)
+    assert load_from_pkl(run / "checkpoints" / last["replay_buffer"]).size() == 298
+    # a completed run drops its replay buffer (nothing resumes a complete run)
+    drop(run)
+    assert json.loads((run / "checkpoints" / "resume.json").read_text())["replay_buffer"] is None
+    assert not list((run / "checkpoints").glob("replay_buffer_*"))
+    with pytest.raises(ValueError, match="is complete"):
+        rl.resume_rl(run, progress=False)
+    assert main(["train-rl", "--resume", str(run), "--out", str(tmp_path / "x")]) == 2
+    assert "give no --out" in capsys.readouterr().err
+    assert main(["train-rl", "--resume", str(tmp_path / "nothing")]) == 2
+    assert "not an RL run directory" in capsys.readouterr().err

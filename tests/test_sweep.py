@@ -309,3 +309,32 @@ def test_rl_kind_expands_nested_options_and_validates():
         expand(parse_sweep({"kind": "rl", "grid": {"algo": ["sac", "dqn"]}}))
     with pytest.raises(ValueError, match="grid.controller: unknown rl option"):
         parse_sweep({"kind": "rl", "grid": {"controller": ["ilqr"]}})
+
+
+def test_interrupted_rl_job_continues_from_its_resume_point(tmp_path):
+    hp = {"learning_starts": 50, "batch_size": 32, "policy_kwargs": {"net_arch": [16, 16]}}
+    base = {"env": "pendulum", "algo": "sac", "timesteps": 200, "hparams": hp, "checkpoints": 2}
+    spec = parse_sweep({"kind": "rl", "base": base})
+    out = tmp_path / "out"
+    jobs = create_sweep(spec, out)
+    run_dir = out / "jobs" / jobs[0].id
+    assert pending(out, jobs) == {jobs[0].id: "fresh"}
+    # a run killed before its first checkpoint has nothing to continue from
+    run_dir.mkdir(parents=True)
+    (run_dir / "config.json").write_text("{}")
+    assert pending(out, jobs) == {jobs[0].id: "fresh"}
+    # one killed after a checkpoint continues from it: train it halfway, as a kill would leave it
+    from train.rl import RLConfig, resume_rl, train_rl
+
+    config = RLConfig(**{**jobs[0].config, "timesteps": 100})
+    train_rl(config, run_dir, progress=False)
+    saved = json.loads((run_dir / "config.json").read_text())
+    (run_dir / "config.json").write_text(json.dumps({**saved, "timesteps": 200}))
+    (run_dir / "evaluation.json").unlink()
+    assert pending(out, jobs) == {jobs[0].id: "continue"}
+    result = run_sweep(out, workers=1, progress=False)
+    rec = result.records[jobs[0].id]
+    assert rec["status"] == "ok" and rec["mode"] == "continue"
+    assert json.loads((run_dir / "evaluation.json").read_text())["steps"] == 200
+    with pytest.raises(ValueError, match="is complete"):
+        resume_rl(run_dir, progress=False)

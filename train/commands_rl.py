@@ -66,19 +66,33 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--design-grid", type=int, default=41, help="grid points of the design search")
     p.add_argument("--eval-every", type=int, default=2500, help="deterministic J every N steps (0: never)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    p.add_argument("--out", required=True, help="run directory")
+    p.add_argument("--out", default=None, help="run directory (required unless --resume)")
+    p.add_argument(
+        "--resume",
+        metavar="DIR",
+        default=None,
+        help="continue the interrupted run in DIR from its latest checkpoint (its config.json; no other options)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(run=run_train)
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from train.rl import RLConfig, WrapperConfig, train_rl
+    from train.rl import RLConfig, WrapperConfig, resume_rl, train_rl
 
+    if isinstance(args.threads, bool) or args.threads < 1:
+        raise ValueError(f"--threads must be >= 1, got {args.threads}")
+    if args.resume is not None:
+        if args.out is not None:
+            raise ValueError("--resume DIR continues the run in DIR: give no --out")
+        result = resume_rl(args.resume, progress=not args.quiet, threads=args.threads)
+        print(json.dumps(_train_summary(result)))
+        return 0
+    if args.out is None:
+        raise ValueError("give --out DIR (a new run directory) or --resume DIR")
     wrappers = parse_json("--wrappers", args.wrappers) or {}
     if args.design_conditioning is not None:
         wrappers["design_conditioning"] = args.design_conditioning
-    if isinstance(args.threads, bool) or args.threads < 1:
-        raise ValueError(f"--threads must be >= 1, got {args.threads}")
     config = RLConfig(
         env=args.env,
         env_kwargs=parse_json("--env-kwargs", args.env_kwargs) or {},
@@ -91,22 +105,21 @@ def run_train(args: argparse.Namespace) -> int:
         design_grid=args.design_grid,
     )
     result = train_rl(config, args.out, progress=not args.quiet, threads=args.threads)
-    print(
-        json.dumps(
-            {
-                "run_dir": str(result.run_dir),
-                "J_final": result.final.J[0],
-                "J_best": result.best.J[0] if result.best else None,
-                "train_time_s": round(result.train_time, 1),
-                "design_search": (
-                    {"design": result.design_search.design, "J": result.design_search.best_J}
-                    if result.design_search
-                    else None
-                ),
-            }
-        )
-    )
+    print(json.dumps(_train_summary(result)))
     return 0
+
+
+def _train_summary(result: Any) -> dict[str, Any]:
+    return {
+        "run_dir": str(result.run_dir),
+        "steps": result.steps,
+        "J_final": result.final.J[0],
+        "J_best": result.best.J[0] if result.best else None,
+        "train_time_s": round(result.train_time, 1),
+        "design_search": (
+            {"design": result.design_search.design, "J": result.design_search.best_J} if result.design_search else None
+        ),
+    }
 
 
 # ---- agents by name or run directory -------------------------------------------------------------

@@ -46,6 +46,7 @@ import numpy as np
 import pendular_envs
 from agents.evaluation import EpisodeRecorder, EvaluationResult, evaluate
 
+from .jsonio import json_default, write_atomic
 from .rl_wrappers import WrapperConfig, design_space, wrap
 
 ALGOS = ("sac", "td3", "ppo")
@@ -268,7 +269,8 @@ def make_training_env(config: RLConfig, rank: int = 0) -> gym.Env:
     return wrap(env, config.wrappers, training=True, rng=rng)
 
 
-def _build_model(config: RLConfig, run_dir: Path, verbose: int) -> Any:
+def _training_envs(config: RLConfig) -> tuple[Any, dict[str, Any]]:
+    """The vectorized training envs and the SB3 keywords of ``config`` (noise resolved)."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     hp = config.resolved_hparams
@@ -280,55 +282,98 @@ def _build_model(config: RLConfig, run_dir: Path, verbose: int) -> Any:
 
         nu = envs.action_space.shape[0]
         hp["action_noise"] = NormalActionNoise(np.zeros(nu), float(noise_std) * np.ones(nu))
+    return envs, hp
+
+
+def _build_model(config: RLConfig, run_dir: Path, verbose: int) -> Any:
+    envs, hp = _training_envs(config)
     cls = _algo_class(config.algo)
     try:
         model = cls("MlpPolicy", envs, seed=config.seed, device="cpu", verbose=verbose, **hp)
     except TypeError as exc:
         raise ValueError(f"bad hparams for {config.algo}: {exc}") from None
+    _set_logger(model, run_dir / "logs")
+    return model
+
+
+def _set_logger(model: Any, folder: Path) -> None:
     from stable_baselines3.common.logger import configure
 
     formats = ["csv"]
     if importlib.util.find_spec("tensorboard") is not None:
         formats.append("tensorboard")
-    model.set_logger(configure(str(run_dir / "logs"), formats))
-    return model
+    model.set_logger(configure(str(folder), formats))
 
 
-def _make_callback(config: RLConfig, run_dir: Path, progress: bool) -> tuple[Any, list[dict[str, float]]]:
+#: the latest resume point of a run: ``{"steps", "model", "replay_buffer", "curve", "best", "time_s"}``
+RESUME_FILE = "checkpoints/resume.json"
+
+
+def _save_resume_point(model: Any, run_dir: Path, curve: list[dict[str, float]], best: float, time_s: float) -> None:
+    """Checkpoint ``model`` (and an off-policy replay buffer) at its current step, then point
+    ``checkpoints/resume.json`` at them (written last and atomically: a kill in between
+    leaves the previous resume point intact)."""
+    n = int(model.num_timesteps)
+    folder = run_dir / "checkpoints"
+    model_path = folder / f"model_{n}_steps.zip"
+    model.save(model_path)
+    buffer = None
+    if hasattr(model, "save_replay_buffer"):
+        buffer = f"replay_buffer_{n}_steps.pkl"
+        model.save_replay_buffer(folder / buffer)
+    resume = run_dir / RESUME_FILE
+    old = json.loads(resume.read_text()) if resume.is_file() else None
+    state = {"steps": n, "model": model_path.name, "replay_buffer": buffer, "curve": curve, "best": best}
+    state["time_s"] = time_s
+    write_atomic(resume, json.dumps(state, indent=2, default=json_default) + "\n")
+    if old is not None and old.get("replay_buffer") not in (None, buffer):
+        (folder / old["replay_buffer"]).unlink(missing_ok=True)  # buffers are large: keep the latest
+
+
+def _make_callback(
+    config: RLConfig, run_dir: Path, progress: bool, resumed: dict[str, Any] | None = None
+) -> tuple[Any, list[dict[str, float]]]:
+    """Checkpoints (resume points), periodic evaluation and progress lines; ``resumed``: the
+    resume state of an interrupted run, whose curve, best J and clock this one continues."""
     from stable_baselines3.common.callbacks import BaseCallback
 
-    curve: list[dict[str, float]] = []
+    curve: list[dict[str, float]] = list(resumed["curve"]) if resumed else []
     total = config.timesteps
     assert total is not None
     ckpt_every = max(total // config.checkpoints, 1)
     label = f"[{config.algo} {config.env} seed {config.seed}]"
+    first = int(resumed["steps"]) if resumed else 0
+    offset = float(resumed["time_s"]) if resumed else 0.0
+
+    def after(n: int, every: int) -> float:
+        return (n // every + 1) * every if every else math.inf
 
     class Progress(BaseCallback):
         """Checkpoints, periodic deterministic J on the task episode, progress lines."""
 
         def _on_training_start(self) -> None:
-            self.start = time.perf_counter()
-            self.next_ckpt = ckpt_every
-            self.next_eval = config.eval_every if config.eval_every else math.inf
-            self.best = math.inf
+            self.start = time.perf_counter() - offset
+            self.next_ckpt = after(first, ckpt_every)
+            self.next_eval = after(first, config.eval_every)
+            self.best = float(resumed["best"]) if resumed and resumed["best"] is not None else math.inf
+
+        def elapsed(self) -> float:
+            return time.perf_counter() - self.start
 
         def _on_step(self) -> bool:
             n = self.num_timesteps
-            if n >= self.next_ckpt:
-                self.next_ckpt += ckpt_every
-                self.model.save(run_dir / "checkpoints" / f"model_{n}_steps.zip")
             if n >= self.next_eval:
                 self.next_eval += config.eval_every
                 agent = RLAgent(self.model, config)
                 j = evaluate(agent, config.env_id, env_kwargs=config.env_kwargs, keep_trajectories=False).J[0]
-                elapsed = time.perf_counter() - self.start
+                elapsed = self.elapsed()
                 curve.append({"step": n, "J": j, "time_s": elapsed})
                 if j < self.best:
                     self.best = j
                     self.model.save(run_dir / "best_model.zip")
                 if progress:
-                    recent = [-e["r"] for e in list(self.model.ep_info_buffer)[-10:]]
-                    rate = n / elapsed
+                    recent = [-e["r"] for e in list(self.model.ep_info_buffer or [])[-10:]]
+                    rate = (n - first) / max(elapsed - offset, 1e-9)
                     eta = (total - n) / rate if rate > 0 else math.nan
                     print(
                         f"{label} step {n}/{total}  J(det) {j:.1f}  best {self.best:.1f}  "
@@ -336,6 +381,9 @@ def _make_callback(config: RLConfig, run_dir: Path, progress: bool) -> tuple[Any
                         f"{rate:.0f} steps/s  eta {eta / 60:.1f} min",
                         flush=True,
                     )
+            if n >= self.next_ckpt:  # after the evaluation, so that the resume point holds it
+                self.next_ckpt += ckpt_every
+                _save_resume_point(self.model, run_dir, curve, self.best, self.elapsed())
             return True
 
     return Progress(), curve
@@ -345,10 +393,11 @@ def train_rl(config: RLConfig, run_dir: str | Path, *, progress: bool = True, th
     """Train, checkpoint, evaluate and save one run in ``run_dir``.
 
     Writes ``config.json``, ``model.zip`` (final), ``best_model.zip`` (lowest
-    deterministic J seen at the periodic evaluations), ``checkpoints/``,
-    ``logs/progress.csv`` (SB3's logger; TensorBoard files too when tensorboard is
-    installed) and ``evaluation.json``.  For a design-conditioned config it also
-    runs :func:`choose_design` and writes ``design_search.json``.
+    deterministic J seen at the periodic evaluations), ``checkpoints/`` (models and
+    resume points, see :func:`resume_rl`), ``logs/progress.csv`` (SB3's logger;
+    TensorBoard files too when tensorboard is installed) and ``evaluation.json``.
+    For a design-conditioned config it also runs :func:`choose_design` and writes
+    ``design_search.json``.
     """
     import torch
 
@@ -360,13 +409,76 @@ def train_rl(config: RLConfig, run_dir: str | Path, *, progress: bool = True, th
     (run_dir / "config.json").write_text(json.dumps(config.to_dict(), indent=2) + "\n")
     model = _build_model(config, run_dir, verbose=0)
     callback, curve = _make_callback(config, run_dir, progress)
+    return _learn_and_finish(model, config, run_dir, callback, curve, config.timesteps or 0, 0.0, progress)
+
+
+def resume_rl(run_dir: str | Path, *, progress: bool = True, threads: int = 1) -> TrainResult:
+    """Continue an interrupted :func:`train_rl` run from its latest resume point.
+
+    A resume point is written at every checkpoint (``config.checkpoints`` per run) and
+    when training is interrupted with Ctrl-C: the model, the replay buffer of SAC/TD3,
+    the evaluation curve so far and the best J.  Training goes on to
+    ``config.timesteps`` with SB3's step counter continued, and the run is then saved
+    and evaluated as :func:`train_rl` does.  The result is not bit-identical to an
+    uninterrupted run: episodes in progress are lost and the random streams restart
+    (seeded with the run's seed and the step).
+    """
+    import torch
+
+    torch.set_num_threads(threads)
+    run_dir = Path(run_dir)
+    cfg_path = run_dir / "config.json"
+    if not cfg_path.is_file():
+        raise ValueError(f"{run_dir} is not an RL run directory (no config.json)")
+    try:
+        config = RLConfig.from_dict(json.loads(cfg_path.read_text()))
+    except (json.JSONDecodeError, TypeError) as exc:
+        raise ValueError(f"{cfg_path} is not a valid RL config: {exc}") from None
+    evaluation = run_dir / "evaluation.json"
+    if evaluation.is_file() and json.loads(evaluation.read_text()).get("steps", 0) >= (config.timesteps or 0):
+        raise ValueError(f"{run_dir} is complete ({config.timesteps} steps trained): nothing to resume")
+    state_path = run_dir / RESUME_FILE
+    if not state_path.is_file():
+        raise ValueError(
+            f"{run_dir} has no resume point ({RESUME_FILE}): it stopped before its first checkpoint; train it again"
+        )
+    state = json.loads(state_path.read_text())
+    envs, _ = _training_envs(config)
+    model = _algo_class(config.algo).load(run_dir / "checkpoints" / state["model"], env=envs, device="cpu")
+    if state.get("replay_buffer"):
+        model.load_replay_buffer(run_dir / "checkpoints" / state["replay_buffer"])
+    steps = int(state["steps"])
+    model.set_random_seed(config.seed * 1_000_003 + steps)
+    _set_logger(model, run_dir / "logs" / f"resumed_at_{steps}")
+    callback, curve = _make_callback(config, run_dir, progress, resumed=state)
+    if progress:
+        print(
+            f"[{config.algo} {config.env} seed {config.seed}] resuming at step {steps}/{config.timesteps}", flush=True
+        )
+    remaining = max((config.timesteps or 0) - steps, 0)
+    return _learn_and_finish(model, config, run_dir, callback, curve, remaining, float(state["time_s"]), progress)
+
+
+def _learn_and_finish(
+    model: Any,
+    config: RLConfig,
+    run_dir: Path,
+    callback: Any,
+    curve: list[dict[str, float]],
+    steps: int,
+    time_before: float,
+    progress: bool,
+) -> TrainResult:
+    """Train ``steps`` more env steps, then save, evaluate and write the run's results."""
     start = time.perf_counter()
     try:
-        model.learn(total_timesteps=config.timesteps, callback=callback)
+        model.learn(total_timesteps=steps, callback=callback, reset_num_timesteps=model.num_timesteps == 0)
     except KeyboardInterrupt:
-        # Ctrl-C ends training early; the run is still saved and evaluated
+        # Ctrl-C ends training early; the run is still saved and evaluated, and can be resumed
         print(f"interrupted at step {model.num_timesteps}: saving and evaluating", flush=True)
-    train_time = time.perf_counter() - start
+        best = getattr(callback, "best", math.inf)
+        _save_resume_point(model, run_dir, curve, best, time_before + time.perf_counter() - start)
+    train_time = time_before + time.perf_counter() - start
     model.save(run_dir / "model.zip")
     agent = RLAgent(model, config)
     final = evaluate(agent, config.env_id, env_kwargs=config.env_kwargs, name=config.algo)
@@ -379,6 +491,8 @@ def train_rl(config: RLConfig, run_dir: str | Path, *, progress: bool = True, th
         result.design_search = choose_design(agent, points=config.design_grid)
         (run_dir / "design_search.json").write_text(json.dumps(result.design_search.to_dict(), indent=2) + "\n")
     (run_dir / "evaluation.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+    if result.steps >= (config.timesteps or 0):
+        _drop_replay_buffer(run_dir)  # complete: nothing will resume from it
     if progress:
         print(
             f"[{config.algo} {config.env} seed {config.seed}] done in {train_time:.0f} s: "
@@ -386,6 +500,16 @@ def train_rl(config: RLConfig, run_dir: str | Path, *, progress: bool = True, th
             flush=True,
         )
     return result
+
+
+def _drop_replay_buffer(run_dir: Path) -> None:
+    resume = run_dir / RESUME_FILE
+    if resume.is_file():
+        state = json.loads(resume.read_text())
+        if state.get("replay_buffer"):
+            (run_dir / "checkpoints" / state["replay_buffer"]).unlink(missing_ok=True)
+            state["replay_buffer"] = None
+            write_atomic(resume, json.dumps(state, indent=2, default=json_default) + "\n")
 
 
 def load_agent(run_dir: str | Path, which: str = "final") -> RLAgent:

@@ -49,8 +49,8 @@ Failures: a job's exception is caught in the worker and recorded (status
 ``failed``, the error, the traceback's tail); the other jobs go on.  Resume runs
 every job whose latest record is not ``ok`` (or whose run directory lost its
 result): failed jobs start over, jobs that were interrupted mid-run (a co-design
-``checkpoint.pt`` but no record, or a record of a lost worker process or Ray node)
-continue from their checkpoint.
+``checkpoint.pt``, an RL run a resume point, but no record; or a record of a lost
+worker process or Ray node) continue from their checkpoint.
 
 Determinism: a job's result depends only on its config (seeds are config
 fields) and one torch thread, so both backends give the same numbers.
@@ -449,8 +449,8 @@ def validate_job(job: Job) -> None:
 def run_job(job: dict[str, Any], run_dir: str, mode: str = "fresh", figures: bool = False) -> dict[str, Any]:
     """Run one job into ``run_dir`` and return its record; never raises for the job's own errors.
 
-    ``mode``: ``fresh`` (the directory is new or empty) or ``continue`` (a co-design
-    interrupted mid-run: resume from its checkpoint).
+    ``mode``: ``fresh`` (the directory is new or empty) or ``continue`` (a co-design or
+    RL run interrupted mid-run: resume from its checkpoint).
     """
     t0 = time.perf_counter()
     record: dict[str, Any] = {"id": job["id"], "params": job["params"], "status": "ok", "error": None}
@@ -458,7 +458,7 @@ def run_job(job: dict[str, Any], run_dir: str, mode: str = "fresh", figures: boo
     out = Path(run_dir)
     try:
         if job["kind"] == "rl":
-            record.update(_run_rl(job, out))
+            record.update(_run_rl(job, out, mode))
         else:
             record.update(_run_codesign(job, out, mode, figures))
     except Exception as exc:  # a job's failure is data, the other jobs go on
@@ -498,10 +498,13 @@ def _run_codesign(job: dict[str, Any], out: Path, mode: str, figures: bool) -> d
     }
 
 
-def _run_rl(job: dict[str, Any], out: Path) -> dict[str, Any]:
-    from .rl import RLConfig, train_rl
+def _run_rl(job: dict[str, Any], out: Path, mode: str) -> dict[str, Any]:
+    from .rl import RLConfig, resume_rl, train_rl
 
-    result = train_rl(RLConfig(**job["config"]), out, progress=False, threads=1)
+    if mode == "continue" and _resumable("rl", out):
+        result = resume_rl(out, progress=False, threads=1)
+    else:
+        result = train_rl(RLConfig(**job["config"]), out, progress=False, threads=1)
     design = result.design_search.design if result.design_search is not None else result.final.design
     return {
         "final_cost": float(result.final.J[0]),
@@ -546,7 +549,7 @@ def _ray_job_shared(job: dict[str, Any], mode: str, figures: bool, run_dir: str)
         )
     if mode == "fresh" and (path.exists() or path.is_symlink()):
         # the driver cleared it before submitting: this is Ray's retry of a task whose node was lost
-        if job["kind"] != "rl" and (path / "config.json").is_file():
+        if _resumable(job["kind"], path):
             mode = "continue"
         else:
             _remove(path)
@@ -661,7 +664,7 @@ def pending(out: str | Path, jobs: list[Job]) -> dict[str, str]:
         if rec is not None and rec.get("status") == "ok" and (run_dir / RESULT_FILE[job.kind]).is_file():
             continue
         lost = rec is None or bool(rec.get("lost"))  # no record, or the worker or node died under it
-        interrupted = lost and job.kind != "rl" and (run_dir / "config.json").is_file()
+        interrupted = lost and _resumable(job.kind, run_dir)
         todo[job.id] = "continue" if interrupted else "fresh"
     return todo
 
@@ -678,6 +681,13 @@ def check_run_options(backend: str, workers: int | None, address: str | None, st
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     if address is not None and backend != "ray":
         raise ValueError("address is a Ray cluster address: use it with backend 'ray'")
+
+
+def _resumable(kind: str, run_dir: Path) -> bool:
+    """Whether an interrupted job's run directory holds a point to continue from."""
+    from .rl import RESUME_FILE
+
+    return (run_dir / (RESUME_FILE if kind == "rl" else "config.json")).is_file()
 
 
 def run_sweep(
