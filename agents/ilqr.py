@@ -615,10 +615,12 @@ class ILQR(Planner):
             stuck = idx[mu[idx] > s.reg_max]
             active[stuck] = False
 
-        # best start per problem (ties: earlier start)
+        # best start per problem
         cost_ps = cost.reshape(batch, n_starts)
         safe = np.where(np.isfinite(cost_ps), cost_ps, np.inf)
-        win = np.argmin(safe, axis=1)
+        # lowest cost; on equal costs a converged start, then the earlier one (a start pruned
+        # at exactly the cost of a converged one reached that minimum: report the converged)
+        win = np.lexsort((~converged.reshape(batch, n_starts), safe), axis=1)[:, 0]
         winners = np.arange(batch) * n_starts + win
         n_hist = max(len(history[m]) for m in winners)
         hist = np.array([[history[m][min(i, len(history[m]) - 1)] for i in range(n_hist)] for m in winners])

@@ -101,9 +101,17 @@ def test_linear_quadratic_equals_riccati_lqr(linear_model):
     np.testing.assert_allclose(res.states, ref.states, rtol=0, atol=1e-8)
     np.testing.assert_allclose(res.gains, ref.gains, rtol=0, atol=1e-8)
     assert res.cost == pytest.approx(ref.cost, rel=1e-10)
-    # the default multi-start finds the same (unique) optimum
+    # the default multi-start finds the same (unique) optimum, and says it converged: a start
+    # pruned at exactly the converged start's cost is reported as the converged one
     res_all = ILQR(linear_model).plan()
     np.testing.assert_allclose(res_all.controls, ref.controls, rtol=0, atol=1e-8)
+    assert res_all.converged
+    x0 = np.random.default_rng(0).normal(size=(40, 3))
+    batch = ILQR(linear_model).plan(x0=x0)
+    assert batch.converged.all()
+    for i in (0, 3, 6):
+        ref_i = riccati_lqr(linear_model.system, 30, x0[i])
+        np.testing.assert_allclose(batch.controls[i], ref_i.controls, rtol=0, atol=1e-8)
 
 
 @pytest.fixture(scope="module")
