@@ -33,6 +33,8 @@ import numpy as np
 import pendular_envs
 from pendular_envs import PendularEnv
 
+from .base import Planner
+
 #: success tolerance on each wrapped final angle error [rad] (about 5.7 degrees)
 ANGLE_TOL = 0.1
 #: success tolerance on each final angular velocity [rad/s]
@@ -226,6 +228,9 @@ def evaluate(
         predictor = agent(recorder)
         if not hasattr(predictor, "predict"):
             raise ValueError(f"the agent factory returned {predictor!r}, which has no predict()")
+    if isinstance(predictor, Planner) and predictor.base_env is not base:
+        # a planner built on another env reads the time step and design from that one
+        predictor = predictor.bind(recorder)
     wrap_env: Callable[[gym.Env], gym.Env] | None = getattr(predictor, "wrap_env", None)
     policy_env = wrap_env(recorder) if wrap_env is not None else recorder
 

@@ -328,6 +328,7 @@ class ILQR(Planner):
         if t >= horizon:
             raise ValueError(f"the env's episode is over (elapsed_steps={t} >= horizon={horizon})")
         new_episode = bool(np.any(episode_start)) if episode_start is not None else False
+        self._check_stepping(t, x, new_episode)
         design = self.base_env.design
         if self.settings.mode == "closed-loop":
             u = self._closed_loop_action(x, t, design, new_episode)
@@ -375,6 +376,18 @@ class ILQR(Planner):
         res = self._plan_window(x, design, window, init=init)
         self._episode = {"mode": "mpc", "t": t, "plan": res}
         return self._clip_action(res.controls[0])
+
+    def bind(self, env: Any) -> ILQR:
+        if self._model is not None:
+            raise ValueError("this ILQR plans on a model, not on an env: build ILQR(env) for that env instead")
+        new = super().bind(env)
+        assert isinstance(new, ILQR)
+        return new
+
+    def _new_episode(self) -> None:
+        super()._new_episode()
+        self._episode = {}
+        self._kernel_cache = dict(self._kernel_cache)  # a bound copy looks kernels up on its own
 
     def _plan_window(self, x: np.ndarray, design: Any, window: int, init: np.ndarray | None) -> ILQRResult:
         problem = self._problem(x, design, init, window)

@@ -305,6 +305,10 @@ class MPPI(Planner):
         settings.update(overrides)
         return cls(env, seed=seed, **settings)
 
+    def _new_episode(self) -> None:
+        super()._new_episode()
+        self._mpc = None
+
     def reset(self, seed: int | None = None) -> None:
         """Forget the MPC state; with a seed, restart the noise generator from it."""
         if seed is not None:
@@ -579,6 +583,7 @@ class MPPI(Planner):
         if t >= h:
             raise ValueError(f"the episode is over (elapsed_steps={t} >= horizon={h}); reset the env")
         restart = bool(np.any(episode_start)) if episode_start is not None else False
+        self._check_stepping(t, x, restart)
         if self._mpc is None or t == 0 or restart or self._mpc["t"] != t - 1:
             self._mpc = {"t": -1, "plan": self._init(None, h), "window": None}
         mpc = self._mpc

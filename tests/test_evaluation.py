@@ -161,3 +161,40 @@ def test_divergence_guard_ends_training_episode_with_penalty():
     assert abs(env.unwrapped.state[1]) > 2.0
     # the penalty is limit^2 per step left, counted from before the offending step
     assert reward == pytest.approx(-(2.0**2) * (50 - t))
+
+
+def test_a_planner_built_on_another_env_is_bound_to_the_evaluation_env():
+    # predict() reads the time step and the design from the planner's env: evaluate() must
+    # bind a planner built elsewhere to the env it steps (it used to re-plan at "step 0"
+    # every step, a different controller with a different J)
+    import warnings
+
+    from agents import ILQR, MPPI
+
+    own = gym.make("pendular/Pendulum-v0", horizon=30, m=0.7)
+    plan = ILQR(gym.make("pendular/Pendulum-v0", horizon=30, m=0.4)).plan()
+    foreign = evaluate(ILQR(own), "pendulum", env_kwargs={"horizon": 30}, design={"m": 0.4})
+    factory = evaluate(lambda env: ILQR(env), "pendulum", env_kwargs={"horizon": 30}, design={"m": 0.4})
+    assert foreign.J == factory.J
+    assert foreign.J[0] == pytest.approx(plan.cost, rel=1e-12)  # the plan, executed closed-loop
+    kw = {"num_samples": 32, "seed": 4, "planning_horizon": 8, "iterations_per_step": 2}
+    a = evaluate(MPPI(own, **kw), "pendulum", env_kwargs={"horizon": 30})
+    b = evaluate(lambda env: MPPI(env, **kw), "pendulum", env_kwargs={"horizon": 30})
+    assert a.J == b.J
+    # stepping another env by hand: predict() cannot know the step, and says so
+    agent, other = ILQR(own), gym.make("pendular/Pendulum-v0", horizon=30)
+    obs, _ = other.reset(seed=0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for _ in range(3):
+            action, _ = agent.predict(obs)
+            obs, *_ = other.step(action)
+    assert sum("planner.bind(env)" in str(w.message) for w in caught) == 1
+    bound = agent.bind(other)
+    assert bound.base_env is other.unwrapped and agent.base_env is own.unwrapped
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        obs, _ = other.reset(seed=0)
+        for _ in range(3):
+            action, _ = bound.predict(obs)
+            obs, *_ = other.step(action)
