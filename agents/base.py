@@ -11,6 +11,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+import pendular_envs
 from pendular_envs import PendularEnv, Twin
 
 
@@ -34,10 +35,7 @@ class PlanResult:
 
 
 def unwrap(env: gym.Env | PendularEnv) -> PendularEnv:
-    base = getattr(env, "unwrapped", env)
-    if not isinstance(base, PendularEnv):
-        raise ValueError(f"planners need an env of this package (pendular_envs.PendularEnv), got {type(base).__name__}")
-    return base
+    return pendular_envs.unwrap(env, "a planner")
 
 
 class Planner:

@@ -143,10 +143,7 @@ class EvaluationResult:
 
 
 def _base(env: gym.Env) -> PendularEnv:
-    base = env.unwrapped
-    if not isinstance(base, PendularEnv):
-        raise ValueError(f"evaluate needs an env of pendular_envs, got {type(base).__name__}")
-    return base
+    return pendular_envs.unwrap(env, "evaluate")
 
 
 def make_env(env_or_id: Any, env_kwargs: dict[str, Any] | None = None) -> tuple[gym.Env, str]:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import gymnasium as gym
 
 from .designs import AcrobotConstants, AcrobotDesign, Design, PendulumConstants, PendulumDesign
-from .envs import ACROBOT_PRESETS, AcrobotEnv, PendularEnv, PendulumEnv
+from .envs import ACROBOT_PRESETS, AcrobotEnv, PendularEnv, PendulumEnv, unwrap
 from .systems import ACROBOT, PENDULUM, ROBOTS, QuadraticCost, Robot, System
 from .twin import Twin
 
@@ -57,4 +57,5 @@ __all__ = [
     "System",
     "Twin",
     "resolve_env_id",
+    "unwrap",
 ]

@@ -251,6 +251,19 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
             self._renderer = None
 
 
+def unwrap(env: Any, purpose: str = "this") -> PendularEnv:
+    """The :class:`PendularEnv` beneath any wrappers of ``env`` (``env`` itself if it is one).
+
+    ``ValueError`` naming ``purpose`` (who needs it) if ``env`` is not an env of this package.
+    """
+    base = getattr(env, "unwrapped", env)
+    if not isinstance(base, PendularEnv):
+        raise ValueError(
+            f"{purpose} needs an env of pendular_envs (gym.make('pendular/...')), got {type(base).__name__}"
+        )
+    return base
+
+
 def _check_noise(value: Any) -> float:
     if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
         raise ValueError(f"reset noise must be a finite number in [0, inf), got {value!r}")

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The project's test command: lint, format check, type check (library packages), then the tests.
+# The project's test command: lint, format check, type check (pendular_envs, agents, train), then the tests.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup_env.sh

@@ -121,7 +121,7 @@ class CodesignConfig:
         robot = _robot_name(env_id, c.env_kwargs)
         defaults = ROBOT_DEFAULTS.get(robot, ROBOT_DEFAULTS["pendulum"])
         if c.iterations is None:
-            c.iterations = defaults["iterations"]
+            c.iterations = int(defaults["iterations"])
         if c.lr is None:
             c.lr = defaults["lr"]
         if isinstance(c.iterations, bool) or not isinstance(c.iterations, int) or c.iterations < 1:
@@ -185,8 +185,7 @@ def _check_optimizer(c: CodesignConfig) -> None:
 
 
 def _robot_name(env_id: str, env_kwargs: dict[str, Any]) -> str:
-    env = make_env(env_id, env_kwargs)
-    return env.unwrapped.robot.name
+    return pendular_envs.unwrap(make_env(env_id, env_kwargs)).robot.name
 
 
 def make_env(env: str, env_kwargs: dict[str, Any] | None = None, **extra: Any) -> gym.Env:
@@ -197,8 +196,7 @@ def make_env(env: str, env_kwargs: dict[str, Any] | None = None, **extra: Any) -
         made = gym.make(env_id, **kwargs)
     except TypeError as exc:
         raise ValueError(f"bad env_kwargs for {env_id}: {exc}") from None
-    if not isinstance(made.unwrapped, pendular_envs.PendularEnv):
-        raise ValueError(f"{env_id} is not an env of pendular_envs")
+    pendular_envs.unwrap(made, "co-design")
     return made
 
 
@@ -240,7 +238,7 @@ class CoDesign:
         c = self.config
         self.env_id = pendular_envs.resolve_env_id(c.env)
         self.env = make_env(self.env_id, c.env_kwargs)
-        self.base = self.env.unwrapped
+        self.base = pendular_envs.unwrap(self.env)
         self.twin = self.base.twin
         design_cls = self.base.robot.design_cls
         self.initial_design = design_cls.coerce(c.initial_design, self.base.design)
@@ -356,6 +354,7 @@ class CoDesign:
             history = store.truncate_history(start_iteration)
         elif store is not None:
             store.write_config(self)
+        assert c.iterations is not None  # resolved() filled it
         bar = _progress(c.iterations, start_iteration, progress, self.env_id)
         stop_reason = "iterations"
         prev_cost: np.ndarray | None = None
@@ -765,10 +764,10 @@ def write_figures(cd: CoDesign, result: CodesignResult, out: str | Path, gif: bo
 
             env = make_env(cd.env_id, cd.config.env_kwargs, render_mode="rgb_array")
             env.reset(options={"design": result.final_design})
-            frames = [env.render()]
+            frames = [np.asarray(env.render())]
             for u in result.final_controls:
                 env.step(u)
-                frames.append(env.render())
+                frames.append(np.asarray(env.render()))
             env.close()
             paths.append(save_gif(frames, out / "final.gif", fps=env.metadata["render_fps"]))
         except ImportError as exc:  # rendering is optional (pygame)

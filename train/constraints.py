@@ -186,6 +186,8 @@ def make_design_space(
     """Build the design space of ``preset`` around the float design ``initial``."""
     if preset not in PRESETS:
         raise ValueError(f"constraint must be one of {list(PRESETS)}, got {preset!r}")
+    if not isinstance(initial, design_cls):
+        raise ValueError(f"the initial design must be a {design_cls.__name__}, got {initial!r}")
     b = check_bounds(design_cls, bounds)
     for name in design_cls.names():
         v = float(getattr(initial, name))
@@ -206,6 +208,7 @@ def make_design_space(
         return DesignSpace(design_cls, preset, names, b, {}, fields_none, lower, upper)
 
     if design_cls is PendulumDesign:
+        assert isinstance(initial, PendulumDesign)  # checked above
         c = float(initial.m) * float(initial.l) ** 2
         (m_lo, m_hi), (l_lo, l_hi) = b["m"], b["l"]
         lo, hi = _interval((m_lo, m_hi), (c / l_hi**2, c / l_lo**2))
@@ -216,6 +219,7 @@ def make_design_space(
 
         space = DesignSpace(design_cls, preset, ("m",), b, {"m*l^2": c}, fields_pend, np.array([lo]), np.array([hi]))
     elif design_cls is AcrobotDesign:
+        assert isinstance(initial, AcrobotDesign)  # checked above
         c1 = float(initial.m1) * float(initial.l1) ** 2
         c2 = float(initial.m2) * float(initial.l2) ** 2
         total = float(initial.l1) + float(initial.l2)

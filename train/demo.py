@@ -24,17 +24,17 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     obs, _ = env.reset(seed=0)
-    frames = [env.render()]
+    frames = [np.asarray(env.render())]
     total = 0.0
     done = False
     # bang-bang on the last joint's velocity pumps energy; 10 N m spins the acrobot
     # so fast that RK4 at dt = 0.1 diverges, so it gets a gentler push
-    amplitude = 2.0 if env.unwrapped.robot.name == "acrobot" else 10.0
+    amplitude = 2.0 if pendular_envs.unwrap(env).robot.name == "acrobot" else 10.0
     while not done:
         action = np.array([amplitude * np.sign(obs[-1] if abs(obs[-1]) > 1e-9 else 1.0)])
         obs, reward, terminated, truncated, _ = env.step(action)
-        total += reward
-        frames.append(env.render())
+        total += float(reward)
+        frames.append(np.asarray(env.render()))
         done = terminated or truncated
     from pendular_envs.rendering import save_gif
 

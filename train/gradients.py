@@ -66,10 +66,10 @@ def rollout_states(twin: Twin, controls: np.ndarray, design: Design) -> np.ndarr
             out[i] = states
         return out
     b = bind(system, kernels(system, "numpy"), design)
-    x = tuple(np.full(n, v) for v in system.start)
+    xa = tuple(np.full(n, v) for v in system.start)
     for t in range(h):
-        x = b.step(x, tuple(controls[:, t, j] for j in range(system.nu)), b.h)
-        out[:, t + 1] = np.stack(np.broadcast_arrays(*x), -1)
+        xa = b.step(xa, tuple(controls[:, t, j] for j in range(system.nu)), b.h)
+        out[:, t + 1] = np.stack(np.broadcast_arrays(*xa), -1)
     return out
 
 

@@ -36,7 +36,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-import pendular_envs  # noqa: F401  (registers the envs)
+import pendular_envs
 
 #: Numbers stated in the paper (sections VI-B and VI-C); nothing else here is the paper's.
 PAPER = {
@@ -163,7 +163,7 @@ def with_final_weights(robot: str, kwargs: dict[str, Any], weights: tuple[float,
 def success(env: gym.Env, final_state: Any) -> bool:
     from agents.evaluation import is_success
 
-    return is_success(np.asarray(final_state), env.unwrapped.system.target)
+    return is_success(np.asarray(final_state), pendular_envs.unwrap(env).system.target)
 
 
 def summary(costs: list[float]) -> dict[str, Any]:
@@ -265,7 +265,7 @@ def control_section(cfg: ReproduceConfig) -> dict[str, Any]:
             entry: dict[str, Any] = {
                 "env_kwargs": env_kwargs(robot, setting, "ilqr"),
                 "mppi_env_kwargs": env_kwargs(robot, setting, "mppi"),
-                "design": env.unwrapped.design.to_dict(),
+                "design": pendular_envs.unwrap(env).design.to_dict(),
                 "ilqr": ilqr_run(env),
             }
             # zero controls alone: the paper's initial guess (Algorithm 3, line 2)
@@ -289,7 +289,7 @@ def old_weight_section(cfg: ReproduceConfig) -> dict[str, Any]:
     """The paper's 1916.33 vs the current code's 1842.53: the final-velocity weight 0.1."""
     t0 = time.perf_counter()
     kwargs = env_kwargs("pendulum", "authors-code", "mppi")
-    current = make_env("pendulum", kwargs).unwrapped.twin
+    current = pendular_envs.unwrap(make_env("pendulum", kwargs)).twin
     env = with_final_weights("pendulum", kwargs, OLD_PENDULUM_FINAL_WEIGHTS)
 
     def current_cost(res: Any) -> float:
@@ -300,7 +300,7 @@ def old_weight_section(cfg: ReproduceConfig) -> dict[str, Any]:
     trials = mppi_trials(env, cfg.mppi_trials, "paper", measure=current_cost)
     return {
         "final_weights": list(OLD_PENDULUM_FINAL_WEIGHTS),
-        "current_final_weights": list(current.system.cost.final_weights),
+        "current_final_weights": list(getattr(current.system.cost, "final_weights", ())),
         "mppi_paper_old_cost": trials,
         "wall_time": time.perf_counter() - t0,
     }
@@ -312,10 +312,16 @@ def differences_section() -> dict[str, Any]:
     out: dict[str, Any] = {}
     # printed design (1, 2, 1, 2) with the code's inertia kappa = 1, 49 controls
     env = make_env("acrobot", {"preset": "authors-code", "horizon": 49, "m1": 1.0, "m2": 2.0, "l1": 1.0, "l2": 2.0})
-    out["acrobot_printed_design_code_inertia"] = {"design": env.unwrapped.design.to_dict(), **_cost_only(env)}
+    out["acrobot_printed_design_code_inertia"] = {
+        "design": pendular_envs.unwrap(env).design.to_dict(),
+        **_cost_only(env),
+    }
     # code design (4, 1, 1, 2) with the printed inertia kappa = 1/2, 49 controls
     env = make_env("acrobot", {"preset": "authors-code", "horizon": 49, "inertia_coeff": 0.5})
-    out["acrobot_code_design_printed_inertia"] = {"design": env.unwrapped.design.to_dict(), **_cost_only(env)}
+    out["acrobot_code_design_printed_inertia"] = {
+        "design": pendular_envs.unwrap(env).design.to_dict(),
+        **_cost_only(env),
+    }
     # horizon 49 vs 50 under the authors'-code setting
     out["pendulum_50_controls"] = _cost_only(make_env("pendulum", {}))
     out["acrobot_code_50_controls"] = _cost_only(make_env("acrobot", {"preset": "authors-code"}))
@@ -578,8 +584,8 @@ def control_figures(control: dict[str, Any], out: Path, gifs: bool) -> list[Path
             )
         )
         env = make_env(robot, a["env_kwargs"])
-        design = env.unwrapped.design
-        system = env.unwrapped.system
+        base = pendular_envs.unwrap(env)
+        design, system = base.design, base.system
         poses = [
             ("initial pose", system.start, design),
             (f"iLQR final pose\nJ = {a['ilqr']['cost']:.2f}", a["ilqr"]["final_state"], design),
@@ -614,7 +620,7 @@ def _gifs(robot: str, entry: dict[str, Any], out: Path) -> list[Path]:
     except ImportError as exc:  # rendering is optional (pygame)
         print(f"skipping GIFs: {exc}")
         return []
-    files = []
+    files: list[Path] = []
     for name, controls in (
         ("ilqr", entry["ilqr"]["controls"]),
         ("mppi_paper", entry["mppi_paper"]["typical_controls"]),
@@ -801,7 +807,7 @@ def write_report(n: dict[str, Any], check_list: list[dict[str, Any]], out: Path)
             )
         L.append("")
     L += ["## Co-design (section VI-C)", ""]
-    for key, title, figs in (
+    for key, title, fig_refs in (
         ("pendulum-ilqr/authors-code", "Pendulum, iLQR", "Figures 10-12"),
         ("pendulum-mppi/authors-code", "Pendulum, MPPI (paper's preset)", "Figures 10-12"),
         ("acrobot-ilqr/authors-code", "Acrobot, iLQR", "Figures 13-15"),
@@ -811,7 +817,7 @@ def write_report(n: dict[str, Any], check_list: list[dict[str, Any]], out: Path)
         r = cd[key]
         d = r["folder"]
         L += [
-            f"### {title} ({figs})",
+            f"### {title} ({fig_refs})",
             "",
             f"![cost]({d}/cost.png) ![design]({d}/design.png)",
             f"![poses]({d}/poses.png)",
@@ -854,7 +860,7 @@ def write_report(n: dict[str, Any], check_list: list[dict[str, Any]], out: Path)
     return path
 
 
-def differences_text(pa: dict, aa: dict, ap: dict, dif: dict, old: dict) -> list[str]:  # type: ignore[type-arg]
+def differences_text(pa: dict, aa: dict, ap: dict, dif: dict, old: dict) -> list[str]:
     m_old = old["mppi_paper_old_cost"]
     m_cur = pa["mppi_paper"]
     return [

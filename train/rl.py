@@ -32,6 +32,7 @@ whose evaluated J under that policy is smallest (:func:`choose_design`).
 from __future__ import annotations
 
 import copy
+import functools
 import importlib.util
 import json
 import math
@@ -154,7 +155,7 @@ class RLConfig:
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> RLConfig:
-        keys = ("env", "env_kwargs", "algo", "timesteps", "seed", "hparams", "wrappers")
+        keys: tuple[str, ...] = ("env", "env_kwargs", "algo", "timesteps", "seed", "hparams", "wrappers")
         keys += ("checkpoints", "eval_every", "design_grid")
         return cls(**{k: values[k] for k in keys if k in values})
 
@@ -276,11 +277,11 @@ def _training_envs(config: RLConfig) -> tuple[Any, dict[str, Any]]:
     hp = config.resolved_hparams
     n_envs = int(hp.pop("n_envs", 1))
     noise_std = hp.pop("noise_std", None)
-    envs = DummyVecEnv([lambda r=r: make_training_env(config, r) for r in range(n_envs)])
+    envs = DummyVecEnv([functools.partial(make_training_env, config, r) for r in range(n_envs)])
     if noise_std is not None:
         from stable_baselines3.common.noise import NormalActionNoise
 
-        nu = envs.action_space.shape[0]
+        nu = int(np.prod(envs.action_space.shape or (1,)))
         hp["action_noise"] = NormalActionNoise(np.zeros(nu), float(noise_std) * np.ones(nu))
     return envs, hp
 
@@ -338,8 +339,7 @@ def _make_callback(
     from stable_baselines3.common.callbacks import BaseCallback
 
     curve: list[dict[str, float]] = list(resumed["curve"]) if resumed else []
-    total = config.timesteps
-    assert total is not None
+    total = int(config.timesteps or 0)  # set by RLConfig.__post_init__
     ckpt_every = max(total // config.checkpoints, 1)
     label = f"[{config.algo} {config.env} seed {config.seed}]"
     first = int(resumed["steps"]) if resumed else 0
@@ -548,7 +548,7 @@ def choose_design(agent: RLAgent, points: int = 41) -> DesignSearchResult:
         raise ValueError("choose_design needs a design-conditioned agent (wrappers.design_conditioning)")
     env = gym.make(cfg.env_id, **cfg.env_kwargs)
     space = design_space(env, preset, cfg.wrappers.design_bounds)
-    initial = env.unwrapped.design
+    initial = pendular_envs.unwrap(env).design
     if space.dim == 1:
         free = np.geomspace(space.free_lower[0], space.free_upper[0], points)[:, None]
     else:

@@ -36,12 +36,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields
-from typing import Any
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+import pendular_envs
 from agents.evaluation import EpisodeRecorder
 from pendular_envs import Design, PendularEnv
 
@@ -60,10 +61,7 @@ __all__ = [
 
 
 def base_env(env: gym.Env) -> PendularEnv:
-    base = env.unwrapped
-    if not isinstance(base, PendularEnv):
-        raise ValueError(f"these wrappers need an env of pendular_envs, got {type(base).__name__}")
-    return base
+    return pendular_envs.unwrap(env, "these wrappers")
 
 
 @dataclass(frozen=True)
@@ -195,7 +193,7 @@ class HorizonTermination(gym.Wrapper):
         base = base_env(self.env)
         if truncated and base.elapsed_steps >= base.horizon:
             terminated, truncated = True, False
-        return obs, reward, terminated, truncated, info
+        return obs, float(reward), terminated, truncated, info
 
 
 class DivergenceGuard(gym.Wrapper):
@@ -217,7 +215,7 @@ class DivergenceGuard(gym.Wrapper):
         k = base.robot.nx // 2
         if not np.all(np.abs(base.state[k:]) <= self.limit):
             return obs, penalty, True, False, {**info, "diverged": True}
-        return obs, reward, terminated, truncated, info
+        return obs, float(reward), terminated, truncated, info
 
 
 class UnitActions(gym.ActionWrapper):
@@ -237,7 +235,7 @@ class ScaleReward(gym.RewardWrapper):
         super().__init__(env)
         self.scale = float(scale)
 
-    def reward(self, reward: float) -> float:
+    def reward(self, reward: SupportsFloat) -> float:
         return self.scale * float(reward)
 
 

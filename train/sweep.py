@@ -1026,7 +1026,7 @@ def plot_summary(spec: SweepSpec, rows: list[dict[str, Any]], path: Path) -> Pat
         values = [r.get(key) for r in ok]
         numeric = all(_is_number(v) for v in values)
         if numeric:
-            xs = [float(v) for v in values]
+            xs = [float(v) for v in values if v is not None]  # all numbers (checked above)
             if min(xs) > 0 and max(xs) / min(xs) >= 20:
                 ax.set_xscale("log")
         else:
