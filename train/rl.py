@@ -427,13 +427,7 @@ def resume_rl(run_dir: str | Path, *, progress: bool = True, threads: int = 1) -
 
     torch.set_num_threads(threads)
     run_dir = Path(run_dir)
-    cfg_path = run_dir / "config.json"
-    if not cfg_path.is_file():
-        raise ValueError(f"{run_dir} is not an RL run directory (no config.json)")
-    try:
-        config = RLConfig.from_dict(json.loads(cfg_path.read_text()))
-    except (json.JSONDecodeError, TypeError) as exc:
-        raise ValueError(f"{cfg_path} is not a valid RL config: {exc}") from None
+    config = read_run_config(run_dir)
     evaluation = run_dir / "evaluation.json"
     if evaluation.is_file() and json.loads(evaluation.read_text()).get("steps", 0) >= (config.timesteps or 0):
         raise ValueError(f"{run_dir} is complete ({config.timesteps} steps trained): nothing to resume")
@@ -502,6 +496,17 @@ def _learn_and_finish(
     return result
 
 
+def read_run_config(run_dir: Path) -> RLConfig:
+    """The :class:`RLConfig` saved in an RL run directory (``ValueError`` if there is none)."""
+    cfg_path = run_dir / "config.json"
+    if not cfg_path.is_file():
+        raise ValueError(f"{run_dir} is not an RL run directory (no config.json)")
+    try:
+        return RLConfig.from_dict(json.loads(cfg_path.read_text()))
+    except (json.JSONDecodeError, TypeError) as exc:
+        raise ValueError(f"{cfg_path} is not a valid RL config: {exc}") from None
+
+
 def _drop_replay_buffer(run_dir: Path) -> None:
     resume = run_dir / RESUME_FILE
     if resume.is_file():
@@ -515,19 +520,13 @@ def _drop_replay_buffer(run_dir: Path) -> None:
 def load_agent(run_dir: str | Path, which: str = "final") -> RLAgent:
     """Reload a run's model (``which``: "final" -> model.zip, "best" -> best_model.zip)."""
     run_dir = Path(run_dir)
-    cfg_path = run_dir / "config.json"
-    if not cfg_path.is_file():
-        raise ValueError(f"{run_dir} is not an RL run directory (no config.json)")
+    config = read_run_config(run_dir)
     files = {"final": "model.zip", "best": "best_model.zip"}
     if which not in files:
         raise ValueError(f"which must be one of {list(files)}, got {which!r}")
     path = run_dir / files[which]
     if not path.is_file():
         raise ValueError(f"{run_dir} has no {files[which]} (training unfinished?)")
-    try:
-        config = RLConfig.from_dict(json.loads(cfg_path.read_text()))
-    except (json.JSONDecodeError, TypeError) as exc:
-        raise ValueError(f"{cfg_path} is not a valid RL config: {exc}") from None
     model = _algo_class(config.algo).load(path, device="cpu")
     name = f"{config.algo}:{run_dir.name}" + ("" if which == "final" else "(best)")
     return RLAgent(model, config, name=name)
