@@ -511,10 +511,11 @@ def _drop_replay_buffer(run_dir: Path) -> None:
     resume = run_dir / RESUME_FILE
     if resume.is_file():
         state = json.loads(resume.read_text())
-        if state.get("replay_buffer"):
-            (run_dir / "checkpoints" / state["replay_buffer"]).unlink(missing_ok=True)
-            state["replay_buffer"] = None
+        buffer = state.get("replay_buffer")
+        if buffer:
+            state["replay_buffer"] = None  # first no longer pointed at, then deleted
             write_atomic(resume, json.dumps(state, indent=2, default=json_default) + "\n")
+            (run_dir / "checkpoints" / buffer).unlink(missing_ok=True)
 
 
 def load_agent(run_dir: str | Path, which: str = "final") -> RLAgent:
