@@ -82,7 +82,8 @@ class Planner:
                 warnings.warn(
                     f"{type(self).__name__}.predict() was called at step 0 of its env again, for another state "
                     "and without episode_start: the env being stepped is not the planner's own, so it cannot "
-                    "know the time step. Build the planner on the env you step, or use planner.bind(env).",
+                    "know the time step. Build the planner on the env you step, or use planner.bind(env) "
+                    "(or pass episode_start=True when each call starts a new episode).",
                     RuntimeWarning,
                     stacklevel=3,
                 )
