@@ -258,9 +258,8 @@ def unwrap(env: Any, purpose: str = "this") -> PendularEnv:
     """
     base = getattr(env, "unwrapped", env)
     if not isinstance(base, PendularEnv):
-        raise ValueError(
-            f"{purpose} needs an env of pendular_envs (gym.make('pendular/...')), got {type(base).__name__}"
-        )
+        kind = f"{type(base).__module__}.{type(base).__qualname__}"
+        raise ValueError(f"{purpose} needs an env of pendular_envs (gym.make('pendular/...')), got {kind}")
     return base
 
 

@@ -421,3 +421,14 @@ def test_custom_cost_object_non_quadratic():
 def test_bad_cost_names_the_field(cost, pattern):
     with pytest.raises(ValueError, match=pattern):
         gym.make("pendular/Pendulum-v0", cost=cost)
+
+
+def test_unwrap_finds_the_pendular_env_beneath_wrappers_or_names_who_needs_it():
+    env = gym.wrappers.ClipAction(gym.make("pendular/Pendulum-v0"))
+    base = pendular_envs.unwrap(env)
+    assert isinstance(base, pendular_envs.PendulumEnv) and base is env.unwrapped
+    assert pendular_envs.unwrap(base) is base
+    with pytest.raises(
+        ValueError, match=r"co-design needs an env of pendular_envs .* got gymnasium\.envs\.classic_control"
+    ):
+        pendular_envs.unwrap(gym.make("Pendulum-v1"), "co-design")
