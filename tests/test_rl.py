@@ -35,7 +35,14 @@ def test_train_save_reload_identical(tmp_path, algo):
     config = RLConfig(env="pendulum", algo=algo, timesteps=256, seed=1, hparams=TINY[algo], eval_every=128)
     result = train_rl(config, tmp_path / algo, progress=False)
     run = tmp_path / algo
-    for name in ("config.json", "model.zip", "best_model.zip", "evaluation.json", "logs/progress.csv"):
+    for name in (
+        "config.json",
+        "model.zip",
+        "best_model.zip",
+        "evaluation.json",
+        "logs/progress.csv",
+        "learning_curve.png",
+    ):
         assert (run / name).is_file(), name
     assert list((run / "checkpoints").glob("model_*_steps.zip"))
     saved = json.loads((run / "evaluation.json").read_text())

@@ -1,4 +1,4 @@
-"""Figures of a co-design run (paper Figures 6, 9-15), drawn with matplotlib's OO API.
+"""Figures of a co-design run (paper Figures 6, 9-15) and of an RL run, drawn with matplotlib's OO API.
 
 No pyplot and no backend selection: ``Figure.savefig`` works headless without
 touching global matplotlib state.
@@ -40,6 +40,30 @@ def plot_cost(history: list[dict[str, Any]], path: Path, title: str) -> Path:
     ax.grid(alpha=0.3)
     if len({h["start"] for h in history}) > 1:
         ax.legend(fontsize=7)
+    fig.savefig(path)
+    return path
+
+
+def plot_learning_curve(
+    curve: list[dict[str, float]], path: Path, title: str, reference: tuple[str, float] | None = None
+) -> Path:
+    """An RL run's deterministic J at its periodic evaluations against env steps, with a
+    reference line (``(label, J)``, e.g. the iLQR optimum of the same task)."""
+    fig = _figure()
+    ax = fig.subplots()
+    steps = [c["step"] for c in curve]
+    costs = [c["J"] for c in curve]
+    ax.plot(steps, costs, marker="o" if len(curve) < 60 else None, ms=3, label="policy (deterministic)")
+    if reference is not None:
+        ax.axhline(reference[1], color="k", ls="--", lw=1, label=f"{reference[0]}: {reference[1]:.2f}")
+    finite = [c for c in costs if np.isfinite(c)]
+    if finite and min(finite) > 0 and max(finite) / min(finite) > 20:
+        ax.set_yscale("log")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("total cost J (the task episode)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
     fig.savefig(path)
     return path
 

@@ -485,6 +485,8 @@ def _learn_and_finish(
         result.design_search = choose_design(agent, points=config.design_grid)
         (run_dir / "design_search.json").write_text(json.dumps(result.design_search.to_dict(), indent=2) + "\n")
     (run_dir / "evaluation.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+    if curve:
+        _plot_curve(config, curve, run_dir / "learning_curve.png")
     if result.steps >= (config.timesteps or 0):
         _drop_replay_buffer(run_dir)  # complete: nothing will resume from it
     if progress:
@@ -494,6 +496,22 @@ def _learn_and_finish(
             flush=True,
         )
     return result
+
+
+def _plot_curve(config: RLConfig, curve: list[dict[str, float]], path: Path) -> None:
+    """``learning_curve.png``: the evaluation curve beside the iLQR optimum of the same task."""
+    from agents import ILQR
+
+    from .plots import plot_learning_curve
+
+    reference = None
+    if config.wrappers.design_conditioning is None:  # one task: the env's own design
+        try:
+            reference = ("iLQR (multi-start)", float(ILQR(gym.make(config.env_id, **config.env_kwargs)).plan().cost))
+        except (ValueError, FloatingPointError):  # a task iLQR cannot plan: the curve alone
+            reference = None
+    title = f"{config.algo.upper()} on {config.env_id}, seed {config.seed}"
+    plot_learning_curve(curve, path, title, reference)
 
 
 def read_run_config(run_dir: Path) -> RLConfig:
