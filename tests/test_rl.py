@@ -193,6 +193,13 @@ def test_cli_evaluate_and_compare(tmp_path, capsys):
     assert main([*argv, "--out", str(out)]) == 0
     rows = json.loads(out.read_text())
     assert [r["spec"] for r in rows] == ["zero", str(run)]
+    # --gif replays each agent's evaluated episode (it checks that the replay gives the same J)
+    gifs = tmp_path / "gifs"
+    assert main(["evaluate", "--env", "pendulum", "--agents", "ilqr", "zero", str(run), "--gif", str(gifs)]) == 0, (
+        capsys.readouterr().err
+    )
+    names = sorted(p.name for p in gifs.iterdir())
+    assert names == sorted(["ilqr.gif", "zero.gif", f"sac_{run.name}.gif"]), names
     # zero torque hanging still: 51 x 10 pi^2 on any design
     assert rows[0]["J"][0] == pytest.approx(510 * math.pi**2, rel=1e-12)
     report = tmp_path / "report"

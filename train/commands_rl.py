@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -181,6 +183,7 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="write the results as JSON to this file")
+    p.add_argument("--gif", metavar="DIR", default=None, help="write each agent's first episode as DIR/<agent>.gif")
     p.set_defaults(run=run_evaluate)
 
 
@@ -193,6 +196,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     agents = [(spec, resolve_agent(spec, args.seed)) for spec in args.agents]
     rows = []
     print(f"{'agent':<28} {'J mean':>12} {'J std':>9} {'success':>8} {'max|u|':>8} {'time/ep s':>10}")
+    gifs = []
     for spec, agent in agents:
         r = evaluate(agent, args.env, episodes=args.episodes, design=design, env_kwargs=env_kwargs, seed=args.seed)
         rows.append({"spec": spec, **r.to_dict()})
@@ -201,10 +205,32 @@ def run_evaluate(args: argparse.Namespace) -> int:
             f"{max(r.max_abs_u):>8.2f} {r.wall_time_mean:>10.3f}",
             flush=True,
         )
+        if args.gif:
+            gifs.append(episode_gif(r, Path(args.gif), env_kwargs))
+    if gifs:
+        print("GIFs: " + ", ".join(str(g) for g in gifs))
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(rows, indent=2) + "\n")
     return 0
+
+
+def episode_gif(result: Any, folder: Path, env_kwargs: dict[str, Any]) -> Path:
+    """Replay the first episode of an :class:`~agents.EvaluationResult` (its applied torques, from
+    its seed and design) and write it as ``folder/<agent>.gif``; the replay must reproduce the
+    evaluated J, so the GIF shows exactly the episode that was scored."""
+    import gymnasium as gym
+
+    from pendular_envs.rendering import record_episode
+
+    folder.mkdir(parents=True, exist_ok=True)
+    env = gym.make(pendular_envs.resolve_env_id(result.env_id), **env_kwargs)
+    pendular_envs.unwrap(env).design = result.design
+    name = re.sub(r"[^A-Za-z0-9_.-]+", "_", result.agent).strip("_") or "agent"
+    rec = record_episode(env, result.controls[0], folder / f"{name}.gif", seed=result.seeds[0])
+    if not result.diverged[0] and not math.isclose(rec.cost, result.J[0], rel_tol=1e-9, abs_tol=1e-9):
+        raise RuntimeError(f"replaying {result.agent}'s episode gave J = {rec.cost}, not the evaluated {result.J[0]}")
+    return rec.path
 
 
 # ---- compare --------------------------------------------------------------------------------------
