@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import platform
 import time
 from collections.abc import Callable
@@ -37,6 +36,8 @@ import numpy as np
 import torch
 
 import pendular_envs
+
+from .jsonio import json_default
 
 #: Numbers stated in the paper (sections VI-B and VI-C); nothing else here is the paper's.
 PAPER = {
@@ -1026,21 +1027,9 @@ def reproduce(out: str | Path, config: ReproduceConfig | None = None, *, progres
     check_list = checks(numbers)
     numbers["checks"] = check_list
     files.append(write_report(numbers, check_list, out))
-    (out / "numbers.json").write_text(json.dumps(_strip(numbers), indent=1, default=_json))
+    (out / "numbers.json").write_text(json.dumps(_strip(numbers), indent=1, default=json_default))
     files.append(out / "numbers.json")
     return Reproduction(out, numbers, check_list, files, numbers["wall_time"])
-
-
-def _json(value: Any) -> Any:
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, np.bool_):
-        return bool(value)
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, float) and not math.isfinite(value):
-        return str(value)
-    raise TypeError(f"not JSON serializable: {type(value).__name__}")
 
 
 # ---------------------------------------------------------------------------------------------
