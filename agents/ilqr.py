@@ -382,12 +382,12 @@ class ILQR(Planner):
             raise ValueError("this ILQR plans on a model, not on an env: build ILQR(env) for that env instead")
         new = super().bind(env)
         assert isinstance(new, ILQR)
+        new._kernel_cache = dict(self._kernel_cache)  # the copy looks kernels up on its own
         return new
 
     def _new_episode(self) -> None:
         super()._new_episode()
         self._episode = {}
-        self._kernel_cache = dict(self._kernel_cache)  # a bound copy looks kernels up on its own
 
     def _plan_window(self, x: np.ndarray, design: Any, window: int, init: np.ndarray | None) -> ILQRResult:
         problem = self._problem(x, design, init, window)
