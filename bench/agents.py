@@ -26,7 +26,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from _path import HERE, ROOT  # first: this file's name must not shadow the agents package
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
 
 # the problems of issue 3: (label, env id, make kwargs)
 ILQR_PROBLEMS = [
@@ -41,7 +42,7 @@ ILQR_PROBLEMS = [
 FIRST_CALL_SNIPPET = """
 import gc, json, time, gymnasium as gym, pendular_envs, torch
 torch.set_num_threads({threads})
-from agents import ILQR
+from pendular.agents import ILQR
 if {freeze}:
     gc.freeze()
 env = gym.make({env_id!r}, **{kwargs!r})
@@ -77,8 +78,9 @@ def bench_ilqr(args: argparse.Namespace) -> dict[str, Any]:
     # intra-op threads made the big batched Jacobian calls 20x slower under load
     torch.set_num_threads(args.torch_threads)
 
+    from pendular.agents import ILQR
+
     import pendular_envs  # noqa: F401
-    from agents import ILQR
 
     repeats = 5 if args.quick else 15
     fresh = 3 if args.quick else 7

@@ -32,11 +32,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
-from _path import HERE  # before agents: this file's name must not shadow the package
+from pendular.agents import ILQR
+from pendular.agents.ilqr import _augment, _backward
 
 import pendular_envs  # noqa: F401
-from agents import ILQR
-from agents.ilqr import _augment, _backward
+
+HERE = Path(__file__).resolve().parent
 
 PROBLEMS = (
     ("pendulum", "pendular/Pendulum-v0", {"horizon": 49}, ("m", "l")),

@@ -14,10 +14,8 @@ import argparse
 import statistics
 import time
 
-import _path  # noqa: F401  (first: the repository root on sys.path, not bench/)
 import torch
-
-from train.codesign import CoDesign, CodesignConfig
+from pendular.train.codesign import CoDesign, CodesignConfig
 
 RUNS = {
     "pendulum, iLQR, 30 it, lr 0.03": CodesignConfig(

@@ -20,7 +20,6 @@ import statistics
 import time
 from dataclasses import dataclass
 
-import _path  # noqa: F401  (first: the repository root on sys.path, not bench/)
 import gymnasium as gym
 import torch
 

@@ -22,14 +22,13 @@ from __future__ import annotations
 import argparse
 import time
 
-import _path  # noqa: F401  (first: the repository root on sys.path, not bench/)
 import gymnasium as gym
 import numpy as np
 import torch
+from pendular.agents import MPPI
+from pendular.agents.mppi import rollout_costs
 
 import pendular_envs  # noqa: F401  (registers the envs)
-from agents import MPPI
-from agents.mppi import rollout_costs
 
 K, T = 1000, 50
 

@@ -18,12 +18,11 @@ import json
 import time
 from pathlib import Path
 
-import _path  # noqa: F401  (first: the repository root on sys.path, not bench/)
 import gymnasium as gym
 import numpy as np
+from pendular.agents import MPPI
 
 import pendular_envs  # noqa: F401  (registers the envs)
-from agents import MPPI
 
 ILQR_OPTIMUM = {"pendulum": 1207.17, "acrobot": 749.565}
 PAPER_MPPI_MEAN = {"pendulum": 1916.33, "acrobot": 7460.87}

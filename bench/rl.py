@@ -21,7 +21,6 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
-import _path  # noqa: F401  (first: the repository root on sys.path, not bench/)
 import numpy as np
 
 SHORT = {"pendulum": "pend", "acrobot": "acro"}
@@ -29,15 +28,15 @@ SHORT = {"pendulum": "pend", "acrobot": "acro"}
 
 def ilqr_cost(env: str) -> float:
     """iLQR's J on the env's default episode, through the same harness."""
-    from agents import ILQR, evaluate
+    from pendular.agents import ILQR, evaluate
 
     return evaluate(lambda e: ILQR(e), env).J[0]
 
 
 def unfinished_evaluation(run: Path) -> dict | None:
     """For a run stopped before the end: the latest checkpoint as "final", best_model.zip as "best"."""
-    from agents import evaluate
-    from train.rl import RLAgent, RLConfig, _algo_class, load_agent
+    from pendular.agents import evaluate
+    from pendular.train.rl import RLAgent, RLConfig, _algo_class, load_agent
 
     ckpts = sorted(run.glob("checkpoints/model_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1]))
     if not ckpts:
@@ -118,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
             out = Path("runs") / f"{args.algo}-{SHORT.get(args.env, args.env)}-s{seed}"
             cmd = ["pendular", "train-rl", "--env", args.env, "--algo", args.algo]
             cmd += ["--timesteps", str(args.timesteps), "--seed", str(seed), "--out", str(out)]
-            subprocess.run([sys.executable, "-m", "train.cli", *cmd[1:]], check=True)
+            subprocess.run([sys.executable, "-m", "pendular.train.cli", *cmd[1:]], check=True)
             runs.append(out)
     print(summarize(runs))
     return 0

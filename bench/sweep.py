@@ -31,9 +31,7 @@ import tempfile
 import time
 from pathlib import Path
 
-import _path  # noqa: F401  (first: the repository root on sys.path, not bench/)
-
-from train.sweep import create_sweep, parse_sweep, run_sweep
+from pendular.train.sweep import create_sweep, parse_sweep, run_sweep
 
 LRS = [0.002, 0.004, 0.006, 0.008, 0.01, 0.012, 0.014, 0.016]
 

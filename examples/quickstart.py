@@ -10,11 +10,11 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import torch
+from pendular.agents import ILQR, evaluate
+from pendular.train.codesign import CoDesign, CodesignConfig
 
 import pendular_envs  # noqa: F401  (registers the envs)
-from agents import ILQR, evaluate
 from pendular_envs import PendulumDesign
-from train.codesign import CoDesign, CodesignConfig
 
 
 def main() -> None:

@@ -9,13 +9,13 @@ if [ ! -x .venv/bin/python ]; then
   "$PY" -m venv .venv
 fi
 STAMP=.venv/.pendular-installed
-WANT=$(sha256sum pyproject.toml | cut -d' ' -f1)
+WANT=$(cat pyproject.toml constraints.txt | sha256sum | cut -d" " -f1)
 if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$WANT" ]; then
   exit 0
 fi
 LOG=.venv/install.log
-# torch is pinned in pyproject.toml to the CPU wheel (torch==2.13.0).
-if ! { .venv/bin/python -m pip install --upgrade pip && .venv/bin/python -m pip install -e ".[dev,ray]"; } >"$LOG" 2>&1; then
+# constraints.txt pins torch to the CPU wheel that lies on disk (pyproject.toml has the range).
+if ! { .venv/bin/python -m pip install --upgrade pip && .venv/bin/python -m pip install -c constraints.txt -e ".[dev,ray]"; } >"$LOG" 2>&1; then
   tail -n 40 "$LOG" >&2
   echo "setup_env.sh: installation failed; full log in $LOG" >&2
   exit 1

@@ -1,7 +1,7 @@
 """The benchmark scripts start (argument parsing and imports) when run as ``python bench/<script>.py``.
 
-Run as a script, bench/ comes first on sys.path, where bench/agents.py would shadow the
-``agents`` package; bench/_path.py puts the repository root first instead.
+Run as a script, bench/ comes first on sys.path; bench/agents.py cannot shadow the planners,
+which are imported as ``pendular.agents``.
 """
 
 from __future__ import annotations
@@ -27,10 +27,3 @@ def test_script_starts(script: str) -> None:
     )
     assert proc.returncode == 0, proc.stderr
     assert "usage:" in proc.stdout
-
-
-def test_bench_folder_does_not_shadow_the_agents_package() -> None:
-    code = "import sys; sys.path.insert(0, 'bench'); import _path, agents; print(agents.ILQR.__module__)"
-    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip() == "agents.ilqr"

@@ -3,11 +3,10 @@
 import json
 
 import numpy as np
+import pendular.train.codesign as cdmod
 import pytest
-
-import train.codesign as cdmod
-from train.cli import main as cli
-from train.codesign import CoDesign, CodesignConfig, RunStore, resume
+from pendular.train.cli import main as cli
+from pendular.train.codesign import CoDesign, CodesignConfig, RunStore, resume
 
 PEND = {"env": "pendulum", "env_kwargs": {"horizon": 49}}
 ACRO_AUTHORS = {"env": "acrobot", "env_kwargs": {"preset": "authors-code", "horizon": 49}}
@@ -247,7 +246,7 @@ def test_killed_process_resumes_to_the_uninterrupted_result(tmp_path):
     assert cli([*args, "--out", str(full)]) == 0
     out = tmp_path / "killed"
     env = dict(os.environ, PYTHONPATH=os.getcwd())
-    proc = subprocess.Popen([sys.executable, "-m", "train.cli", *args, "--out", str(out)], env=env)
+    proc = subprocess.Popen([sys.executable, "-m", "pendular.train.cli", *args, "--out", str(out)], env=env)
     deadline = time.time() + 120
     while time.time() < deadline:
         hist = out / "history.jsonl"

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 import torch
+from pendular.train.constraints import make_design_space
 
 from pendular_envs import AcrobotDesign, PendulumDesign
-from train.constraints import make_design_space
 
 
 def test_pendulum_paper_preset_keeps_inertia_and_bounds():

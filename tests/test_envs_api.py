@@ -360,7 +360,8 @@ def _episode_return(env, controls):
 
 @pytest.mark.parametrize("env_id", ["pendular/Pendulum-v0", "pendular/Acrobot-v0"])
 def test_cost_keyword_changes_rewards_twin_and_planners_alike(env_id):
-    from agents import ILQR
+    from pendular.agents import ILQR
+
     from pendular_envs import QuadraticCost
 
     default = gym.make(env_id, horizon=20)
@@ -383,7 +384,8 @@ def test_cost_keyword_changes_rewards_twin_and_planners_alike(env_id):
 def test_custom_cost_object_non_quadratic():
     # any object with stage(x, u), final(x) and target; written generically (physics.trig) so
     # that floats, NumPy and torch all work; its Hessian is not constant (iLQR differentiates it)
-    from agents import ILQR
+    from pendular.agents import ILQR
+
     from pendular_envs import physics
 
     class SwingCost:

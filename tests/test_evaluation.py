@@ -6,10 +6,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-
-from agents import EvaluationResult, ZeroTorque, evaluate
-from agents.evaluation import EpisodeRecorder, is_success
-from train.rl_wrappers import WrapperConfig, wrap
+from pendular.agents import EvaluationResult, ZeroTorque, evaluate
+from pendular.agents.evaluation import EpisodeRecorder, is_success
+from pendular.train.rl_wrappers import WrapperConfig, wrap
 
 
 class SequenceAgent:
@@ -169,7 +168,7 @@ def test_a_planner_built_on_another_env_is_bound_to_the_evaluation_env():
     # every step, a different controller with a different J)
     import warnings
 
-    from agents import ILQR, MPPI
+    from pendular.agents import ILQR, MPPI
 
     own = gym.make("pendular/Pendulum-v0", horizon=30, m=0.7)
     plan = ILQR(gym.make("pendular/Pendulum-v0", horizon=30, m=0.4)).plan()

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 import torch
+from pendular.train import gradients
+from pendular.train.codesign import make_env
+from pendular.train.constraints import make_design_space
 
 import pendular_envs  # noqa: F401
 from pendular_envs import AcrobotDesign, PendulumDesign
-from train import gradients
-from train.codesign import make_env
-from train.constraints import make_design_space
 
 CASES = [
     ("pendulum", {"horizon": 49}, PendulumDesign, "paper"),

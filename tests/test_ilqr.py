@@ -7,9 +7,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from pendular.agents import ILQR, ILQRResult
 
 import pendular_envs  # noqa: F401  (registers the envs)
-from agents import ILQR, ILQRResult
 from pendular_envs import PendulumDesign
 
 
@@ -359,7 +359,7 @@ def test_envs_and_planners_pickle():
     # pickle round trip (compiled kernels are rebuilt in the new process) and plan the same
     import pickle
 
-    from agents import MPPI
+    from pendular.agents import MPPI
 
     env = gym.make("pendular/Acrobot-v0", preset="authors-code", horizon=49)
     agent = ILQR(env)
@@ -380,7 +380,7 @@ def test_envs_and_planners_pickle():
 def test_forward_mode_derivatives_in_blocks_of_members_equal_one_call(monkeypatch):
     # wide batches are differentiated in blocks of members (cache-sized tangents); each
     # block must get its own members' designs, and the result must not depend on blocking
-    import agents.ilqr as ilqr_module
+    import pendular.agents.ilqr as ilqr_module
 
     env = gym.make("pendular/Acrobot-v0", horizon=12)
     agent = ILQR(env)

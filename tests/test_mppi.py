@@ -8,11 +8,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from pendular.agents import MPPI, MPPIResult
+from pendular.agents import mppi as mppi_module
+from pendular.agents.base import PlanResult
 
 import pendular_envs  # noqa: F401  (registers the envs)
-from agents import MPPI, MPPIResult
-from agents import mppi as mppi_module
-from agents.base import PlanResult
 
 
 def pendulum(horizon: int = 12) -> gym.Env:

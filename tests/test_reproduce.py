@@ -15,10 +15,10 @@ import re
 import gymnasium as gym
 import numpy as np
 import pytest
+from pendular.train import reproduce as rp
+from pendular.train.cli import main
 
 import pendular_envs  # noqa: F401
-from train import reproduce as rp
-from train.cli import main
 
 
 @pytest.fixture(scope="module")

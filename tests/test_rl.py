@@ -7,14 +7,13 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-
-from agents import evaluate
-from agents.evaluation import EpisodeRecorder
-from train.cli import main
-from train.commands_rl import read_codesign_run
-from train.constraints import make_design_space
-from train.rl import RLConfig, choose_design, load_agent, train_rl
-from train.rl_wrappers import WrapperConfig, normalized_design, wrap
+from pendular.agents import evaluate
+from pendular.agents.evaluation import EpisodeRecorder
+from pendular.train.cli import main
+from pendular.train.commands_rl import read_codesign_run
+from pendular.train.constraints import make_design_space
+from pendular.train.rl import RLConfig, choose_design, load_agent, train_rl
+from pendular.train.rl_wrappers import WrapperConfig, normalized_design, wrap
 
 TINY = {
     "sac": {"learning_starts": 50, "batch_size": 32, "policy_kwargs": {"net_arch": [16, 16]}},
@@ -65,7 +64,7 @@ def test_train_save_reload_identical(tmp_path, algo):
 
 
 def result_model_predict(result, obs):
-    from train.rl import _algo_class
+    from pendular.train.rl import _algo_class
 
     model = _algo_class(result.config.algo).load(result.run_dir / "model.zip", device="cpu")
     return model.predict(obs, deterministic=True)
@@ -229,9 +228,8 @@ class _Crash(Exception):
 
 
 def test_interrupted_run_resumes_from_its_checkpoint_with_its_replay_buffer(tmp_path, monkeypatch, capsys):
+    import pendular.train.rl as rl
     from stable_baselines3.common.save_util import load_from_pkl
-
-    import train.rl as rl
 
     run = tmp_path / "sac"
     config = RLConfig(

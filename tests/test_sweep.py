@@ -10,9 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from train.cli import main
-from train.sweep import (
+from pendular.train.cli import main
+from pendular.train.sweep import (
     _ray_job_shared,
     create_sweep,
     expand,
@@ -324,7 +323,7 @@ def test_interrupted_rl_job_continues_from_its_resume_point(tmp_path):
     (run_dir / "config.json").write_text("{}")
     assert pending(out, jobs) == {jobs[0].id: "fresh"}
     # one killed after a checkpoint continues from it: train it halfway, as a kill would leave it
-    from train.rl import RLConfig, resume_rl, train_rl
+    from pendular.train.rl import RLConfig, resume_rl, train_rl
 
     config = RLConfig(**{**jobs[0].config, "timesteps": 100})
     train_rl(config, run_dir, progress=False)

@@ -13,13 +13,13 @@ import sys
 
 # subcommand name -> module defining add_parser(subparsers)
 COMMANDS = {
-    "demo": "train.demo",
-    "train-rl": "train.commands_rl",
-    "evaluate": "train.commands_rl",
-    "compare": "train.commands_rl",
-    "codesign": "train.commands_codesign",
-    "sweep": "train.commands_sweep",
-    "reproduce": "train.reproduce",
+    "demo": "pendular.train.demo",
+    "train-rl": "pendular.train.commands_rl",
+    "evaluate": "pendular.train.commands_rl",
+    "compare": "pendular.train.commands_rl",
+    "codesign": "pendular.train.commands_codesign",
+    "sweep": "pendular.train.commands_sweep",
+    "reproduce": "pendular.train.reproduce",
 }
 
 

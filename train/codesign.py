@@ -202,7 +202,7 @@ def make_env(env: str, env_kwargs: dict[str, Any] | None = None, **extra: Any) -
 
 def make_controller(name: str, env: gym.Env, kwargs: dict[str, Any], seed: int | None = None) -> Any:
     """Build the control optimizer ``name`` for ``env``."""
-    from agents import ILQR, MPPI
+    from pendular.agents import ILQR, MPPI
 
     try:
         if name == "ilqr":

@@ -80,7 +80,7 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from train.rl import RLConfig, WrapperConfig, resume_rl, train_rl
+    from pendular.train.rl import RLConfig, WrapperConfig, resume_rl, train_rl
 
     if isinstance(args.threads, bool) or args.threads < 1:
         raise ValueError(f"--threads must be >= 1, got {args.threads}")
@@ -128,11 +128,11 @@ def _train_summary(result: Any) -> dict[str, Any]:
 def resolve_agent(spec: str, seed: int = 0) -> Any:
     """``ilqr``, ``mppi``, ``zero`` or an RL run directory -> predictor or factory ``env -> predictor``."""
     if spec == "zero":
-        from agents.zero import ZeroTorque
+        from pendular.agents.zero import ZeroTorque
 
         return ZeroTorque()
     if spec in ("ilqr", "mppi"):
-        import agents
+        from pendular import agents
 
         cls = getattr(agents, spec.upper() if spec == "mppi" else "ILQR", None)
         if cls is None:
@@ -145,7 +145,7 @@ def resolve_agent(spec: str, seed: int = 0) -> Any:
         spec, which = spec[: -len("@best")], "best"
     path = Path(spec)
     if path.is_dir():
-        from train.rl import load_agent
+        from pendular.train.rl import load_agent
 
         return load_agent(path, which=which)
     raise ValueError(f"agent {spec!r} is neither one of {list(PLANNERS)} nor an RL run directory (DIR or DIR@best)")
@@ -188,7 +188,7 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
-    from agents.evaluation import evaluate
+    from pendular.agents.evaluation import evaluate
 
     pendular_envs.resolve_env_id(args.env)
     env_kwargs = parse_json("--env-kwargs", args.env_kwargs) or {}
@@ -292,7 +292,7 @@ def compare(
 
     Writes ``compare.csv``, ``compare.md`` and ``compare.png`` in ``out``; returns the rows.
     """
-    from agents.evaluation import evaluate
+    from pendular.agents.evaluation import evaluate
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -162,7 +162,7 @@ def with_final_weights(robot: str, kwargs: dict[str, Any], weights: tuple[float,
 
 
 def success(env: gym.Env, final_state: Any) -> bool:
-    from agents.evaluation import is_success
+    from pendular.agents.evaluation import is_success
 
     return is_success(np.asarray(final_state), pendular_envs.unwrap(env).system.target)
 
@@ -183,7 +183,7 @@ def summary(costs: list[float]) -> dict[str, Any]:
 # Control (section VI-B)
 # ---------------------------------------------------------------------------------------------
 def ilqr_run(env: gym.Env, **settings: Any) -> dict[str, Any]:
-    from agents import ILQR
+    from pendular.agents import ILQR
 
     res = ILQR(env, **settings).plan()
     return {
@@ -207,7 +207,7 @@ def mppi_trials(
 
     ``measure(result)``: an extra cost of each plan (e.g. under another cost function).
     """
-    from agents import MPPI
+    from pendular.agents import MPPI
 
     costs, extra, wins, times = [], [], [], []
     median_plan = None
@@ -241,7 +241,7 @@ def mppi_trials(
 
 def mppi_paper_settings(env: gym.Env) -> dict[str, Any]:
     """Constructor keywords of :meth:`agents.MPPI.paper` (read off the preset, not retyped)."""
-    from agents import MPPI
+    from pendular.agents import MPPI
 
     agent = MPPI.paper(env, seed=0)
     return {
@@ -411,7 +411,7 @@ def codesign_section(cfg: ReproduceConfig, out: Path) -> tuple[dict[str, Any], l
         runs[key] = (cd, result)
     # J* at the authors' final acrobot design (their l1 = 0.709), next to their 479.47
     cd, _ = runs["acrobot-ilqr/authors-code"]
-    from agents import ILQR
+    from pendular.agents import ILQR
 
     phi = np.array([[AUTHORS_CODE["acrobot_codesign_final_l1"]]])
     design = cd.designs(phi)[0]
@@ -427,7 +427,7 @@ def codesign_section(cfg: ReproduceConfig, out: Path) -> tuple[dict[str, Any], l
 def comparison_section(cfg: ReproduceConfig, codesign: dict[str, Any]) -> dict[str, Any]:
     """J of planners (and given RL runs) on the initial and the co-designed pendulum,
     through :func:`agents.evaluation.evaluate` (J on the env's own rewards)."""
-    from agents import ILQR, MPPI, ZeroTorque, evaluate
+    from pendular.agents import ILQR, MPPI, ZeroTorque, evaluate
 
     t0 = time.perf_counter()
     run = codesign["pendulum-ilqr/authors-code"]
@@ -938,7 +938,7 @@ def beyond_text(n: dict[str, Any]) -> list[str]:
         "",
         "### One evaluation harness: planners (and RL) on the initial and co-designed pendulum",
         "",
-        f"`agents.evaluate` (J from the env's own rewards, actions clipped at the env's torque limit), env "
+        f"`pendular.agents.evaluate` (J from the env's own rewards, actions clipped at the env's torque limit), env "
         f"`{json.dumps(cmp_['env_kwargs'])}`, co-designed design {_design_text(cmp_['codesigned'])}.",
         "",
         "| Agent | J initial design | balanced | J co-designed | balanced | time/episode [s] |",

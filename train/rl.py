@@ -43,9 +43,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from pendular.agents.evaluation import EpisodeRecorder, EvaluationResult, evaluate
 
 import pendular_envs
-from agents.evaluation import EpisodeRecorder, EvaluationResult, evaluate
 
 from .jsonio import json_default, write_atomic
 from .rl_wrappers import WrapperConfig, design_space, wrap
@@ -500,7 +500,7 @@ def _learn_and_finish(
 
 def _plot_curve(config: RLConfig, curve: list[dict[str, float]], path: Path) -> None:
     """``learning_curve.png``: the evaluation curve beside the iLQR optimum of the same task."""
-    from agents import ILQR
+    from pendular.agents import ILQR
 
     from .plots import plot_learning_curve
 

@@ -41,9 +41,9 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from pendular.agents.evaluation import EpisodeRecorder
 
 import pendular_envs
-from agents.evaluation import EpisodeRecorder
 from pendular_envs import Design, PendularEnv
 
 __all__ = [
@@ -279,7 +279,7 @@ class DesignSampler(gym.Wrapper):
 
 def design_space(env: gym.Env, preset: str, bounds: dict[str, Any] | None = None) -> Any:
     """The feasible set of ``preset`` around the env's current design (train.constraints)."""
-    from train.constraints import make_design_space
+    from pendular.train.constraints import make_design_space
 
     base = base_env(env)
     return make_design_space(type(base.design), base.design, preset, bounds)
@@ -303,7 +303,7 @@ def wrap(
     """
     bounds = None
     if config.design_conditioning is not None:
-        from train.constraints import check_bounds
+        from pendular.train.constraints import check_bounds
 
         # the normalization uses the bounds only, so evaluation works at any design
         bounds = check_bounds(type(base_env(env).design), config.design_bounds)

@@ -173,7 +173,10 @@ def load_sweep(path: str | Path) -> SweepSpec:
         except yaml.YAMLError as exc:
             raise ValueError(f"{path}: not valid YAML: {exc}") from None
     elif suffix == ".toml":
-        import tomllib
+        if sys.version_info >= (3, 11):
+            import tomllib
+        else:  # the same parser, as a package, before 3.11
+            import tomli as tomllib
 
         try:
             data = tomllib.loads(text)
@@ -523,7 +526,7 @@ def _worker_init() -> None:
 
     torch.set_num_threads(1)
     # Import the runners once per worker, so that a job's wall time is its own work.
-    import agents  # noqa: F401
+    import pendular.agents  # noqa: F401
 
     from . import codesign  # noqa: F401
 
@@ -841,7 +844,7 @@ def _pool_context() -> Any:
     # starts in milliseconds rather than re-importing everything (spawn).
     ctx = mp.get_context("forkserver")
     # (torch._dynamo: the first torch.optim optimizer imports it, 1-2 s per process.)
-    ctx.set_forkserver_preload(["train.sweep", "train.codesign", "agents", "torch._dynamo"])
+    ctx.set_forkserver_preload(["pendular.train.sweep", "pendular.train.codesign", "pendular.agents", "torch._dynamo"])
     return ctx
 
 
