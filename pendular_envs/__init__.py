@@ -9,7 +9,7 @@ from __future__ import annotations
 import gymnasium as gym
 
 from .designs import AcrobotConstants, AcrobotDesign, Design, PendulumConstants, PendulumDesign
-from .envs import ACROBOT_PRESETS, AcrobotEnv, PendularEnv, PendulumEnv, unwrap
+from .envs import ACROBOT_PRESETS, DEFAULT_HORIZON, ONE_HORIZON, AcrobotEnv, PendularEnv, PendulumEnv, unwrap
 from .systems import ACROBOT, PENDULUM, ROBOTS, QuadraticCost, Robot, System
 from .twin import Twin
 
@@ -29,14 +29,18 @@ def resolve_env_id(name: str) -> str:
     )
 
 
-def _register() -> None:
-    if ENV_IDS["pendulum"] not in gym.registry:
-        gym.register(ENV_IDS["pendulum"], entry_point="pendular_envs.envs:make_pendulum")
-    if ENV_IDS["acrobot"] not in gym.registry:
-        gym.register(ENV_IDS["acrobot"], entry_point="pendular_envs.envs:make_acrobot")
+def register(env_id: str, entry_point: str, horizon: int = DEFAULT_HORIZON) -> None:
+    """Register a pendular env with Gymnasium's conventions (once; later calls are no-ops).
+
+    The horizon is the spec's ``max_episode_steps`` (``gym.make``'s ``TimeLimit``, the
+    only one), kept equal to the env's ``horizon`` by :func:`pendular_envs.envs.one_horizon`.
+    """
+    if env_id not in gym.registry:
+        gym.register(env_id, entry_point=entry_point, max_episode_steps=horizon, additional_wrappers=(ONE_HORIZON,))
 
 
-_register()
+register(ENV_IDS["pendulum"], "pendular_envs.envs:PendulumEnv")
+register(ENV_IDS["acrobot"], "pendular_envs.envs:AcrobotEnv")
 
 __all__ = [
     "ACROBOT",
@@ -56,6 +60,8 @@ __all__ = [
     "Robot",
     "System",
     "Twin",
+    "DEFAULT_HORIZON",
+    "register",
     "resolve_env_id",
     "unwrap",
 ]

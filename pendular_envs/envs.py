@@ -11,6 +11,7 @@ The physics runs on Python floats through :class:`~pendular_envs.systems.System`
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -25,6 +26,8 @@ from .systems import ACROBOT, PENDULUM, QuadraticCost, Robot, System
 from .twin import Twin
 
 DEFAULT_MAX_TORQUE = 50.0
+#: the paper's horizon N (control steps per episode), registered as ``max_episode_steps``
+DEFAULT_HORIZON = 50
 
 
 class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -82,18 +85,14 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
         )
         self.robot = robot
         self._design = design
-        if not (isinstance(max_torque, (int, float)) and max_torque > 0 and not math.isnan(max_torque)):
-            raise ValueError(f"max_torque must be a number in (0, inf], got {max_torque!r}")
-        self.max_torque = float(max_torque)
+        self._state: tuple[float, ...] = self.system.start
+        self._t = 0
+        self.max_torque = max_torque
         self.reset_noise = _check_noise(reset_noise)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
-        high = np.full(robot.nu, self.max_torque, dtype=np.float64)
-        self.action_space = spaces.Box(-high, high, dtype=np.float64)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(robot.nx,), dtype=np.float64)
-        self._state: tuple[float, ...] = self.system.start
-        self._t = 0
         self._renderer: Any = None
 
     # ---- design --------------------------------------------------------------------------
@@ -121,13 +120,72 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
         """The differentiable torch twin of this env, with its current design."""
         return Twin(self.system, self._design)
 
+    # ---- task settings: changed between episodes only ----------------------------------------
+    def _between_episodes(self, name: str) -> None:
+        if 0 < self._t < self.system.horizon:
+            raise RuntimeError(
+                f"cannot change {name} during an episode (step {self._t} of {self.system.horizon}): "
+                "change it before reset() or after the episode's last step"
+            )
+
+    def _change_system(self, name: str, **changes: Any) -> None:
+        self._between_episodes(name)
+        # System validates (and names) the new value; the kernels follow the new system
+        self.system = dataclasses.replace(self.system, **changes)
+
+    def _set_constant(self, name: str, value: Any) -> None:
+        constants = self.system.constants
+        self._change_system(name, constants=dataclasses.replace(constants, **{name: value}))
+
     @property
     def horizon(self) -> int:
+        """Control steps per episode (``max_episode_steps`` of ``gym.make``; read-only)."""
         return self.system.horizon
+
+    @horizon.setter
+    def horizon(self, value: Any) -> None:
+        raise AttributeError(
+            f"horizon is fixed when the env is made (it is Gymnasium's max_episode_steps too): "
+            f"gym.make(id, max_episode_steps={value!r}) or gym.make(id, horizon={value!r})"
+        )
+
+    def _set_horizon(self, horizon: int) -> None:
+        # for one_horizon only: the TimeLimit of gym.make is rebuilt beside it
+        self._change_system("horizon", horizon=horizon)
 
     @property
     def dt(self) -> float:
+        """Control (and integration) step [s]; assign between episodes."""
         return self.system.dt
+
+    @dt.setter
+    def dt(self, value: Any) -> None:
+        self._change_system("dt", dt=value)
+
+    @property
+    def integrator(self) -> str:
+        """ "euler" or "rk4"; assign between episodes."""
+        return self.system.integrator
+
+    @integrator.setter
+    def integrator(self, value: Any) -> None:
+        if not value:  # System reads "" as the robot's default
+            raise ValueError(f"integrator must be one of ['euler', 'rk4'], got {value!r}")
+        self._change_system("integrator", integrator=value)
+
+    @property
+    def max_torque(self) -> float:
+        """Torque limit [N m] (actions are clipped to it); assign between episodes."""
+        return self._max_torque
+
+    @max_torque.setter
+    def max_torque(self, value: Any) -> None:
+        if isinstance(value, bool) or not (isinstance(value, (int, float)) and value > 0 and not math.isnan(value)):
+            raise ValueError(f"max_torque must be a number in (0, inf], got {value!r}")
+        self._between_episodes("max_torque")
+        self._max_torque = float(value)
+        high = np.full(self.robot.nu, self._max_torque, dtype=np.float64)
+        self.action_space = spaces.Box(-high, high, dtype=np.float64)
 
     @property
     def state(self) -> np.ndarray:
@@ -269,6 +327,16 @@ def _check_noise(value: Any) -> float:
     return float(value)
 
 
+def _constant_property(name: str) -> property:
+    def get(self: PendularEnv) -> float:
+        return getattr(self.system.constants, name)
+
+    def set_(self: PendularEnv, value: float) -> None:
+        self._set_constant(name, value)
+
+    return property(get, set_, doc=f"physical constant {name}; assign between episodes (see the constants dataclass)")
+
+
 def _design_property(name: str) -> property:
     def get(self: PendularEnv) -> float:
         return getattr(self._design, name)
@@ -292,6 +360,8 @@ class PendulumEnv(PendularEnv):
 
     m = _design_property("m")
     l = _design_property("l")  # noqa: E741
+    g = _constant_property("g")
+    damping = _constant_property("damping")
 
     def __init__(
         self,
@@ -302,7 +372,7 @@ class PendulumEnv(PendularEnv):
         damping: float = 1.0,
         dt: float = 0.1,
         integrator: str = "euler",
-        horizon: int = 50,
+        horizon: int = DEFAULT_HORIZON,
         max_torque: float = DEFAULT_MAX_TORQUE,
         start: Any = None,
         reset_noise: float = 0.0,
@@ -348,6 +418,8 @@ class AcrobotEnv(PendularEnv):
     m2 = _design_property("m2")
     l1 = _design_property("l1")
     l2 = _design_property("l2")
+    g = _constant_property("g")
+    inertia_coeff = _constant_property("inertia_coeff")
 
     def __init__(
         self,
@@ -361,7 +433,7 @@ class AcrobotEnv(PendularEnv):
         g: float = 9.81,
         dt: float = 0.1,
         integrator: str = "rk4",
-        horizon: int = 50,
+        horizon: int = DEFAULT_HORIZON,
         max_torque: float = DEFAULT_MAX_TORQUE,
         start: Any = None,
         reset_noise: float = 0.0,
@@ -389,17 +461,48 @@ class AcrobotEnv(PendularEnv):
         )
 
 
-def _with_time_limit(env: PendularEnv) -> gym.Env:
-    # Gymnasium's TimeLimit at the env's own horizon (gym.make's registry value
-    # cannot follow the ``horizon`` keyword).
-    return TimeLimit(env, max_episode_steps=env.horizon)
+def one_horizon(env: gym.Env) -> gym.Env:
+    """Make ``horizon`` and Gymnasium's ``max_episode_steps`` one value.
+
+    Registered as the ids' last wrapper: ``gym.make`` calls it on its ``TimeLimit``.
+    An explicit ``horizon=`` keyword sets the ``TimeLimit``; otherwise the
+    ``TimeLimit`` (the registered 50 or ``max_episode_steps=``) sets the env's
+    horizon, so the final cost is always paid at the step the episode ends and the
+    return is ``-J``.  Recorded in the env's spec, so ``gym.make(env.spec)`` is the
+    same env.  Without a ``TimeLimit`` (``max_episode_steps=-1``) the env ends its
+    episodes at its own horizon.
+    """
+    if not isinstance(env, TimeLimit):
+        return env
+    base = unwrap(env, "one_horizon")
+    spec = base.spec
+    steps = env.spec.max_episode_steps if env.spec is not None else None
+    assert spec is not None and isinstance(steps, int)  # gym.make sets both
+    given = spec.kwargs.get("horizon")
+    if given is not None:
+        registered = gym.spec(spec.id).max_episode_steps if spec.id in gym.registry else None
+        if steps not in (given, registered):
+            raise ValueError(
+                f"horizon={given!r} and max_episode_steps={steps!r} disagree: they are one value "
+                "(the episode's length, the final cost paid at its last step); give one of them"
+            )
+        steps = base.horizon
+    elif steps != base.horizon:
+        base._set_horizon(steps)
+    return OneHorizonTimeLimit(env.env, steps)
 
 
-def make_pendulum(**kwargs: Any) -> gym.Env:
-    """Entry point of ``pendular/Pendulum-v0``."""
-    return _with_time_limit(PendulumEnv(**kwargs))
+class OneHorizonTimeLimit(TimeLimit):
+    """Gymnasium's ``TimeLimit`` whose spec records :func:`one_horizon`, so that
+    ``gym.make(env.spec)`` runs it again."""
+
+    @property
+    def spec(self) -> gym.envs.registration.EnvSpec | None:  # type: ignore[override]
+        spec = super().spec
+        if spec is not None and ONE_HORIZON not in spec.additional_wrappers:
+            spec.additional_wrappers = (*spec.additional_wrappers, ONE_HORIZON)
+        return spec
 
 
-def make_acrobot(**kwargs: Any) -> gym.Env:
-    """Entry point of ``pendular/Acrobot-v0``."""
-    return _with_time_limit(AcrobotEnv(**kwargs))
+#: the registry entry of :func:`one_horizon` (a function: no wrapper layer at run time)
+ONE_HORIZON = gym.envs.registration.WrapperSpec("one_horizon", "pendular_envs.envs:one_horizon", {})

@@ -1,0 +1,157 @@
+"""Gymnasium's conventions: the horizon is max_episode_steps, specs round-trip, settings take effect."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.wrappers import TimeLimit
+
+import pendular_envs
+from pendular_envs import ENV_IDS
+
+IDS = sorted(ENV_IDS.values())
+
+
+def _time_limits(env: gym.Env) -> list[int]:
+    out = []
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, TimeLimit):
+            out.append(env.spec.max_episode_steps if env.spec is not None else -1)
+        env = env.env
+    return out
+
+
+def _episode(env: gym.Env, seed: int = 3) -> tuple[list[float], list[tuple[float, ...]], list[float]]:
+    """Rewards, states (x_0 .. x_T) and clipped torques of one random-torque episode."""
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    rewards, states, torques = [], [tuple(obs)], []
+    while True:
+        obs, reward, terminated, truncated, info = env.step(rng.uniform(-8.0, 8.0, size=1))
+        rewards.append(float(reward))
+        states.append(tuple(obs))
+        torques.append(float(info["torque"][0]))
+        if terminated or truncated:
+            return rewards, states, torques
+
+
+def _cost_j(base: pendular_envs.PendularEnv, states: list, torques: list) -> float:
+    """The paper's J of a trajectory, from the system's cost functions (not the env's rewards)."""
+    system = base.system
+    stage = sum(float(system.stage_cost(x, (u,))) for x, u in zip(states[:-1], torques))
+    return stage + float(system.final_cost(states[-1]))
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_registered_horizon_is_max_episode_steps(env_id):
+    assert gym.spec(env_id).max_episode_steps == pendular_envs.DEFAULT_HORIZON
+    env = gym.make(env_id)
+    assert env.spec.max_episode_steps == env.unwrapped.horizon == 50
+    assert _time_limits(env) == [50]  # exactly one TimeLimit: the entry point adds none
+
+
+@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize("steps", [30, 100])
+def test_max_episode_steps_is_the_horizon_and_the_return_is_minus_j(env_id, steps):
+    env = gym.make(env_id, max_episode_steps=steps)
+    base = env.unwrapped
+    assert base.horizon == steps and _time_limits(env) == [steps]
+    rewards, states, torques = _episode(env)
+    assert len(rewards) == steps  # neither cut at the old 50 nor run past
+    assert sum(rewards) == pytest.approx(-_cost_j(base, states, torques), rel=1e-12)
+    # the last step pays the final cost: it is the one reward beyond the stage cost
+    last_stage = float(base.system.stage_cost(states[-2], (torques[-1],)))
+    assert -rewards[-1] == pytest.approx(last_stage + float(base.system.final_cost(states[-1])), rel=1e-12)
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_horizon_keyword_sets_the_time_limit(env_id):
+    env = gym.make(env_id, horizon=12)
+    assert env.spec.max_episode_steps == 12 and _time_limits(env) == [12]
+    assert len(_episode(env)[0]) == 12
+    assert gym.make(env_id, horizon=12, max_episode_steps=12).unwrapped.horizon == 12
+    with pytest.raises(ValueError, match=r"horizon=12 and max_episode_steps=40 disagree"):
+        gym.make(env_id, horizon=12, max_episode_steps=40)
+
+
+def test_without_time_limit_the_env_ends_at_its_horizon():
+    env = gym.make("pendular/Pendulum-v0", max_episode_steps=-1, horizon=7)
+    assert _time_limits(env) == []
+    assert len(_episode(env)[0]) == 7
+
+
+@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize("kwargs", [{}, {"horizon": 20}, {"max_episode_steps": 20}, {"dt": 0.05, "g": 5.0}])
+def test_make_from_spec_is_the_same_env(env_id, kwargs):
+    env = gym.make(env_id, **kwargs)
+    again = gym.make(env.spec)
+    assert again.spec == env.spec
+    assert again.unwrapped.horizon == env.unwrapped.horizon
+    assert _episode(again) == _episode(env)
+    # a spec also takes a new max_episode_steps, which then is the horizon again
+    if "horizon" not in kwargs:
+        assert gym.make(env.spec, max_episode_steps=9).unwrapped.horizon == 9
+
+
+def _settings(base: pendular_envs.PendularEnv) -> dict[str, object]:
+    """A changed value for every constant and task setting of ``base``."""
+    new: dict[str, object] = {}
+    for f in dataclasses.fields(base.system.constants):
+        value = getattr(base.system.constants, f.name)
+        new[f.name] = 0.6 * value if f.name != "g" else 3.0
+    new["dt"] = 0.05
+    new["integrator"] = "rk4" if base.system.integrator == "euler" else "euler"
+    new["max_torque"] = 7.0
+    return new
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_assigned_constants_take_effect_between_episodes(env_id):
+    probe = gym.make(env_id).unwrapped
+    for name, value in _settings(probe).items():
+        env = gym.make(env_id, horizon=10)
+        env.reset(seed=0)
+        setattr(env.unwrapped, name, value)  # at step 0: the episode has not moved yet
+        assert getattr(env.unwrapped, name) == value
+        expected = gym.make(env_id, horizon=10, **{name: value})
+        assert _episode(env) == _episode(expected), name
+        # after the episode's last step: also between episodes
+        setattr(env.unwrapped, name, getattr(probe, name))
+        assert _episode(env) == _episode(gym.make(env_id, horizon=10)), name
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_assigning_constants_mid_episode_raises(env_id):
+    env = gym.make(env_id, horizon=10)
+    env.reset(seed=0)
+    env.step(np.zeros(1))
+    for name, value in _settings(env.unwrapped).items():
+        before = getattr(env.unwrapped, name)
+        with pytest.raises(RuntimeError, match=rf"cannot change {name} during an episode \(step 1 of 10\)"):
+            setattr(env.unwrapped, name, value)
+        assert getattr(env.unwrapped, name) == before
+
+
+def test_constants_are_properties_of_every_registered_env():
+    # any robot registered later inherits the rule: a plain attribute would be silently ignored
+    for env_id in IDS:
+        base = gym.make(env_id).unwrapped
+        names = [f.name for f in dataclasses.fields(base.system.constants)] + list(base.design.names())
+        for name in (*names, "dt", "integrator", "max_torque", "horizon"):
+            assert isinstance(getattr(type(base), name, None), property), (env_id, name)
+
+
+def test_bad_assignments_name_the_parameter():
+    base = gym.make("pendular/Pendulum-v0").unwrapped
+    with pytest.raises(ValueError, match=r"PendulumConstants.g must be finite and in \[0, inf\)"):
+        base.g = -1.0
+    with pytest.raises(ValueError, match=r"dt must be a finite number in \(0, inf\)"):
+        base.dt = 0.0
+    with pytest.raises(ValueError, match=r"max_torque must be a number in \(0, inf\]"):
+        base.max_torque = float("nan")
+    with pytest.raises(AttributeError, match=r"max_episode_steps=30"):
+        base.horizon = 30
+    assert base.g == 9.81 and base.dt == 0.1 and base.horizon == 50
