@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pendular.train.codesign as cdmod
 import pytest
+from pendular.agents import ILQR
 from pendular.train.cli import main as cli
 from pendular.train.codesign import CoDesign, CodesignConfig, RunStore, resume
 
@@ -15,8 +16,8 @@ ACRO_AUTHORS = {"env": "acrobot", "env_kwargs": {"preset": "authors-code", "hori
 def test_pendulum_reproduces_authors_run():
     # authors' code: 30 iterations, lr 0.03, paper constraint: 1207.17 -> 1044.54, m = 0.1295, l = 5.557
     r = CoDesign(CodesignConfig(**PEND, iterations=30, lr=0.03)).run(progress=False)
-    assert r.initial_cost == pytest.approx(1207.17, abs=0.01)
-    assert r.final_cost <= 1044.6
+    assert r.initial_cost == pytest.approx(1207.17296, abs=1e-4)
+    assert r.final_cost == pytest.approx(1044.502, abs=5e-3)
     assert r.final_design["m"] == pytest.approx(0.1295, rel=0.01)
     assert r.final_design["l"] == pytest.approx(5.557, rel=0.01)
     assert r.best["active_bounds"] == []
@@ -27,8 +28,15 @@ def test_pendulum_reproduces_authors_run():
 def test_acrobot_reproduces_authors_trends():
     # authors' code: 50 iterations, lr 0.01: 749.56 -> 479.47 at (7.957, 0.762, 0.709, 2.291)
     r = CoDesign(CodesignConfig(**ACRO_AUTHORS, iterations=50, lr=0.01)).run(progress=False)
-    assert r.initial_cost == pytest.approx(749.56, abs=0.01)
-    assert r.final_cost <= 479.5
+    assert r.initial_cost == pytest.approx(749.56448, abs=1e-4)
+    # float64 gradients go further than the authors' float32 ones along the same trend (README)
+    assert r.final_cost == pytest.approx(411.808, abs=5e-3)
+    assert r.final_design["l1"] == pytest.approx(0.57676, abs=1e-4)
+    # the run passes the authors' final design (l1 = 0.709, their J* 479.47) at its 32nd solve
+    l1 = [h["design"]["l1"] for h in r.history]
+    k = int(np.argmin(np.abs(np.array(l1) - 0.709)))
+    assert k == 31 and l1[k] == pytest.approx(0.709, abs=2e-4)
+    assert r.costs()[k] == pytest.approx(479.4785, abs=5e-3)
     d0, d1 = r.starts[0]["initial_design"], r.final_design
     assert d1["m1"] > d0["m1"] and d1["l1"] < d0["l1"] and d1["m2"] < d0["m2"] and d1["l2"] > d0["l2"]
     # constraints hold in every logged design
@@ -108,10 +116,21 @@ def test_mppi_codesign_lowers_cost():
     config = CodesignConfig(
         **PEND, controller="mppi", iterations=6, lr=0.1, controller_kwargs={"num_samples": 256}, seed=0
     )
-    r = CoDesign(config).run(progress=False)
+    cd = CoDesign(config)
+    r = cd.run(progress=False)
     costs = r.costs()
     assert all(np.isfinite(costs))
     assert min(costs[1:]) < costs[0]
+    # MPPI's own costs are noisy enough to fall with the gradient's sign flipped; the design is not.
+    # Adam's first step is lr * sign(dJ/dm): m must go down (the paper's trend), and the design the
+    # run ends at must be better on the re-solved optimum J*(theta) (iLQR, an independent judge).
+    designs = [h["design"] for h in r.history]
+    assert designs[1]["m"] == pytest.approx(1.0 - 0.1, abs=1e-6)
+    assert r.final_design["m"] < 0.9
+    ilqr = ILQR(cd.env)
+    j_initial = ilqr.plan(design=r.starts[0]["initial_design"]).cost
+    j_final = ilqr.plan(design=r.final_design).cost
+    assert j_final < j_initial - 20.0  # measured: 1207.17 -> 1161.32 (sign flipped: -> 1211.80)
     again = CoDesign(config).run(progress=False)
     assert again.costs() == costs  # seeded: reproducible
 

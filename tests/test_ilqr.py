@@ -129,7 +129,8 @@ def acrobot_code():
 def test_paper_costs_pendulum(pendulum):
     _, res = pendulum
     assert res.converged
-    assert res.cost <= 1207.18  # paper 1207.17 (FACTS: 1207.1735 with the authors' +1e-6 term)
+    # paper 1207.17 (FACTS: 1207.1735 with the authors' +1e-6 term); converged to 1e-12: 1207.172958
+    assert res.cost == pytest.approx(1207.17296, abs=1e-4)
     assert np.abs(res.controls).max() == pytest.approx(30.70, abs=0.01)
     assert res.states.shape == (50, 2) and res.controls.shape == (49, 1) and res.gains.shape == (49, 1, 2)
 
@@ -137,14 +138,14 @@ def test_paper_costs_pendulum(pendulum):
 def test_paper_costs_acrobot_authors_code(acrobot_code):
     _, res = acrobot_code
     assert res.converged
-    assert res.cost <= 749.57  # paper 749.56
+    assert res.cost == pytest.approx(749.56448, abs=1e-4)  # paper 749.56; converged to 1e-12: 749.564480
     assert np.abs(res.controls).max() == pytest.approx(37.04, abs=0.01)
 
 
 def test_acrobot_as_printed_escapes_the_bad_local_minimum():
     env = gym.make("pendular/Acrobot-v0")
     res = ILQR(env).plan()
-    assert res.cost <= 1471.0  # zero controls alone end at 4780.06
+    assert res.cost == pytest.approx(1470.96724, abs=1e-4)  # zero controls alone end at 4780.06
     assert res.info["start"] == "lqr"
     zero_only = ILQR(env, starts=("zero",), max_iterations=200).plan()
     assert zero_only.cost == pytest.approx(4780.06, abs=0.01)
