@@ -9,7 +9,12 @@ One MPPI iteration on a control sequence ``u_{0:T-1}`` (``T`` steps, ``nu`` cont
     u_t    += sum_k w_k eps^k_t                              (line 17)
 
 ``J`` is the paper's exact cost ``sum_t l(x_t, v_t) + l_f(x_T)`` of the rollout of
-``v^k`` on the env's physics.  All K samples are one batched rollout: the states
+``v^k`` on the env's physics.  This is not Algorithm 2 line 8's indexing as printed,
+``J_k += l(x_{t+1}, u_{t+1})`` then ``+ l_f(x_{T+1})``: that charges each stage at the
+*next* state with the *unperturbed* next control (the same for every sample, so the
+samples' control effort would enter their scores only through the lambda term),
+charges ``x_{T+1}`` twice and needs an undefined ``u_{T+1}``.  A sample is scored
+here by the cost that the planner minimizes, the task's J of its own controls.  All K samples are one batched rollout: the states
 are tuples of NumPy arrays of shape ``(K,)`` pushed through the very
 ``System.step`` that the env and the torch twin run (the physics is generic over
 the scalar type).  NumPy rather than torch because at K ~ 1000 the rollout is
@@ -289,9 +294,10 @@ class MPPI(Planner):
 
     @classmethod
     def paper(cls, env: gym.Env | PendularEnv, seed: int | None = 0, **overrides: Any) -> MPPI:
-        """The paper's MPPI (section VI-A and the authors' code): K = 1000, receding horizon
-        with a window of 10 steps, one iteration per applied control, sigma = 10 (constant),
-        lambda = 1 with the temperature fixed at lambda."""
+        """The paper's MPPI: Algorithm 2 (receding horizon, one iteration per applied control,
+        the temperature fixed at lambda) with the authors' code's hyperparameters, since the
+        paper states none: K = 1000 samples, a window of 10 steps, sigma = 10 (constant),
+        lambda = 1.  From the authors' code, not from the paper: those four numbers only."""
         settings: dict[str, Any] = dict(
             num_samples=1000,
             mode="receding",

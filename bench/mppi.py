@@ -72,7 +72,10 @@ def exact_cost_terms(twin):
 
 
 def pytorch_mppi_agent(env, sigma: float, seed: int, horizon: int):
-    from pytorch_mppi import MPPI as TorchMPPI  # optional dev dependency
+    try:
+        from pytorch_mppi import MPPI as TorchMPPI
+    except ImportError as exc:
+        raise ImportError('pytorch_mppi is not installed: pip install -e ".[bench]"') from exc
 
     base = env.unwrapped
     twin = base.twin

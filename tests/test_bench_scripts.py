@@ -6,6 +6,7 @@ which are imported as ``pendular.agents``.
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -17,7 +18,7 @@ SCRIPTS = sorted(p.name for p in (ROOT / "bench").glob("*.py") if not p.name.sta
 
 
 def test_every_script_is_listed() -> None:
-    assert {"agents.py", "mppi.py", "codesign.py", "envs.py"} <= set(SCRIPTS)
+    assert {"agents.py", "mppi.py", "codesign.py", "envs.py", "codesign_peers.py"} <= set(SCRIPTS)
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
@@ -27,3 +28,33 @@ def test_script_starts(script: str) -> None:
     )
     assert proc.returncode == 0, proc.stderr
     assert "usage:" in proc.stdout
+
+
+def _load(script: str):
+    spec = importlib.util.spec_from_file_location(f"bench_{script}", ROOT / "bench" / f"{script}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("name", ["pendulum", "acrobot"])
+def test_peers_rescorer_is_an_independent_oracle_of_the_planning_problem(name: str) -> None:
+    # bench/codesign_peers.py judges every co-design answer on its own NumPy model (Drake's acrobot
+    # form, np.linalg.solve): it must agree with this package's J at the paper's designs, and the
+    # invariants of the constraint preset must be this package's.
+    import gymnasium as gym
+    from pendular.agents import ILQR
+
+    peers = _load("codesign_peers")
+    problem = peers.PROBLEMS[name]
+    env = gym.make(f"pendular/{name.capitalize()}-v0", **problem.env_kwargs)
+    assert env.unwrapped.design.to_dict() == problem.initial
+    for design in (problem.initial, {k: v * 1.3 for k, v in problem.initial.items()}):
+        res = ILQR(env).plan(design=design)
+        judged = peers.rescore(problem, design, res.controls)
+        assert judged.J == pytest.approx(float(res.cost), rel=1e-11)
+    assert peers.rescore(problem, problem.initial, res.controls).constraint_residual == 0.0
+    moved = dict(problem.initial, **{next(iter(problem.initial)): 0.5 * next(iter(problem.initial.values()))})
+    assert peers.rescore(problem, moved, res.controls).constraint_residual > 0.1
