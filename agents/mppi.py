@@ -14,7 +14,9 @@ One MPPI iteration on a control sequence ``u_{0:T-1}`` (``T`` steps, ``nu`` cont
 *next* state with the *unperturbed* next control (the same for every sample, so the
 samples' control effort would enter their scores only through the lambda term),
 charges ``x_{T+1}`` twice and needs an undefined ``u_{T+1}``.  A sample is scored
-here by the cost that the planner minimizes, the task's J of its own controls.  All K samples are one batched rollout: the states
+here by the cost that the planner minimizes, the task's J of its own controls.
+
+All K samples are one batched rollout: the states
 are tuples of NumPy arrays of shape ``(K,)`` pushed through the very
 ``System.step`` that the env and the torch twin run (the physics is generic over
 the scalar type).  NumPy rather than torch because at K ~ 1000 the rollout is
