@@ -276,6 +276,6 @@ def test_interrupted_run_resumes_from_its_checkpoint_with_its_replay_buffer(tmp_
     with pytest.raises(ValueError, match="is complete"):
         rl.resume_rl(run, progress=False)
     assert main(["train-rl", "--resume", str(run), "--out", str(tmp_path / "x")]) == 2
-    assert "give no --out" in capsys.readouterr().err
+    assert "remove --out" in capsys.readouterr().err
     assert main(["train-rl", "--resume", str(tmp_path / "nothing")]) == 2
     assert "not an RL run directory" in capsys.readouterr().err

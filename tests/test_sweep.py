@@ -283,7 +283,7 @@ def test_ray_shared_storage_gives_the_local_results_and_resumes_in_place(tmp_pat
 def test_create_refuses_an_existing_directory(tmp_path):
     spec = parse_sweep({"base": {"env": "pendulum", "iterations": 2}})
     create_sweep(spec, tmp_path / "s")
-    with pytest.raises(ValueError, match="use --resume"):
+    with pytest.raises(ValueError, match="--resume"):
         create_sweep(spec, tmp_path / "s")
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "x").write_text("")
@@ -326,6 +326,7 @@ def test_interrupted_rl_job_continues_from_its_resume_point(tmp_path):
     from pendular.train.rl import RLConfig, resume_rl, train_rl
 
     config = RLConfig(**{**jobs[0].config, "timesteps": 100})
+    (run_dir / "config.json").unlink()
     train_rl(config, run_dir, progress=False)
     saved = json.loads((run_dir / "config.json").read_text())
     (run_dir / "config.json").write_text(json.dumps({**saved, "timesteps": 200}))

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from typing import Any
 
 # subcommand name -> module defining add_parser(subparsers)
 COMMANDS = {
@@ -25,6 +26,28 @@ COMMANDS = {
 
 class UsageError(ValueError):
     """Bad command-line input: reported as one line, exit status 2."""
+
+
+def option_defaults(parser: argparse.ArgumentParser) -> dict[str, Any]:
+    """``{dest: default}`` of the options added to ``parser`` so far (for
+    :func:`refuse_options_with_resume`; store it with ``parser.set_defaults(option_defaults=...)``)."""
+    return {a.dest: a.default for a in parser._actions if a.option_strings and a.dest != "help"}
+
+
+def refuse_options_with_resume(args: argparse.Namespace, allowed: tuple[str, ...] = ()) -> None:
+    """A resumed run continues as its directory's ``config.json`` defines it: any option given
+    besides ``--resume`` and the ``allowed`` ones (display options) is a :class:`UsageError`,
+    never silently ignored."""
+    given = [
+        "--" + dest.replace("_", "-")
+        for dest, default in args.option_defaults.items()
+        if dest not in ("resume", *allowed) and getattr(args, dest) != default
+    ]
+    if given:
+        raise UsageError(
+            f"--resume continues the run as its config.json defines it; remove {', '.join(given)} "
+            "(to change the run, start a new one with --out)"
+        )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -60,6 +83,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.run(args) or 0)
     except (UsageError, ValueError) as exc:
+        print(f"pendular {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a path the command cannot read or write (its message names it)
         print(f"pendular {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except FloatingPointError as exc:  # an integrator diverged (the env names where and why)

@@ -34,9 +34,9 @@ import json
 import math
 import os
 import platform
-import shutil
 import sys
 import time
+import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -53,6 +53,7 @@ from pendular_envs import Design
 from . import gradients
 from .constraints import PRESETS, DesignSpace, make_design_space
 from .jsonio import json_default, write_atomic
+from .rundirs import LOCK, prepare_dir
 
 CONTROLLERS = ("ilqr", "mppi")
 GRADIENTS = ("envelope", "closed-loop")
@@ -344,14 +345,15 @@ class CoDesign:
             if store is None:
                 raise ValueError("resume needs a run directory")
             ckpt = store.load_checkpoint()
-            if ckpt["phi"] is not None:
+            if ckpt is not None:
+                ckpt.check_config(c, store.path)
                 with torch.no_grad():
-                    phi.copy_(ckpt["phi"])
-                optimizer.load_state_dict(ckpt["optimizer"])
-                warm = ckpt["warm"]
-                start_iteration = ckpt["next_iteration"]
-                failures = ckpt.get("failures", 0)
-            history = store.truncate_history(start_iteration)
+                    phi.copy_(ckpt.phi)
+                optimizer.load_state_dict(ckpt.optimizer)
+                warm = ckpt.warm
+                start_iteration = ckpt.next_iteration
+                failures = ckpt.failures
+            history = store.restore_history(ckpt)
         elif store is not None:
             store.write_config(self)
         assert c.iterations is not None  # resolved() filled it
@@ -415,13 +417,15 @@ class CoDesign:
             warm = np.where(finite[:, None, None], s.controls, warm if warm is not None else 0.0)
             if store is not None:
                 store.save_checkpoint(
-                    {
-                        "next_iteration": it + 1,
-                        "phi": phi.detach().clone(),
-                        "optimizer": optimizer.state_dict(),
-                        "warm": warm,
-                        "failures": failures,
-                    }
+                    Checkpoint(
+                        next_iteration=it + 1,
+                        phi=phi.detach().clone(),
+                        optimizer=optimizer.state_dict(),
+                        warm=warm,
+                        failures=failures,
+                        config=c.to_dict(),
+                        history=history,
+                    )
                 )
         if bar is not None:
             bar.close()
@@ -584,20 +588,18 @@ class RunStore:
     def __init__(self, path: Path) -> None:
         self.path = path
 
-    LOCK = ".lock"
+    LOCK = LOCK
 
     @staticmethod
     def prepare(path: Path, force: bool) -> None:
-        """Refuse an existing non-empty directory unless ``force`` (then clear a run dir only)."""
-        if path.exists() and any(p.name != RunStore.LOCK for p in path.iterdir()):
-            if not force:
-                raise ValueError(f"run directory {path} exists and is not empty: use --force or --resume")
-            if not (path / "config.json").exists():
-                raise ValueError(f"refusing to clear {path} with --force: it is not a co-design run directory")
-            with RunStore(path).locked():  # refuses a directory that a running process holds
+        """Refuse an existing non-empty directory unless ``force`` (then clear a co-design run only,
+        and not one that a running process holds)."""
+
+        def not_in_use(p: Path) -> None:
+            with RunStore(p).locked():  # refuses a directory that a running process holds
                 pass
-            shutil.rmtree(path)
-        path.mkdir(parents=True, exist_ok=True)
+
+        prepare_dir(path, "codesign", force, before_clear=not_in_use, resumable=True)
 
     @contextmanager
     def locked(self) -> Iterator[None]:
@@ -677,31 +679,143 @@ class RunStore:
                 break  # a line torn by a kill: everything after it is redone
         return rows
 
-    def truncate_history(self, next_iteration: int) -> list[dict[str, Any]]:
-        """Keep the lines of finished iterations only (what the checkpoint covers)."""
-        rows = [r for r in self.read_history() if r["iteration"] < next_iteration]
+    def restore_history(self, checkpoint: Checkpoint | None) -> list[dict[str, Any]]:
+        """Rewrite ``history.jsonl`` to the finished iterations the checkpoint covers, from the
+        checkpoint's own copy: a torn, edited or deleted history file cannot leak into the result."""
+        rows = [] if checkpoint is None else checkpoint.history
         write_atomic(self.path / "history.jsonl", "".join(json.dumps(r, default=json_default) + "\n" for r in rows))
         return rows
 
-    def save_checkpoint(self, state: dict[str, Any]) -> None:
+    def save_checkpoint(self, checkpoint: Checkpoint) -> None:
         tmp = self.path / ".checkpoint.pt.tmp"
-        torch.save(state, tmp)
+        torch.save(checkpoint.to_state(), tmp)
         os.replace(tmp, self.path / "checkpoint.pt")
 
-    def load_checkpoint(self) -> dict[str, Any]:
+    def load_checkpoint(self) -> Checkpoint | None:
+        """The run's checkpoint, ``None`` if it was interrupted before the first design update.
+
+        Loaded with ``weights_only=True``: only tensors and plain values, never code. Anything
+        else (a crafted pickle, a torn or foreign file) is a one-line ``ValueError``."""
         path = self.path / "checkpoint.pt"
         if not path.exists():
-            # Interrupted before the first design update: start over, keep the config.
-            return {"next_iteration": 0, "phi": None, "optimizer": None, "warm": None}
-        return torch.load(path, weights_only=False)
+            return None
+        try:
+            with warnings.catch_warnings():  # torch's warnings about foreign pickles: the error says it
+                warnings.simplefilter("ignore")
+                state = torch.load(path, weights_only=True)
+        except Exception as exc:  # noqa: BLE001 - any reason the bytes are not our checkpoint
+            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            if "Weights only load failed" in reason:
+                reason = "it holds objects other than tensors and plain values, and is not loaded"
+            raise ValueError(f"{path} is not a readable co-design checkpoint ({reason[:200]})") from None
+        return Checkpoint.from_state(state, path)
 
     def write_result(self, result: CodesignResult) -> None:
         self.write_json("result.json", result.to_dict())
 
 
+CHECKPOINT_FORMAT = 1
+
+
+@dataclass
+class Checkpoint:
+    """The state of a run after a design update: everything that resuming needs.
+
+    Saved with ``torch.save`` as tensors and plain values only (``to_state``), so that
+    ``torch.load(weights_only=True)`` reads it and no file can make the loader run code."""
+
+    next_iteration: int
+    """The iteration to run next (all before it are finished and in ``history``)."""
+    phi: torch.Tensor
+    """Free design parameters ``(N, k)`` after the last update."""
+    optimizer: dict[str, Any]
+    """``state_dict()`` of the design optimizer."""
+    warm: np.ndarray | None
+    """Controls ``(N, H, nu)`` that warm-start the next solve."""
+    failures: int
+    """Consecutive failed iterations so far (three stop the run)."""
+    config: dict[str, Any]
+    """The resolved :class:`CodesignConfig` the run was started with: resuming compares it with
+    ``config.json`` and refuses a changed one."""
+    history: list[dict[str, Any]]
+    """The history lines of the finished iterations (rebuilds ``history.jsonl``)."""
+
+    def to_state(self) -> dict[str, Any]:
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "next_iteration": self.next_iteration,
+            "phi": self.phi,
+            "optimizer": self.optimizer,
+            "warm": None if self.warm is None else torch.from_numpy(np.array(self.warm, dtype=np.float64)),
+            "failures": self.failures,
+            "config": json.dumps(self.config, default=json_default),
+            "history": json.dumps(self.history, default=json_default),
+        }
+
+    @classmethod
+    def from_state(cls, state: Any, path: Path) -> Checkpoint:
+        def bad(what: str) -> ValueError:
+            return ValueError(f"{path} is not a co-design checkpoint of this version ({what}); start a new run")
+
+        if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+            found = state.get("format") if isinstance(state, dict) else type(state).__name__
+            raise bad(f"format {found!r}, expected {CHECKPOINT_FORMAT}")
+        types = {
+            "next_iteration": int,
+            "phi": torch.Tensor,
+            "optimizer": dict,
+            "failures": int,
+            "config": str,
+            "history": str,
+        }
+        for key, kind in types.items():
+            if not isinstance(state.get(key), kind):
+                raise bad(f"{key!r} is {type(state.get(key)).__name__}, expected {kind.__name__}")
+        warm = state.get("warm")
+        if warm is not None and not isinstance(warm, torch.Tensor):
+            raise bad(f"'warm' is {type(warm).__name__}, expected a tensor")
+        try:
+            config, history = json.loads(state["config"]), json.loads(state["history"])
+        except json.JSONDecodeError as exc:
+            raise bad(f"config/history is not JSON: {exc.msg}") from None
+        return cls(
+            next_iteration=state["next_iteration"],
+            phi=state["phi"],
+            optimizer=state["optimizer"],
+            warm=None if warm is None else warm.numpy(),
+            failures=state["failures"],
+            config=config,
+            history=history,
+        )
+
+    def check_config(self, config: CodesignConfig, run_dir: Path) -> None:
+        """``ValueError`` naming every field in which ``config`` (from ``config.json``) differs from
+        the one this checkpoint was written with: resuming must continue the same run."""
+        now = json.loads(json.dumps(config.to_dict(), default=json_default))
+        changed = [
+            f"{k} ({self.config.get(k)!r} -> {now.get(k)!r})"
+            for k in sorted(set(now) | set(self.config))
+            if now.get(k) != self.config.get(k)
+        ]
+        if changed:
+            raise ValueError(
+                f"{run_dir / 'config.json'} was changed since the run started: {', '.join(changed)}; "
+                "restore it to resume, or start a new run with --out"
+            )
+
+
 def resume(out: str | Path, progress: bool = True) -> tuple[CoDesign, CodesignResult]:
-    """Continue an interrupted run in ``out`` (same result as an uninterrupted run)."""
-    cd = CoDesign(RunStore(Path(out)).read_config())
+    """Continue an interrupted run in ``out`` (same result as an uninterrupted run).
+
+    Refuses (``ValueError``) a run whose ``config.json`` changed since its checkpoint was written,
+    and a checkpoint that is not one of this version's, before anything is written."""
+    store = RunStore(Path(out))
+    cd = CoDesign(store.read_config())
+    ckpt = store.load_checkpoint()
+    if ckpt is not None:
+        ckpt.check_config(cd.config, store.path)
+    if progress:
+        print(f"resuming {out} at iteration {0 if ckpt is None else ckpt.next_iteration}", file=sys.stderr)
     return cd, cd.run(out, resume=True, progress=progress)
 
 

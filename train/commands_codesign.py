@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from .cli import option_defaults, refuse_options_with_resume
 from .codesign import (
     CONTROLLERS,
     GRADIENTS,
@@ -61,14 +62,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-gif", action="store_true", help="skip the GIF of the final design")
     p.add_argument("--no-plots", action="store_true", help="skip all figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(run=run)
+    p.set_defaults(run=run, option_defaults=option_defaults(p))
 
 
 def run(args: argparse.Namespace) -> int:
     if args.resume is not None:
         out = Path(args.resume)
-        done = RunStore(out).load_checkpoint()["next_iteration"] if (out / "config.json").exists() else 0
-        print(f"resuming {out} at iteration {done}", file=sys.stderr)
+        refuse_options_with_resume(args, allowed=("quiet", "no_gif", "no_plots"))
         cd, result = resume(out, progress=not args.quiet)
     else:
         config = CodesignConfig(

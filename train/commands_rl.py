@@ -16,6 +16,10 @@ from typing import Any
 
 import pendular_envs
 
+from .cli import option_defaults, refuse_options_with_resume
+from .jsonio import write_atomic
+from .rundirs import prepare_dir, prepare_file
+
 PLANNERS = ("ilqr", "mppi", "zero")
 
 
@@ -73,10 +77,12 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
         "--resume",
         metavar="DIR",
         default=None,
-        help="continue the interrupted run in DIR from its latest checkpoint (its config.json; no other options)",
+        help="continue the interrupted run in DIR from its latest checkpoint (its config.json; no other options "
+        "but --quiet and --threads). SB3 checkpoints are pickles: resume only runs you trust",
     )
+    p.add_argument("--force", action="store_true", help="replace an existing RL run directory --out")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
-    p.set_defaults(run=run_train)
+    p.set_defaults(run=run_train, option_defaults=option_defaults(p))
 
 
 def run_train(args: argparse.Namespace) -> int:
@@ -85,8 +91,7 @@ def run_train(args: argparse.Namespace) -> int:
     if isinstance(args.threads, bool) or args.threads < 1:
         raise ValueError(f"--threads must be >= 1, got {args.threads}")
     if args.resume is not None:
-        if args.out is not None:
-            raise ValueError("--resume DIR continues the run in DIR: give no --out")
+        refuse_options_with_resume(args, allowed=("quiet", "threads"))
         result = resume_rl(args.resume, progress=not args.quiet, threads=args.threads)
         print(json.dumps(_train_summary(result)))
         return 0
@@ -106,7 +111,7 @@ def run_train(args: argparse.Namespace) -> int:
         eval_every=args.eval_every,
         design_grid=args.design_grid,
     )
-    result = train_rl(config, args.out, progress=not args.quiet, threads=args.threads)
+    result = train_rl(config, args.out, progress=not args.quiet, threads=args.threads, force=args.force)
     print(json.dumps(_train_summary(result)))
     return 0
 
@@ -184,6 +189,7 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="write the results as JSON to this file")
     p.add_argument("--gif", metavar="DIR", default=None, help="write each agent's first episode as DIR/<agent>.gif")
+    p.add_argument("--force", action="store_true", help="replace an existing --out file / --gif folder")
     p.set_defaults(run=run_evaluate)
 
 
@@ -193,6 +199,10 @@ def run_evaluate(args: argparse.Namespace) -> int:
     pendular_envs.resolve_env_id(args.env)
     env_kwargs = parse_json("--env-kwargs", args.env_kwargs) or {}
     design = _design_arg(args.design)
+    if args.out:
+        prepare_file(args.out, args.force)
+    if args.gif:
+        prepare_dir(args.gif, "gif", args.force, option="--gif")
     agents = [(spec, resolve_agent(spec, args.seed)) for spec in args.agents]
     rows = []
     print(f"{'agent':<28} {'J mean':>12} {'J std':>9} {'success':>8} {'max|u|':>8} {'time/ep s':>10}")
@@ -210,8 +220,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     if gifs:
         print("GIFs: " + ", ".join(str(g) for g in gifs))
     if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps(rows, indent=2) + "\n")
+        write_atomic(Path(args.out), json.dumps(rows, indent=2) + "\n")
     return 0
 
 
@@ -245,6 +254,7 @@ def _add_compare(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--agents", nargs="*", default=list(PLANNERS), help="planners to include (default: all)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output directory (compare.md, compare.csv, compare.png)")
+    p.add_argument("--force", action="store_true", help="replace an existing compare directory --out")
     p.set_defaults(run=run_compare)
 
 
@@ -376,6 +386,7 @@ def run_compare(args: argparse.Namespace) -> int:
     agents = [(spec, resolve_agent(spec, args.seed)) for spec in [*args.agents, *args.rl_runs]]
     if not agents:
         raise ValueError("nothing to compare: give --agents and/or --rl-runs")
+    prepare_dir(args.out, "compare", args.force)
     compare(
         env,
         run["env_kwargs"],

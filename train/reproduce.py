@@ -38,6 +38,7 @@ import torch
 import pendular_envs
 
 from .jsonio import json_default
+from .rundirs import prepare_dir
 
 #: Numbers stated in the paper (sections VI-B and VI-C); nothing else here is the paper's.
 PAPER = {
@@ -984,11 +985,14 @@ def _strip(entry: Any) -> Any:
 # ---------------------------------------------------------------------------------------------
 # Entry point
 # ---------------------------------------------------------------------------------------------
-def reproduce(out: str | Path, config: ReproduceConfig | None = None, *, progress: bool = True) -> Reproduction:
-    """Run everything and write ``out/REPORT.md``, ``out/numbers.json`` and the figures."""
+def reproduce(
+    out: str | Path, config: ReproduceConfig | None = None, *, progress: bool = True, force: bool = False
+) -> Reproduction:
+    """Run everything and write ``out/REPORT.md``, ``out/numbers.json`` and the figures.
+
+    ``out`` must be new or empty; ``force`` replaces an earlier report directory (only that)."""
     cfg = (config or ReproduceConfig()).checked()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_dir(out, "reproduce", force)
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
     files: list[Path] = []
@@ -1056,6 +1060,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--no-gifs", action="store_true", help="skip the GIFs (no pygame needed)")
     p.add_argument("--rl-runs", nargs="*", default=[], help="RL run directories to add to the comparison table")
+    p.add_argument("--force", action="store_true", help="replace an existing report directory --out")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(run=run_cli)
 
@@ -1069,7 +1074,7 @@ def run_cli(args: argparse.Namespace) -> int:
     if args.slow_mppi_trials is not None:
         overrides["slow_mppi_trials"] = args.slow_mppi_trials
     cfg = ReproduceConfig.preset(args.quick, **overrides)
-    result = reproduce(args.out, cfg, progress=not args.quiet)
+    result = reproduce(args.out, cfg, progress=not args.quiet, force=args.force)
     failed = [c["claim"] for c in result.checks if not c["ok"]]
     print(
         f"wrote {result.out / 'REPORT.md'} in {result.wall_time:.0f} s; checks: "

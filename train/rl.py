@@ -36,6 +36,7 @@ import functools
 import importlib.util
 import json
 import math
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,6 +50,7 @@ import pendular_envs
 
 from .jsonio import json_default, write_atomic
 from .rl_wrappers import WrapperConfig, design_space, wrap
+from .rundirs import prepare_dir
 
 ALGOS = ("sac", "td3", "ppo")
 
@@ -389,7 +391,9 @@ def _make_callback(
     return Progress(), curve
 
 
-def train_rl(config: RLConfig, run_dir: str | Path, *, progress: bool = True, threads: int = 1) -> TrainResult:
+def train_rl(
+    config: RLConfig, run_dir: str | Path, *, progress: bool = True, threads: int = 1, force: bool = False
+) -> TrainResult:
     """Train, checkpoint, evaluate and save one run in ``run_dir``.
 
     Writes ``config.json``, ``model.zip`` (final), ``best_model.zip`` (lowest
@@ -397,14 +401,14 @@ def train_rl(config: RLConfig, run_dir: str | Path, *, progress: bool = True, th
     resume points, see :func:`resume_rl`), ``logs/progress.csv`` (SB3's logger;
     TensorBoard files too when tensorboard is installed) and ``evaluation.json``.
     For a design-conditioned config it also runs :func:`choose_design` and writes
-    ``design_search.json``.
+    ``design_search.json``.  ``run_dir`` must be new or empty; ``force`` replaces an existing
+    RL run directory (and nothing else, see :func:`train.rundirs.prepare_dir`).
     """
     import torch
 
+    run_dir = prepare_dir(run_dir, "rl", force)
     # one thread: the small MLPs gain nothing from more, and the machine is shared
     torch.set_num_threads(threads)
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "checkpoints").mkdir(exist_ok=True)
     (run_dir / "config.json").write_text(json.dumps(config.to_dict(), indent=2) + "\n")
     model = _build_model(config, run_dir, verbose=0)
@@ -421,7 +425,9 @@ def resume_rl(run_dir: str | Path, *, progress: bool = True, threads: int = 1) -
     ``config.timesteps`` with SB3's step counter continued, and the run is then saved
     and evaluated as :func:`train_rl` does.  The result is not bit-identical to an
     uninterrupted run: episodes in progress are lost and the random streams restart
-    (seeded with the run's seed and the step).
+    (seeded with the run's seed and the step).  The model and replay buffer are SB3 pickles:
+    resume only runs you trust (``resume.json`` itself is checked to name only files this
+    program writes in ``checkpoints/``).
     """
     import torch
 
@@ -436,7 +442,7 @@ def resume_rl(run_dir: str | Path, *, progress: bool = True, threads: int = 1) -
         raise ValueError(
             f"{run_dir} has no resume point ({RESUME_FILE}): it stopped before its first checkpoint; train it again"
         )
-    state = json.loads(state_path.read_text())
+    state = _read_resume_point(state_path)
     envs, _ = _training_envs(config)
     model = _algo_class(config.algo).load(run_dir / "checkpoints" / state["model"], env=envs, device="cpu")
     if state.get("replay_buffer"):
@@ -451,6 +457,22 @@ def resume_rl(run_dir: str | Path, *, progress: bool = True, threads: int = 1) -
         )
     remaining = max((config.timesteps or 0) - steps, 0)
     return _learn_and_finish(model, config, run_dir, callback, curve, remaining, float(state["time_s"]), progress)
+
+
+def _read_resume_point(path: Path) -> dict[str, Any]:
+    """``checkpoints/resume.json``, checked: its file names must be the ones
+    :func:`_save_resume_point` writes (no path leads out of ``checkpoints/``)."""
+    try:
+        state = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path} is not a valid resume point: {exc}") from None
+    names = {"model": r"model_\d+_steps\.zip", "replay_buffer": r"(replay_buffer_\d+_steps\.pkl)?"}
+    if not isinstance(state, dict) or not isinstance(state.get("steps"), int):
+        raise ValueError(f"{path} is not a valid resume point (no integer 'steps')")
+    for key, pattern in names.items():
+        if not re.fullmatch(pattern, state.get(key) or ""):
+            raise ValueError(f"{path}: {key} {state.get(key)!r} is not a checkpoint file name this program writes")
+    return state
 
 
 def _learn_and_finish(
@@ -537,7 +559,10 @@ def _drop_replay_buffer(run_dir: Path) -> None:
 
 
 def load_agent(run_dir: str | Path, which: str = "final") -> RLAgent:
-    """Reload a run's model (``which``: "final" -> model.zip, "best" -> best_model.zip)."""
+    """Reload a run's model (``which``: "final" -> model.zip, "best" -> best_model.zip).
+
+    SB3 saves parts of a model as pickles (by its design), and loading a pickle can run code:
+    load only run directories you trust."""
     run_dir = Path(run_dir)
     config = read_run_config(run_dir)
     files = {"final": "model.zip", "best": "best_model.zip"}

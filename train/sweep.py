@@ -82,6 +82,7 @@ from typing import Any
 import numpy as np
 
 from .jsonio import json_default, write_atomic
+from .rundirs import prepare_dir
 
 KINDS = ("codesign", "control", "rl")
 BACKENDS = ("local", "ray")
@@ -605,13 +606,7 @@ class SweepResult:
 def create_sweep(spec: SweepSpec, out: str | Path, force: bool = False) -> list[Job]:
     """Expand and validate ``spec``, then write ``out/sweep.json`` (nothing runs yet)."""
     jobs = expand(spec)  # validates every job before anything is written
-    out = Path(out)
-    if out.exists() and any(out.iterdir()):
-        if not force:
-            raise ValueError(f"sweep directory {out} exists and is not empty: use --resume {out} or --force")
-        if not (out / "sweep.json").exists():
-            raise ValueError(f"refusing to clear {out} with --force: it is not a sweep directory (no sweep.json)")
-        shutil.rmtree(out)
+    out = prepare_dir(out, "sweep", force, resumable=True)
     (out / "jobs").mkdir(parents=True, exist_ok=True)
     from .codesign import package_versions
 

@@ -1,0 +1,232 @@
+"""Run directories: no code loaded from them, nothing overwritten or lost, resume that cannot mix runs."""
+
+import json
+import pickle
+
+import pytest
+import torch
+from pendular.train.cli import main as cli
+from pendular.train.codesign import CoDesign, CodesignConfig, resume
+
+PEND = {"env": "pendulum", "env_kwargs": {"horizon": 20}}
+CLI_PEND = ["codesign", "--env-kwargs", '{"horizon": 20}', "--quiet", "--no-plots"]
+
+
+class _Payload:
+    """Unpickling this calls ``touch(path)``: what a crafted checkpoint could do."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def __reduce__(self):  # noqa: ANN204
+        import pathlib
+
+        return (pathlib.Path.touch, (pathlib.Path(self.path),))
+
+
+def _run(tmp_path, iterations=4, name="run"):
+    out = tmp_path / name
+    result = CoDesign(CodesignConfig(**PEND, iterations=iterations)).run(out, progress=False)
+    return out, result
+
+
+# ---- security ------------------------------------------------------------------------------------
+def test_crafted_checkpoint_runs_no_code_and_is_refused_in_one_line(tmp_path, capsys):
+    out, _ = _run(tmp_path)
+    marker = tmp_path / "pwned"
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=True)
+    ckpt["extra"] = _Payload(str(marker))
+    torch.save(ckpt, out / "checkpoint.pt")
+    assert cli(["codesign", "--resume", str(out), "--quiet", "--no-plots"]) == 2
+    assert not marker.exists(), "loading the checkpoint ran code from it"
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "checkpoint.pt" in err
+
+
+def test_plain_pickle_checkpoint_is_refused(tmp_path, capsys):
+    out, _ = _run(tmp_path)
+    marker = tmp_path / "pwned"
+    (out / "checkpoint.pt").write_bytes(pickle.dumps(_Payload(str(marker))))
+    assert cli(["codesign", "--resume", str(out), "--quiet", "--no-plots"]) == 2
+    assert not marker.exists()
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("content", [b"", b"\x00\x01garbage" * 50, b"PK\x03\x04notazip"])
+def test_corrupt_checkpoint_is_one_line_exit_2(tmp_path, capsys, content):
+    out, _ = _run(tmp_path)
+    (out / "checkpoint.pt").write_bytes(content)
+    assert cli(["codesign", "--resume", str(out), "--quiet", "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "checkpoint.pt" in err
+
+
+def test_checkpoint_holds_only_tensors_and_plain_values(tmp_path):
+    out, _ = _run(tmp_path)
+    state = torch.load(out / "checkpoint.pt", weights_only=True)  # raises on anything else
+
+    def plain(v):
+        if isinstance(v, dict):
+            return all(isinstance(k, (str, int)) and plain(x) for k, x in v.items())
+        if isinstance(v, (list, tuple)):
+            return all(plain(x) for x in v)
+        return v is None or isinstance(v, (bool, int, float, str, torch.Tensor))
+
+    assert plain(state)
+
+
+# ---- history.jsonl: rebuilt from the checkpoint -----------------------------------------------------
+def _result(out):
+    r = json.loads((out / "result.json").read_text())
+    r.pop("wall_time")
+    for s in r["starts"]:
+        s.pop("wall_time", None)
+    return r
+
+
+@pytest.mark.parametrize("damage", ["delete", "corrupt-last", "edit-cost"])
+def test_damaged_history_is_rebuilt_from_the_checkpoint(tmp_path, damage):
+    full, _ = _run(tmp_path, iterations=4, name="full")
+    out, _ = _run(tmp_path, iterations=4)
+    hist = out / "history.jsonl"
+    lines = hist.read_text().splitlines()
+    if damage == "delete":
+        hist.unlink()
+    elif damage == "corrupt-last":  # iteration 2's line is covered by the checkpoint (next_iteration 3)
+        hist.write_text("\n".join(lines[:2] + ['{"iteration": 2, "sta']) + "\n")
+    else:
+        row = json.loads(lines[0])
+        row["cost"] = 1.0
+        hist.write_text("\n".join([json.dumps(row), *lines[1:]]) + "\n")
+    _, r = resume(out, progress=False)
+    assert r.initial_cost == json.loads((full / "result.json").read_text())["initial_cost"]
+    assert _result(out) == _result(full)
+    assert [json.loads(x)["cost"] for x in hist.read_text().splitlines()] == [
+        json.loads(x)["cost"] for x in (full / "history.jsonl").read_text().splitlines()
+    ]
+
+
+# ---- resume continues the same run or refuses -----------------------------------------------------
+@pytest.mark.parametrize(
+    "edit, field",
+    [({"lr": 0.5}, "lr"), ({"env": "acrobot", "env_kwargs": {}}, "env"), ({"iterations": 2}, "iterations")],
+)
+def test_resume_refuses_an_edited_config_naming_the_fields(tmp_path, capsys, edit, field):
+    out, _ = _run(tmp_path, iterations=4)
+    before = (out / "history.jsonl").read_text()
+    data = json.loads((out / "config.json").read_text())
+    data["config"].update(edit)
+    (out / "config.json").write_text(json.dumps(data))
+    assert cli(["codesign", "--resume", str(out), "--quiet", "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and field in err and "changed" in err
+    assert (out / "history.jsonl").read_text() == before
+
+
+@pytest.mark.parametrize(
+    "extra", [["--lr", "0.5"], ["--iterations", "150"], ["--env", "acrobot"], ["--force"], ["--out", "x"]]
+)
+def test_resume_refuses_extra_options(tmp_path, capsys, extra):
+    out, _ = _run(tmp_path, iterations=3)
+    before = (out / "result.json").read_text()
+    assert cli(["codesign", "--resume", str(out), *extra, "--quiet", "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and extra[0] in err
+    assert (out / "result.json").read_text() == before
+
+
+# ---- nothing overwritten: every command that writes a directory -----------------------------------
+def _codesign_run(tmp_path):
+    out = tmp_path / "codesign"
+    assert cli([*CLI_PEND, "--iterations", "2", "--out", str(out)]) == 0
+    return out
+
+
+def _snapshot(path):
+    return {p.relative_to(path): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+TINY_RL = ["--timesteps", "64", "--eval-every", "0", "--hparams", '{"learning_starts": 16, "batch_size": 16}']
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["train-rl", *TINY_RL, "--out"],
+        ["reproduce", "--quick", "--no-gifs", "--quiet", "--out"],
+        ["compare", "--codesign-run", "{codesign}", "--agents", "zero", "--out"],
+        ["evaluate", "--agents", "zero", "--gif"],
+        ["sweep", "{sweepfile}", "--quiet", "--out"],
+        [*CLI_PEND, "--iterations", "2", "--out"],
+    ],
+    ids=["train-rl", "reproduce", "compare", "evaluate-gif", "sweep", "codesign"],
+)
+def test_commands_refuse_an_existing_directory_and_force_clears_only_their_own(tmp_path, capsys, argv):
+    codesign = _codesign_run(tmp_path)
+    sweepfile = tmp_path / "s.yaml"
+    sweepfile.write_text("base: {env: pendulum, env_kwargs: {horizon: 10}, iterations: 1}\n")
+    argv = [a.replace("{codesign}", str(codesign)).replace("{sweepfile}", str(sweepfile)) for a in argv]
+    # another command's run directory: refused, and refused with --force too
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    target = codesign if argv[0] != "codesign" else other
+    before = _snapshot(target)
+    assert cli([*argv, str(target)]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert cli([*argv, str(target), "--force"]) == 2
+    assert "refusing to clear" in capsys.readouterr().err
+    assert _snapshot(target) == before
+    if argv[0] == "reproduce":  # its own kind of output: a fake one (a real run takes a minute)
+        own = tmp_path / "report"
+        own.mkdir()
+        (own / "REPORT.md").write_text("# old\n")
+        (own / "numbers.json").write_text("{}")
+        assert cli([*argv, str(own)]) == 2
+        assert (own / "REPORT.md").read_text() == "# old\n"
+        return
+    own = tmp_path / "own"
+    assert cli([*argv, str(own)]) == 0
+    first = _snapshot(own)
+    assert cli([*argv, str(own)]) == 2
+    assert "exists" in capsys.readouterr().err
+    assert _snapshot(own) == first
+    assert cli([*argv, str(own), "--force"]) == 0
+
+
+def test_evaluate_out_file_is_not_overwritten(tmp_path, capsys):
+    out = tmp_path / "eval.json"
+    out.write_text("precious")
+    assert cli(["evaluate", "--agents", "zero", "--out", str(out)]) == 2
+    assert out.read_text() == "precious"
+    assert cli(["evaluate", "--agents", "zero", "--out", str(out), "--force"]) == 0
+    assert json.loads(out.read_text())[0]["spec"] == "zero"
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        [*CLI_PEND, "--iterations", "1", "--out"],
+        ["sweep", "{sweepfile}", "--quiet", "--out"],
+        ["evaluate", "--agents", "zero", "--out"],
+        ["evaluate", "--agents", "zero", "--gif"],
+        ["train-rl", *TINY_RL, "--out"],
+        ["compare", "--codesign-run", "{codesign}", "--agents", "zero", "--out"],
+    ],
+    ids=["codesign", "sweep", "evaluate", "evaluate-gif", "train-rl", "compare"],
+)
+@pytest.mark.parametrize("where", ["/proc/x", "file", "file/sub"])
+def test_unusable_paths_are_one_line_exit_2(tmp_path, capsys, argv, where):
+    codesign = _codesign_run(tmp_path)
+    sweepfile = tmp_path / "s.yaml"
+    sweepfile.write_text("base: {env: pendulum, iterations: 1}\n")
+    argv = [a.replace("{codesign}", str(codesign)).replace("{sweepfile}", str(sweepfile)) for a in argv]
+    (tmp_path / "file").write_text("x")
+    path = where if where.startswith("/") else str(tmp_path / where)
+    if argv[0] == "evaluate" and argv[-1] == "--out" and where == "file":
+        path = str(tmp_path)  # a directory where a file is wanted
+    capsys.readouterr()
+    assert cli([*argv, path]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith(f"pendular {argv[0]}: error:"), err
+    assert (tmp_path / "file").read_text() == "x"

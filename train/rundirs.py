@@ -1,0 +1,91 @@
+"""Output directories and files of every command: new ones only, cleared only when they are ours.
+
+Each command that writes a directory (``codesign``, ``train-rl``, ``sweep``, ``reproduce``,
+``compare``, ``evaluate --gif``) calls :func:`prepare_dir` before writing anything: an existing
+non-empty directory is refused unless ``force``, and ``force`` deletes only a directory that
+holds that command's own kind of output (recognized by :data:`KINDS`), never anything else.
+Every refusal and every unusable path (a file, a file's subpath, ``/proc/x``) is a one-line
+``ValueError``, which the CLI turns into exit status 2.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+
+#: a run directory's lock file (see ``RunStore.locked``): not content
+LOCK = ".lock"
+
+
+def _json_keys(path: Path) -> set[str]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return set()
+    return set(data) if isinstance(data, dict) else set()
+
+
+def _only(suffix: str) -> Callable[[Path], bool]:
+    return lambda p: all(f.is_file() and f.suffix == suffix for f in p.iterdir())
+
+
+#: kind of output -> (description, test that a directory holds it)
+KINDS: dict[str, tuple[str, Callable[[Path], bool]]] = {
+    "codesign": ("co-design run directory", lambda p: {"config", "env_id"} <= _json_keys(p / "config.json")),
+    "rl": ("RL run directory", lambda p: {"algo", "env"} <= _json_keys(p / "config.json")),
+    "sweep": ("sweep directory", lambda p: (p / "sweep.json").is_file()),
+    "reproduce": ("report directory", lambda p: all((p / f).is_file() for f in ("REPORT.md", "numbers.json"))),
+    "compare": ("compare report directory", lambda p: (p / "compare.md").is_file() or (p / "compare.csv").is_file()),
+    "gif": ("GIF folder (only .gif files)", _only(".gif")),
+}
+
+
+def prepare_dir(
+    path: str | Path,
+    kind: str,
+    force: bool = False,
+    option: str = "--out",
+    before_clear: Callable[[Path], None] | None = None,
+    resumable: bool = False,
+) -> Path:
+    """Create ``path`` for a new output of ``kind`` (a key of :data:`KINDS`) and return it.
+
+    An existing non-empty directory is refused unless ``force``; with ``force`` it is deleted
+    only if it holds output of ``kind`` (``before_clear`` may refuse first, e.g. a run in use).
+    """
+    description, is_kind = KINDS[kind]
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{option} {path} is a file, not a directory")
+    if path.is_dir() and any(p.name != LOCK for p in path.iterdir()):
+        if not force:
+            hint = f", or --resume {path} to continue it" if resumable else ""
+            raise ValueError(f"{option} {path} exists and is not empty: use --force to replace it{hint}")
+        if not is_kind(path):
+            raise ValueError(f"refusing to clear {path} with --force: it is not a {description}")
+        if before_clear is not None:
+            before_clear(path)
+        shutil.rmtree(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"{option} {path} cannot be created: {exc.strerror or exc}") from None
+    return path
+
+
+def prepare_file(path: str | Path, force: bool = False, option: str = "--out") -> Path:
+    """Check that ``path`` can be written as a new file (an existing one only with ``force``)."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{option} {path} is a directory, not a file")
+    if path.exists() and not force:
+        raise ValueError(f"{option} {path} exists: use --force to replace it")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"{option} {path} cannot be created: {exc.strerror or exc}") from None
+    if not path.parent.is_dir():
+        raise ValueError(f"{option} {path} cannot be created: {path.parent} is not a directory")
+    return path
