@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import gymnasium as gym
 
+from .bodies import BodyTree
 from .designs import AcrobotConstants, AcrobotDesign, Design, PendulumConstants, PendulumDesign
 from .envs import ACROBOT_PRESETS, DEFAULT_HORIZON, ONE_HORIZON, AcrobotEnv, PendularEnv, PendulumEnv, unwrap
+from .export import body_tree, to_mjcf, to_urdf
 from .systems import ACROBOT, PENDULUM, ROBOTS, QuadraticCost, Robot, System
 from .twin import Twin
 
@@ -51,6 +53,7 @@ __all__ = [
     "AcrobotConstants",
     "AcrobotDesign",
     "AcrobotEnv",
+    "BodyTree",
     "Design",
     "PendularEnv",
     "PendulumConstants",
@@ -62,6 +65,9 @@ __all__ = [
     "Twin",
     "DEFAULT_HORIZON",
     "register",
+    "body_tree",
     "resolve_env_id",
+    "to_mjcf",
+    "to_urdf",
     "unwrap",
 ]

@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from .bodies import PLANE_AXIS, BodyTree, Joint, RigidBody, planar_link
+
 Components = tuple[Any, ...]
 XDot = Callable[[Components, Components, Any, Any], Components]
 Step = Callable[[Components, Components, Any, Any], Components]
@@ -126,6 +128,31 @@ def acrobot_points(x: Components, design: Any) -> list[tuple[Any, Any]]:
     ex, ey = design.l1 * sin(x[0]), -design.l1 * cos(x[0])
     a = x[0] + x[1]
     return [(0.0 * ex, 0.0 * ey), (ex, ey), (ex + design.l2 * sin(a), ey - design.l2 * cos(a))]
+
+
+def pendulum_bodies(design: Any, consts: Any) -> BodyTree:
+    """The pendulum as a body tree: a point mass ``m`` at ``l`` below the pivot (floats)."""
+    m, length = float(design.m), float(design.l)
+    bob = RigidBody(
+        name="pole",
+        parent=None,
+        pos=(0.0, 0.0, 0.0),
+        joint=Joint("theta", "hinge", PLANE_AXIS, float(consts.damping)),
+        mass=m,
+        com=(0.0, 0.0, -length),
+        inertia=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        tip=(0.0, 0.0, -length),
+    )
+    return BodyTree(bodies=(bob,), gravity=(0.0, 0.0, -float(consts.g)), actuated=("theta",))
+
+
+def acrobot_bodies(design: Any, consts: Any) -> BodyTree:
+    """The acrobot as a body tree: two links of pivot inertia ``kappa m_i l_i^2``, the elbow driven."""
+    kappa = float(consts.inertia_coeff)
+    m1, m2, l1, l2 = (float(v) for v in (design.m1, design.m2, design.l1, design.l2))
+    link1 = planar_link("link1", None, (0.0, 0.0, 0.0), "theta1", m1, l1, kappa * m1 * l1 * l1)
+    link2 = planar_link("link2", "link1", (0.0, 0.0, -l1), "theta2", m2, l2, kappa * m2 * l2 * l2)
+    return BodyTree(bodies=(link1, link2), gravity=(0.0, 0.0, -float(consts.g)), actuated=("theta2",))
 
 
 INTEGRATORS: dict[str, Callable[[XDot, float], Step]] = {"euler": euler, "rk4": rk4}

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from . import physics
+from .bodies import BodyTree
 from .designs import AcrobotConstants, AcrobotDesign, Constants, Design, PendulumConstants, PendulumDesign
 
 
@@ -102,6 +103,8 @@ class Robot:
     start: tuple[float, ...]
     cost: QuadraticCost
     integrator: str
+    body_tree: Callable[[Any, Any], BodyTree]
+    """``body_tree(design, constants)``: the robot as a kinematic tree of float bodies (export, oracles)."""
 
     @property
     def nx(self) -> int:
@@ -120,6 +123,7 @@ PENDULUM = Robot(
     constants_cls=PendulumConstants,
     xdot=physics.pendulum_xdot,
     points=physics.pendulum_points,
+    body_tree=physics.pendulum_bodies,
     start=(0.0, 0.0),
     cost=QuadraticCost(target=(math.pi, 0.0), state_weights=(10.0, 1.0), control_weight=0.1, final_weights=(10.0, 1.0)),
     integrator="euler",
@@ -133,6 +137,7 @@ ACROBOT = Robot(
     constants_cls=AcrobotConstants,
     xdot=physics.acrobot_xdot,
     points=physics.acrobot_points,
+    body_tree=physics.acrobot_bodies,
     start=(0.95 * math.pi, 0.0, 0.0, 0.0),
     cost=QuadraticCost(
         target=(math.pi, 0.0, 0.0, 0.0),

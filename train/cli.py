@@ -21,6 +21,7 @@ COMMANDS = {
     "codesign": "pendular.train.commands_codesign",
     "sweep": "pendular.train.commands_sweep",
     "reproduce": "pendular.train.reproduce",
+    "export": "pendular.train.commands_export",
 }
 
 

@@ -1,0 +1,244 @@
+"""Model files of an env's robot at its current design: MuJoCo's MJCF and URDF.
+
+Both are written from the robot's body tree (:mod:`pendular_envs.bodies`), so
+every registered robot exports without code of its own:
+
+- MJCF (:func:`to_mjcf`): one body per link with its joint, mass and inertia
+  about the centre of mass; joints in the state's order (MuJoCo's ``qpos`` and
+  ``qvel`` are the state's two halves); one ``motor`` of gear 1 per control, in
+  the action's order, limited to the action space; viscous damping as joint
+  damping; the env's gravity, time step and integrator.  Geoms are for viewing
+  only: they have no mass and collide with nothing.  MuJoCo's ``mj_forward`` then
+  computes the same accelerations as the twin (tests/test_export.py: to 1e-9).
+- URDF (:func:`to_urdf`, for Drake and pinocchio): the same links and joints
+  (``continuous`` for hinges, ``prismatic`` for slides) with damping as
+  ``<dynamics damping>``.  URDF has no gravity and no actuators: a comment in
+  the file states both (the consumer sets gravity itself).
+
+MuJoCo refuses a moving body whose principal inertias are not all positive
+(``mjMINVAL`` = 1e-15), which a point mass or a rod's axis would be: such
+inertias are raised to ``INERTIA_FLOOR`` times ``m L^2`` (L: the body's length,
+at least ``INERTIA_FLOOR_ABS``), a change of the accelerations of about that
+relative order, far below the 1e-9 the tests check.  URDF keeps the exact values.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+from gymnasium import spaces
+
+from .bodies import BodyTree, RigidBody
+from .envs import PendularEnv, unwrap
+
+#: Smallest principal inertia written to MJCF, relative to ``m L^2`` (see the module docstring).
+INERTIA_FLOOR = 1e-13
+#: ... and never below this [kg m^2] (MuJoCo's own bound, mjMINVAL, is 1e-15).
+INERTIA_FLOOR_ABS = 1e-14
+
+MUJOCO_INTEGRATORS = {"rk4": "RK4", "euler": "Euler"}
+
+
+def body_tree(env: Any, design: Any = None) -> BodyTree:
+    """The robot of ``env`` (any wrapper of a pendular env) as a body tree at ``design``.
+
+    ``design``: a design, a dict of some fields, or ``None`` for the env's current design.
+    The tree's joints are checked to be the state's coordinates, in order.
+    """
+    base = unwrap(env, "export")
+    d = base.robot.design_cls.coerce(design, base.design)
+    tree = base.robot.body_tree(d, base.system.constants)
+    nq = len(tree.bodies)
+    names = base.robot.state_names
+    if base.robot.nx != 2 * nq or tree.joint_names != names[:nq]:
+        raise ValueError(
+            f"the {base.robot.name}'s body tree has joints {tree.joint_names}, but its state is {names}: "
+            "the state must be the joints' coordinates in order, then their velocities"
+        )
+    if len(tree.actuated) != base.robot.nu:
+        raise ValueError(
+            f"the {base.robot.name}'s body tree drives {len(tree.actuated)} joint(s) {tree.actuated}, "
+            f"but its action has {base.robot.nu} control(s) {base.robot.control_names}"
+        )
+    return tree
+
+
+def to_mjcf(env: Any, design: Any = None) -> str:
+    """The MJCF (MuJoCo XML) model of ``env``'s robot at ``design`` (default: the env's current one).
+
+    ``mujoco.MjModel.from_xml_string(to_mjcf(env))`` loads it; ``qpos``/``qvel`` are the
+    env's state halves, ``ctrl`` its action.
+    """
+    base = unwrap(env, "to_mjcf")
+    tree = body_tree(base, design)
+    low, high = _action_bounds(base)
+    reach = _reach(tree)
+    radius = 0.02 * reach
+    integrator = base.system.integrator
+    lines = [
+        f"<mujoco model={quoteattr('pendular-' + base.robot.name)}>",
+        f"  <!-- pendular_envs.to_mjcf: {_xml_comment(_describe(base, design))} -->",
+        '  <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>',
+        f'  <option timestep="{_num(base.dt)}" integrator="{MUJOCO_INTEGRATORS[integrator]}" '
+        f'gravity="{_vec(tree.gravity)}"/>',
+    ]
+    if integrator == "euler":
+        lines.append(
+            "  <!-- MuJoCo's Euler is semi-implicit (velocity first), the env's explicit: "
+            "trajectories agree to O(dt), accelerations exactly -->"
+        )
+    lines += [
+        "  <default>",
+        '    <joint armature="0" frictionloss="0"/>',
+        '    <geom contype="0" conaffinity="0" rgba="0.2 0.4 0.8 1"/>',
+        "  </default>",
+        "  <worldbody>",
+        f'    <light pos="0 {_num(-3 * reach)} {_num(reach)}" dir="0 1 0"/>',
+    ]
+    children: dict[str | None, list[RigidBody]] = {}
+    for b in tree.bodies:
+        children.setdefault(b.parent, []).append(b)
+
+    def write(body: RigidBody, indent: str) -> None:
+        j = body.joint
+        lines.append(f"{indent}<body name={quoteattr(body.name)} pos={quoteattr(_vec(body.pos))}>")
+        lines.append(
+            f"{indent}  <joint name={quoteattr(j.name)} type={quoteattr(j.kind)} axis={quoteattr(_vec(j.axis))} "
+            f'damping="{_num(j.damping)}"/>'
+        )
+        size = max(math.hypot(*body.com), math.hypot(*body.tip)) or reach
+        inertia = _mujoco_inertia(body, max(INERTIA_FLOOR * body.mass * size * size, INERTIA_FLOOR_ABS))
+        if not any(inertia[3:]):
+            spec = f'diaginertia="{_vec(inertia[:3])}"'
+        else:
+            spec = f'fullinertia="{_vec(inertia)}"'
+        lines.append(f'{indent}  <inertial pos="{_vec(body.com)}" mass="{_num(body.mass)}" {spec}/>')
+        if any(body.tip):
+            lines.append(
+                f'{indent}  <geom type="capsule" fromto="0 0 0 {_vec(body.tip)}" size="{_num(radius)}" mass="0"/>'
+            )
+        lines.append(f'{indent}  <geom type="sphere" pos="{_vec(body.com)}" size="{_num(2 * radius)}" mass="0"/>')
+        for child in children.get(body.name, []):
+            write(child, indent + "  ")
+        lines.append(f"{indent}</body>")
+
+    for root in children.get(None, []):
+        write(root, "    ")
+    lines += ["  </worldbody>", "  <actuator>"]
+    for name, joint, lo, hi in zip(base.robot.control_names, tree.actuated, low, high):
+        limits = f' ctrlrange="{_num(lo)} {_num(hi)}"' if math.isfinite(lo) and math.isfinite(hi) else ""
+        lines.append(f'    <motor name={quoteattr(name)} joint={quoteattr(joint)} gear="1"{limits}/>')
+    lines += ["  </actuator>", "</mujoco>", ""]
+    return "\n".join(lines)
+
+
+def to_urdf(env: Any, design: Any = None) -> str:
+    """The URDF model of ``env``'s robot at ``design`` (default: the env's current one).
+
+    Link frames are the body frames (joint anchors); inertias are exact (about the
+    centre of mass, in the link's axes).  Gravity and the actuated joints are stated in
+    a comment, since URDF describes neither.
+    """
+    base = unwrap(env, "to_urdf")
+    tree = body_tree(base, design)
+    _, high = _action_bounds(base)
+    lines = [
+        '<?xml version="1.0"?>',
+        f"<robot name={quoteattr('pendular-' + base.robot.name)}>",
+        f"  <!-- pendular_envs.to_urdf: {_xml_comment(_describe(base, design))} -->",
+        f"  <!-- gravity {_vec(tree.gravity)} m/s^2 (set it in the simulator); "
+        + _xml_comment(
+            "actuated joints (one control each, in the action's order, the joint's generalized force): "
+            + ", ".join(f"{j} (|u| <= {_num(h)})" for j, h in zip(tree.actuated, high))
+        )
+        + " -->",
+        '  <link name="world"/>',
+    ]
+    for body in tree.bodies:
+        j = body.joint
+        kind = "continuous" if j.kind == "hinge" else "prismatic"
+        lines += [
+            f"  <joint name={quoteattr(j.name)} type={quoteattr(kind)}>",
+            f"    <parent link={quoteattr(body.parent or 'world')}/>",
+            f"    <child link={quoteattr(body.name)}/>",
+            f'    <origin xyz="{_vec(body.pos)}" rpy="0 0 0"/>',
+            f'    <axis xyz="{_vec(j.axis)}"/>',
+        ]
+        if j.kind == "slide":  # URDF requires limits on a prismatic joint; the track is unbounded here
+            lines.append('    <limit lower="-1e9" upper="1e9" effort="1e9" velocity="1e9"/>')
+        lines += [f'    <dynamics damping="{_num(j.damping)}" friction="0"/>', "  </joint>"]
+        ixx, iyy, izz, ixy, ixz, iyz = body.inertia
+        lines += [
+            f"  <link name={quoteattr(body.name)}>",
+            "    <inertial>",
+            f'      <origin xyz="{_vec(body.com)}" rpy="0 0 0"/>',
+            f'      <mass value="{_num(body.mass)}"/>',
+            f'      <inertia ixx="{_num(ixx)}" ixy="{_num(ixy)}" ixz="{_num(ixz)}" '
+            f'iyy="{_num(iyy)}" iyz="{_num(iyz)}" izz="{_num(izz)}"/>',
+            "    </inertial>",
+            "  </link>",
+        ]
+    lines += ["</robot>", ""]
+    return "\n".join(lines)
+
+
+FORMATS = {"mjcf": to_mjcf, "urdf": to_urdf}
+
+
+def _mujoco_inertia(body: RigidBody, floor: float) -> tuple[float, ...]:
+    """``body.inertia`` with every principal value raised to at least ``floor`` (MuJoCo's demand)."""
+    ixx, iyy, izz, ixy, ixz, iyz = body.inertia
+    tensor = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    eig = np.linalg.eigvalsh(tensor)
+    scale = max(float(np.max(np.abs(eig))), floor)
+    if eig[0] < -1e-12 * scale:
+        raise ValueError(f"body {body.name!r}: inertia {body.inertia} is not positive semi-definite")
+    if 2.0 * eig[-1] > eig.sum() + 1e-12 * scale:
+        raise ValueError(
+            f"body {body.name!r}: principal inertias {tuple(eig)} break the triangle inequality A + B >= C "
+            "that every rigid body satisfies"
+        )
+    if not (ixy or ixz or iyz):  # principal axes along the body's: raise the small ones alone
+        return (max(ixx, floor), max(iyy, floor), max(izz, floor), 0.0, 0.0, 0.0)
+    # raising any principal value to the floor keeps the triangle inequality
+    eigval, eigvec = np.linalg.eigh(tensor)
+    lifted = (eigvec * np.maximum(eigval, floor)) @ eigvec.T
+    return tuple(float(v) for v in (*np.diag(lifted), lifted[0, 1], lifted[0, 2], lifted[1, 2]))
+
+
+def _action_bounds(env: PendularEnv) -> tuple[np.ndarray, np.ndarray]:
+    space = env.action_space
+    assert isinstance(space, spaces.Box)
+    return np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
+
+
+def _reach(tree: BodyTree) -> float:
+    """A length scale of the robot [m]: its links laid end to end."""
+    total = sum(math.hypot(*b.pos) + max(math.hypot(*b.tip), math.hypot(*b.com)) for b in tree.bodies)
+    return total if total > 0 else 1.0
+
+
+def _describe(env: PendularEnv, design: Any) -> str:
+    d = env.robot.design_cls.coerce(design, env.design)
+    fields = ", ".join(f"{k}={_num(v)}" for k, v in d.to_dict().items())
+    consts = ", ".join(f"{k}={_num(v)}" for k, v in env.system.constants.to_dict().items())
+    return (
+        f"the {env.robot.name} at design ({fields}), constants ({consts}); state {env.robot.state_names}, "
+        f"controls {env.robot.control_names}"
+    )
+
+
+def _xml_comment(text: str) -> str:
+    return text.replace("--", "- -")
+
+
+def _num(value: Any) -> str:
+    """A float written so that it reads back to the same double."""
+    return repr(float(value))
+
+
+def _vec(values: Any) -> str:
+    return " ".join(_num(v) for v in values)

@@ -1,0 +1,227 @@
+"""MJCF and URDF export; MuJoCo as an independent check of the physics.
+
+MuJoCo computes a model's accelerations with its own rigid-body algorithms (composite
+inertia, recursive Newton-Euler) from nothing but the exported bodies: where they equal
+``twin.xdot`` at random states, controls and designs, both the twin's equations and the
+export (joint order, actuators, damping, inertias) are right.
+"""
+
+import math
+import re
+import xml.etree.ElementTree as ET
+from dataclasses import replace
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+import torch
+from pendular.train.cli import main
+
+import pendular_envs
+from pendular_envs.bodies import BodyTree, Joint, RigidBody
+from pendular_envs.export import _mujoco_inertia
+
+REGISTERED = sorted(pendular_envs.ENV_IDS.values())
+# every registered robot at its defaults, and variants that reach other code paths
+CASES = [(env_id, {}) for env_id in REGISTERED] + [
+    ("pendular/Acrobot-v0", {"preset": "authors-code"}),  # kappa = 1
+    ("pendular/Acrobot-v0", {"inertia_coeff": 0.25}),  # point masses at mid-link: MuJoCo's inertia floor
+    ("pendular/Pendulum-v0", {"damping": 0.0, "g": 1.62}),
+    ("pendular/Pendulum-v0", {"damping": 3.0}),
+]
+
+
+def random_designs(env, rng, n):
+    bounds = env.robot.design_cls.default_bounds()
+    return [env.robot.design_cls(**{k: rng.uniform(*b) for k, b in bounds.items()}) for _ in range(n)]
+
+
+def random_states_controls(env, rng, n):
+    x = rng.uniform(-3.0, 3.0, (n, env.robot.nx))
+    u = rng.uniform(env.action_space.low, env.action_space.high, (n, env.robot.nu))
+    return x, u
+
+
+def load(env, design=None):
+    model = mujoco.MjModel.from_xml_string(pendular_envs.to_mjcf(env, design))
+    return model, mujoco.MjData(model)
+
+
+@pytest.mark.parametrize(("env_id", "kwargs"), CASES)
+def test_mujoco_accelerations_equal_the_twin(env_id, kwargs):
+    env = pendular_envs.unwrap(gym.make(env_id, **kwargs))
+    rng = np.random.default_rng(7)
+    for design in random_designs(env, rng, 4):
+        model, data = load(env, design)
+        nq = model.nq
+        assert (nq, model.nv, model.nu) == (env.robot.nx // 2, env.robot.nx // 2, env.robot.nu)
+        x, u = random_states_controls(env, rng, 8)
+        expected = env.twin.xdot(torch.as_tensor(x), torch.as_tensor(u), design).numpy()[:, nq:]
+        for xi, ui, want in zip(x, u, expected):
+            data.qpos[:], data.qvel[:], data.ctrl[:] = xi[:nq], xi[nq:], ui
+            mujoco.mj_forward(model, data)
+            assert np.linalg.norm(data.qacc - want) <= 1e-9 * np.linalg.norm(want), (design, xi, ui)
+
+
+@pytest.mark.parametrize("env_id", REGISTERED)
+def test_mujoco_rk4_step_equals_the_twin_step(env_id):
+    # MuJoCo's RK4 is the classical one with the control held: one step of each agrees
+    env = pendular_envs.unwrap(gym.make(env_id, integrator="rk4", dt=0.05))
+    rng = np.random.default_rng(3)
+    (design,) = random_designs(env, rng, 1)
+    model, data = load(env, design)
+    assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4 and model.opt.timestep == 0.05
+    x, u = random_states_controls(env, rng, 6)
+    expected = env.twin.step(torch.as_tensor(x), torch.as_tensor(u), design).numpy()
+    nq = model.nq
+    for xi, ui, want in zip(x, u, expected):
+        mujoco.mj_resetData(model, data)
+        data.qpos[:], data.qvel[:], data.ctrl[:] = xi[:nq], xi[nq:], ui
+        mujoco.mj_step(model, data)
+        got = np.concatenate([data.qpos, data.qvel])
+        assert np.linalg.norm(got - want) <= 1e-9 * np.linalg.norm(want)
+
+
+def inertia_about(model, body_id, axis):
+    """Inertia of a MuJoCo body about its centre of mass along a body-frame ``axis``."""
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, model.body_iquat[body_id])
+    rot = rot.reshape(3, 3)
+    tensor = rot @ np.diag(model.body_inertia[body_id]) @ rot.T
+    return float(np.asarray(axis) @ tensor @ np.asarray(axis))
+
+
+@pytest.mark.parametrize("kappa", [1.0 / 3.0, 0.5, 1.0])
+def test_acrobot_mjcf_names_order_and_inertias(kappa):
+    env = gym.make("pendular/Acrobot-v0", inertia_coeff=kappa, max_torque=7.5)
+    d = env.unwrapped.design
+    model, _ = load(env)
+    joints = [model.joint(i).name for i in range(model.njnt)]
+    assert joints == ["theta1", "theta2"]
+    assert model.actuator(0).name == "elbow_torque" and model.actuator_trnid[0, 0] == 1
+    assert model.actuator_gear[0, 0] == 1.0 and list(model.actuator_ctrlrange[0]) == [-7.5, 7.5]
+    for i, (m, length) in enumerate([(d.m1, d.l1), (d.m2, d.l2)], start=1):
+        assert model.body_mass[i] == m
+        np.testing.assert_array_equal(model.body_ipos[i], [0.0, 0.0, -length / 2])
+        # pivot inertia kappa m l^2 about the hinge, so (kappa - 1/4) m l^2 about the centre
+        assert inertia_about(model, i, [0, 1, 0]) == pytest.approx((kappa - 0.25) * m * length**2, rel=1e-12)
+    np.testing.assert_array_equal(model.body_pos[2], [0.0, 0.0, -d.l1])
+    np.testing.assert_array_equal(model.opt.gravity, [0.0, 0.0, -9.81])
+    assert list(model.dof_damping) == [0.0, 0.0]
+
+
+def test_pendulum_mjcf_point_mass_damping_and_geometry():
+    env = gym.make("pendular/Pendulum-v0", m=1.5, l=0.7, damping=0.4)
+    model, data = load(env)
+    assert model.body_mass[1] == 1.5 and model.dof_damping[0] == 0.4
+    np.testing.assert_array_equal(model.body_ipos[1], [0.0, 0.0, -0.7])
+    # the point mass's inertia is MuJoCo's floor, not a physical one
+    assert np.all(model.body_inertia[1] <= 1e-11 * 1.5 * 0.7**2)
+    # the renderer's bob position (x, y) is the model's (x, z)
+    data.qpos[0] = 0.9
+    mujoco.mj_kinematics(model, data)
+    (_, (bx, by)) = pendular_envs.PENDULUM.points((0.9, 0.0), env.unwrapped.design)
+    np.testing.assert_allclose(data.xipos[1][[0, 2]], [bx, by], rtol=1e-14)
+    assert data.xipos[1][1] == 0.0
+
+
+def test_urdf_parses_back_with_the_declared_inertias():
+    env = gym.make("pendular/Acrobot-v0", preset="authors-code")
+    d, kappa = env.unwrapped.design, 1.0
+    root = ET.fromstring(pendular_envs.to_urdf(env))
+    assert root.tag == "robot"
+    joints = root.findall("joint")
+    assert [j.get("name") for j in joints] == ["theta1", "theta2"]
+    assert [j.get("type") for j in joints] == ["continuous", "continuous"]
+    assert [(j.find("parent").get("link"), j.find("child").get("link")) for j in joints] == [
+        ("world", "link1"),
+        ("link1", "link2"),
+    ]
+    assert joints[1].find("origin").get("xyz") == f"0.0 0.0 {-d.l1!r}"
+    links = {link.get("name"): link for link in root.findall("link")}
+    for name, m, length in [("link1", d.m1, d.l1), ("link2", d.m2, d.l2)]:
+        inertial = links[name].find("inertial")
+        assert float(inertial.find("mass").get("value")) == m
+        com = [float(v) for v in inertial.find("origin").get("xyz").split()]
+        assert com == [0.0, 0.0, -length / 2]
+        iyy = float(inertial.find("inertia").get("iyy"))
+        # parallel axes back to the pivot: the declaration's kappa m l^2
+        assert iyy + m * (length / 2) ** 2 == pytest.approx(kappa * m * length**2, rel=1e-14)
+
+
+def test_export_cli_writes_loadable_files_and_a_codesign_runs_final_design(tmp_path):
+    out = tmp_path / "acrobot.xml"
+    assert main(["export", "--env", "acrobot", "--design", '{"m2": 1.25}', "--out", str(out)]) == 0
+    model = mujoco.MjModel.from_xml_path(str(out))
+    assert model.body_mass[2] == 1.25
+    urdf = tmp_path / "pendulum.urdf"
+    assert main(["export", "--env", "pendulum", "--out", str(urdf)]) == 0
+    assert ET.parse(urdf).getroot().find("joint").get("name") == "theta"
+    # a co-design run directory: its env, env keywords and final design
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text('{"config": {"env": "acrobot", "env_kwargs": {"inertia_coeff": 1.0}}}')
+    (run / "result.json").write_text('{"final_design": {"m1": 3.0, "m2": 0.5, "l1": 1.5, "l2": 0.75}}')
+    assert main(["export", "--codesign-run", str(run), "--out", str(out)]) == 0
+    model = mujoco.MjModel.from_xml_path(str(out))
+    assert list(model.body_mass[1:]) == [3.0, 0.5]
+    assert inertia_about(model, 1, [0, 1, 0]) == pytest.approx(0.75 * 3.0 * 1.5**2, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--env", "nope"], "unknown env 'nope'"),
+        (["--env", "pendulum", "--design", '{"m": -1}'], "PendulumDesign.m must be finite and in (0, inf)"),
+        (["--env", "pendulum", "--design", '{"mass": 1}'], "unknown PendulumDesign parameter(s) ['mass']"),
+        (["--env", "acrobot", "--env-kwargs", '{"inertia_coeff": 0.2}'], "inertia_coeff = 0.2, it must be >= 1/4"),
+        (["--env", "pendulum", "--design", "[1]"], "--design must be a JSON dict"),
+    ],
+)
+def test_export_cli_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, argv, message):
+    out = tmp_path / "model.xml"
+    assert main(["export", *argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_export_cli_unknown_suffix_needs_format(tmp_path, capsys):
+    assert main(["export", "--out", str(tmp_path / "model.txt")]) == 2
+    assert "give --format" in capsys.readouterr().err
+    assert main(["export", "--format", "mjcf", "--out", str(tmp_path / "model.txt")]) == 0
+
+
+def test_body_tree_rejects_malformed_trees():
+    joint = Joint("q", "hinge", (0.0, -1.0, 0.0))
+    body = RigidBody("b", None, (0.0, 0.0, 0.0), joint, 1.0, (0.0, 0.0, -1.0), (0.0,) * 6, (0.0, 0.0, -1.0))
+    gravity = (0.0, 0.0, -9.81)
+    BodyTree((body,), gravity, ("q",))
+    bad = [
+        (replace(body, parent="a"), "parent 'a' must be listed before it"),
+        (replace(body, mass=-1.0), "mass must be in"),
+        (replace(body, mass=math.nan), "mass must be in"),
+        (replace(body, joint=Joint("q", "hinge", (0.0, 2.0, 0.0))), "axis must be a unit vector"),
+        (replace(body, joint=Joint("q", "ball", (0.0, 1.0, 0.0))), "kind must be one of"),
+    ]
+    for wrong, message in bad:
+        with pytest.raises(ValueError, match=re.escape(message)):
+            BodyTree((wrong,), gravity, ())
+    with pytest.raises(ValueError, match="actuated joint 'p' is not a joint"):
+        BodyTree((body,), gravity, ("p",))
+
+
+def test_mjcf_inertia_floor_and_unrealizable_inertias():
+    joint = Joint("q", "hinge", (0.0, -1.0, 0.0))
+    rod = RigidBody("b", None, (0.0, 0.0, 0.0), joint, 1.0, (0.0, 0.0, -1.0), (1.0, 1.0, 0.0, 0, 0, 0), (0, 0, -1.0))
+    # a rod's zero axial inertia is raised to the floor, the others kept exactly
+    assert _mujoco_inertia(rod, 1e-12) == (1.0, 1.0, 1e-12, 0.0, 0.0, 0.0)
+    # a full tensor: principal values (2.5, 1.5, 1) are all above the floor, so it is kept
+    tilted = replace(rod, inertia=(2.0, 2.0, 1.0, 0.5, 0.0, 0.0))
+    np.testing.assert_allclose(_mujoco_inertia(tilted, 0.1), tilted.inertia, atol=1e-15)
+    # principal inertias (1, 1, 3) break A + B >= C: no rigid body has them
+    with pytest.raises(ValueError, match="triangle inequality"):
+        _mujoco_inertia(replace(rod, inertia=(1.0, 1.0, 3.0, 0, 0, 0)), 1e-12)
+    with pytest.raises(ValueError, match="not positive semi-definite"):
+        _mujoco_inertia(replace(rod, inertia=(1.0, 1.0, -0.5, 0, 0, 0)), 1e-12)

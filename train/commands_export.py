@@ -1,0 +1,72 @@
+"""``pendular export``: write a robot at a design as a MuJoCo (MJCF) or URDF model file."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import pendular_envs
+from pendular_envs.export import FORMATS
+
+from .codesign import make_env
+from .commands_rl import parse_json, read_codesign_run
+
+SUFFIXES = {".xml": "mjcf", ".mjcf": "mjcf", ".urdf": "urdf"}
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "export",
+        help="write a robot at its design as a MuJoCo (MJCF) or URDF model file",
+        description=(
+            "Write the env's robot, at the env's design, a given --design or a co-design run's final design, "
+            "as a model file: MJCF for MuJoCo (joints in the state's order, one motor per control) or URDF."
+        ),
+    )
+    p.add_argument(
+        "--env", default=None, help="pendulum, acrobot or a registered id (default: the run's, else pendulum)"
+    )
+    p.add_argument(
+        "--env-kwargs", default=None, help='JSON object of env keywords, e.g. \'{"preset": "authors-code"}\''
+    )
+    p.add_argument("--design", default=None, help="JSON object of design fields (default: the env's design)")
+    p.add_argument("--codesign-run", default=None, help="co-design run directory: export its final design")
+    p.add_argument("--format", choices=sorted(FORMATS), default=None, help="default: from --out's suffix (.xml: mjcf)")
+    p.add_argument("--out", required=True, help="model file to write (.xml / .mjcf or .urdf)")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    fmt = args.format or SUFFIXES.get(out.suffix.lower())
+    if fmt is None:
+        raise ValueError(
+            f"--out {args.out!r}: give --format ({', '.join(sorted(FORMATS))}) or a suffix in {sorted(SUFFIXES)}"
+        )
+    env_id, env_kwargs, design = args.env, parse_json("--env-kwargs", args.env_kwargs), None
+    if args.codesign_run is not None:
+        run_info = read_codesign_run(args.codesign_run)
+        env_id = env_id or run_info["env"]
+        env_kwargs = run_info["env_kwargs"] if env_kwargs is None else env_kwargs
+        design = run_info["final_design"]
+    given = parse_json("--design", args.design)
+    if given is not None:
+        design = dict(design or {}, **given)
+    env = make_env(env_id or "pendulum", env_kwargs or {})
+    text = FORMATS[fmt](env, design)  # every check runs before the file is touched
+    if not out.parent.is_dir():
+        raise ValueError(f"--out {args.out!r}: directory {str(out.parent)!r} does not exist")
+    # written next to the target and renamed: an existing file is replaced whole or not at all
+    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    print(f"wrote {out} ({fmt}: the {pendular_envs.unwrap(env).robot.name})", file=sys.stderr)
+    return 0
