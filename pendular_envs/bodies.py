@@ -25,6 +25,8 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
+
 Vec3 = tuple[float, float, float]
 #: ``(Ixx, Iyy, Izz, Ixy, Ixz, Iyz)`` [kg m^2], about the centre of mass, body-frame axes
 Inertia = tuple[float, float, float, float, float, float]
@@ -102,6 +104,7 @@ class BodyTree:
                     f"body {b.name!r}: mass must be in (0, inf), damping in [0, inf) and every vector finite; "
                     f"got mass={b.mass!r}, damping={b.joint.damping!r}"
                 )
+            check_inertia(b)
         for name in self.actuated:
             if name not in joints:
                 raise ValueError(f"actuated joint {name!r} is not a joint of the tree; joints: {sorted(joints)}")
@@ -110,6 +113,32 @@ class BodyTree:
     def joint_names(self) -> tuple[str, ...]:
         """The coordinates ``q`` in the state's order."""
         return tuple(b.joint.name for b in self.bodies)
+
+
+def inertia_matrix(inertia: Inertia) -> np.ndarray:
+    """The symmetric 3 x 3 tensor of ``(Ixx, Iyy, Izz, Ixy, Ixz, Iyz)``."""
+    ixx, iyy, izz, ixy, ixz, iyz = inertia
+    return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]], dtype=np.float64)
+
+
+def check_inertia(body: RigidBody) -> None:
+    """``ValueError`` unless ``body.inertia`` is one a rigid body can have about its centre of mass.
+
+    That is: positive semi-definite, with principal values obeying ``A + B >= C`` (each is a sum of
+    two of the non-negative second moments of the mass distribution), to a relative 1e-12.
+    """
+    eig = np.linalg.eigvalsh(inertia_matrix(body.inertia))
+    slack = 1e-12 * float(np.max(np.abs(eig)))
+    if eig[0] < -slack:
+        raise ValueError(
+            f"body {body.name!r}: inertia {body.inertia} kg m^2 about its centre of mass is not positive "
+            f"semi-definite (principal values {tuple(float(e) for e in eig)}): no rigid body has it"
+        )
+    if 2.0 * eig[-1] > eig.sum() + slack:
+        raise ValueError(
+            f"body {body.name!r}: principal inertias {tuple(float(e) for e in eig)} kg m^2 break the triangle "
+            "inequality A + B >= C that every rigid body satisfies"
+        )
 
 
 def planar_link(

@@ -31,7 +31,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 from gymnasium import spaces
 
-from .bodies import BodyTree, RigidBody
+from .bodies import BodyTree, RigidBody, inertia_matrix
 from .envs import PendularEnv, unwrap
 
 #: Smallest principal inertia written to MJCF, relative to ``m L^2`` (see the module docstring).
@@ -189,22 +189,15 @@ FORMATS = {"mjcf": to_mjcf, "urdf": to_urdf}
 
 
 def _mujoco_inertia(body: RigidBody, floor: float) -> tuple[float, ...]:
-    """``body.inertia`` with every principal value raised to at least ``floor`` (MuJoCo's demand)."""
+    """``body.inertia`` with every principal value raised to at least ``floor`` (MuJoCo's demand).
+
+    The tree has checked that the inertia is one a rigid body can have.
+    """
     ixx, iyy, izz, ixy, ixz, iyz = body.inertia
-    tensor = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
-    eig = np.linalg.eigvalsh(tensor)
-    scale = max(float(np.max(np.abs(eig))), floor)
-    if eig[0] < -1e-12 * scale:
-        raise ValueError(f"body {body.name!r}: inertia {body.inertia} is not positive semi-definite")
-    if 2.0 * eig[-1] > eig.sum() + 1e-12 * scale:
-        raise ValueError(
-            f"body {body.name!r}: principal inertias {tuple(eig)} break the triangle inequality A + B >= C "
-            "that every rigid body satisfies"
-        )
     if not (ixy or ixz or iyz):  # principal axes along the body's: raise the small ones alone
         return (max(ixx, floor), max(iyy, floor), max(izz, floor), 0.0, 0.0, 0.0)
     # raising any principal value to the floor keeps the triangle inequality
-    eigval, eigvec = np.linalg.eigh(tensor)
+    eigval, eigvec = np.linalg.eigh(inertia_matrix(body.inertia))
     lifted = (eigvec * np.maximum(eigval, floor)) @ eigvec.T
     return tuple(float(v) for v in (*np.diag(lifted), lifted[0, 1], lifted[0, 2], lifted[1, 2]))
 

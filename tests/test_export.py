@@ -19,7 +19,7 @@ import torch
 from pendular.train.cli import main
 
 import pendular_envs
-from pendular_envs.bodies import BodyTree, Joint, RigidBody
+from pendular_envs.bodies import BodyTree, Joint, RigidBody, inertia_matrix
 from pendular_envs.export import _mujoco_inertia
 
 REGISTERED = sorted(pendular_envs.ENV_IDS.values())
@@ -220,8 +220,13 @@ def test_mjcf_inertia_floor_and_unrealizable_inertias():
     # a full tensor: principal values (2.5, 1.5, 1) are all above the floor, so it is kept
     tilted = replace(rod, inertia=(2.0, 2.0, 1.0, 0.5, 0.0, 0.0))
     np.testing.assert_allclose(_mujoco_inertia(tilted, 0.1), tilted.inertia, atol=1e-15)
-    # principal inertias (1, 1, 3) break A + B >= C: no rigid body has them
+    # ... and its smallest principal value raised to a floor above it, the rest kept
+    lifted = inertia_matrix(_mujoco_inertia(tilted, 1.2))
+    np.testing.assert_allclose(np.linalg.eigvalsh(lifted), [1.2, 1.5, 2.5], rtol=1e-14)
+    gravity = (0.0, 0.0, -9.81)
+    BodyTree((tilted,), gravity, ())
+    # principal inertias (1, 1, 3) break A + B >= C: no rigid body has them; nor a negative one
     with pytest.raises(ValueError, match="triangle inequality"):
-        _mujoco_inertia(replace(rod, inertia=(1.0, 1.0, 3.0, 0, 0, 0)), 1e-12)
+        BodyTree((replace(rod, inertia=(1.0, 1.0, 3.0, 0, 0, 0)),), gravity, ())
     with pytest.raises(ValueError, match="not positive semi-definite"):
-        _mujoco_inertia(replace(rod, inertia=(1.0, 1.0, -0.5, 0, 0, 0)), 1e-12)
+        BodyTree((replace(rod, inertia=(1.0, 1.0, -0.5, 0, 0, 0)),), gravity, ())
