@@ -75,7 +75,8 @@ class BodyTree:
     """A robot at one design: its bodies, gravity and actuators."""
 
     bodies: tuple[RigidBody, ...]
-    """Parents before children; the joints in this order are the state's coordinates."""
+    """Depth-first (parents first, a body's subtree before its next sibling); the joints in this
+    order are the state's coordinates."""
     gravity: Vec3
     """Gravitational acceleration in world coordinates [m/s^2] (``(0, 0, -g)``)."""
     actuated: tuple[str, ...]
@@ -105,6 +106,12 @@ class BodyTree:
                     f"got mass={b.mass!r}, damping={b.joint.damping!r}"
                 )
             check_inertia(b)
+        order = _depth_first(self.bodies)
+        if order != [b.name for b in self.bodies]:
+            raise ValueError(
+                f"bodies must be listed depth-first (each after its parent's earlier children's subtrees), "
+                f"as model files number their joints: {order}, got {[b.name for b in self.bodies]}"
+            )
         for name in self.actuated:
             if name not in joints:
                 raise ValueError(f"actuated joint {name!r} is not a joint of the tree; joints: {sorted(joints)}")
@@ -113,6 +120,20 @@ class BodyTree:
     def joint_names(self) -> tuple[str, ...]:
         """The coordinates ``q`` in the state's order."""
         return tuple(b.joint.name for b in self.bodies)
+
+
+def _depth_first(bodies: tuple[RigidBody, ...]) -> list[str]:
+    """Body names in depth-first order, children in their listed order (MJCF's and URDF's joint order)."""
+    children: dict[str | None, list[str]] = {}
+    for b in bodies:
+        children.setdefault(b.parent, []).append(b.name)
+    order: list[str] = []
+    stack = list(reversed(children.get(None, [])))
+    while stack:
+        name = stack.pop()
+        order.append(name)
+        stack.extend(reversed(children.get(name, [])))
+    return order
 
 
 def inertia_matrix(inertia: Inertia) -> np.ndarray:

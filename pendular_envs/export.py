@@ -25,6 +25,7 @@ relative order, far below the 1e-9 the tests check.  URDF keeps the exact values
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 from xml.sax.saxutils import quoteattr
 
@@ -73,16 +74,39 @@ def to_mjcf(env: Any, design: Any = None) -> str:
     env's state halves, ``ctrl`` its action.
     """
     base = unwrap(env, "to_mjcf")
-    tree = body_tree(base, design)
     low, high = _action_bounds(base)
+    return tree_to_mjcf(
+        body_tree(base, design),
+        name="pendular-" + base.robot.name,
+        controls=tuple(zip(base.robot.control_names, low.tolist(), high.tolist())),
+        timestep=base.dt,
+        integrator=base.system.integrator,
+        comment=_describe(base, design),
+    )
+
+
+def tree_to_mjcf(
+    tree: BodyTree,
+    *,
+    name: str,
+    controls: Sequence[tuple[str, float, float]],
+    timestep: float,
+    integrator: str,
+    comment: str = "",
+) -> str:
+    """The MJCF of a body tree: ``controls`` is ``(name, low, high)`` per actuated joint, in order;
+    ``integrator`` one of :data:`MUJOCO_INTEGRATORS`' keys."""
+    if len(controls) != len(tree.actuated):
+        raise ValueError(
+            f"{len(tree.actuated)} actuated joint(s) {tree.actuated} need as many controls, got {controls}"
+        )
     reach = _reach(tree)
     radius = 0.02 * reach
-    integrator = base.system.integrator
     lines = [
-        f"<mujoco model={quoteattr('pendular-' + base.robot.name)}>",
-        f"  <!-- pendular_envs.to_mjcf: {_xml_comment(_describe(base, design))} -->",
+        f"<mujoco model={quoteattr(name)}>",
+        *([f"  <!-- pendular_envs.to_mjcf: {_xml_comment(comment)} -->"] if comment else []),
         '  <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>',
-        f'  <option timestep="{_num(base.dt)}" integrator="{MUJOCO_INTEGRATORS[integrator]}" '
+        f'  <option timestep="{_num(timestep)}" integrator="{MUJOCO_INTEGRATORS[integrator]}" '
         f'gravity="{_vec(tree.gravity)}"/>',
     ]
     if integrator == "euler":
@@ -128,9 +152,9 @@ def to_mjcf(env: Any, design: Any = None) -> str:
     for root in children.get(None, []):
         write(root, "    ")
     lines += ["  </worldbody>", "  <actuator>"]
-    for name, joint, lo, hi in zip(base.robot.control_names, tree.actuated, low, high):
+    for (control, lo, hi), joint in zip(controls, tree.actuated):
         limits = f' ctrlrange="{_num(lo)} {_num(hi)}"' if math.isfinite(lo) and math.isfinite(hi) else ""
-        lines.append(f'    <motor name={quoteattr(name)} joint={quoteattr(joint)} gear="1"{limits}/>')
+        lines.append(f'    <motor name={quoteattr(control)} joint={quoteattr(joint)} gear="1"{limits}/>')
     lines += ["  </actuator>", "</mujoco>", ""]
     return "\n".join(lines)
 

@@ -20,7 +20,7 @@ from pendular.train.cli import main
 
 import pendular_envs
 from pendular_envs.bodies import BodyTree, Joint, RigidBody, inertia_matrix
-from pendular_envs.export import _mujoco_inertia
+from pendular_envs.export import _mujoco_inertia, tree_to_mjcf
 
 REGISTERED = sorted(pendular_envs.ENV_IDS.values())
 # every registered robot at its defaults, and variants that reach other code paths
@@ -208,6 +208,14 @@ def test_body_tree_rejects_malformed_trees():
     for wrong, message in bad:
         with pytest.raises(ValueError, match=re.escape(message)):
             BodyTree((wrong,), gravity, ())
+    # b1 and b2 hang from b0, b3 from b1: depth-first is b0 b1 b3 b2, the order MJCF numbers joints in
+    chain = [
+        replace(body, name=f"b{i}", joint=replace(joint, name=f"q{i}"), parent=p)
+        for i, p in enumerate([None, "b0", "b0", "b1"])
+    ]
+    with pytest.raises(ValueError, match=re.escape("depth-first") + ".*" + re.escape("['b0', 'b1', 'b3', 'b2']")):
+        BodyTree(tuple(chain), gravity, ())
+    BodyTree((chain[0], chain[1], chain[3], chain[2]), gravity, ())
     with pytest.raises(ValueError, match="actuated joint 'p' is not a joint"):
         BodyTree((body,), gravity, ("p",))
 
@@ -230,3 +238,55 @@ def test_mjcf_inertia_floor_and_unrealizable_inertias():
         BodyTree((replace(rod, inertia=(1.0, 1.0, 3.0, 0, 0, 0)),), gravity, ())
     with pytest.raises(ValueError, match="not positive semi-definite"):
         BodyTree((replace(rod, inertia=(1.0, 1.0, -0.5, 0, 0, 0)),), gravity, ())
+
+
+def random_tree(rng, n):
+    """A random tree of ``n`` bodies: branching, hinges and slides about random axes, full inertias."""
+    bodies, path = [], []  # path: from the root to the last body (depth-first order allows those parents)
+    for i in range(n):
+        axis = rng.normal(size=3)
+        parent = None if i == 0 else path[int(rng.integers(len(path)))]
+        path = [*path[: path.index(parent) + 1], f"b{i}"] if parent is not None else [f"b{i}"]
+        points, weights = rng.normal(0.0, 0.3, (4, 3)), rng.uniform(0.1, 1.0, 4)
+        # the inertia of point masses about the origin: a tensor some rigid body has
+        tensor = sum(w * (p @ p * np.eye(3) - np.outer(p, p)) for w, p in zip(weights, points))
+        bodies.append(
+            RigidBody(
+                name=f"b{i}",
+                parent=parent,
+                pos=tuple(rng.normal(0.0, 0.5, 3)),
+                joint=Joint(
+                    f"q{i}",
+                    str(rng.choice(["hinge", "slide"])),
+                    tuple(axis / np.linalg.norm(axis)),
+                    rng.uniform(0, 0.5),
+                ),
+                mass=rng.uniform(0.2, 3.0),
+                com=tuple(rng.normal(0.0, 0.5, 3)),
+                inertia=tuple(tensor[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]),
+                tip=tuple(rng.normal(0.0, 0.5, 3)),
+            )
+        )
+    actuated = tuple(f"q{i}" for i in rng.permutation(n)[: int(rng.integers(1, n + 1))])
+    return BodyTree(tuple(bodies), tuple(rng.normal(0.0, 5.0, 3)), actuated)
+
+
+def test_mujoco_and_the_lagrangian_model_agree_on_random_3d_trees():
+    # the two oracles against each other, beyond the registered robots: slides, 3-D axes,
+    # off-diagonal inertias, branches, damping, gravity in any direction
+    import lagrangian
+
+    rng = np.random.default_rng(2)
+    for n in (1, 2, 3, 3, 4, 4, 5):
+        tree = random_tree(rng, n)
+        controls = [(f"u{k}", -math.inf, math.inf) for k in range(len(tree.actuated))]
+        xml = tree_to_mjcf(tree, name="random", controls=controls, timestep=0.01, integrator="rk4")
+        model = mujoco.MjModel.from_xml_string(xml)
+        data = mujoco.MjData(model)
+        x = rng.uniform(-2.0, 2.0, (6, 2 * n))
+        u = rng.uniform(-5.0, 5.0, (6, len(tree.actuated)))
+        want = lagrangian.xdot(tree, torch.as_tensor(x), torch.as_tensor(u)).numpy()[:, n:]
+        for xi, ui, wi in zip(x, u, want):
+            data.qpos[:], data.qvel[:], data.ctrl[:] = xi[:n], xi[n:], ui
+            mujoco.mj_forward(model, data)
+            assert np.linalg.norm(data.qacc - wi) <= 1e-9 * np.linalg.norm(wi), (n, xi, ui)
