@@ -111,7 +111,7 @@ def tree_to_mjcf(
     ]
     if integrator == "euler":
         lines.append(
-            "  <!-- MuJoCo's Euler is semi-implicit (velocity first), the env's explicit: "
+            "  <!-- MuJoCo's Euler is semi-implicit (velocity first, joint damping implicit), the env's explicit: "
             "trajectories agree to O(dt), accelerations exactly -->"
         )
     lines += [
