@@ -18,7 +18,7 @@ import pytest
 from pendular.train import reproduce as rp
 from pendular.train.cli import main
 
-import pendular_envs  # noqa: F401
+import pendular_envs
 
 
 @pytest.fixture(scope="module")
@@ -96,7 +96,8 @@ def test_codesign_trends_and_the_authors_final_design(report: dict) -> None:
 
 def test_report_shows_the_numbers_and_its_figures_exist(report: dict) -> None:
     out, n, text = report["out"], report["numbers"], report["text"]
-    assert all(c["ok"] for c in n["checks"]), [c for c in n["checks"] if not c["ok"]]
+    # every claim of the paper holds but one: the pendulum's mass going to 0 without bounds
+    assert [c["claim"] for c in n["checks"] if not c["ok"]] == [rp.UNBOUNDED_CHECK], n["checks"]
     for robot in ("pendulum", "acrobot"):
         assert f"{n['control'][f'{robot}/authors-code']['ilqr']['cost']:.4f}" in text
         assert f"{n['control'][f'{robot}/authors-code']['mppi_paper']['mean']:.2f}" in text
@@ -110,6 +111,54 @@ def test_report_shows_the_numbers_and_its_figures_exist(report: dict) -> None:
         assert any(f"fig{fig}_" in rel for rel in images), fig
     assert (out / "acrobot-ilqr-authors-code" / "global.png").is_file()
     assert "## The paper as printed vs the code" in text and "## Beyond the paper" in text
+    assert "pendulum_unbounded_mass.png" in images and rp.PAPER_UNBOUNDED_CLAIM in text
+
+
+def test_unbounded_pendulum_has_an_interior_minimum(report: dict) -> None:
+    # The audit's points along m l^2 = 4 (FACTS.md): 1034.124 at m 0.05, 1032.589 at 0.022, 1035.913 at 0.001.
+    u = report["numbers"]["unbounded"]
+    m, j = np.array(u["masses"]), np.array(u["costs"])
+    assert m[0] == pytest.approx(1e-3) and m[-1] == pytest.approx(20.0) and all(u["converged"])
+    assert u["interior_minimum"] and not u["paper_claim_holds"]
+    mn = u["minimum"]
+    assert mn["cost"] == pytest.approx(1032.5889, abs=1e-3) and mn["m"] == pytest.approx(0.0216, rel=2e-3)
+    assert mn["m"] * mn["l"] ** 2 == pytest.approx(4.0, rel=1e-12)
+    # the refined minimum is below every swept point and inside the bracket of its sweep neighbours
+    i = u["sweep_min_index"]
+    assert mn["cost"] <= j.min() and m[i - 1] < mn["m"] < m[i + 1]
+    assert u["cost_at_lower_bound"] == pytest.approx(1034.1241, abs=1e-3)
+    assert u["cost_at_smallest_mass"] == pytest.approx(1035.9133, abs=1e-3)
+    # J* rises again towards m -> 0, up to the gravity-free limit
+    assert mn["cost"] < u["cost_at_smallest_mass"] < u["limit_m_to_0"]["cost"]
+    assert f"{mn['cost']:.4f}" in report["text"] and "**does not hold**" in report["text"]
+
+
+def test_golden_section_finds_a_known_minimum() -> None:
+    # exp(x) - 2x: minimum at ln 2, value 2 - 2 ln 2 (located to ~sqrt(machine eps): f is flat there)
+    r = rp.golden_section(lambda x: math.exp(x) - 2.0 * x, 0.0, 2.0, 1e-10)
+    assert r.x == pytest.approx(math.log(2.0), abs=1e-7) and r.fx == pytest.approx(2.0 - 2.0 * math.log(2.0), abs=1e-14)
+    assert len(r.evaluations) < 60 and min(fx for _, fx in r.evaluations) == r.fx
+    with pytest.raises(ValueError, match="lo < hi"):
+        rp.golden_section(lambda x: x, 1.0, 0.0, 1e-3)
+
+
+def test_gravity_free_limit_is_the_lq_optimum_and_the_limit_of_small_masses() -> None:
+    from pendular.agents import ILQR
+
+    env = rp.make_env("pendulum", {"horizon": 49}, g=0.0)
+    system = pendular_envs.unwrap(env).system
+    lq = rp.lq_optimum(system, pendular_envs.PendulumDesign(m=1.0, l=2.0))
+    # oracle 1: iLQR on the same linear-quadratic problem reaches the same optimum
+    ilqr = ILQR(env, tolerance=1e-12).plan()
+    assert lq["cost"] == pytest.approx(float(ilqr.cost), rel=1e-10)
+    np.testing.assert_allclose(lq["controls"], ilqr.controls, atol=1e-6)
+    # oracle 2: with gravity, J* along m l^2 = 4 tends to it as m -> 0 (m g l = g sqrt(4 m))
+    with_g = rp.make_env("pendulum", {"horizon": 49})
+    j = [float(ILQR(with_g).plan(design={"m": m, "l": (4.0 / m) ** 0.5}).cost) for m in (1e-6, 1e-10)]
+    assert abs(j[1] - lq["cost"]) < abs(j[0] - lq["cost"]) < 0.2
+    # the pendulum with gravity is not affine: refused
+    with pytest.raises(ValueError, match="affine"):
+        rp.lq_optimum(pendular_envs.unwrap(with_g).system, pendular_envs.PendulumDesign(m=1.0, l=2.0))
 
 
 def test_old_final_weight_env_pays_the_old_final_cost() -> None:

@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import platform
 import time
 from collections.abc import Callable
@@ -56,6 +57,18 @@ AUTHORS_CODE = {
     "acrobot_codesign_final_l1": 0.709,
     "pendulum_codesign_final_cost": 1044.54,
 }
+#: The paper's claim about the pendulum without design bounds (section VI-C-b), quoted.
+PAPER_UNBOUNDED_CLAIM = (
+    "if letting the co-optimization continue for more iterations, the mass will finally reaches 0 and the "
+    "length becomes infinitely large"
+)
+#: Claim text of that check (the tests look it up by this text).
+UNBOUNDED_CHECK = "pendulum without bounds: J* keeps decreasing as m -> 0 along m l^2 = 4 (paper, section VI-C-b)"
+#: Masses [kg] of the J*-vs-m sweep along the paper's pendulum constraint, far beyond the default
+#: co-design bounds [0.05, 20] at the low end (log-spaced; l = sqrt(4 / m) up to 63 m).
+UNBOUNDED_MASSES = (1e-3, 20.0)
+#: Golden-section refinement of the sweep's minimum: stop when the bracket is this wide in log(m).
+GOLDEN_TOLERANCE = 1e-4
 #: The final-cost weights of the authors' older code on (theta, dtheta): 0.1 on the final velocity.
 OLD_PENDULUM_FINAL_WEIGHTS = (10.0, 0.1)
 
@@ -85,6 +98,8 @@ class ReproduceConfig:
     """Co-design iterations on the acrobot (the authors' 50)."""
     grid_points: int = 41
     """Grid points of the global check of the design optimum."""
+    unbounded_points: int = 41
+    """Masses of the J*-vs-m sweep beyond the design bounds (log-spaced over :data:`UNBOUNDED_MASSES`)."""
     gifs: bool = True
     """Write GIFs (needs pygame and Pillow)."""
     rl_runs: tuple[str, ...] = ()
@@ -93,7 +108,14 @@ class ReproduceConfig:
     @classmethod
     def preset(cls, quick: bool, **overrides: Any) -> ReproduceConfig:
         base = (
-            cls(quick=True, mppi_trials=10, default_mppi_trials=3, slow_mppi_trials=1, grid_points=21)
+            cls(
+                quick=True,
+                mppi_trials=10,
+                default_mppi_trials=3,
+                slow_mppi_trials=1,
+                grid_points=21,
+                unbounded_points=21,
+            )
             if quick
             else cls()
         )
@@ -110,8 +132,10 @@ class ReproduceConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-        if isinstance(self.grid_points, bool) or not isinstance(self.grid_points, int) or self.grid_points < 2:
-            raise ValueError(f"grid_points must be an integer >= 2, got {self.grid_points!r}")
+        for name in ("grid_points", "unbounded_points"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 3:
+                raise ValueError(f"{name} must be an integer >= 3, got {v!r}")
         for run in self.rl_runs:
             if not Path(run).is_dir():
                 raise ValueError(f"rl_runs: {run!r} is not a directory")
@@ -423,6 +447,192 @@ def codesign_section(cfg: ReproduceConfig, out: Path) -> tuple[dict[str, Any], l
 
 
 # ---------------------------------------------------------------------------------------------
+# Beyond the paper: J* of the pendulum along m l^2 = 4 beyond the design bounds
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class GoldenSection:
+    """Minimum of a unimodal function on an interval, by golden-section search."""
+
+    x: float
+    """The best point evaluated."""
+    fx: float
+    """Its value."""
+    evaluations: list[tuple[float, float]]
+    """Every ``(x, f(x))`` evaluated, in order."""
+
+
+def golden_section(f: Callable[[float], float], lo: float, hi: float, tol: float) -> GoldenSection:
+    """Shrink ``[lo, hi]`` by the golden ratio per evaluation until it is ``tol`` wide."""
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi and tol > 0):
+        raise ValueError(f"golden_section needs finite lo < hi and tol > 0, got [{lo}, {hi}], tol {tol}")
+    inv_phi = (math.sqrt(5.0) - 1.0) / 2.0
+    evaluations: list[tuple[float, float]] = []
+
+    def value(x: float) -> float:
+        fx = float(f(x))
+        evaluations.append((x, fx))
+        return fx
+
+    a, b = lo, hi
+    c, d = b - inv_phi * (b - a), a + inv_phi * (b - a)
+    fc, fd = value(c), value(d)
+    while b - a > tol:
+        if fc <= fd:  # the minimum lies in [a, d]
+            b, d, fd = d, c, fc
+            c = b - inv_phi * (b - a)
+            fc = value(c)
+        else:  # in [c, b]
+            a, c, fc = c, d, fd
+            d = a + inv_phi * (b - a)
+            fd = value(d)
+    x, fx = min(evaluations, key=lambda e: e[1])
+    return GoldenSection(x, fx, evaluations)
+
+
+def lq_optimum(system: Any, design: Any) -> dict[str, Any]:
+    """Exact optimum of an affine-dynamics, quadratic-cost control problem (batch least squares).
+
+    ``x_{t+1} = A x_t + B u_t + c`` is read off ``system.step`` at ``design`` (and checked to be
+    affine at random points), the states are stacked as ``X = Phi x_0 + Gamma U + offset`` and
+    the cost, quadratic in ``U``, is minimized by one linear solve. For the pendulum with ``g = 0``
+    this is the limit ``m -> 0`` along ``m l^2 = c``: the gravity torque ``m g l = g sqrt(c m)``
+    vanishes there, leaving a damped rotor of inertia ``c``.
+    """
+    cost = system.cost
+    nx, nu, h = system.nx, system.nu, system.horizon
+
+    def step(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        return np.array(system.step(tuple(x), tuple(u), design), dtype=np.float64)
+
+    c0 = step(np.zeros(nx), np.zeros(nu))
+    a_mat = np.stack([step(e, np.zeros(nu)) - c0 for e in np.eye(nx)], axis=1)
+    b_mat = np.stack([step(np.zeros(nx), e) - c0 for e in np.eye(nu)], axis=1)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        x, u = rng.normal(size=nx), rng.normal(size=nu)
+        if not np.allclose(step(x, u), a_mat @ x + b_mat @ u + c0, rtol=1e-12, atol=1e-12):
+            raise ValueError("lq_optimum needs dynamics that are affine in (x, u)")
+    phi = np.zeros((h + 1, nx, nx))
+    gamma = np.zeros((h + 1, nx, h * nu))
+    offset = np.zeros((h + 1, nx))
+    phi[0] = np.eye(nx)
+    for t in range(h):
+        phi[t + 1] = a_mat @ phi[t]
+        gamma[t + 1] = a_mat @ gamma[t]
+        gamma[t + 1][:, t * nu : (t + 1) * nu] += b_mat
+        offset[t + 1] = a_mat @ offset[t] + c0
+    target = np.asarray(cost.target)
+    hess = 2.0 * cost.control_weight * np.eye(h * nu)
+    grad = np.zeros(h * nu)
+    x0 = np.asarray(system.start)
+    for t in range(h + 1):
+        w = np.diag(cost.final_weights if t == h else cost.state_weights)
+        free = phi[t] @ x0 + offset[t] - target
+        hess += 2.0 * gamma[t].T @ w @ gamma[t]
+        grad += 2.0 * gamma[t].T @ w @ free
+    controls = np.linalg.solve(hess, -grad).reshape(h, nu)
+    # J of the solution on the system itself (its step and cost), not on the stacked matrices
+    x_t, total = tuple(system.start), 0.0
+    for u in controls:
+        total += float(system.stage_cost(x_t, tuple(u)))
+        x_t = system.step(x_t, tuple(u), design)
+    total += float(system.final_cost(x_t))
+    return {"cost": total, "controls": controls}
+
+
+def unbounded_section(cfg: ReproduceConfig) -> dict[str, Any]:
+    """J* (iLQR) of the pendulum along the paper's constraint ``m l^2 = c`` from m = 1e-3 to 20 kg.
+
+    One batched iLQR solve over a log-spaced sweep, golden-section refinement (in log m) of its
+    lowest point between the neighbouring sweep points, and the limit ``m -> 0`` solved exactly
+    (:func:`lq_optimum`): what the paper's "the mass will finally reach 0" would lead to.
+    """
+    from pendular.agents import ILQR
+
+    from pendular_envs import PendulumDesign
+
+    from .codesign import ILQR_CODESIGN_TOLERANCE
+
+    t0 = time.perf_counter()
+    kwargs = env_kwargs("pendulum", "authors-code", "ilqr")
+    env = make_env("pendulum", kwargs)
+    base = pendular_envs.unwrap(env)
+    d0 = base.design.to_dict()
+    c = float(d0["m"]) * float(d0["l"]) ** 2
+    planner = ILQR(env, tolerance=ILQR_CODESIGN_TOLERANCE)
+
+    def on_constraint(m: Any) -> PendulumDesign:
+        return PendulumDesign(m=m, l=np.sqrt(c / m))
+
+    masses = np.geomspace(*UNBOUNDED_MASSES, cfg.unbounded_points)
+    res = planner.plan(design=on_constraint(masses))
+    costs = np.asarray(res.cost, dtype=np.float64).reshape(-1)
+    i = int(np.argmin(costs))
+    interior = 0 < i < len(masses) - 1
+    if interior:
+        refined = golden_section(
+            lambda log_m: float(planner.plan(design=on_constraint(math.exp(log_m))).cost),
+            math.log(masses[i - 1]),
+            math.log(masses[i + 1]),
+            GOLDEN_TOLERANCE,
+        )
+        m_min, j_min = math.exp(refined.x), refined.fx
+        golden = [[math.exp(x), fx] for x, fx in refined.evaluations]
+    else:
+        m_min, j_min, golden = float(masses[i]), float(costs[i]), []
+    lo_bound = float(PendulumDesign.default_bounds()["m"][0])
+    gravity_free = pendular_envs.unwrap(make_env("pendulum", kwargs, g=0.0)).system
+    limit = lq_optimum(gravity_free, on_constraint(1.0))
+    return {
+        "env_kwargs": kwargs,
+        "invariant_m_l2": c,
+        "masses": masses.tolist(),
+        "costs": costs.tolist(),
+        "converged": [bool(v) for v in np.broadcast_to(res.converged, costs.shape)],
+        "sweep_min_index": i,
+        "interior_minimum": interior,
+        "golden_evaluations": golden,
+        "minimum": {"m": m_min, "l": math.sqrt(c / m_min), "cost": j_min},
+        "default_lower_bound_m": lo_bound,
+        "cost_at_lower_bound": float(planner.plan(design=on_constraint(lo_bound)).cost),
+        "cost_at_smallest_mass": float(costs[0]),
+        "limit_m_to_0": {"cost": limit["cost"], "method": "exact LQ optimum of the gravity-free pendulum"},
+        "paper_claim": PAPER_UNBOUNDED_CLAIM,
+        # "keeps decreasing as m -> 0": lowest at the smallest mass swept, and the limit lower still
+        "paper_claim_holds": i == 0 and limit["cost"] <= float(costs[0]),
+        "wall_time": time.perf_counter() - t0,
+    }
+
+
+def plot_unbounded(u: dict[str, Any], path: Path) -> Path:
+    """J* against m along m l^2 = c: the whole sweep, and a zoom on the minimum."""
+    fig = _figure(10.0, 4.0)
+    axes = fig.subplots(1, 2)
+    m, j = np.asarray(u["masses"]), np.asarray(u["costs"])
+    mn, limit = u["minimum"], u["limit_m_to_0"]["cost"]
+    lo_bound = u["default_lower_bound_m"]
+    zoom = m <= 4 * lo_bound
+    for ax, keep in ((axes[0], np.ones_like(m, dtype=bool)), (axes[1], zoom)):
+        ax.semilogx(m[keep], j[keep], "o-", ms=3, label="iLQR J* (sweep)")
+        if u["golden_evaluations"]:
+            g = np.asarray(u["golden_evaluations"])
+            ax.semilogx(g[:, 0], g[:, 1], "x", ms=4, color="C1", label="golden-section evaluations")
+        ax.axvspan(lo_bound, m.max(), color="C2", alpha=0.08, label="default co-design bounds")
+        ax.axhline(limit, color="C3", ls="--", lw=1, label=f"limit m -> 0 (exact LQ): {limit:.3f}")
+        ax.plot([mn["m"]], [mn["cost"]], "*", ms=12, color="C3", label=f"minimum {mn['cost']:.3f} at m = {mn['m']:.4f}")
+        ax.set_xlabel("m [kg] (l = sqrt(4 / m))")
+        ax.set_ylabel("J*")
+        ax.grid(alpha=0.3)
+    axes[1].set_ylim(min(j[zoom].min(), mn["cost"]) - 1.0, max(j[zoom].max(), limit) + 1.0)
+    axes[1].set_xlim(m[zoom].min() / 1.2, m[zoom].max() * 1.2)
+    axes[0].set_title("pendulum J* along m l^2 = 4, beyond the bounds", fontsize=10)
+    axes[1].set_title("zoom: the interior minimum", fontsize=10)
+    axes[1].legend(fontsize=7)
+    fig.savefig(path)
+    return path
+
+
+# ---------------------------------------------------------------------------------------------
 # Beyond the paper: one evaluation harness for planners (and RL runs)
 # ---------------------------------------------------------------------------------------------
 def comparison_section(cfg: ReproduceConfig, codesign: dict[str, Any]) -> dict[str, Any]:
@@ -687,7 +897,51 @@ def checks(n: dict[str, Any]) -> list[dict[str, Any]]:
         r["monotone_decrease"],
         f"{len(r['costs'])} iterations",
     )
+    u = n["unbounded"]
+    add(UNBOUNDED_CHECK, u["paper_claim_holds"], _unbounded_finding(u))
     return out
+
+
+def unbounded_text(u: dict[str, Any]) -> list[str]:
+    """The report's section on J* beyond the design bounds: the paper's claim, then ours."""
+    mn, c = u["minimum"], u["invariant_m_l2"]
+    sweep = (
+        f"{len(u['masses'])} masses log-spaced from {u['masses'][0]:g} to {u['masses'][-1]:g} kg, one batched "
+        f"iLQR solve, its lowest point refined by golden-section search in log m to {GOLDEN_TOLERANCE:g}"
+    )
+    if u["interior_minimum"]:
+        found = (
+            f"has an interior minimum **{mn['cost']:.4f} at m = {mn['m']:.4f}, l = {mn['l']:.3f}** and rises again "
+            f"towards m → 0: {u['cost_at_smallest_mass']:.4f} at m = {u['masses'][0]:g}, and "
+            f"{u['limit_m_to_0']['cost']:.4f} in the limit m → 0 (the gravity torque m g l = g √({c:g} m) vanishes "
+            "there, leaving a damped rotor: an LQ problem, solved exactly)."
+        )
+    else:
+        found = f"is lowest at the end of the sweep, {mn['cost']:.4f} at m = {mn['m']:.4g}."
+    bound = u["default_lower_bound_m"]
+    box = f"The default co-design box (m ≥ {bound:g}; J* {u['cost_at_lower_bound']:.4f} there) "
+    box += "excludes that minimum, so a bounded run ends on the bound. " if mn["m"] < bound else "contains it. "
+    verdict = "holds." if u["paper_claim_holds"] else "**does not hold** for this model: a mass of 0 is not optimal."
+    return [
+        "### J* beyond the design bounds (pendulum, m l² = 4)",
+        "",
+        "![J* against m](pendulum_unbounded_mass.png)",
+        "",
+        f'The paper (section VI-C-b): "{u["paper_claim"]}". Along its constraint m l² = {c:g} with the bounds '
+        f"opened ({sweep}), J* {found} {box}The paper's claim {verdict} (Each J* is iLQR's best of its "
+        "multi-start at that design, a local optimum.)",
+    ]
+
+
+def _unbounded_finding(u: dict[str, Any]) -> str:
+    mn = u["minimum"]
+    where = "an interior minimum" if u["interior_minimum"] else "its lowest sweep point"
+    return (
+        f"J* has {where} {mn['cost']:.4f} at m = {mn['m']:.4f} (l = {mn['l']:.3f}); "
+        f"J* {u['cost_at_smallest_mass']:.4f} at m = {u['masses'][0]:g}, limit m -> 0 {u['limit_m_to_0']['cost']:.4f} "
+        f"(gravity-free pendulum, exact LQ); at the default bound m = {u['default_lower_bound_m']:g}: "
+        f"{u['cost_at_lower_bound']:.4f}"
+    )
 
 
 def _trend_text(trends: dict[str, int]) -> str:
@@ -920,8 +1174,8 @@ def beyond_text(n: dict[str, Any]) -> list[str]:
             f"(design {_design_text(r['final_design'])}). "
             f"Plot: [{r['folder']}/global.png]({r['folder']}/global.png)."
         )
+    L += ["", *unbounded_text(n["unbounded"]), ""]
     L += [
-        "",
         "### iLQR escapes the bad acrobot minimum",
         "",
         f"On the acrobot as printed, iLQR from zero controls (the paper's initial guess) converges to "
@@ -1013,6 +1267,8 @@ def reproduce(
     dif = part("paper-vs-code differences", differences_section)
     codesign, cfiles = part("co-design (VI-C), global checks, figures", lambda: codesign_section(cfg, out))
     files += cfiles
+    unbounded = part("J* beyond the design bounds (pendulum)", lambda: unbounded_section(cfg))
+    files.append(plot_unbounded(unbounded, out / "pendulum_unbounded_mass.png"))
     comparison = part("evaluation harness comparison", lambda: comparison_section(cfg, codesign))
     numbers = {
         "config": dataclasses.asdict(cfg),
@@ -1023,6 +1279,7 @@ def reproduce(
         "old_weight": old,
         "differences": dif,
         "codesign": codesign,
+        "unbounded": unbounded,
         "comparison": comparison,
         "timings": timings,
         "machine": _machine(),
