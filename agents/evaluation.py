@@ -1,4 +1,4 @@
-"""One evaluation harness for every agent: planners, SB3 models, the zero-torque baseline.
+"""One evaluation harness for every agent: planners, SB3 models, the zero-control baseline.
 
 :func:`evaluate` runs episodes of an env and scores each on the paper's total cost
 J, measured on the env's own reward (the sum of rewards of an episode is -J)
@@ -14,9 +14,13 @@ harness's env after the design is set.
 
 Success (documented tolerance): the final state ``x_H`` is within
 ``angle_tol`` rad of the target in every angle, *wrapped* to (-pi, pi] (an
-upright pendulum counts whichever way it swung), and every angular velocity is
-within ``velocity_tol`` rad/s of zero.  J itself uses raw angles, as in the paper,
-so a run that ends upright after an extra turn succeeds but pays for it in J.
+upright pendulum counts whichever way it swung), within ``position_tol`` m in
+every other coordinate (the cart's position), and every velocity is within
+``velocity_tol`` (rad/s or m/s) of the target's; and the whole trajectory stays
+inside the env's documented state limits (the cart's track).  Which components
+are angles comes from the robot's declaration.  J itself uses raw angles, as in
+the paper, so a run that ends upright after an extra turn succeeds but pays for
+it in J.
 """
 
 from __future__ import annotations
@@ -37,15 +41,17 @@ from .base import Planner
 
 #: success tolerance on each wrapped final angle error [rad] (about 5.7 degrees)
 ANGLE_TOL = 0.1
-#: success tolerance on each final angular velocity [rad/s]
+#: success tolerance on each final velocity [rad/s or m/s]
 VELOCITY_TOL = 0.5
+#: success tolerance on each final coordinate that is not an angle [m]
+POSITION_TOL = 0.1
 
 
 class EpisodeRecorder(gym.Wrapper):
-    """Records the env's own rewards, applied torques and states of the current episode.
+    """Records the env's own rewards, applied controls and states of the current episode.
 
     Put it directly on the env from ``gym.make`` (below any reward or action
-    wrapper): then ``-sum(rewards)`` is the paper's J of the torques in ``controls``.
+    wrapper): then ``-sum(rewards)`` is the paper's J of the controls in ``controls``.
     """
 
     def __init__(self, env: gym.Env) -> None:
@@ -63,7 +69,7 @@ class EpisodeRecorder(gym.Wrapper):
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.rewards.append(float(reward))
-        self.controls.append(np.asarray(info["torque"], dtype=np.float64).reshape(-1))
+        self.controls.append(np.asarray(info["control"], dtype=np.float64).reshape(-1))
         self.states.append(_base(self.env).state)
         return obs, float(reward), terminated, truncated, info
 
@@ -79,7 +85,7 @@ class EvaluationResult:
 
     ``J[i]`` is the paper's total cost of episode ``i`` (= -sum of the env's
     rewards); ``states[i]`` has shape ``(H+1, nx)`` and ``controls[i]`` ``(H, nu)``
-    (the applied, clipped torques; shorter if the episode diverged, then
+    (the applied, clipped controls; shorter if the episode diverged, then
     ``J = inf``).  ``wall_time[i]`` is the episode's wall-clock time including
     the agent's planning or inference.
     """
@@ -176,13 +182,22 @@ def is_success(
     target: tuple[float, ...],
     angle_tol: float = ANGLE_TOL,
     velocity_tol: float = VELOCITY_TOL,
+    *,
+    angles: tuple[bool, ...] | None = None,
+    position_tol: float = POSITION_TOL,
 ) -> bool:
-    """The success test of the module docstring (wrapped angles, small velocities)."""
+    """The success test of the module docstring on the final state (wrapped angles, small
+    velocities).  ``angles``: per state component, whether it is an angle (a robot's
+    :attr:`~pendular_envs.Robot.angles`); ``None``: the first half of the state are angles,
+    the second half their velocities."""
     x = np.asarray(final_state, dtype=np.float64)
     k = x.shape[-1] // 2
+    mask = np.array(angles if angles is not None else (True,) * k + (False,) * k)[:k]
     err = x[:k] - np.asarray(target[:k])
     wrapped = np.arctan2(np.sin(err), np.cos(err))
-    return bool(np.all(np.abs(wrapped) <= angle_tol) and np.all(np.abs(x[k:]) <= velocity_tol))
+    coords_ok = np.where(mask, np.abs(wrapped) <= angle_tol, np.abs(err) <= position_tol)
+    velocity_err = x[k:] - np.asarray(target[k:])
+    return bool(np.all(coords_ok) and np.all(np.abs(velocity_err) <= velocity_tol))
 
 
 def evaluate(
@@ -205,7 +220,7 @@ def evaluate(
     (for planners).  If the predictor has ``wrap_env(env) -> env`` (a trained RL
     model with observation/action wrappers) the harness acts through that
     wrapped env; J is always read from the recorder underneath.
-    ``env_or_id``: ``"pendulum"``, ``"acrobot"``, a registered id (made with
+    ``env_or_id``: a robot's short name (``"pendulum"``, ...), a registered id (made with
     ``env_kwargs``) or an env instance.  ``design``: a design or dict of fields
     set on the env before the first episode (None: the env's design).
     Episode ``i`` resets with ``seed + i`` (the env's default episode is
@@ -258,7 +273,7 @@ def evaluate(
             try:
                 obs, _, terminated, truncated, _ = policy_env.step(action)
             except FloatingPointError:
-                # the integrator diverged under these torques: the cost is unbounded
+                # the integrator diverged under these controls: the cost is unbounded
                 diverged = True
                 break
             done = terminated or truncated
@@ -267,7 +282,11 @@ def evaluate(
         controls = np.array(recorder.controls)
         result.J.append(math.inf if diverged else recorder.cost)
         result.diverged.append(diverged)
-        ok = not diverged and is_success(states[-1], base.system.target, angle_tol, velocity_tol)
+        ok = (
+            not diverged
+            and is_success(states[-1], base.system.target, angle_tol, velocity_tol, angles=base.robot.angles)
+            and all(base.within_state_limits(x) for x in states)
+        )
         result.success.append(ok)
         result.max_abs_u.append(float(np.max(np.abs(controls))) if controls.size else 0.0)
         result.wall_time.append(elapsed)

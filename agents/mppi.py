@@ -227,7 +227,7 @@ class MPPI(Planner):
     planning_horizon: receding, the window length (None: the whole remaining horizon).
     iterations_per_step: receding, iterations on the window before each applied control.
     replan_iterations: open loop, iterations of each re-plan in :meth:`predict`.
-    clip: clip sampled controls to the env's torque limit (the env clips actions, so the
+    clip: clip sampled controls to the env's control limits (the env clips actions, so the
         twin's cost is then the env's cost).
     tol, patience: open loop, ``converged`` when the best cost improved by at most ``tol``
         (relative) over the last ``patience`` iterations; ``stop_early`` then stops there.
@@ -329,7 +329,9 @@ class MPPI(Planner):
     def horizon(self) -> int:
         return self.base_env.horizon
 
-    def _bounds(self) -> float:
+    def _bounds(self) -> Any:
+        """The control limit: a float when every control shares it (or ``inf`` without
+        clipping), else the ``(nu,)`` array of per-control limits."""
         return self.base_env.max_torque if self.clip else math.inf
 
     def _design(self, design: Any) -> Any:
@@ -387,7 +389,10 @@ class MPPI(Planner):
         batch = np.empty((t, nu, k + 1 if with_nominal else k))
         perturbed = batch[:, :, :k]
         np.add(u[:, :, None], noise, out=perturbed)
-        if bound < math.inf:
+        if np.ndim(bound):  # one limit per control: broadcast over (T, nu, K)
+            np.clip(perturbed, -bound[:, None], bound[:, None], out=perturbed)
+            np.subtract(perturbed, u[:, :, None], out=noise)
+        elif bound < math.inf:
             np.clip(perturbed, -bound, bound, out=perturbed)
             np.subtract(perturbed, u[:, :, None], out=noise)
         if with_nominal:

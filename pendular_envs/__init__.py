@@ -1,30 +1,48 @@
 """Gymnasium envs of pendular robots with design parameters and torch twins.
 
-Importing this package registers ``pendular/Pendulum-v0`` and
-``pendular/Acrobot-v0``.
+Every robot is one declaration (:class:`~pendular_envs.robot.Robot`, one module per robot in
+:mod:`pendular_envs.robots`); importing this package registers a Gymnasium env for each:
+``pendular/Pendulum-v0``, ``pendular/Acrobot-v0``, ... (:data:`ENV_IDS`).
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 
 from .bodies import BodyTree
-from .designs import AcrobotConstants, AcrobotDesign, Design, PendulumConstants, PendulumDesign
-from .envs import ACROBOT_PRESETS, DEFAULT_HORIZON, ONE_HORIZON, AcrobotEnv, PendularEnv, PendulumEnv, unwrap
+from .designs import Constants, Design
+from .envs import (
+    ACROBOT_PRESETS,
+    DEFAULT_HORIZON,
+    ONE_HORIZON,
+    AcrobotEnv,
+    PendularEnv,
+    PendulumEnv,
+    entry_point,
+    env_class,
+    unwrap,
+)
 from .export import body_tree, to_mjcf, to_urdf
-from .systems import ACROBOT, PENDULUM, ROBOTS, QuadraticCost, Robot, System
+from .robot import Body, CodesignDefaults, ConstraintPreset, Control, Manipulator, Robot
+from .robots import ROBOTS, get_robot, register_robot, robot_for_design
+from .robots.acrobot import ACROBOT, AcrobotConstants, AcrobotDesign
+from .robots.pendulum import PENDULUM, PendulumConstants, PendulumDesign
+from .systems import QuadraticCost, System
 from .twin import Twin
 
 __version__ = "0.1.0"
 
-ENV_IDS = {"pendulum": "pendular/Pendulum-v0", "acrobot": "pendular/Acrobot-v0"}
+#: short name -> Gymnasium id, for every registered robot (kept in step by :func:`register_env`)
+ENV_IDS: dict[str, str] = {}
 
 
 def resolve_env_id(name: str) -> str:
-    """Map a short name (``pendulum``, ``acrobot``) or a registered id to an env id."""
+    """Map a short name (``pendulum``, ``acrobot``, ...) or a registered id to an env id."""
     if name in ENV_IDS:
         return ENV_IDS[name]
-    if name in gym.registry:
+    if isinstance(name, str) and name in gym.registry:
         return name
     raise ValueError(
         f"unknown env {name!r}; use one of {sorted(ENV_IDS)} or a registered id such as {sorted(ENV_IDS.values())}"
@@ -41,8 +59,28 @@ def register(env_id: str, entry_point: str, horizon: int = DEFAULT_HORIZON) -> N
         gym.register(env_id, entry_point=entry_point, max_episode_steps=horizon, additional_wrappers=(ONE_HORIZON,))
 
 
-register(ENV_IDS["pendulum"], "pendular_envs.envs:PendulumEnv")
-register(ENV_IDS["acrobot"], "pendular_envs.envs:AcrobotEnv")
+def register_env(robot: Robot) -> str:
+    """Register ``robot`` (a declaration) and its Gymnasium env (:func:`register`, at the robot's
+    default horizon); returns the env id."""
+    register_robot(robot)
+    register(robot.env_id, entry_point(robot), robot.horizon)
+    ENV_IDS[robot.name] = robot.env_id
+    return robot.env_id
+
+
+def robot_of(env_or_id: Any) -> Robot:
+    """The declaration behind an env (any wrapper), an env id or a short name."""
+    if isinstance(env_or_id, str):
+        env_id = resolve_env_id(env_or_id)
+        for robot in ROBOTS.values():
+            if robot.env_id == env_id:
+                return robot
+        raise ValueError(f"{env_or_id!r} is not an env of a registered pendular robot")
+    return unwrap(env_or_id, "robot_of").robot
+
+
+for _robot in list(ROBOTS.values()):
+    register_env(_robot)
 
 __all__ = [
     "ACROBOT",
@@ -53,8 +91,15 @@ __all__ = [
     "AcrobotConstants",
     "AcrobotDesign",
     "AcrobotEnv",
+    "Body",
     "BodyTree",
+    "CodesignDefaults",
+    "ConstraintPreset",
+    "Constants",
+    "Control",
+    "DEFAULT_HORIZON",
     "Design",
+    "Manipulator",
     "PendularEnv",
     "PendulumConstants",
     "PendulumDesign",
@@ -63,10 +108,15 @@ __all__ = [
     "Robot",
     "System",
     "Twin",
-    "DEFAULT_HORIZON",
+    "env_class",
     "register",
     "body_tree",
+    "get_robot",
+    "register_env",
+    "register_robot",
     "resolve_env_id",
+    "robot_for_design",
+    "robot_of",
     "to_mjcf",
     "to_urdf",
     "unwrap",

@@ -144,24 +144,6 @@ class Design:
 
 
 @dataclass(frozen=True)
-class PendulumDesign(Design):
-    """Design of the pendulum: a point mass ``m`` at the end of a massless pole."""
-
-    m: Any = param(1.0, "bob mass", "kg", bounds=(0.05, 20.0))
-    l: Any = param(2.0, "pole length", "m", bounds=(0.1, 10.0))  # noqa: E741
-
-
-@dataclass(frozen=True)
-class AcrobotDesign(Design):
-    """Design of the acrobot: two links with centre of mass at mid-length."""
-
-    m1: Any = param(1.0, "mass of link 1 (shoulder)", "kg", bounds=(0.05, 20.0))
-    m2: Any = param(2.0, "mass of link 2 (elbow)", "kg", bounds=(0.05, 20.0))
-    l1: Any = param(1.0, "length of link 1", "m", bounds=(0.1, 5.0))
-    l2: Any = param(2.0, "length of link 2", "m", bounds=(0.1, 5.0))
-
-
-@dataclass(frozen=True)
 class Constants:
     """Physical constants that are not design parameters (validated like designs)."""
 
@@ -177,24 +159,3 @@ class Constants:
 
     def to_dict(self) -> dict[str, float]:
         return dataclasses.asdict(self)
-
-
-@dataclass(frozen=True)
-class PendulumConstants(Constants):
-    g: float = param(9.81, "gravitational acceleration", "m/s^2", closed=(True, False))
-    damping: float = param(1.0, "viscous damping b at the pivot", "N m s", closed=(True, False))
-
-
-@dataclass(frozen=True)
-class AcrobotConstants(Constants):
-    # A link with its centre of mass at l/2 has kappa in [1/4, 1/2] (1/3 for a
-    # uniform rod).  The authors' code used kappa = 1, which no real link
-    # realizes; it is allowed because the paper's acrobot numbers need it.
-    g: float = param(9.81, "gravitational acceleration", "m/s^2", closed=(True, False))
-    inertia_coeff: float = param(
-        0.5,
-        "kappa in I_i = kappa m_i l_i^2 (pivot inertia)",
-        "-",
-        valid=(0.0, 1.0),
-        closed=(False, True),
-    )

@@ -1,7 +1,11 @@
-"""Gymnasium envs of the paper's pendulum and acrobot, with design parameters.
+"""Gymnasium envs of pendular robots, with design parameters, made from their declarations.
+
+One class, :class:`PendularEnv`, serves every robot: :func:`env_class` derives a subclass per
+:class:`~pendular_envs.robot.Robot` (``PendulumEnv``, ``AcrobotEnv``, ...) whose keywords are
+the robot's design fields, its constants, its presets and the task settings.
 
 Reward and cost: at every step the reward is ``-l(x_t, u_t)`` with ``u_t`` the
-applied (clipped) torque; the last step of the horizon also pays the final cost,
+applied (clipped) control; the last step of the horizon also pays the final cost,
 ``-l_f(x_H)``.  The sum of rewards of an episode is therefore exactly ``-J``, the
 paper's total cost of the applied controls.
 
@@ -13,31 +17,53 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.wrappers import TimeLimit
 
-from .designs import AcrobotConstants, AcrobotDesign, Design, PendulumConstants, PendulumDesign
+from .designs import Design
 from .kernels import bind, kernels
-from .systems import ACROBOT, PENDULUM, QuadraticCost, Robot, System
+from .robot import Robot
+from .robots import ROBOTS, get_robot
+from .systems import QuadraticCost, System
 from .twin import Twin
 
 DEFAULT_MAX_TORQUE = 50.0
 #: the paper's horizon N (control steps per episode), registered as ``max_episode_steps``
 DEFAULT_HORIZON = 50
 
+_TASK_DEFAULTS: dict[str, Any] = {
+    "dt": None,
+    "integrator": None,
+    "horizon": None,
+    "start": None,
+    "reset_noise": 0.0,
+    "cost": None,
+    "render_mode": None,
+}
+
 
 class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
-    """Base env: one robot, one design at a time, the paper's task.
+    """Base env: one robot, one design at a time, the robot's task.
 
     Observation: the raw state ``x`` (float64, angles not wrapped).
-    Action: torque in ``[-max_torque, max_torque]``; actions outside are clipped
-    (the clipped torque is what the physics and the cost see, reported in
-    ``info["torque"]``).  ``terminated`` is always False; the episode is truncated
-    after ``horizon`` steps.
+    Action: the robot's controls (torques [N m] or forces [N], see ``robot.controls``), each
+    in ``[-limit_j, limit_j]``; actions outside are clipped (the clipped control is what the
+    physics and the cost see, reported in ``info["control"]``, also as ``info["torque"]``).
+    ``terminated`` is always False; the episode is truncated after ``horizon`` steps.
+
+    Keywords (all optional): the design fields (also positional, in field order), the
+    constants' fields, ``preset`` (robots with presets; explicit keywords override it), the
+    limit keyword (``max_torque``, or ``max_force`` for a force: one number or one per
+    control), the state-limit keyword where the robot has one (the cart-pole's
+    ``track_limit``), ``dt`` [s], ``integrator`` ("euler" or "rk4"), ``horizon`` (control
+    steps per episode), ``start``, ``reset_noise``, ``cost`` (a
+    :class:`~pendular_envs.systems.QuadraticCost`, a dict of some of its fields, or any object
+    with ``stage(x, u)``, ``final(x)`` and ``target``; it is traced into the system's kernels
+    once, so it must not change afterwards), ``render_mode``.
 
     ``reset(options=...)`` accepts ``"state"`` (a start state for this episode),
     ``"design"`` (a design or dict of fields, kept for later episodes) and
@@ -45,22 +71,13 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
+    #: the declaration this env class is made from (set by :func:`env_class`)
+    declaration: ClassVar[Robot]
 
-    def __init__(
-        self,
-        robot: Robot,
-        design: Design,
-        constants: Any,
-        *,
-        dt: float,
-        integrator: str | None,
-        horizon: int,
-        max_torque: float,
-        start: Any = None,
-        reset_noise: float = 0.0,
-        cost: Any = None,
-        render_mode: str | None = None,
-    ) -> None:
+    def __init__(self, *design_args: float, **kwargs: Any) -> None:
+        robot = type(self).declaration
+        design, constants, task = _parse_keywords(robot, type(self).__name__, design_args, kwargs)
+        cost = task["cost"]
         if isinstance(cost, dict):  # some of the paper's cost fields changed
             cost = QuadraticCost.coerce(cost, robot.cost)
         elif cost is not None and not isinstance(cost, QuadraticCost):
@@ -74,21 +91,27 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(
                 f"cost target must have {robot.nx} entries {robot.state_names}, got {tuple(cost.target)!r}"
             )
+        start = task["start"]
         self.system = System(
             robot=robot,
             constants=constants,
-            dt=dt,
-            integrator=integrator or "",
-            horizon=horizon,
+            dt=robot.dt if task["dt"] is None else task["dt"],
+            integrator=task["integrator"] or "",
+            horizon=robot.horizon if task["horizon"] is None else task["horizon"],
             start=tuple(start) if start is not None else (),
             cost=cost,
         )
         self.robot = robot
+        #: the preset the env was made with (robots with presets), else None
+        self.preset: str | None = task["preset"]
         self._design = design
         self._state: tuple[float, ...] = self.system.start
         self._t = 0
-        self.max_torque = max_torque
-        self.reset_noise = _check_noise(reset_noise)
+        self._set_limits(task["limits"])
+        #: documented bounds of state components (index -> (low, high)), e.g. the cart's track
+        self.state_limits: dict[int, tuple[float, float]] = task["state_limits"]
+        self.reset_noise = _check_noise(task["reset_noise"])
+        render_mode = task["render_mode"]
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
@@ -173,19 +196,35 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"integrator must be one of ['euler', 'rk4'], got {value!r}")
         self._change_system("integrator", integrator=value)
 
+    # ---- control limits: changed between episodes only ----------------------------------------
+    def _set_limits(self, limits: tuple[float, ...]) -> None:
+        self._limits = limits
+        #: the limit of each control, shape ``(nu,)`` (torques [N m] or forces [N])
+        self.control_limit = np.array(limits, dtype=np.float64)
+        self._uniform_limit = limits[0] if len(set(limits)) == 1 else None
+        self.action_space = spaces.Box(-self.control_limit, self.control_limit.copy(), dtype=np.float64)
+
+    def _assign_limits(self, keyword: str, value: Any) -> None:
+        limits = _check_limit(keyword, value, self.robot.nu)
+        self._between_episodes(keyword)
+        self._set_limits(limits)
+
     @property
-    def max_torque(self) -> float:
-        """Torque limit [N m] (actions are clipped to it); assign between episodes."""
-        return self._max_torque
+    def max_torque(self) -> Any:
+        """The control limit (actions are clipped to it): a float when every control has the same
+        limit, else the ``(nu,)`` array; assign one number or one per control between episodes.
+        (The name predates forces: for the cart-pole it is ``max_force`` too; :attr:`control_limit`
+        is always the array.)"""
+        return self._uniform_limit if self._uniform_limit is not None else self.control_limit.copy()
 
     @max_torque.setter
     def max_torque(self, value: Any) -> None:
-        if isinstance(value, bool) or not (isinstance(value, (int, float)) and value > 0 and not math.isnan(value)):
-            raise ValueError(f"max_torque must be a number in (0, inf], got {value!r}")
-        self._between_episodes("max_torque")
-        self._max_torque = float(value)
-        high = np.full(self.robot.nu, self._max_torque, dtype=np.float64)
-        self.action_space = spaces.Box(-high, high, dtype=np.float64)
+        self._assign_limits(self.robot.limit_keyword, value)
+
+    def within_state_limits(self, state: Any = None) -> bool:
+        """Whether ``state`` (default: the current one) lies inside :attr:`state_limits`."""
+        x = self._state if state is None else state
+        return all(lo <= float(x[i]) <= hi for i, (lo, hi) in self.state_limits.items())
 
     @property
     def state(self) -> np.ndarray:
@@ -255,12 +294,13 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
             cost = cost + self.system.final_cost(nxt)
         if self.render_mode == "human":
             self.render()
+        applied = np.array(u)
         return (
             self.state,
             -float(cost),
             False,
             truncated,
-            {"t": self._t, "torque": np.array(u), "cost": float(cost)},
+            {"t": self._t, "control": applied, "torque": applied, "cost": float(cost)},
         )
 
     _fast: tuple[Any, ...] | None = None  # (system, design, its kernels.Bound), per process
@@ -282,11 +322,14 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
                 f"action must have shape ({self.robot.nu},) {self.robot.control_names}, got shape {np.shape(action)}"
             )
         values = a.reshape(-1).tolist()
-        hi = self.max_torque
         for v in values:
             if not math.isfinite(v):
-                raise ValueError(f"action must be finite (it is then clipped to [-{hi:g}, {hi:g}] N m), got {action!r}")
-        return tuple(min(max(v, -hi), hi) for v in values)
+                limits = ", ".join(f"[-{h:g}, {h:g}] {c.unit}" for c, h in zip(self.robot.controls, self._limits))
+                raise ValueError(f"action must be finite (it is then clipped to {limits}), got {action!r}")
+        hi = self._uniform_limit
+        if hi is not None:
+            return tuple(min(max(v, -hi), hi) for v in values)
+        return tuple(min(max(v, -h), h) for v, h in zip(values, self._limits))
 
     # ---- rendering ----------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
@@ -296,10 +339,8 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
         from .rendering import Renderer
 
         if self._renderer is None:
-            self._renderer = Renderer(
-                self.robot.name, human=self.render_mode == "human", fps=self.metadata["render_fps"]
-            )
-        image = self._renderer.draw(self._state, self._design, self.system.target)
+            self._renderer = Renderer(self.robot, human=self.render_mode == "human", fps=self.metadata["render_fps"])
+        image = self._renderer.draw(self._state, self._design, self.system.target, self.system.constants)
         # Gymnasium's convention: "human" shows the frame in a window and returns None
         return None if self.render_mode == "human" else image
 
@@ -347,118 +388,91 @@ def _design_property(name: str) -> property:
     return property(get, set_, doc=f"design parameter {name} (see the design dataclass)")
 
 
-class PendulumEnv(PendularEnv):
-    """The paper's pendulum: swing up from (0, 0) to (pi, 0) in ``horizon`` steps.
-
-    Keyword arguments: design ``m`` [kg], ``l`` [m]; ``g`` [m/s^2], ``damping``
-    b [N m s], ``dt`` [s], ``integrator`` ("euler" or "rk4"), ``horizon``
-    (control steps per episode), ``max_torque`` [N m], ``start``, ``reset_noise``,
-    ``cost`` (a :class:`~pendular_envs.systems.QuadraticCost`, a dict of some of its
-    fields, or any object with ``stage(x, u)``, ``final(x)`` and ``target``; it is
-    traced into the system's kernels once, so it must not change afterwards).
-    """
-
-    m = _design_property("m")
-    l = _design_property("l")  # noqa: E741
-    g = _constant_property("g")
-    damping = _constant_property("damping")
-
-    def __init__(
-        self,
-        m: float = 1.0,
-        l: float = 2.0,  # noqa: E741
-        *,
-        g: float = 9.81,
-        damping: float = 1.0,
-        dt: float = 0.1,
-        integrator: str = "euler",
-        horizon: int = DEFAULT_HORIZON,
-        max_torque: float = DEFAULT_MAX_TORQUE,
-        start: Any = None,
-        reset_noise: float = 0.0,
-        cost: Any = None,
-        render_mode: str | None = None,
-    ) -> None:
-        super().__init__(
-            PENDULUM,
-            PendulumDesign(m=m, l=l),
-            PendulumConstants(g=g, damping=damping),
-            dt=dt,
-            integrator=integrator,
-            horizon=horizon,
-            max_torque=max_torque,
-            start=start,
-            reset_noise=reset_noise,
-            cost=cost,
-            render_mode=render_mode,
-        )
+def _check_limit(keyword: str, value: Any, nu: int) -> tuple[float, ...]:
+    """One positive limit for every control, or one per control."""
+    values = list(value) if isinstance(value, (list, tuple, np.ndarray)) else [value]
+    if len(values) == 1:
+        values = values * nu
+    ok = len(values) == nu and all(
+        isinstance(v, (int, float, np.number)) and not isinstance(v, bool) and v > 0 and not math.isnan(v)
+        for v in values
+    )
+    if not ok:
+        extra = f" or {nu} of them (one per control)" if nu > 1 else ""
+        raise ValueError(f"{keyword} must be a number in (0, inf]{extra}, got {value!r}")
+    return tuple(float(v) for v in values)
 
 
-#: Acrobot presets.  "paper": the paper as printed (kappa = 1/2, design (1, 2, 1, 2)).
-#: "authors-code": the setting of the authors' released code, which produced the
-#: paper's acrobot numbers: kappa = 1 (I = m l^2) and, through its constant-inertia
-#: reparameterization m_i = 4 / l_i^2, the design (4, 1, 1, 2).
-ACROBOT_PRESETS: dict[str, dict[str, float]] = {
-    "paper": {"m1": 1.0, "m2": 2.0, "l1": 1.0, "l2": 2.0, "inertia_coeff": 0.5},
-    "authors-code": {"m1": 4.0, "m2": 1.0, "l1": 1.0, "l2": 2.0, "inertia_coeff": 1.0},
-}
+def _parse_keywords(
+    robot: Robot, owner: str, design_args: tuple[Any, ...], kwargs: dict[str, Any]
+) -> tuple[Design, Any, dict[str, Any]]:
+    """Split an env's keywords into its design, its constants and the task settings."""
+    kwargs = dict(kwargs)
+    design_names = robot.design_cls.names()
+    if len(design_args) > len(design_names):
+        raise TypeError(f"{owner} takes at most {len(design_names)} positional design values {design_names}")
+    for name, value in zip(design_names, design_args):
+        if name in kwargs:
+            raise TypeError(f"{owner} got multiple values for the design field {name!r}")
+        kwargs[name] = value
+    const_names = tuple(robot.constants_cls().to_dict())
+    known = set(design_names) | set(const_names) | set(_TASK_DEFAULTS) | {robot.limit_keyword}
+    if robot.presets:
+        known.add("preset")
+    if robot.state_limit_keyword is not None:
+        known.add(robot.state_limit_keyword)
+    unknown = sorted(set(kwargs) - known)
+    if unknown:
+        raise TypeError(f"{owner} got unexpected keyword argument(s) {unknown}; known: {sorted(known)}")
+    values: dict[str, Any] = {}
+    if robot.presets:
+        preset = kwargs.pop("preset", robot.default_preset)
+        if preset not in robot.presets:
+            raise ValueError(f"preset must be one of {sorted(robot.presets)}, got {preset!r}")
+        values.update(robot.presets[preset])
+        values["preset"] = preset
+    values.update({k: v for k, v in kwargs.items() if v is not None or k in _TASK_DEFAULTS})
+    design = robot.design_cls(**{n: values[n] for n in design_names if n in values})
+    constants = robot.constants_cls(**{n: values[n] for n in const_names if n in values})
+    task = {k: values.get(k, default) for k, default in _TASK_DEFAULTS.items()}
+    task["preset"] = values.get("preset")
+    limit = values.get(robot.limit_keyword)
+    task["limits"] = robot.control_limits if limit is None else _check_limit(robot.limit_keyword, limit, robot.nu)
+    state_limits = dict(robot.state_limits)
+    key = robot.state_limit_keyword
+    if key is not None and values.get(key) is not None:
+        (index,) = tuple(robot.state_limits)
+        v = values[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+            raise ValueError(
+                f"{key} must be a number in (0, inf] ({robot.state_names[index]} in [-{key}, {key}]), got {v!r}"
+            )
+        state_limits[index] = (-float(v), float(v))
+    task["state_limits"] = state_limits
+    return design, constants, task
 
 
-class AcrobotEnv(PendularEnv):
-    """The paper's acrobot: balance from (0.95 pi, 0, 0, 0) at (pi, 0, 0, 0).
+_CLASSES: dict[str, type[PendularEnv]] = {}
 
-    Keyword arguments: design ``m1``, ``m2`` [kg], ``l1``, ``l2`` [m];
-    ``inertia_coeff`` kappa (pivot inertia ``I_i = kappa m_i l_i^2``); ``preset``
-    ("paper" or "authors-code", see :data:`ACROBOT_PRESETS`; explicit keywords
-    override it); ``g``, ``dt``, ``integrator`` ("rk4" or "euler"), ``horizon``,
-    ``max_torque``, ``start``, ``reset_noise``, ``cost`` (as for the pendulum).
-    """
 
-    m1 = _design_property("m1")
-    m2 = _design_property("m2")
-    l1 = _design_property("l1")
-    l2 = _design_property("l2")
-    g = _constant_property("g")
-    inertia_coeff = _constant_property("inertia_coeff")
-
-    def __init__(
-        self,
-        m1: float | None = None,
-        m2: float | None = None,
-        l1: float | None = None,
-        l2: float | None = None,
-        *,
-        inertia_coeff: float | None = None,
-        preset: str = "paper",
-        g: float = 9.81,
-        dt: float = 0.1,
-        integrator: str = "rk4",
-        horizon: int = DEFAULT_HORIZON,
-        max_torque: float = DEFAULT_MAX_TORQUE,
-        start: Any = None,
-        reset_noise: float = 0.0,
-        cost: Any = None,
-        render_mode: str | None = None,
-    ) -> None:
-        if preset not in ACROBOT_PRESETS:
-            raise ValueError(f"preset must be one of {sorted(ACROBOT_PRESETS)}, got {preset!r}")
-        p = ACROBOT_PRESETS[preset]
-        given = {"m1": m1, "m2": m2, "l1": l1, "l2": l2, "inertia_coeff": inertia_coeff}
-        v = {k: (p[k] if val is None else val) for k, val in given.items()}
-        self.preset = preset
-        super().__init__(
-            ACROBOT,
-            AcrobotDesign(m1=v["m1"], m2=v["m2"], l1=v["l1"], l2=v["l2"]),
-            AcrobotConstants(g=g, inertia_coeff=v["inertia_coeff"]),
-            dt=dt,
-            integrator=integrator,
-            horizon=horizon,
-            max_torque=max_torque,
-            start=start,
-            reset_noise=reset_noise,
-            cost=cost,
-            render_mode=render_mode,
-        )
+def env_class(robot: Robot | str) -> type[PendularEnv]:
+    """The env class of ``robot`` (a declaration or a registered name), made once: a
+    :class:`PendularEnv` with the robot's design fields as properties."""
+    decl = get_robot(robot) if isinstance(robot, str) else robot
+    hit = _CLASSES.get(decl.name)
+    if hit is not None and hit.declaration is decl:
+        return hit
+    members: dict[str, Any] = {n: _design_property(n) for n in decl.design_cls.names()}
+    members.update({n: _constant_property(n) for n in decl.constants_cls().to_dict()})
+    if decl.limit_keyword != "max_torque":
+        members[decl.limit_keyword] = PendularEnv.max_torque
+    members["declaration"] = decl
+    members["__doc__"] = f"{decl.doc}\n\nSee :class:`PendularEnv` for the keywords; design: {decl.design_cls.__name__}."
+    members["__module__"] = __name__
+    cls = type(decl.env_class_name, (PendularEnv,), members)
+    cls.__qualname__ = decl.env_class_name
+    _CLASSES[decl.name] = cls
+    return cls
 
 
 def one_horizon(env: gym.Env) -> gym.Env:
@@ -506,3 +520,21 @@ class OneHorizonTimeLimit(TimeLimit):
 
 #: the registry entry of :func:`one_horizon` (a function: no wrapper layer at run time)
 ONE_HORIZON = gym.envs.registration.WrapperSpec("one_horizon", "pendular_envs.envs:one_horizon", {})
+
+
+def entry_point(robot: Robot) -> str:
+    """The Gymnasium entry point of ``robot``: its env class, ``pendular_envs.envs:<EnvClassName>``."""
+    return f"{__name__}:{robot.env_class_name}"
+
+
+def __getattr__(name: str) -> Any:
+    # the env classes of robots registered after import (the built-in ones are below)
+    for decl in ROBOTS.values():
+        if decl.env_class_name == name:
+            return env_class(decl)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+PendulumEnv = env_class("pendulum")
+AcrobotEnv = env_class("acrobot")
+ACROBOT_PRESETS = ROBOTS["acrobot"].presets

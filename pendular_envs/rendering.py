@@ -36,6 +36,7 @@ BACKGROUND = (255, 255, 255)
 LINK_COLOR = (40, 70, 140)
 MASS_COLOR = (200, 60, 40)
 PIVOT_COLOR = (30, 30, 30)
+CART_COLOR = (90, 90, 90)
 GHOST_ALPHA = 0.22  # how strongly the target ghost shows over the background
 TEXT_COLOR = (60, 60, 60)
 
@@ -64,46 +65,64 @@ def _import_pygame() -> Any:
 # ---- geometry (pure) ----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Pose:
-    """Points of one drawn pose in metres (y up, pivot at the origin).
+    """What to draw of one pose, in metres on the screen plane (y up), from the robot's
+    kinematics (:func:`pendular_envs.kinematics.segments`).
 
-    ``joints``: the pivot, then the end of each link; ``masses``: (point, mass) of
-    each disc to draw.
+    ``links``: (start, end) of each drawn link; ``masses``: (point, mass) of each disc;
+    ``pivots``: the hinges' positions; ``carts``: the position of each cart (a slide's body).
     """
 
-    joints: tuple[tuple[float, float], ...]
+    links: tuple[tuple[tuple[float, float], tuple[float, float]], ...]
     masses: tuple[tuple[tuple[float, float], float], ...]
+    pivots: tuple[tuple[float, float], ...]
+    carts: tuple[tuple[float, float], ...] = ()
+
+    @property
+    def joints(self) -> tuple[tuple[float, float], ...]:
+        """The pivot, then the end of each link (a serial chain's polyline)."""
+        if not self.links:
+            return self.pivots
+        return (self.links[0][0], *(end for _, end in self.links))
 
 
-def _robot_name(robot: Any) -> str:
-    name = getattr(robot, "name", robot)
-    if name not in ("pendulum", "acrobot"):
-        raise ValueError(f"robot must be 'pendulum' or 'acrobot', got {robot!r}")
-    return name
+def _robot(robot: Any) -> Any:
+    """A :class:`~pendular_envs.robot.Robot` from itself or its registered name."""
+    from .robot import Robot
+    from .robots import ROBOTS
+
+    if isinstance(robot, Robot):
+        return robot
+    if isinstance(robot, str) and robot in ROBOTS:
+        return ROBOTS[robot]
+    raise ValueError(f"robot must be one of {sorted(ROBOTS)} or a Robot, got {robot!r}")
 
 
-def pose(robot: Any, state: Sequence[float], design: Any) -> Pose:
-    """Geometry of ``robot`` (a name or a :class:`~pendular_envs.systems.Robot`) in ``state``.
+def pose(robot: Any, state: Sequence[float], design: Any, constants: Any = None) -> Pose:
+    """Geometry of ``robot`` (a name or a :class:`~pendular_envs.robot.Robot`) in ``state``.
 
-    theta = 0 hangs straight down; the acrobot's theta2 is relative to link 1.
+    Angles are zero hanging straight down, counter-clockwise positive; a second link's
+    angle is relative to the first.  Masses are drawn at the centres of mass.
     """
-    name = _robot_name(robot)
-    if name == "pendulum":
-        theta = float(state[0])
-        tip = (design.l * math.sin(theta), -design.l * math.cos(theta))
-        return Pose(joints=((0.0, 0.0), tip), masses=((tip, design.m),))
-    th1, th2 = float(state[0]), float(state[1])
-    elbow = (design.l1 * math.sin(th1), -design.l1 * math.cos(th1))
-    tip = (elbow[0] + design.l2 * math.sin(th1 + th2), elbow[1] - design.l2 * math.cos(th1 + th2))
-    com1 = (0.5 * elbow[0], 0.5 * elbow[1])
-    com2 = (0.5 * (elbow[0] + tip[0]), 0.5 * (elbow[1] + tip[1]))
-    return Pose(joints=((0.0, 0.0), elbow, tip), masses=((com1, design.m1), (com2, design.m2)))
+    from .kinematics import segments
+
+    links, masses, pivots, carts = [], [], [], []
+    for seg in segments(_robot(robot), state, design, constants):
+        if seg.tip is not None:
+            links.append((seg.origin, seg.tip))
+        if seg.shape == "cart":
+            carts.append(seg.origin)
+        else:
+            masses.append((seg.com, seg.mass))
+        if seg.joint == "hinge":
+            pivots.append(seg.origin)
+    return Pose(tuple(links), tuple(masses), tuple(pivots), tuple(carts))
 
 
 def reach(robot: Any, design: Any) -> float:
-    """Farthest distance [m] any point of the robot can get from the pivot."""
-    if _robot_name(robot) == "pendulum":
-        return float(design.l)
-    return float(design.l1 + design.l2)
+    """Farthest distance [m] any drawn point of the robot can get from the origin."""
+    from .kinematics import reach as tree_reach
+
+    return tree_reach(_robot(robot), design)
 
 
 def mass_radius(mass: float) -> int:
@@ -130,8 +149,9 @@ class Renderer:
     ``target`` state (``None``: no ghost).
     """
 
-    def __init__(self, robot_name: str, human: bool = False, fps: float = 10, size: Any = FRAME_SIZE):
-        self.robot_name = _robot_name(robot_name)
+    def __init__(self, robot: Any, human: bool = False, fps: float = 10, size: Any = FRAME_SIZE):
+        self.robot = _robot(robot)
+        self.robot_name = self.robot.name
         if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
             raise ValueError(f"fps must be a finite number in (0, inf), got {fps!r}")
         w, h = size
@@ -146,9 +166,12 @@ class Renderer:
         self._font: Any = None
 
     # ---- public -------------------------------------------------------------------------------
-    def draw(self, state: Sequence[float], design: Any, target: Sequence[float] | None = None) -> np.ndarray:
+    def draw(
+        self, state: Sequence[float], design: Any, target: Sequence[float] | None = None, constants: Any = None
+    ) -> np.ndarray:
+        """``constants``: the env's (they set the drawn masses of robots whose mass depends on them)."""
         ghosts = [] if target is None else [(target, design, GHOST_ALPHA)]
-        image = self.draw_poses([(state, design, 1.0)], ghosts=ghosts, label=self._label(design))
+        image = self.draw_poses([(state, design, 1.0)], ghosts=ghosts, label=self._label(design), constants=constants)
         if self.human:
             self._show(image)
         return image
@@ -158,18 +181,19 @@ class Renderer:
         poses: Sequence[tuple[Sequence[float], Any, float]],
         ghosts: Sequence[tuple[Sequence[float], Any, float]] = (),
         label: str | None = None,
+        constants: Any = None,
     ) -> np.ndarray:
         """Draw ``(state, design, alpha)`` poses (ghosts first, then poses in order)."""
         pg = self._pygame
         all_poses = list(ghosts) + list(poses)
         if not all_poses:
             raise ValueError("draw_poses needs at least one pose")
-        scale = _scale(max(reach(self.robot_name, d) for _, d, _ in all_poses), self.size)
+        scale = _scale(max(reach(self.robot, d) for _, d, _ in all_poses), self.size)
         surface = pg.Surface(self.size)
         surface.fill(BACKGROUND)
         self._draw_ground(surface, scale)
         for state, design, alpha in all_poses:
-            self._draw_pose(surface, pose(self.robot_name, state, design), scale, alpha)
+            self._draw_pose(surface, pose(self.robot, state, design, constants), scale, alpha)
         self._draw_scale_bar(surface, scale)
         if label:
             self._text(surface, label, (8, 6))
@@ -190,17 +214,33 @@ class Renderer:
         w, h = self.size
         y = h // 2
         self._pygame.draw.line(surface, (225, 225, 225), (0, y), (w, y), 1)
+        # a slide's documented travel (the cart's track), drawn as a darker line with end stops
+        for i, (lo, hi) in self.robot.state_limits.items():
+            body = self.robot.bodies[i] if i < self.robot.nq else None
+            if body is None or body.joint != "slide":
+                continue
+            a = self._to_px(self._project(body.axis, lo), scale)
+            b = self._to_px(self._project(body.axis, hi), scale)
+            self._pygame.draw.line(surface, (150, 150, 150), a, b, 2)
+            for end in (a, b):
+                self._pygame.draw.line(surface, (150, 150, 150), (end[0], end[1] - 6), (end[0], end[1] + 6), 2)
+
+    def _project(self, axis: Sequence[float], s: float) -> tuple[float, float]:
+        view = self.robot.view
+        return (s * sum(v * a for v, a in zip(view[0], axis)), s * sum(v * a for v, a in zip(view[1], axis)))
 
     def _draw_pose(self, surface: Any, p: Pose, scale: float, alpha: float) -> None:
         pg = self._pygame
         link, mass_c, pivot = _blend(LINK_COLOR, alpha), _blend(MASS_COLOR, alpha), _blend(PIVOT_COLOR, alpha)
-        pts = [self._to_px(j, scale) for j in p.joints]
-        for a, b in zip(pts[:-1], pts[1:]):
-            pg.draw.line(surface, link, a, b, 5)
+        for cart in p.carts:
+            cx, cy = self._to_px(cart, scale)
+            pg.draw.rect(surface, _blend(CART_COLOR, alpha), pg.Rect(cx - 22, cy - 11, 44, 22))
+        for a, b in p.links:
+            pg.draw.line(surface, link, self._to_px(a, scale), self._to_px(b, scale), 5)
         for point, mass in p.masses:
             pg.draw.circle(surface, mass_c, self._to_px(point, scale), mass_radius(mass))
-        for j in pts[:-1]:
-            pg.draw.circle(surface, pivot, j, 4)
+        for j in p.pivots:
+            pg.draw.circle(surface, pivot, self._to_px(j, scale), 4)
 
     def _draw_scale_bar(self, surface: Any, scale: float) -> None:
         w, h = self.size
@@ -270,7 +310,7 @@ def draw_poses(
     alphas = list(alphas)
     if len(alphas) != len(states) or not all(0 < a <= 1 for a in alphas):
         raise ValueError(f"alphas must be {len(states)} numbers in (0, 1], got {alphas!r}")
-    renderer = Renderer(_robot_name(robot), human=False, size=size)
+    renderer = Renderer(_robot(robot), human=False, size=size)
     ghosts = [] if target is None else [(target, designs[-1], GHOST_ALPHA)]
     return renderer.draw_poses(list(zip(states, designs, alphas)), ghosts=ghosts, label=label)
 
@@ -365,11 +405,12 @@ def record_episode(
         if controls.ndim != 2 or controls.shape[1] != nu or controls.shape[0] < 1:
             raise ValueError(f"controls must have shape (H, {nu}) with H >= 1, got {np.shape(policy_or_controls)}")
     fps = base.metadata.get("render_fps", 10) if fps is None else fps
-    renderer = Renderer(base.system.robot.name, human=False, fps=fps)
+    renderer = Renderer(base.system.robot, human=False, fps=fps)
     target = base.system.target
     obs, _ = env.reset(seed=seed, options=options)
     states, actions, rewards = [np.array(obs)], [], []
-    frames = [renderer.draw(base.state, base.design, target)]
+    consts = base.system.constants
+    frames = [renderer.draw(base.state, base.design, target, consts)]
     truncated = terminated = False
     t = 0
     while not (truncated or terminated):
@@ -381,9 +422,9 @@ def record_episode(
             action = act(obs)
         obs, reward, terminated, truncated, info = env.step(action)
         states.append(np.array(obs))
-        actions.append(np.asarray(info.get("torque", action), dtype=np.float64).reshape(-1))
+        actions.append(np.asarray(info.get("control", action), dtype=np.float64).reshape(-1))
         rewards.append(float(reward))
-        frames.append(renderer.draw(base.state, base.design, target))
+        frames.append(renderer.draw(base.state, base.design, target, consts))
         t += 1
     out = save_gif(frames, path, fps=fps)
     return EpisodeRecording(

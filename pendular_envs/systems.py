@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from . import physics
-from .bodies import BodyTree
-from .designs import AcrobotConstants, AcrobotDesign, Constants, Design, PendulumConstants, PendulumDesign
+
+if TYPE_CHECKING:
+    from .robot import Robot
+from .designs import Constants
 
 
 @dataclass(frozen=True)
@@ -89,68 +90,6 @@ class QuadraticCost:
         }
 
 
-@dataclass(frozen=True)
-class Robot:
-    """What distinguishes one pendular robot from another."""
-
-    name: str
-    state_names: tuple[str, ...]
-    control_names: tuple[str, ...]
-    design_cls: type[Design]
-    constants_cls: type[Constants]
-    xdot: physics.XDot
-    points: Callable[[physics.Components, Any], list[tuple[Any, Any]]]
-    start: tuple[float, ...]
-    cost: QuadraticCost
-    integrator: str
-    body_tree: Callable[[Any, Any], BodyTree]
-    """``body_tree(design, constants)``: the robot as a kinematic tree of float bodies (export, oracles)."""
-
-    @property
-    def nx(self) -> int:
-        return len(self.state_names)
-
-    @property
-    def nu(self) -> int:
-        return len(self.control_names)
-
-
-PENDULUM = Robot(
-    name="pendulum",
-    state_names=("theta", "dtheta"),
-    control_names=("torque",),
-    design_cls=PendulumDesign,
-    constants_cls=PendulumConstants,
-    xdot=physics.pendulum_xdot,
-    points=physics.pendulum_points,
-    body_tree=physics.pendulum_bodies,
-    start=(0.0, 0.0),
-    cost=QuadraticCost(target=(math.pi, 0.0), state_weights=(10.0, 1.0), control_weight=0.1, final_weights=(10.0, 1.0)),
-    integrator="euler",
-)
-
-ACROBOT = Robot(
-    name="acrobot",
-    state_names=("theta1", "theta2", "dtheta1", "dtheta2"),
-    control_names=("elbow_torque",),
-    design_cls=AcrobotDesign,
-    constants_cls=AcrobotConstants,
-    xdot=physics.acrobot_xdot,
-    points=physics.acrobot_points,
-    body_tree=physics.acrobot_bodies,
-    start=(0.95 * math.pi, 0.0, 0.0, 0.0),
-    cost=QuadraticCost(
-        target=(math.pi, 0.0, 0.0, 0.0),
-        state_weights=(10.0, 10.0, 1.0, 1.0),
-        control_weight=0.1,
-        final_weights=(10.0, 10.0, 1.0, 1.0),
-    ),
-    integrator="rk4",
-)
-
-ROBOTS = {"pendulum": PENDULUM, "acrobot": ACROBOT}
-
-
 def check_positive_int(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ValueError(f"{name} must be a positive integer (>= 1), got {value!r}")
@@ -162,6 +101,7 @@ class System:
     """Robot + constants + time discretization + task: everything but the design."""
 
     robot: Robot
+    """The robot's declaration."""
     constants: Constants
     dt: float = 0.1
     integrator: str = ""
@@ -236,3 +176,16 @@ class System:
             "start": list(self.start),
             "cost": self.cost.to_dict() if hasattr(self.cost, "to_dict") else {"custom": repr(self.cost)},
         }
+
+
+def __getattr__(name: str) -> Any:
+    # the declarations moved to pendular_envs.robots; these names stay importable from here
+    if name in ("PENDULUM", "ACROBOT", "ROBOTS", "Robot"):
+        from . import robot, robots
+
+        if name == "Robot":
+            return robot.Robot
+        if name == "ROBOTS":
+            return robots.ROBOTS
+        return robots.get_robot(name.lower())
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -164,7 +164,7 @@ def test_failed_solve_is_recorded_not_nan(monkeypatch):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["--env", "cartpole"], "unknown env"),
+        (["--env", "unicycle"], "unknown env"),
         (["--controller", "pid"], "controller must be one of"),
         (["--env-kwargs", "{bad json"], "not valid JSON"),
         (["--lr", "0"], "lr must be"),

@@ -11,7 +11,7 @@ import torch
 
 import pendular_envs
 
-ENV_IDS = ["pendular/Pendulum-v0", "pendular/Acrobot-v0"]
+ENV_IDS = [robot.env_id for robot in pendular_envs.ROBOTS.values()]
 
 
 def run_episode(env, controls, **reset_kwargs):

@@ -169,5 +169,5 @@ def test_draw_poses_overlays_initial_and_final(tmp_path):
     assert mask_of(acro, LINK_COLOR).any()
     with pytest.raises(ValueError, match="designs must be one design or 2 designs"):
         draw_poses("pendulum", [[0, 0], [1, 0]], [initial])
-    with pytest.raises(ValueError, match="robot must be 'pendulum' or 'acrobot'"):
-        draw_poses("cartpole", [[0, 0]], initial)
+    with pytest.raises(ValueError, match=r"robot must be one of \[.*'acrobot'.*\] or a Robot, got 'unicycle'"):
+        draw_poses("unicycle", [[0, 0]], initial)

@@ -116,7 +116,7 @@ def test_bad_input():
     with pytest.raises(ValueError, match="episodes"):
         evaluate(ZeroTorque(), "pendulum", episodes=0)
     with pytest.raises(ValueError, match="unknown env"):
-        evaluate(ZeroTorque(), "cartpole")
+        evaluate(ZeroTorque(), "unicycle")
     with pytest.raises(ValueError, match="predict"):
         evaluate(42, "pendulum")
     with pytest.raises(ValueError, match="env_kwargs"):

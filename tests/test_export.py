@@ -121,7 +121,7 @@ def test_pendulum_mjcf_point_mass_damping_and_geometry():
     # the renderer's bob position (x, y) is the model's (x, z)
     data.qpos[0] = 0.9
     mujoco.mj_kinematics(model, data)
-    (_, (bx, by)) = pendular_envs.PENDULUM.points((0.9, 0.0), env.unwrapped.design)
+    (bx, _, by) = pendular_envs.kinematics.com_positions(pendular_envs.PENDULUM, (0.9, 0.0), env.unwrapped.design)[0]
     np.testing.assert_allclose(data.xipos[1][[0, 2]], [bx, by], rtol=1e-14)
     assert data.xipos[1][1] == 0.0
 

@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 import torch
 
+from pendular_envs import ACROBOT, PENDULUM, AcrobotConstants, PendulumConstants
 from pendular_envs import kernels as kmod
-from pendular_envs.designs import AcrobotConstants, PendulumConstants
 from pendular_envs.kernels import TraceError, kernels, trace_source
-from pendular_envs.systems import ACROBOT, PENDULUM, System, physics
+from pendular_envs.systems import System, physics
 
 SYSTEMS = {
     "pendulum": System(PENDULUM, PendulumConstants()),

@@ -147,7 +147,7 @@ def test_bad_input(tmp_path, capsys):
     with pytest.raises(ValueError, match="algo"):
         RLConfig(algo="dqn")
     with pytest.raises(ValueError, match="unknown env"):
-        RLConfig(env="cartpole")
+        RLConfig(env="unicycle")
     with pytest.raises(ValueError, match="timesteps"):
         RLConfig(timesteps=0)
     with pytest.raises(ValueError, match="design_conditioning"):
@@ -160,12 +160,12 @@ def test_bad_input(tmp_path, capsys):
         train_rl(RLConfig(timesteps=10, hparams={"not_a_kwarg": 1}), tmp_path / "bad", progress=False)
     cases = [
         ["train-rl", "--algo", "dqn", "--out", str(tmp_path / "x")],
-        ["train-rl", "--env", "cartpole", "--out", str(tmp_path / "x")],
+        ["train-rl", "--env", "unicycle", "--out", str(tmp_path / "x")],
         ["train-rl", "--hparams", "{lr: 1}", "--out", str(tmp_path / "x")],
         ["evaluate", "--agents", "zero", "--design", '{"m": 0.1'],
         ["evaluate", "--agents", "zero", "--design", "[1, 2]"],
         ["evaluate", "--agents", str(tmp_path / "missing")],
-        ["evaluate", "--env", "cartpole", "--agents", "zero"],
+        ["evaluate", "--env", "unicycle", "--agents", "zero"],
         ["compare", "--codesign-run", str(tmp_path / "missing"), "--out", str(tmp_path / "r")],
     ]
     for argv in cases:

@@ -7,7 +7,7 @@ import torch
 
 import pendular_envs
 
-ENV_IDS = ["pendular/Pendulum-v0", "pendular/Acrobot-v0"]
+ENV_IDS = [robot.env_id for robot in pendular_envs.ROBOTS.values()]
 
 
 def random_design(env_id, rng):

@@ -51,15 +51,12 @@ import pendular_envs
 from pendular_envs import Design
 
 from . import gradients
-from .constraints import PRESETS, DesignSpace, make_design_space
+from .constraints import DesignSpace, check_preset, make_design_space
 from .jsonio import json_default, write_atomic
 from .rundirs import LOCK, prepare_dir
 
 CONTROLLERS = ("ilqr", "mppi")
 GRADIENTS = ("envelope", "closed-loop")
-#: The authors' settings per robot (paper section VI-C, released code): used when
-#: ``iterations`` / ``lr`` are left unset.
-ROBOT_DEFAULTS = {"pendulum": {"iterations": 30, "lr": 0.03}, "acrobot": {"iterations": 50, "lr": 0.01}}
 #: iLQR convergence tolerance used by co-design unless ``controller_kwargs`` sets one: at the
 #: planner's default (1e-7) dJ/dm at the paper's pendulum is 2e-4 off the re-solved optimum's
 #: derivative, at 1e-9 1e-5 off, for about 5 % more solve time.
@@ -83,15 +80,16 @@ class CodesignConfig:
     iterations: int | None = None
     """Outer iterations: each solves the control problem and logs J; the design is updated
     between consecutive iterations (``iterations - 1`` updates), as in the authors' runs.
-    Default per robot (pendulum 30, acrobot 50)."""
+    Default per robot (its declaration's ``codesign.iterations``: pendulum 30, acrobot 50, the authors')."""
     lr: float | None = None
-    """Learning rate of the design optimizer. Default per robot (pendulum 0.03, acrobot 0.01)."""
+    """Learning rate of the design optimizer. Default per robot (``codesign.lr``: pendulum 0.03, acrobot 0.01)."""
     optimizer: str = "Adam"
     """Any ``torch.optim`` optimizer class name."""
     optimizer_kwargs: dict[str, Any] = field(default_factory=dict)
     """Extra keyword arguments of the optimizer."""
     constraint: str = "paper"
-    """Constraint preset: ``paper`` or ``none`` (see :mod:`train.constraints`)."""
+    """Constraint preset: one the robot declares (``paper`` for the paper's robots) or ``none``
+    (see :mod:`train.constraints`)."""
     bounds: dict[str, Any] | None = None
     """Per-parameter ``[low, high]`` overriding the design dataclass defaults."""
     initial_design: dict[str, float] | None = None
@@ -119,12 +117,11 @@ class CodesignConfig:
         """Fill per-robot defaults; validate everything (``ValueError`` naming the option)."""
         c = dataclasses.replace(self)
         env_id = pendular_envs.resolve_env_id(c.env)
-        robot = _robot_name(env_id, c.env_kwargs)
-        defaults = ROBOT_DEFAULTS.get(robot, ROBOT_DEFAULTS["pendulum"])
+        robot = _robot(env_id, c.env_kwargs)
         if c.iterations is None:
-            c.iterations = int(defaults["iterations"])
+            c.iterations = int(robot.codesign.iterations)
         if c.lr is None:
-            c.lr = defaults["lr"]
+            c.lr = robot.codesign.lr
         if isinstance(c.iterations, bool) or not isinstance(c.iterations, int) or c.iterations < 1:
             raise ValueError(f"iterations must be an integer >= 1, got {c.iterations!r}")
         if not isinstance(c.lr, (int, float)) or not math.isfinite(c.lr) or c.lr <= 0:
@@ -138,8 +135,7 @@ class CodesignConfig:
             raise ValueError(f"gradient_method must be 'adjoint' or 'autograd', got {c.gradient_method!r}")
         if c.gradient == "closed-loop" and c.controller != "ilqr":
             raise ValueError("gradient 'closed-loop' needs feedback gains: use --controller ilqr")
-        if c.constraint not in PRESETS:
-            raise ValueError(f"constraint must be one of {list(PRESETS)}, got {c.constraint!r}")
+        check_preset(robot, c.constraint)
         if not hasattr(torch.optim, c.optimizer) or not isinstance(getattr(torch.optim, c.optimizer), type):
             raise ValueError(f"optimizer must be a torch.optim class name (e.g. Adam, SGD), got {c.optimizer!r}")
         if isinstance(c.starts, bool) or not isinstance(c.starts, int) or c.starts < 1:
@@ -185,8 +181,8 @@ def _check_optimizer(c: CodesignConfig) -> None:
         ) from None
 
 
-def _robot_name(env_id: str, env_kwargs: dict[str, Any]) -> str:
-    return pendular_envs.unwrap(make_env(env_id, env_kwargs)).robot.name
+def _robot(env_id: str, env_kwargs: dict[str, Any]) -> pendular_envs.Robot:
+    return pendular_envs.unwrap(make_env(env_id, env_kwargs)).robot
 
 
 def make_env(env: str, env_kwargs: dict[str, Any] | None = None, **extra: Any) -> gym.Env:

@@ -19,7 +19,6 @@ from .codesign import (
     resume,
     write_figures,
 )
-from .constraints import PRESETS
 
 
 def json_object(text: str) -> dict[str, Any]:
@@ -38,15 +37,27 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="co-optimize design and control (paper Algorithm 3)",
         description="Alternate control optimization (iLQR or MPPI) with optimizer steps on the design.",
     )
-    p.add_argument("--env", default="pendulum", help="pendulum, acrobot or a registered id (default pendulum)")
+    p.add_argument(
+        "--env",
+        default="pendulum",
+        help="a robot's short name (pendulum, acrobot, ...) or a registered id (default pendulum)",
+    )
     p.add_argument("--env-kwargs", type=json_object, default={}, help="JSON object passed to gym.make")
     p.add_argument("--controller", default="ilqr", help=f"one of {', '.join(CONTROLLERS)} (default ilqr)")
     p.add_argument("--controller-kwargs", type=json_object, default={}, help="JSON object for the controller")
-    p.add_argument("--iterations", type=int, default=None, help="design updates (default: pendulum 30, acrobot 50)")
-    p.add_argument("--lr", type=float, default=None, help="design learning rate (default: pendulum 0.03, acrobot 0.01)")
+    p.add_argument(
+        "--iterations", type=int, default=None, help="design updates (default per robot: pendulum 30, acrobot 50)"
+    )
+    p.add_argument(
+        "--lr", type=float, default=None, help="design learning rate (default per robot: pendulum 0.03, acrobot 0.01)"
+    )
     p.add_argument("--optimizer", default="Adam", help="torch.optim class name (default Adam)")
     p.add_argument("--optimizer-kwargs", type=json_object, default={}, help="JSON object for the optimizer")
-    p.add_argument("--constraint", default="paper", help=f"one of {', '.join(PRESETS)} (default paper)")
+    p.add_argument(
+        "--constraint",
+        default="paper",
+        help="a preset of the robot (paper: constant pivot inertias, see the README) or none (default paper)",
+    )
     p.add_argument("--bounds", type=json_object, default=None, help="e.g. '{\"m\": [0.1, 5]}'")
     p.add_argument("--initial-design", type=json_object, default=None, help="JSON object of design fields")
     p.add_argument("--gradient", default="envelope", help=f"one of {', '.join(GRADIENTS)} (default envelope)")

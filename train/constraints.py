@@ -3,7 +3,9 @@
 A :class:`DesignSpace` maps a vector of free parameters ``phi`` (shape
 ``(..., k)``) to a full design ``theta(phi)`` that satisfies the preset's
 constraints by construction (reparameterization), and keeps every design
-parameter inside its closed bounds.  Presets (paper section VI-C):
+parameter inside its closed bounds.  The presets are declared with each robot
+(:attr:`pendular_envs.Robot.constraints`, see :func:`preset_names`); the paper's
+(section VI-C):
 
 ``paper``
     pendulum: ``m l^2`` constant, free parameter ``m`` (``l = sqrt(c / m)``);
@@ -11,7 +13,7 @@ parameter inside its closed bounds.  Presets (paper section VI-C):
     ``l1 + l2`` constant, free parameter ``l1`` (``l2 = L - l1``,
     ``m_i = c_i / l_i^2``).
 ``none``
-    every design parameter is free.
+    every design parameter is free (every robot).
 
 The free box is the exact preimage of the design bounds, so projecting ``phi``
 onto it (a clamp) keeps every derived parameter inside its bounds; derived
@@ -28,10 +30,24 @@ from typing import Any
 import numpy as np
 import torch
 
-from pendular_envs import AcrobotDesign, Design, PendulumDesign
+from pendular_envs import Design, Robot, robot_for_design
 
 Bounds = dict[str, tuple[float, float]]
+#: the presets of the paper's robots (every robot declares its own: :func:`preset_names`)
 PRESETS = ("paper", "none")
+
+
+def preset_names(robot: Robot) -> tuple[str, ...]:
+    """The constraint presets of ``robot``: its declared ones, then ``none``."""
+    return robot.constraint_names()
+
+
+def check_preset(robot: Robot, preset: Any) -> str:
+    """``preset`` if ``robot`` has it, else a ``ValueError`` naming the allowed ones."""
+    names = preset_names(robot)
+    if preset not in names:
+        raise ValueError(f"constraint must be one of {list(names)} (the {robot.name}'s presets), got {preset!r}")
+    return str(preset)
 
 
 def check_bounds(design_cls: type[Design], bounds: dict[str, Any] | None) -> Bounds:
@@ -69,6 +85,7 @@ class DesignSpace:
     _to_fields: Callable[[torch.Tensor, dict[str, float]], dict[str, torch.Tensor]] = field(repr=False)
     free_lower: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     free_upper: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+    _invariant_fns: Any = field(repr=False, default_factory=dict)
 
     @property
     def dim(self) -> int:
@@ -121,7 +138,7 @@ class DesignSpace:
         d = {n: float(getattr(design, n)) for n in design.names()}
         out = {}
         for key, target in self.invariants.items():
-            out[key] = (_INVARIANT_FNS[key](d) - target) / target
+            out[key] = (self._invariant_fns[key](d) - target) / target
         return out
 
     def active_bounds(self, design: Design, rtol: float = 1e-9) -> list[str]:
@@ -163,20 +180,6 @@ class DesignSpace:
         }
 
 
-_INVARIANT_FNS: dict[str, Callable[[dict[str, float]], float]] = {
-    "m*l^2": lambda d: d["m"] * d["l"] ** 2,
-    "m1*l1^2": lambda d: d["m1"] * d["l1"] ** 2,
-    "m2*l2^2": lambda d: d["m2"] * d["l2"] ** 2,
-    "l1+l2": lambda d: d["l1"] + d["l2"],
-}
-
-
-def _interval(*pairs: tuple[float, float]) -> tuple[float, float]:
-    lo = max(p[0] for p in pairs)
-    hi = min(p[1] for p in pairs)
-    return lo, hi
-
-
 def make_design_space(
     design_cls: type[Design],
     initial: Design,
@@ -184,10 +187,10 @@ def make_design_space(
     bounds: dict[str, Any] | None = None,
 ) -> DesignSpace:
     """Build the design space of ``preset`` around the float design ``initial``."""
-    if preset not in PRESETS:
-        raise ValueError(f"constraint must be one of {list(PRESETS)}, got {preset!r}")
     if not isinstance(initial, design_cls):
         raise ValueError(f"the initial design must be a {design_cls.__name__}, got {initial!r}")
+    robot = robot_for_design(design_cls)
+    check_preset(robot, preset)
     b = check_bounds(design_cls, bounds)
     for name in design_cls.names():
         v = float(getattr(initial, name))
@@ -207,49 +210,25 @@ def make_design_space(
 
         return DesignSpace(design_cls, preset, names, b, {}, fields_none, lower, upper)
 
-    if design_cls is PendulumDesign:
-        assert isinstance(initial, PendulumDesign)  # checked above
-        c = float(initial.m) * float(initial.l) ** 2
-        (m_lo, m_hi), (l_lo, l_hi) = b["m"], b["l"]
-        lo, hi = _interval((m_lo, m_hi), (c / l_hi**2, c / l_lo**2))
-
-        def fields_pend(phi: torch.Tensor, inv: dict[str, float]) -> dict[str, torch.Tensor]:
-            m = phi[..., 0]
-            return {"m": m, "l": torch.sqrt(inv["m*l^2"] / m)}
-
-        space = DesignSpace(design_cls, preset, ("m",), b, {"m*l^2": c}, fields_pend, np.array([lo]), np.array([hi]))
-    elif design_cls is AcrobotDesign:
-        assert isinstance(initial, AcrobotDesign)  # checked above
-        c1 = float(initial.m1) * float(initial.l1) ** 2
-        c2 = float(initial.m2) * float(initial.l2) ** 2
-        total = float(initial.l1) + float(initial.l2)
-        lo, hi = _interval(
-            b["l1"],
-            (total - b["l2"][1], total - b["l2"][0]),
-            (math.sqrt(c1 / b["m1"][1]), math.sqrt(c1 / b["m1"][0])),
-            (total - math.sqrt(c2 / b["m2"][0]), total - math.sqrt(c2 / b["m2"][1])),
-        )
-
-        def fields_acro(phi: torch.Tensor, inv: dict[str, float]) -> dict[str, torch.Tensor]:
-            l1 = phi[..., 0]
-            l2 = inv["l1+l2"] - l1
-            return {"m1": inv["m1*l1^2"] / l1**2, "m2": inv["m2*l2^2"] / l2**2, "l1": l1, "l2": l2}
-
-        space = DesignSpace(
-            design_cls,
-            preset,
-            ("l1",),
-            b,
-            {"m1*l1^2": c1, "m2*l2^2": c2, "l1+l2": total},
-            fields_acro,
-            np.array([lo]),
-            np.array([hi]),
-        )
-    else:  # pragma: no cover - new robots must declare their presets
-        raise ValueError(f"constraint preset {preset!r} is not defined for {design_cls.__name__}")
-    if not space.free_lower[0] < space.free_upper[0]:
-        raise ValueError(
-            f"the bounds {b} leave no feasible design under constraint {preset!r} "
-            f"(free {space.free_names[0]} interval [{lo:g}, {hi:g}] is empty)"
-        )
+    decl = robot.constraints[preset]
+    d = {n: float(getattr(initial, n)) for n in design_cls.names()}
+    invariants = {k: float(fn(d)) for k, fn in decl.invariants.items()}
+    box = decl.free_box(b, invariants)
+    space = DesignSpace(
+        design_cls,
+        preset,
+        tuple(decl.free),
+        b,
+        invariants,
+        decl.to_fields,
+        np.array([lo for lo, _ in box], dtype=np.float64),
+        np.array([hi for _, hi in box], dtype=np.float64),
+        dict(decl.invariants),
+    )
+    for name, lo, hi in zip(space.free_names, space.free_lower, space.free_upper):
+        if not lo < hi:
+            raise ValueError(
+                f"the bounds {b} leave no feasible design under constraint {preset!r} "
+                f"(free {name} interval [{lo:g}, {hi:g}] is empty)"
+            )
     return space

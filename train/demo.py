@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -23,21 +24,38 @@ def run(args: argparse.Namespace) -> int:
     env = gym.make(env_id, render_mode="rgb_array")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    obs, _ = env.reset(seed=0)
-    frames = [np.asarray(env.render())]
-    total = 0.0
-    done = False
-    # bang-bang on the last joint's velocity pumps energy; 10 N m spins the acrobot
-    # so fast that RK4 at dt = 0.1 diverges, so it gets a gentler push
-    amplitude = 2.0 if pendular_envs.unwrap(env).robot.name == "acrobot" else 10.0
-    while not done:
-        action = np.array([amplitude * np.sign(obs[-1] if abs(obs[-1]) > 1e-9 else 1.0)])
-        obs, reward, terminated, truncated, _ = env.step(action)
-        total += float(reward)
-        frames.append(np.asarray(env.render()))
-        done = terminated or truncated
+    # bang-bang on each actuated joint's velocity pumps energy: at a fifth of the control
+    # limit, or a fifth of that where the integrator diverges (10 N m spins the acrobot so
+    # fast that RK4 at dt = 0.1 does)
+    for fraction in (0.2, 0.04):
+        try:
+            frames, total = _episode(env, fraction)
+            break
+        except FloatingPointError:
+            continue
+    else:
+        print(f"{env_id}: the bang-bang demo diverged at every amplitude", file=sys.stderr)
+        return 1
     from pendular_envs.rendering import save_gif
 
     path = save_gif(frames, out / "demo.gif", fps=env.metadata["render_fps"])
     print(f"{env_id}: J = {-total:.2f}; wrote {path}")
     return 0
+
+
+def _episode(env: gym.Env, fraction: float) -> tuple[list[np.ndarray], float]:
+    base = pendular_envs.unwrap(env)
+    joints = [base.robot.nq + c.joint for c in base.robot.controls]
+    amplitude = fraction * base.control_limit
+    obs, _ = env.reset(seed=0)
+    frames = [np.asarray(env.render())]
+    total = 0.0
+    done = False
+    while not done:
+        velocity = np.array([obs[j] for j in joints])
+        action = amplitude * np.where(np.abs(velocity) > 1e-9, np.sign(velocity), 1.0)
+        obs, reward, terminated, truncated, _ = env.step(action)
+        total += float(reward)
+        frames.append(np.asarray(env.render()))
+        done = terminated or truncated
+    return frames, total

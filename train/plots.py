@@ -86,11 +86,20 @@ def plot_design(history: list[dict[str, Any]], path: Path, title: str, start: in
 
 
 def draw_robot(ax: Any, robot: Robot, state: Sequence[float], design: Any, **style: Any) -> None:
-    """Draw the robot's links (from :attr:`Robot.points`) on a matplotlib axis."""
-    pts = np.array(robot.points(tuple(state), design), dtype=np.float64)
-    ax.plot(pts[:, 0], pts[:, 1], "-", lw=style.pop("lw", 3), **style)
-    ax.plot(pts[1:, 0], pts[1:, 1], "o", ms=6, color=style.get("color"), alpha=style.get("alpha", 1.0))
-    ax.plot([0], [0], "ks", ms=5)
+    """Draw the robot's links, masses and pivots (its kinematics, as the env renders it) on a
+    matplotlib axis."""
+    from pendular_envs.rendering import pose
+
+    p = pose(robot, state, design)
+    lw = style.pop("lw", 3)
+    for a, b in p.links:
+        ax.plot([a[0], b[0]], [a[1], b[1]], "-", lw=lw, **style)
+    for point, _ in p.masses:
+        ax.plot([point[0]], [point[1]], "o", ms=6, color=style.get("color"), alpha=style.get("alpha", 1.0))
+    for cart in p.carts:
+        ax.plot([cart[0]], [cart[1]], "s", ms=12, color=style.get("color"), alpha=style.get("alpha", 1.0))
+    for pivot in p.pivots:
+        ax.plot([pivot[0]], [pivot[1]], "ks", ms=4)
 
 
 def plot_poses(
@@ -104,16 +113,16 @@ def plot_poses(
 
     ``poses``: ``(label, state, design)``; each panel also shows the target pose faintly.
     """
+    from pendular_envs.rendering import reach
+
     fig = _figure(3.2 * len(poses), 3.4)
     axes = fig.subplots(1, len(poses), squeeze=False)[0]
-    reach = 0.0
-    for _, _, design in poses:
-        reach = max(reach, sum(float(v) for k, v in design.to_dict().items() if k.startswith("l")))
+    extent = max(reach(robot, design) for _, _, design in poses)
     for ax, (label, state, design) in zip(axes, poses):
         draw_robot(ax, robot, target, design, color="0.75", lw=2, alpha=0.6)
         draw_robot(ax, robot, state, design, color="C0")
-        ax.set_xlim(-1.1 * reach, 1.1 * reach)
-        ax.set_ylim(-1.1 * reach, 1.1 * reach)
+        ax.set_xlim(-1.1 * extent, 1.1 * extent)
+        ax.set_ylim(-1.1 * extent, 1.1 * extent)
         ax.set_aspect("equal")
         ax.set_title(label, fontsize=9)
         ax.tick_params(labelsize=7)

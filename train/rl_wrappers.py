@@ -20,7 +20,12 @@ These wrappers only change what the learner *sees*:
   limit, so ending early never pays).  Without it one exploratory episode puts
   rewards of -1e50 into the replay buffer (or crashes training).  Evaluation does
   not use it: a diverging policy scores J = inf;
-- :class:`UnitActions`: actions in ``[-1, 1]`` scaled to ``[-max_torque, max_torque]``;
+- :class:`StateLimitGuard`: a training episode that leaves the env's documented
+  state limits (the cart-pole's track) ends there with a penalty: the start
+  state's stage cost for each remaining step and the one it left on (no worse
+  than hanging at the start, so leaving the track never pays). Evaluation does
+  not use it: such an episode fails the success test;
+- :class:`UnitActions`: actions in ``[-1, 1]`` scaled to each control's limit;
 - :class:`ScaleReward`: a constant factor on the reward (training only);
 - :class:`StartNoise`: uniform start-state noise through the env's own ``noise``
   reset option (training only);
@@ -54,6 +59,7 @@ __all__ = [
     "PendularFeatures",
     "ScaleReward",
     "StartNoise",
+    "StateLimitGuard",
     "UnitActions",
     "WrapperConfig",
     "wrap",
@@ -71,7 +77,8 @@ class WrapperConfig:
     Every field is task-preserving: J is the same function of the executed torques.
     """
 
-    #: observe cos/sin of every angle plus the raw angle error (theta - theta*) / pi.
+    #: observe cos/sin of every angle plus the raw angle error (theta - theta*) / pi
+    #: (a coordinate that is not an angle, the cart's position, is observed as x - x*).
     #: The raw error stays because the paper's cost uses raw angles: theta = -pi is
     #: upright but costs 10 (2 pi)^2 per step, and cos/sin alone cannot tell it from pi.
     angle_features: bool = True
@@ -139,7 +146,8 @@ class PendularFeatures(gym.ObservationWrapper):
     """The policy's observation, built from the base env's state, time and design.
 
     Layout: for each angle ``[cos, sin, (theta - theta*) / pi]`` (or the raw angle
-    if ``angle_features`` is off), then the velocities times ``velocity_scale``,
+    if ``angle_features`` is off), for each other coordinate its error ``x - x*``,
+    in the state's order; then the velocities times ``velocity_scale``,
     then ``1 - t / H`` if ``time_feature``, then the normalized design if
     ``design_bounds`` is given (see :func:`normalized_design`).
     """
@@ -159,24 +167,31 @@ class PendularFeatures(gym.ObservationWrapper):
         self.velocity_scale = float(velocity_scale)
         self.time_feature = time_feature
         self.design_bounds = design_bounds
-        # pendular states are [angles..., velocities...] with as many of each
-        self.n_angles = base.robot.nx // 2
+        # pendular states are [coordinates..., velocities...] (the declaration's layout)
+        self.nq = base.robot.nq
+        self.is_angle = np.array(base.robot.angles[: self.nq])
         self.target = np.array(base.system.target, dtype=np.float64)
-        size = self.n_angles * (3 if angle_features else 1) + self.n_angles
+        n_angles = int(self.is_angle.sum())
+        size = n_angles * (3 if angle_features else 1) + (self.nq - n_angles) + self.nq
         size += int(time_feature) + (len(base.design.names()) if design_bounds is not None else 0)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float32)
 
     def observation(self, observation: Any) -> np.ndarray:
         base = base_env(self.env)
         x = np.asarray(observation, dtype=np.float64)
-        k = self.n_angles
-        angles, velocities = x[:k], x[k:]
+        k = self.nq
+        coords, velocities = x[:k], x[k:]
         parts: list[np.ndarray] = []
         if self.angle_features:
-            err = (angles - self.target[:k]) / math.pi
-            parts.append(np.stack([np.cos(angles), np.sin(angles), err], axis=-1).reshape(-1))
-        else:
-            parts.append(angles)
+            err = (coords - self.target[:k]) / math.pi
+            angle_parts = np.stack([np.cos(coords), np.sin(coords), err], axis=-1)
+        for i in range(k):
+            if not self.is_angle[i]:
+                parts.append(coords[i : i + 1] - self.target[i : i + 1])
+            elif self.angle_features:
+                parts.append(angle_parts[i])
+            else:
+                parts.append(coords[i : i + 1])
         parts.append(velocities * self.velocity_scale)
         if self.time_feature:
             parts.append(np.array([1.0 - base.elapsed_steps / base.horizon]))
@@ -218,16 +233,32 @@ class DivergenceGuard(gym.Wrapper):
         return obs, float(reward), terminated, truncated, info
 
 
+class StateLimitGuard(gym.Wrapper):
+    """End a training episode that leaves the env's state limits (see module docstring)."""
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        base = base_env(self.env)
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if base.within_state_limits():
+            return obs, float(reward), terminated, truncated, info
+        system = base.system
+        start = system.start
+        hanging = float(system.stage_cost(start, (0.0,) * system.nu))
+        remaining = base.horizon - base.elapsed_steps
+        penalty = float(reward) - hanging * (remaining + 1)
+        return obs, penalty, True, False, {**info, "left_state_limits": True}
+
+
 class UnitActions(gym.ActionWrapper):
-    """Policy actions in ``[-1, 1]``, scaled to ``[-max_torque, max_torque]``."""
+    """Policy actions in ``[-1, 1]``, scaled to each control's limit ``[-limit_j, limit_j]``."""
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
-        self.max_torque = base_env(env).max_torque
+        self.limit = base_env(env).control_limit.copy()
         self.action_space = spaces.Box(-1.0, 1.0, shape=env.action_space.shape, dtype=np.float32)
 
     def action(self, action: Any) -> np.ndarray:
-        return np.asarray(action, dtype=np.float64) * self.max_torque
+        return np.asarray(action, dtype=np.float64) * self.limit
 
 
 class ScaleReward(gym.RewardWrapper):
@@ -315,6 +346,8 @@ def wrap(
         env = StartNoise(env, config.start_noise)
     if training and config.velocity_limit is not None:
         env = DivergenceGuard(env, config.velocity_limit)
+    if training and base_env(env).state_limits:
+        env = StateLimitGuard(env)
     env = PendularFeatures(
         env,
         angle_features=config.angle_features,

@@ -1,0 +1,291 @@
+"""The robot declaration: the single place that says what one pendular robot is.
+
+A :class:`Robot` holds everything the rest of the package derives from: the
+physics (``xdot``, written once, generic over floats, NumPy arrays and torch
+tensors; for most robots built from a manipulator form, see
+:class:`Manipulator`), the design and constants dataclasses (with units and
+bounds), the bodies of its kinematic tree (joints, centres of mass, masses and
+inertias as functions of the design: the source of rendering, plots, energy
+and model export), its controls (unit, joint and default limit of each), the
+default task (start, cost, integrator, dt, horizon), its co-design constraint
+presets and defaults, and its env presets.
+
+Adding a robot is one file in :mod:`pendular_envs.robots` that builds a
+:class:`Robot` and registers it (see the README).
+
+State layout: ``x = (q_0 .. q_{n-1}, qdot_0 .. qdot_{n-1})`` with ``q_i`` the
+coordinate of body ``i``'s joint, in the order of :attr:`Robot.bodies`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from . import physics
+from .designs import Constants, Design
+from .systems import QuadraticCost
+
+Vec3 = tuple[Any, Any, Any]
+Mat3 = tuple[Vec3, Vec3, Vec3]
+
+#: joint kinds: rotation about ``axis`` (an angle, rad) or translation along it (m)
+JOINTS = ("hinge", "slide")
+#: how a body is drawn: a rod from its origin to ``tip``, a point mass only, or a cart (box)
+SHAPES = ("link", "point", "cart")
+
+
+def _no_tip(design: Any) -> Vec3 | None:
+    return None
+
+
+@dataclass(frozen=True)
+class Body:
+    """One rigid body of the kinematic tree and the joint that connects it to its parent.
+
+    The body's frame sits at its joint.  At ``q = 0`` it is its parent's frame moved by
+    ``offset``; a hinge then rotates it about ``axis`` by ``q``, a slide moves it along
+    ``axis`` by ``q``.  Functions of the design take a design dataclass (fields floats or
+    tensors) and, for mass and inertia, the robot's constants too.
+    """
+
+    name: str
+    """Body name (unique within the robot)."""
+    parent: int | None
+    """Index of the parent body in :attr:`Robot.bodies` (it comes earlier); ``None``: the world."""
+    joint: str
+    """``"hinge"`` (coordinate in rad) or ``"slide"`` (coordinate in m)."""
+    axis: tuple[float, float, float]
+    """Unit joint axis, in the parent's frame (the same in this body's frame at q = 0)."""
+    offset: Callable[[Any], Vec3]
+    """``offset(design)``: the joint's position (this frame's origin) in the parent's frame [m]."""
+    com: Callable[[Any], Vec3]
+    """``com(design)``: the centre of mass in this body's frame [m]."""
+    mass: Callable[[Any, Any], Any]
+    """``mass(design, constants)`` [kg]."""
+    inertia: Callable[[Any, Any], Mat3]
+    """``inertia(design, constants)``: rotational inertia about the centre of mass, in this
+    body's axes [kg m^2], a 3 x 3 nested tuple."""
+    shape: str = "link"
+    """How it is drawn: ``"link"`` (a rod from the origin to ``tip``), ``"point"`` (a rod to
+    ``tip``, the mass drawn at the centre of mass) or ``"cart"`` (a box at the origin)."""
+    tip: Callable[[Any], Vec3 | None] = _no_tip
+    """``tip(design)``: the drawn end of the link in this body's frame (``None``: nothing)."""
+
+    def __post_init__(self) -> None:
+        if self.joint not in JOINTS:
+            raise ValueError(f"body {self.name}: joint must be one of {JOINTS}, got {self.joint!r}")
+        if self.shape not in SHAPES:
+            raise ValueError(f"body {self.name}: shape must be one of {SHAPES}, got {self.shape!r}")
+        norm = math.sqrt(sum(a * a for a in self.axis))
+        if len(self.axis) != 3 or abs(norm - 1.0) > 1e-12:
+            raise ValueError(f"body {self.name}: axis must be a unit 3-vector, got {self.axis!r}")
+
+
+@dataclass(frozen=True)
+class Control:
+    """One control input: a torque or force on one joint, with gear 1."""
+
+    name: str
+    """Name, e.g. ``"elbow_torque"`` or ``"force"``."""
+    unit: str
+    """``"N m"`` (a torque on a hinge) or ``"N"`` (a force on a slide)."""
+    joint: int
+    """Index of the coordinate (body) it acts on: column ``j`` of ``B`` is the unit vector ``e_joint``."""
+    limit: float
+    """Default limit: the env clips the control to ``[-limit, limit]``."""
+
+
+@dataclass(frozen=True)
+class Manipulator:
+    """Equations of motion in manipulator form ``M(q) q'' + C(q, q') q' = tau_g(q) + B u - D q'``.
+
+    Each function takes components (floats, arrays or tensors) and returns components
+    (``mass_matrix``: rows of a symmetric matrix).  ``B`` comes from the controls and ``D``
+    (diagonal viscous damping) from :attr:`Robot.damping`.
+    """
+
+    mass_matrix: Callable[[physics.Components, Any, Any], tuple[physics.Components, ...]]
+    """``M(q; design, constants)``."""
+    bias: Callable[[physics.Components, physics.Components, Any, Any], physics.Components]
+    """``C(q, q') q'`` (Coriolis and centrifugal terms)."""
+    gravity: Callable[[physics.Components, Any, Any], physics.Components]
+    """``tau_g(q)``: the generalized gravity force (``-dV/dq``)."""
+
+
+@dataclass(frozen=True)
+class ConstraintPreset:
+    """A co-design feasible set by reparameterization (see :mod:`pendular.train.constraints`).
+
+    The free parameters ``phi`` map to a full design that satisfies the invariants (their
+    values fixed at the initial design) by construction.
+    """
+
+    free: tuple[str, ...]
+    """Names of the free design parameters (the optimizer's variables)."""
+    invariants: Mapping[str, Callable[[Mapping[str, float]], float]]
+    """``name -> f(design as a dict of floats)``: quantities held at their initial value."""
+    to_fields: Callable[[Any, Mapping[str, float]], dict[str, Any]]
+    """``to_fields(phi, invariants) -> {field: tensor}`` for ``phi (..., k)`` (differentiable)."""
+    free_box: Callable[[Mapping[str, tuple[float, float]], Mapping[str, float]], list[tuple[float, float]]]
+    """``free_box(bounds, invariants)``: per free parameter, the interval whose image keeps every
+    design field inside its bounds."""
+    doc: str = ""
+    """One line for the README and ``--help``."""
+
+
+@dataclass(frozen=True)
+class CodesignDefaults:
+    """Co-design settings used when a run leaves them unset."""
+
+    iterations: int
+    """Outer iterations."""
+    lr: float
+    """Learning rate of the design optimizer."""
+    constraint: str = "paper"
+    """Constraint preset."""
+
+
+@dataclass(frozen=True, eq=False)
+class Robot:
+    """Everything that distinguishes one pendular robot (see the module docstring).
+
+    Compared and hashed by identity (a robot is declared once), and pickled by name: it
+    holds functions that pickle cannot carry, and the registry rebuilds it on import.
+    """
+
+    name: str
+    """Short name (``pendulum``); also the env's short name for the CLI."""
+    env_id: str
+    """Gymnasium id, ``pendular/<Name>-v0``."""
+    env_class_name: str
+    """Name of the generated env class, e.g. ``PendulumEnv``."""
+    doc: str
+    """A paragraph: the task and the conventions (becomes the env class's docstring)."""
+    state_names: tuple[str, ...]
+    design_cls: type[Design]
+    constants_cls: type[Constants]
+    bodies: tuple[Body, ...]
+    controls: tuple[Control, ...]
+    xdot: physics.XDot
+    """``xdot(x, u, design, constants) -> dx/dt`` on components (the robot's physics)."""
+    start: tuple[float, ...]
+    cost: QuadraticCost
+    integrator: str
+    dt: float = 0.1
+    horizon: int = 50
+    manipulator: Manipulator | None = None
+    """The manipulator form ``xdot`` is built from, where the robot declares one."""
+    damping: Callable[[Any], tuple[float, ...]] = field(default=lambda c: ())
+    """``damping(constants)``: viscous damping per coordinate (``()``: none)."""
+    limit_keyword: str = "max_torque"
+    """The env keyword of the control limits (``max_torque`` or ``max_force``)."""
+    state_limits: Mapping[int, tuple[float, float]] = field(default_factory=dict)
+    """Documented bounds of state components (index -> (low, high)), part of the task: the
+    cart's track.  Not a force in the dynamics; the evaluation's success test needs the whole
+    trajectory inside, RL training ends an episode that leaves them."""
+    state_limit_keyword: str | None = None
+    """Env keyword that sets a symmetric bound on the (single) limited component, if any."""
+    presets: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+    """Named env settings (design fields and constants), selected with ``preset=``."""
+    default_preset: str | None = None
+    constraints: Mapping[str, ConstraintPreset] = field(default_factory=dict)
+    """Co-design constraint presets (``none``, every parameter free, is always available)."""
+    codesign: CodesignDefaults = CodesignDefaults(iterations=30, lr=0.03)
+    view: tuple[Vec3, Vec3] = ((1.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+    """Rows of the drawing projection: screen ``(x, y) = (view[0] . p, view[1] . p)``."""
+
+    def __post_init__(self) -> None:
+        n = len(self.bodies)
+        if len(self.state_names) != 2 * n:
+            raise ValueError(f"{self.name}: {n} bodies need {2 * n} state names, got {self.state_names}")
+        for i, b in enumerate(self.bodies):
+            if b.parent is not None and not 0 <= b.parent < i:
+                raise ValueError(f"{self.name}: body {b.name}'s parent must be an earlier body, got {b.parent}")
+        for c in self.controls:
+            if not 0 <= c.joint < n:
+                raise ValueError(f"{self.name}: control {c.name} acts on joint {c.joint}, not in [0, {n})")
+        if len(self.start) != 2 * n:
+            raise ValueError(f"{self.name}: start must have {2 * n} entries")
+        if self.default_preset is not None and self.default_preset not in self.presets:
+            raise ValueError(f"{self.name}: default_preset {self.default_preset!r} is not a preset")
+
+    @property
+    def nx(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def nq(self) -> int:
+        """Number of generalized coordinates (bodies)."""
+        return len(self.bodies)
+
+    @property
+    def nu(self) -> int:
+        return len(self.controls)
+
+    @property
+    def control_names(self) -> tuple[str, ...]:
+        return tuple(c.name for c in self.controls)
+
+    @property
+    def angles(self) -> tuple[bool, ...]:
+        """Per state component: True for a hinge coordinate (an angle that wraps)."""
+        q = tuple(b.joint == "hinge" for b in self.bodies)
+        return q + (False,) * self.nq
+
+    @property
+    def control_limits(self) -> tuple[float, ...]:
+        return tuple(c.limit for c in self.controls)
+
+    def joint_damping(self, constants: Any) -> tuple[float, ...]:
+        """Viscous damping per coordinate (zeros where the robot has none)."""
+        d = tuple(self.damping(constants))
+        return d if d else (0.0,) * self.nq
+
+    def constraint_names(self) -> tuple[str, ...]:
+        return (*self.constraints, "none")
+
+    def body_tree(self, design: Any, constants: Any) -> Any:
+        """The robot at one (float) design as a :class:`~pendular_envs.bodies.BodyTree`: the
+        declared bodies evaluated, for model export and oracles.  Joints are named after the
+        state's coordinates; damping and actuators come from the declaration."""
+        from .bodies import BodyTree, Joint, RigidBody
+
+        damping = self.joint_damping(constants)
+        bodies = []
+        for i, b in enumerate(self.bodies):
+            rows = b.inertia(design, constants)
+            full = [[float(v) for v in row] for row in rows]
+            scale = max(1e-300, max(abs(v) for row in full for v in row))
+            for k in range(3):
+                if full[k][k] < -1e-12 * scale:
+                    kappa = getattr(constants, "inertia_coeff", None)
+                    hint = "" if kappa is None else f" (inertia_coeff = {kappa:g}, it must be >= 1/4 for a link"
+                    hint += "" if kappa is None else " with its centre of mass at l/2)"
+                    raise ValueError(
+                        f"body {b.name!r}: its inertia about the centre of mass {tuple(full[j][j] for j in range(3))} "
+                        f"kg m^2 is negative: no rigid body realizes it{hint}"
+                    )
+                full[k][k] = max(full[k][k], 0.0)
+            tip = b.tip(design)
+            bodies.append(
+                RigidBody(
+                    name=b.name,
+                    parent=None if b.parent is None else self.bodies[b.parent].name,
+                    pos=tuple(float(v) for v in b.offset(design)),  # type: ignore[arg-type]
+                    joint=Joint(self.state_names[i], b.joint, b.axis, float(damping[i])),  # type: ignore[arg-type]
+                    mass=float(b.mass(design, constants)),
+                    com=tuple(float(v) for v in b.com(design)),  # type: ignore[arg-type]
+                    inertia=(full[0][0], full[1][1], full[2][2], full[0][1], full[0][2], full[1][2]),
+                    tip=(0.0, 0.0, 0.0) if tip is None else tuple(float(v) for v in tip),  # type: ignore[arg-type]
+                )
+            )
+        actuated = tuple(self.state_names[c.joint] for c in self.controls)
+        return BodyTree(bodies=tuple(bodies), gravity=(0.0, 0.0, -float(constants.g)), actuated=actuated)
+
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        from .robots import get_robot
+
+        return (get_robot, (self.name,))

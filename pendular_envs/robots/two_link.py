@@ -1,0 +1,153 @@
+"""The two-link planar arm that the acrobot, the pendubot and the double pendulum share.
+
+Only the actuated joints differ between them: the equations of motion are written once here
+(paper section III-A-2, Underactuated conventions), with the generalized torque of each joint
+given or absent.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from ..designs import Constants, Design, param
+from ..kinematics import Vec3
+from ..physics import Components, trig
+from ..robot import Body, ConstraintPreset
+from .common import PLANAR_AXIS, ZERO3, interval, kappa_param, rod_inertia
+
+
+@dataclass(frozen=True)
+class TwoLinkDesign(Design):
+    """Design of a two-link arm: two links with their centres of mass at mid-length."""
+
+    m1: Any = param(1.0, "mass of link 1 (shoulder)", "kg", bounds=(0.05, 20.0))
+    m2: Any = param(2.0, "mass of link 2 (elbow)", "kg", bounds=(0.05, 20.0))
+    l1: Any = param(1.0, "length of link 1", "m", bounds=(0.1, 5.0))
+    l2: Any = param(2.0, "length of link 2", "m", bounds=(0.1, 5.0))
+
+
+def two_link_xdot(x: Components, design: Any, consts: Any, tau1: Any, tau2: Any) -> Components:
+    """Two-link arm in manipulator form; ``tau1``/``tau2``: the shoulder/elbow torque or ``None``.
+
+    theta1 = 0 hangs down, theta2 is relative to link 1, each link's centre of mass is at
+    l_i / 2 and its inertia about its own pivot is ``I_i = kappa m_i l_i^2``
+    (kappa = ``consts.inertia_coeff``)::
+
+        M(q) q'' + C(q, q') q' = tau_g(q) + B u
+        M = [[I1 + I2 + m2 l1^2 + 2 m2 l1 lc2 c2,  I2 + m2 l1 lc2 c2],
+             [I2 + m2 l1 lc2 c2,                   I2               ]]
+        C = [[-2 m2 l1 lc2 s2 dq2, -m2 l1 lc2 s2 dq2],
+             [   m2 l1 lc2 s2 dq1,  0               ]]
+        tau_g = [-m1 g lc1 s1 - m2 g (l1 s1 + lc2 s12), -m2 g lc2 s12]
+
+    The paper prints ``M^-1(-C q' tau_g + B u)``; the missing ``+`` is restored.
+    M is inverted in closed form (it is 2 x 2 and positive definite).
+
+    x = (theta1, theta2, dtheta1, dtheta2) [rad, rad/s], torques [N m].
+    """
+    th1, th2, dq1, dq2 = x
+    m1, m2, l1, l2 = design.m1, design.m2, design.l1, design.l2
+    g, kappa = consts.g, consts.inertia_coeff
+    sin, cos = trig(th1)
+    s1, s2, c2, s12 = sin(th1), sin(th2), cos(th2), sin(th1 + th2)
+    lc1, lc2 = 0.5 * l1, 0.5 * l2
+    inertia1 = kappa * m1 * l1 * l1
+    inertia2 = kappa * m2 * l2 * l2
+    coupling = m2 * l1 * lc2  # the paper's L2
+    m11 = inertia1 + inertia2 + m2 * l1 * l1 + 2.0 * coupling * c2
+    m12 = inertia2 + coupling * c2
+    m22 = inertia2
+    # right-hand side tau_g + B u - C q' (the torque terms only where a joint is actuated:
+    # the acrobot's operations, in their order, are the paper's)
+    h = coupling * s2
+    rhs1 = -m1 * g * lc1 * s1 - m2 * g * (l1 * s1 + lc2 * s12)
+    if tau1 is not None:
+        rhs1 = rhs1 + tau1
+    rhs1 = rhs1 + 2.0 * h * dq2 * dq1 + h * dq2 * dq2
+    rhs2 = -m2 * g * lc2 * s12
+    if tau2 is not None:
+        rhs2 = rhs2 + tau2
+    rhs2 = rhs2 - h * dq1 * dq1
+    det = m11 * m22 - m12 * m12
+    ddq1 = (m22 * rhs1 - m12 * rhs2) / det
+    ddq2 = (m11 * rhs2 - m12 * rhs1) / det
+    return (dq1, dq2, ddq1, ddq2)
+
+
+def _link_end(length: Any) -> Vec3:
+    return (0.0, 0.0, -length)
+
+
+def _link_com(length: Any) -> Vec3:
+    return (0.0, 0.0, -0.5 * length)
+
+
+def two_link_bodies() -> tuple[Body, Body]:
+    """Link 1 hinged at the origin, link 2 hinged at link 1's end; both hang along -z at q = 0."""
+    return (
+        Body(
+            "link1",
+            parent=None,
+            joint="hinge",
+            axis=PLANAR_AXIS,
+            offset=lambda d: ZERO3,
+            com=lambda d: _link_com(d.l1),
+            mass=lambda d, c: d.m1,
+            inertia=lambda d, c: rod_inertia(c.inertia_coeff, d.m1, d.l1, axis=2),
+            tip=lambda d: _link_end(d.l1),
+        ),
+        Body(
+            "link2",
+            parent=0,
+            joint="hinge",
+            axis=PLANAR_AXIS,
+            offset=lambda d: _link_end(d.l1),
+            com=lambda d: _link_com(d.l2),
+            mass=lambda d, c: d.m2,
+            inertia=lambda d, c: rod_inertia(c.inertia_coeff, d.m2, d.l2, axis=2),
+            tip=lambda d: _link_end(d.l2),
+        ),
+    )
+
+
+def _fields_paper(phi: Any, inv: Any) -> dict[str, Any]:
+    l1 = phi[..., 0]
+    l2 = inv["l1+l2"] - l1
+    return {"m1": inv["m1*l1^2"] / l1**2, "m2": inv["m2*l2^2"] / l2**2, "l1": l1, "l2": l2}
+
+
+def _box_paper(b: Any, inv: Any) -> list[tuple[float, float]]:
+    c1, c2, total = inv["m1*l1^2"], inv["m2*l2^2"], inv["l1+l2"]
+    return [
+        interval(
+            b["l1"],
+            (total - b["l2"][1], total - b["l2"][0]),
+            (math.sqrt(c1 / b["m1"][1]), math.sqrt(c1 / b["m1"][0])),
+            (total - math.sqrt(c2 / b["m2"][0]), total - math.sqrt(c2 / b["m2"][1])),
+        )
+    ]
+
+
+#: the paper's acrobot preset (section VI-C), shared by the two-link robots
+PAPER_CONSTRAINT = ConstraintPreset(
+    free=("l1",),
+    invariants={
+        "m1*l1^2": lambda d: d["m1"] * d["l1"] ** 2,
+        "m2*l2^2": lambda d: d["m2"] * d["l2"] ** 2,
+        "l1+l2": lambda d: d["l1"] + d["l2"],
+    },
+    to_fields=_fields_paper,
+    free_box=_box_paper,
+    doc="each link's pivot inertia kappa m_i l_i^2 constant and l1 + l2 constant, free parameter l1 "
+    "(l2 = L - l1, m_i = c_i / l_i^2)",
+)
+
+
+@dataclass(frozen=True)
+class TwoLinkConstants(Constants):
+    """Constants of the new two-link robots: a uniform rod's kappa = 1/3 by default."""
+
+    g: float = param(9.81, "gravitational acceleration", "m/s^2", closed=(True, False))
+    inertia_coeff: float = kappa_param(1.0 / 3.0)
