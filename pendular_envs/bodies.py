@@ -32,8 +32,6 @@ Vec3 = tuple[float, float, float]
 Inertia = tuple[float, float, float, float, float, float]
 
 JOINT_KINDS = ("hinge", "slide")
-#: Hinge axis of the planar robots: counter-clockwise in the x-z plane seen from -y.
-PLANE_AXIS: Vec3 = (0.0, -1.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -160,41 +158,3 @@ def check_inertia(body: RigidBody) -> None:
             f"body {body.name!r}: principal inertias {tuple(float(e) for e in eig)} kg m^2 break the triangle "
             "inequality A + B >= C that every rigid body satisfies"
         )
-
-
-def planar_link(
-    name: str,
-    parent: str | None,
-    pos: Vec3,
-    coordinate: str,
-    mass: float,
-    length: float,
-    pivot_inertia: float,
-    damping: float = 0.0,
-) -> RigidBody:
-    """A link swinging in the x-z plane about its anchor, hanging along -z at q = 0.
-
-    Centre of mass at ``length / 2``; ``pivot_inertia`` is its inertia about the
-    anchor, so about the centre ``Ic = pivot_inertia - mass (length / 2)^2``
-    (parallel axes).  ``Ic`` is given to both axes across the link (a rod's),
-    none to the axis along it; only the one about the hinge acts in the plane.
-    """
-    ic = pivot_inertia - mass * (0.5 * length) ** 2
-    if ic < -1e-12 * pivot_inertia:
-        raise ValueError(
-            f"link {name!r}: pivot inertia {pivot_inertia!r} kg m^2 is below "
-            f"m (l/2)^2 = {mass * (0.5 * length) ** 2!r} kg m^2, the least a mass with its centre at l/2 has: "
-            f"no rigid body realizes it (inertia_coeff = {pivot_inertia / (mass * length * length):g}, "
-            "it must be >= 1/4)"
-        )
-    ic = max(ic, 0.0)
-    return RigidBody(
-        name=name,
-        parent=parent,
-        pos=pos,
-        joint=Joint(coordinate, "hinge", PLANE_AXIS, damping),
-        mass=mass,
-        com=(0.0, 0.0, -0.5 * length),
-        inertia=(ic, ic, 0.0, 0.0, 0.0, 0.0),
-        tip=(0.0, 0.0, -length),
-    )
