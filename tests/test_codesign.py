@@ -165,12 +165,15 @@ def test_failed_solve_is_recorded_not_nan(monkeypatch):
     "args, message",
     [
         (["--env", "unicycle"], "unknown env"),
-        (["--controller", "pid"], "controller must be one of"),
+        (["--controller", "pid"], "argument --controller: invalid choice: 'pid' (choose from 'ilqr', 'mppi')"),
         (["--env-kwargs", "{bad json"], "not valid JSON"),
         (["--lr", "0"], "lr must be"),
         (["--lr", "-1"], "lr must be"),
         (["--initial-design", '{"m": 50}'], "outside its bounds"),
         (["--constraint", "spring"], "constraint must be one of"),
+        (["--lr", "fast"], "argument --lr: invalid float value: 'fast'"),
+        (["--tol", "none", "--check-global", "--no-check-global", "--gradient-method", "numeric"], "--gradient-method"),
+        (["--config", "/nonexistent/config.json"], "--config '/nonexistent/config.json': no such file"),
         (["--bounds", '{"m1": [1, 2]}'], "unknown design parameter"),
         (["--gradient", "closed-loop", "--controller", "mppi"], "closed-loop"),
         (["--env-kwargs", '{"m": -1}'], "m must be"),
@@ -183,21 +186,11 @@ def test_failed_solve_is_recorded_not_nan(monkeypatch):
 )
 def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, message):
     out = tmp_path / "run"
-    with pytest.raises(SystemExit) if "JSON" in message else _no_raise():
-        code = cli(["codesign", *args, "--out", str(out), "--quiet"])
-        assert code == 2
+    assert cli(["codesign", *args, "--out", str(out), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert message in err
-    assert "Traceback" not in err
+    assert err.startswith("pendular codesign: error: ") and err.count("\n") == 1, err
     assert not out.exists()
-
-
-class _no_raise:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
 
 
 def test_cli_run_writes_run_directory_and_refuses_overwrite(tmp_path, capsys):

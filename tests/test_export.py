@@ -152,18 +152,18 @@ def test_urdf_parses_back_with_the_declared_inertias():
 
 def test_export_cli_writes_loadable_files_and_a_codesign_runs_final_design(tmp_path):
     out = tmp_path / "acrobot.xml"
-    assert main(["export", "--env", "acrobot", "--design", '{"m2": 1.25}', "--out", str(out)]) == 0
+    assert main(["export", "--env", "acrobot", "--design", '{"m2": 1.25}', "--out", str(tmp_path)]) == 0
     model = mujoco.MjModel.from_xml_path(str(out))
     assert model.body_mass[2] == 1.25
-    urdf = tmp_path / "pendulum.urdf"
-    assert main(["export", "--env", "pendulum", "--out", str(urdf)]) == 0
+    urdf = tmp_path / "urdf" / "pendulum.urdf"
+    assert main(["export", "--env", "pendulum", "--format", "urdf", "--out", str(urdf.parent)]) == 0
     assert ET.parse(urdf).getroot().find("joint").get("name") == "theta"
     # a co-design run directory: its env, env keywords and final design
     run = tmp_path / "run"
     run.mkdir()
     (run / "config.json").write_text('{"config": {"env": "acrobot", "env_kwargs": {"inertia_coeff": 1.0}}}')
     (run / "result.json").write_text('{"final_design": {"m1": 3.0, "m2": 0.5, "l1": 1.5, "l2": 0.75}}')
-    assert main(["export", "--codesign-run", str(run), "--out", str(out)]) == 0
+    assert main(["export", "--codesign-run", str(run), "--out", str(tmp_path)]) == 0
     model = mujoco.MjModel.from_xml_path(str(out))
     assert list(model.body_mass[1:]) == [3.0, 0.5]
     assert inertia_about(model, 1, [0, 1, 0]) == pytest.approx(0.75 * 3.0 * 1.5**2, rel=1e-12)
@@ -180,17 +180,18 @@ def test_export_cli_writes_loadable_files_and_a_codesign_runs_final_design(tmp_p
     ],
 )
 def test_export_cli_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, argv, message):
-    out = tmp_path / "model.xml"
+    out = tmp_path / "models"
     assert main(["export", *argv, "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 
-def test_export_cli_unknown_suffix_needs_format(tmp_path, capsys):
-    assert main(["export", "--out", str(tmp_path / "model.txt")]) == 2
-    assert "give --format" in capsys.readouterr().err
-    assert main(["export", "--format", "mjcf", "--out", str(tmp_path / "model.txt")]) == 0
+def test_export_cli_out_is_a_directory(tmp_path, capsys):
+    (tmp_path / "model.xml").write_text("x")
+    assert main(["export", "--out", str(tmp_path / "model.xml")]) == 2
+    assert "--out is a directory" in capsys.readouterr().err
+    assert (tmp_path / "model.xml").read_text() == "x"
 
 
 def test_body_tree_rejects_malformed_trees():

@@ -24,7 +24,7 @@ import pendular_envs
 @pytest.fixture(scope="module")
 def report(tmp_path_factory: pytest.TempPathFactory) -> dict:
     out = tmp_path_factory.mktemp("report")
-    assert main(["reproduce", "--out", str(out), "--quick", "--no-gifs", "--quiet"]) == 0
+    assert main(["reproduce", "--out", str(out), "--quick", "--no-gif", "--quiet"]) == 0
     numbers = json.loads((out / "numbers.json").read_text())
     return {"out": out, "numbers": numbers, "text": (out / "REPORT.md").read_text()}
 

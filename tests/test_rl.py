@@ -187,18 +187,25 @@ def test_cli_evaluate_and_compare(tmp_path, capsys):
     }
     (codesign / "result.json").write_text(json.dumps(result))
     (codesign / "config.json").write_text(json.dumps({"config": {"env": "pendulum", "env_kwargs": {}}}))
-    out = tmp_path / "eval.json"
+    out = tmp_path / "eval"
     argv = ["evaluate", "--env", "pendulum", "--agents", "zero", str(run), "--design", '{"m": 0.13, "l": 5.56}']
     assert main([*argv, "--out", str(out)]) == 0
-    rows = json.loads(out.read_text())
+    rows = json.loads((out / "evaluate.json").read_text())
     assert [r["spec"] for r in rows] == ["zero", str(run)]
+    # the table alone on stdout; the note about the written files on stderr
+    captured = capsys.readouterr()
+    assert captured.out.splitlines()[0].split()[:3] == ["agent", "J", "mean"] and len(captured.out.splitlines()) == 3
+    assert "evaluate.json" in captured.err and "evaluate.json" not in captured.out
+    # --out is a directory: a file there is refused before anything is written
+    assert main([*argv, "--out", str(out / "evaluate.json")]) == 2
+    assert "--out" in capsys.readouterr().err
     # --gif replays each agent's evaluated episode (it checks that the replay gives the same J)
     gifs = tmp_path / "gifs"
-    assert main(["evaluate", "--env", "pendulum", "--agents", "ilqr", "zero", str(run), "--gif", str(gifs)]) == 0, (
-        capsys.readouterr().err
-    )
+    assert (
+        main(["evaluate", "--env", "pendulum", "--agents", "ilqr", "zero", str(run), "--gif", "--out", str(gifs)]) == 0
+    ), capsys.readouterr().err
     names = sorted(p.name for p in gifs.iterdir())
-    assert names == sorted(["ilqr.gif", "zero.gif", f"sac_{run.name}.gif"]), names
+    assert names == sorted(["evaluate.json", "ilqr.gif", "zero.gif", f"sac_{run.name}.gif"]), names
     # zero torque hanging still: 51 x 10 pi^2 on any design
     assert rows[0]["J"][0] == pytest.approx(510 * math.pi**2, rel=1e-12)
     report = tmp_path / "report"

@@ -153,9 +153,9 @@ TINY_RL = ["--timesteps", "64", "--eval-every", "0", "--hparams", '{"learning_st
     "argv",
     [
         ["train-rl", *TINY_RL, "--out"],
-        ["reproduce", "--quick", "--no-gifs", "--quiet", "--out"],
+        ["reproduce", "--quick", "--no-gif", "--quiet", "--out"],
         ["compare", "--codesign-run", "{codesign}", "--agents", "zero", "--out"],
-        ["evaluate", "--agents", "zero", "--gif"],
+        ["evaluate", "--agents", "zero", "--gif", "--out"],
         ["sweep", "{sweepfile}", "--quiet", "--out"],
         [*CLI_PEND, "--iterations", "2", "--out"],
     ],
@@ -194,13 +194,14 @@ def test_commands_refuse_an_existing_directory_and_force_clears_only_their_own(t
     assert cli([*argv, str(own), "--force"]) == 0
 
 
-def test_evaluate_out_file_is_not_overwritten(tmp_path, capsys):
-    out = tmp_path / "eval.json"
-    out.write_text("precious")
+def test_evaluate_out_is_not_overwritten(tmp_path, capsys):
+    out = tmp_path / "eval"
+    assert cli(["evaluate", "--agents", "zero", "--out", str(out)]) == 0
+    (out / "evaluate.json").write_text("precious")
     assert cli(["evaluate", "--agents", "zero", "--out", str(out)]) == 2
-    assert out.read_text() == "precious"
+    assert (out / "evaluate.json").read_text() == "precious"
     assert cli(["evaluate", "--agents", "zero", "--out", str(out), "--force"]) == 0
-    assert json.loads(out.read_text())[0]["spec"] == "zero"
+    assert json.loads((out / "evaluate.json").read_text())[0]["spec"] == "zero"
 
 
 @pytest.mark.parametrize(
@@ -209,7 +210,7 @@ def test_evaluate_out_file_is_not_overwritten(tmp_path, capsys):
         [*CLI_PEND, "--iterations", "1", "--out"],
         ["sweep", "{sweepfile}", "--quiet", "--out"],
         ["evaluate", "--agents", "zero", "--out"],
-        ["evaluate", "--agents", "zero", "--gif"],
+        ["evaluate", "--agents", "zero", "--gif", "--out"],
         ["train-rl", *TINY_RL, "--out"],
         ["compare", "--codesign-run", "{codesign}", "--agents", "zero", "--out"],
     ],
@@ -223,8 +224,6 @@ def test_unusable_paths_are_one_line_exit_2(tmp_path, capsys, argv, where):
     argv = [a.replace("{codesign}", str(codesign)).replace("{sweepfile}", str(sweepfile)) for a in argv]
     (tmp_path / "file").write_text("x")
     path = where if where.startswith("/") else str(tmp_path / where)
-    if argv[0] == "evaluate" and argv[-1] == "--out" and where == "file":
-        path = str(tmp_path)  # a directory where a file is wanted
     capsys.readouterr()
     assert cli([*argv, path]) == 2
     err = capsys.readouterr().err.strip()

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import typing
 from typing import Any
 
 # subcommand name -> module defining add_parser(subparsers)
@@ -29,10 +30,10 @@ class UsageError(ValueError):
     """Bad command-line input: reported as one line, exit status 2."""
 
 
-def option_defaults(parser: argparse.ArgumentParser) -> dict[str, Any]:
-    """``{dest: default}`` of the options added to ``parser`` so far (for
+def option_defaults(parser: argparse.ArgumentParser) -> dict[str, tuple[str, Any]]:
+    """``{dest: (flag, default)}`` of the options added to ``parser`` so far (for
     :func:`refuse_options_with_resume`; store it with ``parser.set_defaults(option_defaults=...)``)."""
-    return {a.dest: a.default for a in parser._actions if a.option_strings and a.dest != "help"}
+    return {a.dest: (a.option_strings[-1], a.default) for a in parser._actions if a.option_strings and a.dest != "help"}
 
 
 def refuse_options_with_resume(args: argparse.Namespace, allowed: tuple[str, ...] = ()) -> None:
@@ -40,9 +41,10 @@ def refuse_options_with_resume(args: argparse.Namespace, allowed: tuple[str, ...
     besides ``--resume`` and the ``allowed`` ones (display options) is a :class:`UsageError`,
     never silently ignored."""
     given = [
-        "--" + dest.replace("_", "-")
-        for dest, default in args.option_defaults.items()
-        if dest not in ("resume", *allowed) and getattr(args, dest) != default
+        flag
+        for dest, (flag, default) in args.option_defaults.items()
+        # generated config options are absent unless given (their default is argparse.SUPPRESS)
+        if dest not in ("resume", *allowed) and getattr(args, dest, default) != default
     ]
     if given:
         raise UsageError(
@@ -51,14 +53,98 @@ def refuse_options_with_resume(args: argparse.Namespace, allowed: tuple[str, ...
         )
 
 
+def version() -> str:
+    """The installed distribution's version (the package's own when run from a bare checkout)."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as dist_version
+
+    try:
+        return dist_version("pendular-codesign")
+    except PackageNotFoundError:  # pragma: no cover - not installed
+        import pendular_envs
+
+        return pendular_envs.__version__
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line (``pendular CMD: error: ...``), exit status 2."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="pendular", description="Design and control co-optimization of pendular robots."
-    )
+    parser = _Parser(prog="pendular", description="Design and control co-optimization of pendular robots.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for module in dict.fromkeys(COMMANDS.values()):  # a module may define several commands
         importlib.import_module(module).add_parser(sub)
+    p = sub.add_parser(
+        "completion",
+        help="print a shell completion script",
+        description="Print the completion script of this CLI (generated from its parser). "
+        'Bash: eval "$(pendular completion bash)" (or save it under ~/.local/share/bash-completion/'
+        'completions/pendular); zsh: eval "$(pendular completion zsh)".',
+    )
+    p.add_argument("shell", choices=SHELLS, help="the shell")
+    p.set_defaults(run=lambda args: print(completion_script(parser, args.shell), end="") or 0)
     return parser
+
+
+SHELLS = ("bash", "zsh")
+
+
+def completion_script(parser: argparse.ArgumentParser, shell: str) -> str:
+    """A completion script for ``shell``: the commands, each command's options, and the allowed
+    values after an option that has choices (files otherwise)."""
+    if shell not in SHELLS:
+        raise ValueError(f"shell must be one of {list(SHELLS)}, got {shell!r}")
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    top = [s for a in parser._actions for s in a.option_strings]
+    cases = []
+    for name, cmd in sub.choices.items():
+        flags = [s for a in cmd._actions for s in a.option_strings]
+        values = [
+            f"            {'|'.join(a.option_strings)}) words={_quote(_words(a.choices))} ;;"
+            for a in cmd._actions
+            if a.option_strings and a.choices
+        ]
+        positional = [a for a in cmd._actions if not a.option_strings and a.choices]
+        words = " ".join(flags + [str(c) for a in positional for c in a.choices])
+        cases.append(
+            f"        {name})\n"
+            f"          words={_quote(words)}\n"
+            f'          case "$prev" in\n' + "".join(v + "\n" for v in values) + "          esac ;;"
+        )
+    body = "\n".join(cases)
+    script = f"""# {shell} completion of pendular (generated by: pendular completion {shell})
+_pendular() {{
+    local cur prev words
+    cur="${{COMP_WORDS[COMP_CWORD]}}"
+    prev="${{COMP_WORDS[COMP_CWORD-1]}}"
+    if [[ $COMP_CWORD -eq 1 ]]; then
+        words={_quote(" ".join([*sub.choices, *top]))}
+    else
+        case "${{COMP_WORDS[1]}}" in
+{body}
+        *) words="" ;;
+        esac
+    fi
+    COMPREPLY=($(compgen -W "$words" -- "$cur"))
+}}
+complete -o default -F _pendular pendular
+"""
+    if shell == "zsh":
+        script = "autoload -U +X bashcompinit && bashcompinit\n" + script
+    return script
+
+
+def _words(values: Any) -> str:
+    return " ".join(str(v) for v in values if v is not None)  # None: an optional field's unset value
+
+
+def _quote(words: str) -> str:
+    return "'" + words.replace("'", "'\\''") + "'"
 
 
 def _torch_threads() -> None:
@@ -80,7 +166,10 @@ def main(argv: list[str] | None = None) -> int:
     import gc
 
     gc.freeze()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, or a usage error already reported on one line
+        return exc.code if isinstance(exc.code, int) else 2
     try:
         return int(args.run(args) or 0)
     except (UsageError, ValueError) as exc:

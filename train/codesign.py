@@ -57,6 +57,7 @@ from .rundirs import LOCK, prepare_dir
 
 CONTROLLERS = ("ilqr", "mppi")
 GRADIENTS = ("envelope", "closed-loop")
+GRADIENT_METHODS = ("adjoint", "autograd")
 #: iLQR convergence tolerance used by co-design unless ``controller_kwargs`` sets one: at the
 #: planner's default (1e-7) dJ/dm at the paper's pendulum is 2e-4 off the re-solved optimum's
 #: derivative, at 1e-9 1e-5 off, for about 5 % more solve time.
@@ -131,8 +132,8 @@ class CodesignConfig:
             raise ValueError(f"controller must be one of {list(CONTROLLERS)}, got {c.controller!r}")
         if c.gradient not in GRADIENTS:
             raise ValueError(f"gradient must be one of {list(GRADIENTS)}, got {c.gradient!r}")
-        if c.gradient_method not in ("adjoint", "autograd"):
-            raise ValueError(f"gradient_method must be 'adjoint' or 'autograd', got {c.gradient_method!r}")
+        if c.gradient_method not in GRADIENT_METHODS:
+            raise ValueError(f"gradient_method must be one of {list(GRADIENT_METHODS)}, got {c.gradient_method!r}")
         if c.gradient == "closed-loop" and c.controller != "ilqr":
             raise ValueError("gradient 'closed-loop' needs feedback gains: use --controller ilqr")
         check_preset(robot, c.constraint)
@@ -881,7 +882,7 @@ def write_figures(cd: CoDesign, result: CodesignResult, out: str | Path, gif: bo
             env.close()
             paths.append(save_gif(frames, out / "final.gif", fps=env.metadata["render_fps"]))
         except ImportError as exc:  # rendering is optional (pygame)
-            print(f"skipping the GIF: {exc}")
+            print(f"skipping the GIF: {exc}", file=sys.stderr)
     return paths
 
 

@@ -13,8 +13,10 @@ from pendular_envs.export import FORMATS
 
 from .codesign import make_env
 from .commands_rl import parse_json, read_codesign_run
+from .configargs import add_run_options
 
-SUFFIXES = {".xml": "mjcf", ".mjcf": "mjcf", ".urdf": "urdf"}
+#: the file each format writes into --out, named after the robot
+SUFFIXES = {"mjcf": ".xml", "urdf": ".urdf"}
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -34,18 +36,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--design", default=None, help="JSON object of design fields (default: the env's design)")
     p.add_argument("--codesign-run", default=None, help="co-design run directory: export its final design")
-    p.add_argument("--format", choices=sorted(FORMATS), default=None, help="default: from --out's suffix (.xml: mjcf)")
-    p.add_argument("--out", required=True, help="model file to write (.xml / .mjcf or .urdf)")
+    p.add_argument(
+        "--format", choices=sorted(FORMATS), default="mjcf", help="mjcf (DIR/<robot>.xml) or urdf (DIR/<robot>.urdf)"
+    )
+    add_run_options(p, out_required=True, out_help="directory of the model file (created if missing)")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    out = Path(args.out)
-    fmt = args.format or SUFFIXES.get(out.suffix.lower())
-    if fmt is None:
-        raise ValueError(
-            f"--out {args.out!r}: give --format ({', '.join(sorted(FORMATS))}) or a suffix in {sorted(SUFFIXES)}"
-        )
+    folder, fmt = Path(args.out), args.format
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"--out {args.out!r} is a file: --out is a directory (the model is written into it)")
     env_id, env_kwargs, design = args.env, parse_json("--env-kwargs", args.env_kwargs), None
     if args.codesign_run is not None:
         run_info = read_codesign_run(args.codesign_run)
@@ -57,8 +58,12 @@ def run(args: argparse.Namespace) -> int:
         design = dict(design or {}, **given)
     env = make_env(env_id or "pendulum", env_kwargs or {})
     text = FORMATS[fmt](env, design)  # every check runs before the file is touched
-    if not out.parent.is_dir():
-        raise ValueError(f"--out {args.out!r}: directory {str(out.parent)!r} does not exist")
+    robot = pendular_envs.unwrap(env).robot.name
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"--out {args.out!r} cannot be created: {exc.strerror or exc}") from None
+    out = folder / f"{robot}{SUFFIXES[fmt]}"
     # written next to the target and renamed: an existing file is replaced whole or not at all
     fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
     try:
@@ -68,5 +73,6 @@ def run(args: argparse.Namespace) -> int:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    print(f"wrote {out} ({fmt}: the {pendular_envs.unwrap(env).robot.name})", file=sys.stderr)
+    if not args.quiet:
+        print(f"wrote {out} ({fmt}: the {robot})", file=sys.stderr)
     return 0

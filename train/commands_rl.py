@@ -11,14 +11,16 @@ import csv
 import json
 import math
 import re
+import sys
 from pathlib import Path
 from typing import Any
 
 import pendular_envs
 
 from .cli import option_defaults, refuse_options_with_resume
+from .configargs import add_config_options, add_run_options, config_from_args, read_config_file
 from .jsonio import write_atomic
-from .rundirs import prepare_dir, prepare_file
+from .rundirs import prepare_dir
 
 PLANNERS = ("ilqr", "mppi", "zero")
 
@@ -47,46 +49,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 # ---- train-rl ------------------------------------------------------------------------------------
 def _add_train(sub: argparse._SubParsersAction) -> None:
+    from pendular.train.rl import ALGOS, RLConfig
+
     p = sub.add_parser(
         "train-rl",
         help="train an SB3 agent (SAC, TD3, PPO) on an env; optionally design-conditioned",
         description="Train a stable-baselines3 agent on the env's own task (J = -sum of rewards), "
-        "with task-preserving wrappers, and write the run directory.",
+        "with task-preserving wrappers, and write the run directory. Every RLConfig and WrapperConfig "
+        "field is an option; progress goes to stderr, the result (one JSON object) to stdout.",
     )
-    p.add_argument("--env", default="pendulum", help="pendulum, acrobot or a registered id")
-    p.add_argument(
-        "--env-kwargs", default=None, help='JSON object of env keywords, e.g. \'{"preset": "authors-code"}\''
-    )
-    p.add_argument("--algo", default="sac", help="sac, td3 or ppo")
-    p.add_argument("--timesteps", type=int, default=None, help="env steps (default: zoo budget, 20k SAC/TD3, 100k PPO)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--hparams", default=None, help="JSON object of SB3 keyword overrides")
-    p.add_argument("--wrappers", default=None, help="JSON object of WrapperConfig overrides")
-    p.add_argument(
-        "--design-conditioning",
-        default=None,
-        choices=["paper", "none"],
-        help="train one policy over designs sampled from this constraint preset (Schaff et al. 2019), "
-        "then pick the design on a grid",
-    )
-    p.add_argument("--design-grid", type=int, default=41, help="grid points of the design search")
-    p.add_argument("--eval-every", type=int, default=2500, help="deterministic J every N steps (0: never)")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    p.add_argument("--out", default=None, help="run directory (required unless --resume)")
-    p.add_argument(
-        "--resume",
-        metavar="DIR",
-        default=None,
-        help="continue the interrupted run in DIR from its latest checkpoint (its config.json; no other options "
-        "but --quiet and --threads). SB3 checkpoints are pickles: resume only runs you trust",
-    )
-    p.add_argument("--force", action="store_true", help="replace an existing RL run directory --out")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    choices = {"algo": ALGOS, "design_conditioning": ("paper", "none")}
+    p.set_defaults(config_options=add_config_options(p, RLConfig, choices=choices))
+    run = add_run_options(p, out_help="run directory (required unless --resume)", config=True, resume=True, force=True)
+    run.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
     p.set_defaults(run=run_train, option_defaults=option_defaults(p))
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from pendular.train.rl import RLConfig, WrapperConfig, resume_rl, train_rl
+    from pendular.train.rl import RLConfig, resume_rl, train_rl
 
     if isinstance(args.threads, bool) or args.threads < 1:
         raise ValueError(f"--threads must be >= 1, got {args.threads}")
@@ -97,20 +77,8 @@ def run_train(args: argparse.Namespace) -> int:
         return 0
     if args.out is None:
         raise ValueError("give --out DIR (a new run directory) or --resume DIR")
-    wrappers = parse_json("--wrappers", args.wrappers) or {}
-    if args.design_conditioning is not None:
-        wrappers["design_conditioning"] = args.design_conditioning
-    config = RLConfig(
-        env=args.env,
-        env_kwargs=parse_json("--env-kwargs", args.env_kwargs) or {},
-        algo=args.algo,
-        timesteps=args.timesteps,
-        seed=args.seed,
-        hparams=parse_json("--hparams", args.hparams) or {},
-        wrappers=WrapperConfig.from_dict(wrappers),
-        eval_every=args.eval_every,
-        design_grid=args.design_grid,
-    )
+    base = read_config_file(args.config) if args.config else None
+    config = config_from_args(RLConfig, args, args.config_options, base)
     result = train_rl(config, args.out, progress=not args.quiet, threads=args.threads, force=args.force)
     print(json.dumps(_train_summary(result)))
     return 0
@@ -175,9 +143,14 @@ def _design_arg(text: str | None) -> dict[str, float] | None:
 
 # ---- evaluate -------------------------------------------------------------------------------------
 def _add_evaluate(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("evaluate", help="score agents (ilqr, mppi, zero, RL run dirs) on the paper's J")
-    p.add_argument("--env", default="pendulum", help="pendulum, acrobot or a registered id")
-    p.add_argument("--env-kwargs", default=None, help="JSON object of env keywords")
+    p = sub.add_parser(
+        "evaluate",
+        help="score agents (ilqr, mppi, zero, RL run dirs) on the paper's J",
+        description="Evaluate each agent on the env's task; the table goes to stdout, --out DIR gets "
+        "evaluate.json (and with --gif each agent's first episode as DIR/<agent>.gif).",
+    )
+    p.add_argument("--env", default="pendulum", help="pendulum, acrobot or a registered id (default: pendulum)")
+    p.add_argument("--env-kwargs", default=None, help="JSON object of env keywords (default: {})")
     p.add_argument(
         "--agents",
         nargs="+",
@@ -185,11 +158,9 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
         help="ilqr, mppi, zero and/or RL run directories (DIR@best: best checkpoint)",
     )
     p.add_argument("--design", default=None, help='JSON object of design fields, e.g. \'{"m": 0.13, "l": 5.56}\'')
-    p.add_argument("--episodes", type=int, default=1)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default=None, help="write the results as JSON to this file")
-    p.add_argument("--gif", metavar="DIR", default=None, help="write each agent's first episode as DIR/<agent>.gif")
-    p.add_argument("--force", action="store_true", help="replace an existing --out file / --gif folder")
+    p.add_argument("--episodes", type=int, default=1, help="episodes per agent (default: 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first episode (default: 0)")
+    add_run_options(p, out_help="write evaluate.json (and the GIFs) into this directory", force=True, gif=False)
     p.set_defaults(run=run_evaluate)
 
 
@@ -199,10 +170,10 @@ def run_evaluate(args: argparse.Namespace) -> int:
     pendular_envs.resolve_env_id(args.env)
     env_kwargs = parse_json("--env-kwargs", args.env_kwargs) or {}
     design = _design_arg(args.design)
-    if args.out:
-        prepare_file(args.out, args.force)
-    if args.gif:
-        prepare_dir(args.gif, "gif", args.force, option="--gif")
+    if args.gif and args.out is None:
+        raise ValueError("--gif writes into --out DIR: give --out")
+    if args.out is not None:
+        prepare_dir(args.out, "evaluate", args.force)
     agents = [(spec, resolve_agent(spec, args.seed)) for spec in args.agents]
     rows = []
     print(f"{'agent':<28} {'J mean':>12} {'J std':>9} {'success':>8} {'max|u|':>8} {'time/ep s':>10}")
@@ -216,11 +187,12 @@ def run_evaluate(args: argparse.Namespace) -> int:
             flush=True,
         )
         if args.gif:
-            gifs.append(episode_gif(r, Path(args.gif), env_kwargs))
-    if gifs:
-        print("GIFs: " + ", ".join(str(g) for g in gifs))
-    if args.out:
-        write_atomic(Path(args.out), json.dumps(rows, indent=2) + "\n")
+            gifs.append(episode_gif(r, Path(args.out), env_kwargs))
+    if args.out is not None:
+        out = Path(args.out)
+        write_atomic(out / "evaluate.json", json.dumps(rows, indent=2) + "\n")
+        if not args.quiet:
+            print(f"wrote {out / 'evaluate.json'}" + "".join(f", {g}" for g in gifs), file=sys.stderr)
     return 0
 
 
@@ -252,9 +224,10 @@ def _add_compare(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--codesign-run", required=True, help="co-design run directory (result.json, config.json)")
     p.add_argument("--rl-runs", nargs="*", default=[], help="RL run directories (DIR@best: best checkpoint)")
     p.add_argument("--agents", nargs="*", default=list(PLANNERS), help="planners to include (default: all)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True, help="output directory (compare.md, compare.csv, compare.png)")
-    p.add_argument("--force", action="store_true", help="replace an existing compare directory --out")
+    p.add_argument("--seed", type=int, default=0, help="seed of the episodes (default: 0)")
+    add_run_options(
+        p, out_required=True, out_help="output directory (compare.md, compare.csv, compare.png)", force=True
+    )
     p.set_defaults(run=run_compare)
 
 
@@ -297,6 +270,7 @@ def compare(
     out: str | Path,
     seed: int = 0,
     initial_design: dict[str, float] | None = None,
+    progress: bool = True,
 ) -> list[dict[str, Any]]:
     """Evaluate every agent on the initial design (default: the env's) and on ``final_design``.
 
@@ -322,7 +296,12 @@ def compare(
                 "time_codesigned_s": final.wall_time_mean,
             }
         )
-        print(f"{initial.agent:<28} J initial {initial.J_mean:10.2f}  J co-designed {final.J_mean:10.2f}", flush=True)
+        if progress:
+            print(
+                f"{initial.agent:<28} J initial {initial.J_mean:10.2f}  J co-designed {final.J_mean:10.2f}",
+                file=sys.stderr,
+                flush=True,
+            )
     with open(out / "compare.csv", "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
         writer.writeheader()
@@ -395,6 +374,7 @@ def run_compare(args: argparse.Namespace) -> int:
         args.out,
         seed=args.seed,
         initial_design=run["initial_design"],
+        progress=not args.quiet,
     )
     print(f"wrote {Path(args.out) / 'compare.md'}, compare.csv, compare.png")
     return 0

@@ -20,7 +20,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("file", nargs="?", help="sweep file (.yaml, .yml or .toml)")
-    p.add_argument("--out", help="sweep directory (required with FILE)")
+    p.add_argument("--out", metavar="DIR", help="sweep directory (required with FILE)")
     p.add_argument("--resume", metavar="DIR", help="run the missing and failed jobs of an existing sweep directory")
     p.add_argument("--backend", choices=BACKENDS, default="local", help="local process pool (default) or ray")
     p.add_argument("--address", default=None, help="Ray cluster to join (e.g. auto); none: start a local Ray")
@@ -34,7 +34,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--workers", type=int, default=None, help="parallel jobs (default: all local cores / cluster CPUs)")
     p.add_argument("--force", action="store_true", help="clear an existing sweep directory first")
-    p.add_argument("--quiet", action="store_true", help="no line per finished job")
+    p.add_argument("--quiet", action="store_true", help="no line per finished job on stderr (results still on stdout)")
     p.set_defaults(run=run)
 
 

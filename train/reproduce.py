@@ -26,6 +26,7 @@ import dataclasses
 import json
 import math
 import platform
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -830,7 +831,7 @@ def _gifs(robot: str, entry: dict[str, Any], out: Path) -> list[Path]:
     try:
         from pendular_envs.rendering import record_episode
     except ImportError as exc:  # rendering is optional (pygame)
-        print(f"skipping GIFs: {exc}")
+        print(f"skipping GIFs: {exc}", file=sys.stderr)
         return []
     files: list[Path] = []
     for name, controls in (
@@ -842,7 +843,7 @@ def _gifs(robot: str, entry: dict[str, Any], out: Path) -> list[Path]:
         try:
             rec = record_episode(make_env(robot, kwargs), np.asarray(controls), out / f"{robot}_{name}.gif")
         except ImportError as exc:
-            print(f"skipping GIFs: {exc}")
+            print(f"skipping GIFs: {exc}", file=sys.stderr)
             return files
         files.append(rec.path)
     return files
@@ -1254,11 +1255,11 @@ def reproduce(
     def part(name: str, fn: Callable[[], Any]) -> Any:
         t0 = time.perf_counter()
         if progress:
-            print(f"reproduce: {name} ...", flush=True)
+            print(f"reproduce: {name} ...", file=sys.stderr, flush=True)
         value = fn()
         timings[name] = time.perf_counter() - t0
         if progress:
-            print(f"reproduce: {name} done in {timings[name]:.1f} s", flush=True)
+            print(f"reproduce: {name} done in {timings[name]:.1f} s", file=sys.stderr, flush=True)
         return value
 
     control = part("control (VI-B): iLQR and MPPI trials", lambda: control_section(cfg))
@@ -1303,7 +1304,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description="Run the paper's control and co-design experiments in the authors'-code setting and as "
         "printed; write REPORT.md, numbers.json and the figures into --out.",
     )
-    p.add_argument("--out", required=True, help="output directory (REPORT.md, numbers.json, PNG, GIF)")
+    from .configargs import add_run_options
+
     p.add_argument("--quick", action="store_true", help="fewer MPPI trials and a coarser grid (CI, a first look)")
     p.add_argument("--mppi-trials", type=int, default=None, help="paper-preset MPPI trials (default 100, quick 10)")
     p.add_argument(
@@ -1315,15 +1317,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--slow-mppi-trials", type=int, default=None, help="default-MPPI trials on the acrobot (default 20, quick 1)"
     )
-    p.add_argument("--no-gifs", action="store_true", help="skip the GIFs (no pygame needed)")
     p.add_argument("--rl-runs", nargs="*", default=[], help="RL run directories to add to the comparison table")
-    p.add_argument("--force", action="store_true", help="replace an existing report directory --out")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    add_run_options(
+        p, out_required=True, out_help="output directory (REPORT.md, numbers.json, PNG, GIF)", force=True, gif=True
+    )
     p.set_defaults(run=run_cli)
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    overrides: dict[str, Any] = {"gifs": not args.no_gifs, "rl_runs": tuple(args.rl_runs)}
+    overrides: dict[str, Any] = {"gifs": args.gif, "rl_runs": tuple(args.rl_runs)}
     if args.mppi_trials is not None:
         overrides["mppi_trials"] = args.mppi_trials
     if args.default_mppi_trials is not None:

@@ -37,6 +37,7 @@ import importlib.util
 import json
 import math
 import re
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -381,6 +382,7 @@ def _make_callback(
                         f"{label} step {n}/{total}  J(det) {j:.1f}  best {self.best:.1f}  "
                         f"J(train, last 10) {np.mean(recent) if recent else math.nan:.1f}  "
                         f"{rate:.0f} steps/s  eta {eta / 60:.1f} min",
+                        file=sys.stderr,
                         flush=True,
                     )
             if n >= self.next_ckpt:  # after the evaluation, so that the resume point holds it
@@ -453,7 +455,9 @@ def resume_rl(run_dir: str | Path, *, progress: bool = True, threads: int = 1) -
     callback, curve = _make_callback(config, run_dir, progress, resumed=state)
     if progress:
         print(
-            f"[{config.algo} {config.env} seed {config.seed}] resuming at step {steps}/{config.timesteps}", flush=True
+            f"[{config.algo} {config.env} seed {config.seed}] resuming at step {steps}/{config.timesteps}",
+            file=sys.stderr,
+            flush=True,
         )
     remaining = max((config.timesteps or 0) - steps, 0)
     return _learn_and_finish(model, config, run_dir, callback, curve, remaining, float(state["time_s"]), progress)
@@ -491,7 +495,7 @@ def _learn_and_finish(
         model.learn(total_timesteps=steps, callback=callback, reset_num_timesteps=model.num_timesteps == 0)
     except KeyboardInterrupt:
         # Ctrl-C ends training early; the run is still saved and evaluated, and can be resumed
-        print(f"interrupted at step {model.num_timesteps}: saving and evaluating", flush=True)
+        print(f"interrupted at step {model.num_timesteps}: saving and evaluating", file=sys.stderr, flush=True)
         best = getattr(callback, "best", math.inf)
         _save_resume_point(model, run_dir, curve, best, time_before + time.perf_counter() - start)
     train_time = time_before + time.perf_counter() - start
@@ -515,6 +519,7 @@ def _learn_and_finish(
         print(
             f"[{config.algo} {config.env} seed {config.seed}] done in {train_time:.0f} s: "
             f"J final {final.J[0]:.2f}" + (f", best {best.J[0]:.2f}" if best else "") + f" -> {run_dir}",
+            file=sys.stderr,
             flush=True,
         )
     return result

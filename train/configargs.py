@@ -1,0 +1,321 @@
+"""Command-line options generated from config dataclasses: one source for flags, help and defaults.
+
+Every field of a config dataclass becomes one option: ``env_kwargs`` -> ``--env-kwargs``, its help
+the field's docstring (an attribute docstring right below the field, or ``#:`` comment lines right
+above it), its default and allowed values shown.  Types decide the parsing: ``bool`` ->
+``--x/--no-x``; ``int``, ``float``, ``str``; ``Literal[...]`` or ``choices`` -> one of the values;
+``dict``/``list``/``Any`` -> JSON; ``X | None`` also takes ``none``; a nested dataclass
+contributes its own fields.  A field added to a config gets its flag without touching the CLI.
+
+Only the options given on the command line are set (argparse's ``SUPPRESS`` default), so that
+``--config RUN/config.json`` (a saved run's configuration) can sit between the dataclass's
+defaults and the flags: defaults < ``--config`` < flags.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import json
+import re
+import textwrap
+import types
+import typing
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "ConfigOption",
+    "add_config_options",
+    "add_run_options",
+    "config_from_args",
+    "field_docs",
+    "json_value",
+    "read_config_file",
+]
+
+
+@dataclass(frozen=True)
+class ConfigOption:
+    """One generated option: the config field it sets and how it was declared."""
+
+    #: field path in the config: ("lr",) or, for a nested dataclass field, ("wrappers", "start_noise")
+    path: tuple[str, ...]
+    #: the flag, e.g. "--env-kwargs"
+    flag: str
+    #: argparse destination (unique per parser)
+    dest: str
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Docstrings of a dataclass's fields (base classes first), whitespace collapsed.
+
+    Reads attribute docstrings (a string statement right after the field) and ``#:``
+    comment lines right above the field; ``{}`` where the source is unavailable.
+    """
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        try:
+            lines, _ = inspect.getsourcelines(klass)
+        except (OSError, TypeError):
+            continue
+        source = textwrap.dedent("".join(lines))
+        src_lines = source.splitlines()
+        tree = ast.parse(source)
+        body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+        for i, node in enumerate(body):
+            if not (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)):
+                continue
+            name = node.target.id
+            nxt = body[i + 1] if i + 1 < len(body) else None
+            if isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str):
+                docs[name] = _plain(inspect.cleandoc(nxt.value.value))
+                continue
+            comments: list[str] = []
+            k = node.lineno - 2  # the line above the field (0-based)
+            while k >= 0 and src_lines[k].strip().startswith("#:"):
+                comments.insert(0, src_lines[k].strip()[2:].strip())
+                k -= 1
+            if comments:
+                docs[name] = _plain(" ".join(comments))
+    return docs
+
+
+def _plain(doc: str) -> str:
+    """One line of plain text: reST roles and literals unwrapped (``x`` -> x, :mod:`a.b` -> a.b)."""
+    doc = re.sub(r":[a-z]+:`~?([^`]+)`", r"\1", doc)
+    doc = re.sub(r"``([^`]+)``", r"\1", doc)
+    return " ".join(doc.split())
+
+
+def json_value(text: str) -> Any:
+    """A JSON value (``ArgumentTypeError`` naming the problem)."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"not valid JSON ({exc.msg} at char {exc.pos}): {text!r}") from None
+
+
+def _json_of(kind: type, example: str) -> Callable[[str], Any]:
+    def parse(text: str) -> Any:
+        value = json_value(text)
+        if not isinstance(value, kind):
+            raise argparse.ArgumentTypeError(f"must be a JSON {kind.__name__} like {example}, got {text!r}")
+        return value
+
+    parse.__name__ = f"JSON {kind.__name__}"  # argparse names the type in its error
+    return parse
+
+
+def _optional(parse: Callable[[str], Any], marker: str = "none") -> Callable[[str], Any]:
+    def parse_or_none(text: str) -> Any:
+        return None if text.lower() == marker else parse(text)
+
+    parse_or_none.__name__ = getattr(parse, "__name__", "value")
+    return parse_or_none
+
+
+def _strip_optional(tp: Any) -> tuple[Any, bool]:
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1 and len(typing.get_args(tp)) == 2:
+            return args[0], True
+    return tp, False
+
+
+def _default(f: dataclasses.Field) -> Any:
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return dataclasses.MISSING
+
+
+def _show(value: Any) -> str:
+    if value is None:
+        return "none"
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if dataclasses.is_dataclass(value) or isinstance(value, (dict, list, tuple)):
+        return json.dumps(value if not dataclasses.is_dataclass(value) else "{...}")
+    return str(value)
+
+
+def add_config_options(
+    parser: argparse.ArgumentParser,
+    cls: type,
+    *,
+    choices: Mapping[str, Sequence[Any]] | None = None,
+    skip: Sequence[str] = (),
+    title: str | None = None,
+    _path: tuple[str, ...] = (),
+    _seen: dict[str, str] | None = None,
+) -> list[ConfigOption]:
+    """Add one option per field of the dataclass ``cls`` to ``parser``; return them.
+
+    ``choices``: allowed values of fields that are plain ``str`` (e.g. the registered
+    controllers), by field name; ``skip``: fields without a flag.
+    """
+    choices = dict(choices or {})
+    seen = {} if _seen is None else _seen
+    docs = field_docs(cls)
+    hints = typing.get_type_hints(cls)
+    group = parser.add_argument_group(title or f"{cls.__name__} (saved in the run's config.json)")
+    options: list[ConfigOption] = []
+    for f in dataclasses.fields(cls):
+        if f.name in skip or not f.init or f.name.startswith("_"):
+            continue
+        tp, optional = _strip_optional(hints[f.name])
+        path = (*_path, f.name)
+        if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+            options += add_config_options(parser, tp, choices=choices, skip=skip, title=None, _path=path, _seen=seen)
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        if flag in seen:
+            raise ValueError(f"{cls.__name__}.{f.name} and {seen[flag]} would both be {flag}")
+        seen[flag] = ".".join(path)
+        dest = "cfg__" + "__".join(path)
+        default = _default(f)
+        help_text = docs.get(f.name, f.name.replace("_", " ")).replace("%", "%%")
+        kwargs: dict[str, Any] = {"dest": dest, "default": argparse.SUPPRESS}
+        allowed: Sequence[Any] | None = choices.get(f.name)
+        if typing.get_origin(tp) is typing.Literal:
+            allowed = typing.get_args(tp)
+            tp = type(allowed[0])
+        if tp is bool:
+            kwargs["action"] = argparse.BooleanOptionalAction
+        else:
+            origin = typing.get_origin(tp) or tp
+            parse: Callable[[str], Any]
+            if origin is dict or origin is Mapping:
+                parse, metavar = _json_of(dict, "'{\"key\": 1}'"), "JSON"
+            elif origin in (list, tuple, Sequence):
+                parse, metavar = _json_of(list, "'[1, 2]'"), "JSON"
+            elif tp in (int, float, str):
+                parse, metavar = tp, f.name.upper()
+            else:  # Any and the rest: a JSON value, or the text itself
+                parse, metavar = _loose_json, "VALUE"
+            # "none" sets an optional field to None, unless it is one of the field's values
+            marker = "null" if allowed is not None and "none" in allowed else "none"
+            if allowed is not None:
+                kwargs["choices"] = list(allowed) + ([None] if optional else [])
+                metavar = "{" + ",".join(str(a) for a in [*allowed, *([marker] if optional else [])]) + "}"
+            kwargs["type"] = _optional(parse, marker) if optional else parse
+            kwargs["metavar"] = metavar
+        if default is not dataclasses.MISSING and not (default is None and "default" in help_text.lower()):
+            help_text += f" (default: {_show(default)})"
+        group.add_argument(flag, help=help_text, **kwargs)
+        options.append(ConfigOption(path=path, flag=flag, dest=dest))
+    return options
+
+
+def _loose_json(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def read_config_file(path: str | Path, option: str = "--config") -> dict[str, Any]:
+    """The configuration saved in ``path`` (a run's ``config.json``, or the run directory).
+
+    A co-design run nests its settings under ``"config"``; an RL run's are at the top.
+    """
+    p = Path(path)
+    if p.is_dir():
+        p = p / "config.json"
+    if not p.is_file():
+        raise ValueError(f"{option} {str(path)!r}: no such file (give a run's config.json or its directory)")
+    try:
+        data = json.loads(p.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{option} {p} is not valid JSON: {exc.msg} at char {exc.pos}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{option} {p} must hold a JSON object, got {type(data).__name__}")
+    nested = data.get("config")
+    return dict(nested) if isinstance(nested, dict) else data
+
+
+def config_from_args(
+    cls: type,
+    args: argparse.Namespace,
+    options: Sequence[ConfigOption],
+    base: Mapping[str, Any] | None = None,
+    from_dict: Callable[[dict[str, Any]], Any] | None = None,
+) -> Any:
+    """The config: ``base`` (e.g. from :func:`read_config_file`) with the given flags on top.
+
+    ``from_dict`` builds the config from a mapping (default: ``cls.from_dict`` if it has one,
+    else ``cls(**values)``), which validates it.
+    """
+    values: dict[str, Any] = json.loads(json.dumps(dict(base or {}), default=_asdict))  # a deep copy
+    for opt in options:
+        if hasattr(args, opt.dest):
+            target = values
+            for key in opt.path[:-1]:
+                inner = target.get(key)
+                target[key] = inner = dict(inner) if isinstance(inner, Mapping) else {}
+                target = inner
+            target[opt.path[-1]] = getattr(args, opt.dest)
+    build = from_dict or getattr(cls, "from_dict", None) or (lambda v: cls(**v))
+    return build(values)
+
+
+def _asdict(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return dataclasses.asdict(value)
+    raise TypeError(f"not JSON: {value!r}")
+
+
+def add_run_options(
+    parser: argparse.ArgumentParser,
+    *,
+    out: str | None = None,
+    out_required: bool = False,
+    out_help: str = "output directory",
+    config: bool = False,
+    resume: bool = False,
+    force: bool = False,
+    gif: bool | None = None,
+) -> argparse._ArgumentGroup:
+    """The options every command spells the same way.
+
+    ``--out DIR`` (always a directory), ``--quiet`` (no progress on stderr; results still go to
+    stdout), and where they apply ``--config RUN/config.json``, ``--resume DIR``, ``--force`` and
+    ``--gif/--no-gif`` (``gif``: its default).
+    """
+    group = parser.add_argument_group("run options")
+    default = f" (default: {out})" if out is not None else ""
+    group.add_argument("--out", metavar="DIR", default=out, required=out_required, help=out_help + default)
+    if config:
+        group.add_argument(
+            "--config",
+            metavar="RUN/config.json",
+            default=None,
+            help="start from a saved run's configuration (its config.json or its directory); options given "
+            "here override it",
+        )
+    if resume:
+        group.add_argument(
+            "--resume", metavar="DIR", default=None, help="continue the interrupted run in DIR (no other options)"
+        )
+    if force:
+        group.add_argument(
+            "--force", action="store_true", help="replace an existing --out (only one of this command's own kind)"
+        )
+    if gif is not None:
+        group.add_argument(
+            "--gif",
+            action=argparse.BooleanOptionalAction,
+            default=gif,
+            help=f"write GIFs of the episodes into --out (default: {'on' if gif else 'off'})",
+        )
+    group.add_argument("--quiet", action="store_true", help="no progress on stderr (results still on stdout)")
+    return group
