@@ -38,15 +38,49 @@ def unwrap(env: gym.Env | PendularEnv) -> PendularEnv:
     return pendular_envs.unwrap(env, "a planner")
 
 
+def vector_envs(env: Any) -> list[Any] | None:
+    """The sub-envs of a vector env (stable-baselines3 ``VecEnv`` and its wrappers, Gymnasium's
+    ``VectorEnv``), or ``None`` if ``env`` is a single env.
+
+    A planner reads each sub-env's time step and design, so the sub-envs must live in this
+    process (``DummyVecEnv``, ``SyncVectorEnv``); ``ValueError`` for subprocess vector envs.
+    """
+    if isinstance(env, gym.Env) or isinstance(getattr(env, "unwrapped", None), PendularEnv):
+        return None
+    if not hasattr(env, "num_envs"):
+        return None
+    inner = env
+    while not hasattr(inner, "envs") and (hasattr(inner, "venv") or hasattr(inner, "env")):
+        inner = getattr(inner, "venv", None) or inner.env  # VecEnvWrapper / VectorWrapper
+    envs = getattr(inner, "envs", None)
+    if envs is None:
+        raise ValueError(
+            f"a planner acts in a vector env through its sub-envs, which {type(env).__name__} keeps in other "
+            "processes: use DummyVecEnv (stable-baselines3) or SyncVectorEnv (gymnasium)"
+        )
+    return list(envs)
+
+
 class Planner:
     """Base class: holds the env and its twin, implements ``predict``.
 
     ``predict(observation, state=None, episode_start=None, deterministic=True)``
     follows stable-baselines3's predictor protocol and returns ``(action, state)``.
     Subclasses implement :meth:`plan` and :meth:`_act`.
+
+    Built on (or bound to) a vector env with sub-envs in this process, ``predict`` takes
+    the batch of observations ``(num_envs, nx)`` and returns ``(num_envs, nu)`` actions:
+    each sub-env gets its own copy of the planner (:meth:`bind`), which follows that
+    sub-env's time step, design and episodes (the vector env's autoreset included).
     """
 
     def __init__(self, env: gym.Env | PendularEnv) -> None:
+        envs = vector_envs(env)
+        self.vector_env: Any = env if envs is not None else None
+        self._sub_envs = envs
+        self._members: list[Planner] | None = None
+        if envs is not None:
+            env = envs[0]  # the planner's own model: the first sub-env's
         self.env = env
         self.base_env = unwrap(env)
 
@@ -63,10 +97,35 @@ class Planner:
         :func:`agents.evaluate` binds a planner to its evaluation env by itself.
         """
         new = copy.copy(self)
-        new.env = env
-        new.base_env = unwrap(env)
+        envs = vector_envs(env)
+        new.vector_env, new._sub_envs, new._members = (env if envs is not None else None), envs, None
+        new.env = envs[0] if envs is not None else env
+        new.base_env = unwrap(new.env)
         new._new_episode()
         return new
+
+    def _predict_vector(self, observation: Any, episode_start: Any, deterministic: bool) -> np.ndarray | None:
+        """The actions for a batch of observations of this planner's vector env (``None`` when
+        the planner acts in a single env and got one observation: the subclass acts)."""
+        obs = np.asarray(observation, dtype=np.float64)
+        if self._sub_envs is None:
+            if obs.ndim == 2 and obs.shape[0] > 1:
+                raise ValueError(
+                    f"predict() got {obs.shape[0]} observations, but this {type(self).__name__} acts in one env: "
+                    f"build it on the vector env ({type(self).__name__}(vec_env)) or use planner.bind(vec_env)"
+                )
+            return None
+        n = len(self._sub_envs)
+        if obs.ndim != 2 or obs.shape[0] != n:
+            raise ValueError(f"predict() on a vector env of {n} envs takes observations ({n}, nx), got {obs.shape}")
+        if self._members is None:
+            self._members = [self.bind(e) for e in self._sub_envs]
+        starts = np.broadcast_to(np.asarray(False if episode_start is None else episode_start, dtype=bool), (n,))
+        actions = [
+            m.predict(obs[i], episode_start=bool(starts[i]), deterministic=deterministic)[0]
+            for i, m in enumerate(self._members)
+        ]
+        return np.stack([np.asarray(a, dtype=np.float64).reshape(-1) for a in actions])
 
     def _new_episode(self) -> None:
         """Forget the state of the episode in progress (subclasses keep their own)."""

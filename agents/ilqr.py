@@ -80,7 +80,7 @@ from pendular_envs import PendularEnv
 from pendular_envs.designs import Design
 from pendular_envs.kernels import Kernels, bind, constant_cost_hessians, kernels
 
-from .base import Planner, PlanResult, unwrap
+from .base import Planner, PlanResult, unwrap, vector_envs
 
 DTYPE = torch.float64
 START_KINDS = ("zero", "lqr", "random")
@@ -178,7 +178,7 @@ class ILQR(Planner):
             raise ValueError(f"unknown ILQR setting(s) {sorted(unknown)}; known: {known}")
         self.settings = _check_settings(ILQRSettings(**settings))
         self._settings_dict: tuple[ILQRSettings, dict[str, Any]] | None = None
-        if isinstance(getattr(env, "unwrapped", env), PendularEnv) or isinstance(env, gym.Env):
+        if isinstance(getattr(env, "unwrapped", env), PendularEnv) or isinstance(env, gym.Env) or vector_envs(env):
             super().__init__(env)
             self._model: Any = None
         elif hasattr(env, "system") and hasattr(env, "design"):
@@ -316,6 +316,9 @@ class ILQR(Planner):
         """
         if self.base_env is None:
             raise ValueError("predict() needs an env; this ILQR was built on a model")
+        actions = self._predict_vector(observation, episode_start, deterministic)
+        if actions is not None:
+            return actions, state
         obs = np.asarray(observation, dtype=np.float64)
         nx = self.system.nx
         if obs.shape not in ((nx,), (1, nx)):

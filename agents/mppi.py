@@ -584,6 +584,9 @@ class MPPI(Planner):
         Receding mode: the paper's window MPC.  Returns ``(action (nu,), None)``; an
         observation of shape ``(1, nx)`` gives an action of shape ``(1, nu)``.
         """
+        actions = self._predict_vector(observation, episode_start, deterministic)
+        if actions is not None:
+            return actions, state
         obs = np.asarray(observation, dtype=np.float64)
         batched = obs.ndim == 2
         if batched:

@@ -27,4 +27,6 @@ class ZeroTorque:
         episode_start: Any = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
-        return np.zeros(self.action_dim, dtype=np.float64), state
+        obs = np.asarray(observation)
+        batch = obs.shape[:1] if obs.ndim == 2 else ()  # a vector env's batch of observations
+        return np.zeros((*batch, self.action_dim), dtype=np.float64), state

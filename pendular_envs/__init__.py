@@ -12,6 +12,7 @@ from typing import Any
 import gymnasium as gym
 
 from .bodies import BodyTree
+from .context import ContextFeature, ContextObservation, ContextSampler, context_features
 from .designs import Constants, Design
 from .envs import (
     ACROBOT_PRESETS,
@@ -92,6 +93,9 @@ __all__ = [
     "AcrobotDesign",
     "AcrobotEnv",
     "Body",
+    "ContextFeature",
+    "ContextObservation",
+    "ContextSampler",
     "BodyTree",
     "CodesignDefaults",
     "ConstraintPreset",
@@ -108,10 +112,11 @@ __all__ = [
     "Robot",
     "System",
     "Twin",
+    "context_features",
     "env_class",
-    "register",
     "body_tree",
     "get_robot",
+    "register",
     "register_env",
     "register_robot",
     "resolve_env_id",

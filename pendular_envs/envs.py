@@ -66,8 +66,9 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
     once, so it must not change afterwards), ``render_mode``.
 
     ``reset(options=...)`` accepts ``"state"`` (a start state for this episode),
-    ``"design"`` (a design or dict of fields, kept for later episodes) and
-    ``"noise"`` (uniform start-state noise half-width for this episode).
+    ``"design"`` (a design or dict of fields, kept for later episodes),
+    ``"constants"`` (a dict of physical constants, e.g. ``{"g": 3.0}``, kept for later
+    episodes) and ``"noise"`` (uniform start-state noise half-width for this episode).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -240,11 +241,18 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         options = dict(options or {})
-        unknown = set(options) - {"state", "design", "noise"}
+        unknown = set(options) - {"state", "design", "constants", "noise"}
         if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; known: state, design, noise")
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; known: state, design, constants, noise")
         if "design" in options:
             self.design = options["design"]
+        if options.get("constants"):
+            given = dict(options["constants"])
+            known = [f.name for f in dataclasses.fields(self.system.constants)]
+            if set(given) - set(known):
+                raise ValueError(f"unknown constant(s) {sorted(set(given) - set(known))}; known: {known}")
+            self._t = 0  # a new episode: constants may change
+            self._change_system("constants", constants=dataclasses.replace(self.system.constants, **given))
         if "state" in options:
             x0 = np.asarray(options["state"], dtype=np.float64)
             if x0.shape != (self.robot.nx,) or not np.all(np.isfinite(x0)):

@@ -131,7 +131,7 @@ def test_reset_options_state_design_noise(env_id):
     assert getattr(base, name) == 3.5
     env.reset()
     assert getattr(base.design, name) == 3.5
-    with pytest.raises(ValueError, match="unknown reset option.*known: state, design, noise"):
+    with pytest.raises(ValueError, match="unknown reset option.*known: state, design, constants, noise"):
         env.reset(options={"sate": x0})
     with pytest.raises(ValueError, match="state"):
         env.reset(options={"state": x0[:-1]})

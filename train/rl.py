@@ -39,6 +39,7 @@ import math
 import re
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -368,12 +369,19 @@ def _make_callback(
             if n >= self.next_eval:
                 self.next_eval += config.eval_every
                 agent = RLAgent(self.model, config)
-                j = evaluate(agent, config.env_id, env_kwargs=config.env_kwargs, keep_trajectories=False).J[0]
+                scored = evaluate(agent, config.env_id, env_kwargs=config.env_kwargs, keep_trajectories=False)
+                j = scored.J[0]
                 elapsed = self.elapsed()
                 curve.append({"step": n, "J": j, "time_s": elapsed})
                 if j < self.best:
                     self.best = j
                     self.model.save(run_dir / "best_model.zip")
+                # the headline numbers in SB3's logger (progress.csv, TensorBoard), at this step
+                self.logger.record("eval/J", j)
+                self.logger.record("eval/best_J", self.best)
+                self.logger.record("eval/success", scored.success_rate)
+                self.logger.record("time/total_timesteps", n)  # the CSV's step column
+                self.logger.dump(n)
                 if progress:
                     recent = [-e["r"] for e in list(self.model.ep_info_buffer or [])[-10:]]
                     rate = (n - first) / max(elapsed - offset, 1e-9)
@@ -394,7 +402,13 @@ def _make_callback(
 
 
 def train_rl(
-    config: RLConfig, run_dir: str | Path, *, progress: bool = True, threads: int = 1, force: bool = False
+    config: RLConfig,
+    run_dir: str | Path,
+    *,
+    progress: bool = True,
+    threads: int = 1,
+    force: bool = False,
+    callbacks: Sequence[Any] = (),
 ) -> TrainResult:
     """Train, checkpoint, evaluate and save one run in ``run_dir``.
 
@@ -405,6 +419,10 @@ def train_rl(
     For a design-conditioned config it also runs :func:`choose_design` and writes
     ``design_search.json``.  ``run_dir`` must be new or empty; ``force`` replaces an existing
     RL run directory (and nothing else, see :func:`train.rundirs.prepare_dir`).
+
+    ``callbacks``: stable-baselines3 callbacks run after this function's own (checkpoints,
+    periodic evaluation), which logs ``eval/J``, ``eval/best_J`` and ``eval/success`` through
+    SB3's logger at each evaluation (``tensorboard --logdir RUN/logs``).
     """
     import torch
 
@@ -415,10 +433,14 @@ def train_rl(
     (run_dir / "config.json").write_text(json.dumps(config.to_dict(), indent=2) + "\n")
     model = _build_model(config, run_dir, verbose=0)
     callback, curve = _make_callback(config, run_dir, progress)
-    return _learn_and_finish(model, config, run_dir, callback, curve, config.timesteps or 0, 0.0, progress)
+    return _learn_and_finish(
+        model, config, run_dir, callback, curve, config.timesteps or 0, 0.0, progress, list(callbacks)
+    )
 
 
-def resume_rl(run_dir: str | Path, *, progress: bool = True, threads: int = 1) -> TrainResult:
+def resume_rl(
+    run_dir: str | Path, *, progress: bool = True, threads: int = 1, callbacks: Sequence[Any] = ()
+) -> TrainResult:
     """Continue an interrupted :func:`train_rl` run from its latest resume point.
 
     A resume point is written at every checkpoint (``config.checkpoints`` per run) and
@@ -427,7 +449,8 @@ def resume_rl(run_dir: str | Path, *, progress: bool = True, threads: int = 1) -
     ``config.timesteps`` with SB3's step counter continued, and the run is then saved
     and evaluated as :func:`train_rl` does.  The result is not bit-identical to an
     uninterrupted run: episodes in progress are lost and the random streams restart
-    (seeded with the run's seed and the step).  The model and replay buffer are SB3 pickles:
+    (seeded with the run's seed and the step).  ``callbacks`` as for :func:`train_rl`.
+    The model and replay buffer are SB3 pickles:
     resume only runs you trust (``resume.json`` itself is checked to name only files this
     program writes in ``checkpoints/``).
     """
@@ -460,7 +483,8 @@ def resume_rl(run_dir: str | Path, *, progress: bool = True, threads: int = 1) -
             flush=True,
         )
     remaining = max((config.timesteps or 0) - steps, 0)
-    return _learn_and_finish(model, config, run_dir, callback, curve, remaining, float(state["time_s"]), progress)
+    time_s = float(state["time_s"])
+    return _learn_and_finish(model, config, run_dir, callback, curve, remaining, time_s, progress, list(callbacks))
 
 
 def _read_resume_point(path: Path) -> dict[str, Any]:
@@ -488,11 +512,17 @@ def _learn_and_finish(
     steps: int,
     time_before: float,
     progress: bool,
+    callbacks: list[Any] | None = None,
 ) -> TrainResult:
     """Train ``steps`` more env steps, then save, evaluate and write the run's results."""
     start = time.perf_counter()
+    learn_callback = callback
+    if callbacks:
+        from stable_baselines3.common.callbacks import CallbackList
+
+        learn_callback = CallbackList([callback, *callbacks])
     try:
-        model.learn(total_timesteps=steps, callback=callback, reset_num_timesteps=model.num_timesteps == 0)
+        model.learn(total_timesteps=steps, callback=learn_callback, reset_num_timesteps=model.num_timesteps == 0)
     except KeyboardInterrupt:
         # Ctrl-C ends training early; the run is still saved and evaluated, and can be resumed
         print(f"interrupted at step {model.num_timesteps}: saving and evaluating", file=sys.stderr, flush=True)

@@ -50,6 +50,7 @@ from pendular.agents.evaluation import EpisodeRecorder
 
 import pendular_envs
 from pendular_envs import Design, PendularEnv
+from pendular_envs.context import normalize_context
 
 __all__ = [
     "DesignSampler",
@@ -133,13 +134,10 @@ class WrapperConfig:
 
 
 def normalized_design(design: Design, bounds: dict[str, tuple[float, float]]) -> np.ndarray:
-    """Each design field mapped to [-1, 1] on a log scale over its bounds."""
-    out = []
-    for name in design.names():
-        lo, hi = bounds[name]
-        v = float(getattr(design, name))
-        out.append(2.0 * (math.log(v) - math.log(lo)) / (math.log(hi) - math.log(lo)) - 1.0)
-    return np.array(out, dtype=np.float32)
+    """Each design field mapped to [-1, 1] on a log scale over its bounds
+    (:func:`pendular_envs.context.normalize_context`)."""
+    boxes = {name: bounds[name] for name in design.names()}
+    return normalize_context(design.to_dict(), boxes).astype(np.float32)
 
 
 class PendularFeatures(gym.ObservationWrapper):
@@ -362,3 +360,10 @@ def wrap(
     if training and config.reward_scale != 1.0:
         env = ScaleReward(env, config.reward_scale)
     return env
+
+
+def training_stack(env: gym.Env, seed: int = 0, **options: Any) -> gym.Env:
+    """:func:`wrap`'s training stack with :class:`WrapperConfig` ``options`` (keywords), for
+    wrapper hooks that take ``wrapper(env, **kwargs)``, such as rl_zoo3's ``env_wrapper``
+    (``train/zoo/sac.yml``); ``seed`` seeds the design sampler of a design-conditioned stack."""
+    return wrap(env, WrapperConfig.from_dict(options), training=True, rng=np.random.default_rng(seed))
