@@ -537,7 +537,8 @@ class MPPI(Planner):
 
         design: None (the env's), a design dataclass or a dict of fields (floats).
         init: warm start ``(H, nu)`` (default zeros); never modified.
-        Returns an :class:`MPPIResult` whose states and cost come from the twin.
+        Returns an :class:`MPPIResult` whose states and cost come from the twin (cost ``inf`` and
+        states ``inf`` from the divergence on if even the returned controls diverge, never NaN).
         """
         start = time.perf_counter()
         x = self._x0(x0)
@@ -551,7 +552,14 @@ class MPPI(Planner):
         twin = self.twin
         controls = torch.as_tensor(out["controls"], dtype=torch.float64)
         states = twin.rollout(torch.as_tensor(x), controls, d)
-        cost = float(twin.cost(states, controls))
+        bad = ~torch.isfinite(states).all(dim=-1)
+        if bool(bad.any()):
+            # even the best controls diverge on this design: no finite J exists along them.
+            # J = inf, and the states are inf from the divergence on (never NaN)
+            states[int(bad.nonzero()[0, 0]) :] = math.inf
+            cost = math.inf
+        else:
+            cost = float(twin.cost(states, controls))
         return MPPIResult(
             states=states.numpy(),
             controls=out["controls"].copy(),

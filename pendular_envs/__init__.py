@@ -25,6 +25,7 @@ from .envs import (
     env_class,
     unwrap,
 )
+from .errors import DivergenceError
 from .export import body_tree, to_mjcf, to_urdf
 from .robot import Body, CodesignDefaults, ConstraintPreset, Control, Manipulator, Robot
 from .robots import ROBOTS, get_robot, register_robot, robot_for_design
@@ -103,6 +104,7 @@ __all__ = [
     "Control",
     "DEFAULT_HORIZON",
     "Design",
+    "DivergenceError",
     "Manipulator",
     "PendularEnv",
     "PendulumConstants",

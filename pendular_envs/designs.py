@@ -75,8 +75,14 @@ class Design:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
+            # a number, or an array / tensor of them (batched designs); never a string or a bool
+            # (np.asarray would read "1" as 1.0 and True as 1.0, and the physics would not)
+            if isinstance(value, (str, bytes, bool, np.bool_)):
+                raise ValueError(f"{type(self).__name__}.{f.name} must be a real number, got {value!r}")
             if isinstance(value, (int, np.integer, np.floating)):
                 object.__setattr__(self, f.name, float(value))
+            elif isinstance(value, (list, tuple)):
+                object.__setattr__(self, f.name, np.asarray(value, dtype=np.float64))
             check_value(
                 f.name,
                 getattr(self, f.name),

@@ -25,6 +25,7 @@ from gymnasium import spaces
 from gymnasium.wrappers import TimeLimit
 
 from .designs import Design
+from .errors import DivergenceError
 from .kernels import bind, kernels
 from .robot import Robot
 from .robots import ROBOTS, get_robot
@@ -105,7 +106,7 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
         self.robot = robot
         #: the preset the env was made with (robots with presets), else None
         self.preset: str | None = task["preset"]
-        self._design = design
+        self._design = _float_design(design)
         self._state: tuple[float, ...] = self.system.start
         self._t = 0
         self._set_limits(task["limits"])
@@ -127,11 +128,9 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
 
     @design.setter
     def design(self, value: Any) -> None:
-        d = self.robot.design_cls.coerce(value, self._design)
-        for name in d.names():
-            if not isinstance(getattr(d, name), float):
-                raise ValueError(f"env design field {name} must be a float, got {getattr(d, name)!r}")
-        self._design = d
+        # the physics of an episode is one design: a change mid-episode would mix two
+        self._between_episodes("the design")
+        self._design = _float_design(self.robot.design_cls.coerce(value, self._design))
 
     def set_design(self, design: Any = None, **fields: float) -> None:
         """Change the design (all fields or some of them); works through ``env.call``."""
@@ -244,8 +243,8 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
         unknown = set(options) - {"state", "design", "constants", "noise"}
         if unknown:
             raise ValueError(f"unknown reset option(s) {sorted(unknown)}; known: state, design, constants, noise")
-        if "design" in options:
-            self.design = options["design"]
+        if "design" in options:  # the new episode's design (also after an episode cut short)
+            self._design = _float_design(self.robot.design_cls.coerce(options["design"], self._design))
         if options.get("constants"):
             given = dict(options["constants"])
             known = [f.name for f in dataclasses.fields(self.system.constants)]
@@ -285,21 +284,18 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
                 bind(self.system, kernels(self.system, "math"), self._design),
             )
         bound = fast[2]
-        nxt, cost = bound.step_cost(x, u, bound.h)
-        # a sum is finite only if every term is: one check on the common path
-        if not math.isfinite(sum(nxt)) and not all(math.isfinite(v) for v in nxt):
-            raise FloatingPointError(
-                f"the {self.robot.name} state became non-finite at step {self._t} "
-                f"(from x={x}, u={u}, design={self._design}); the {self.system.integrator} "
-                f"integrator diverged at dt={self.system.dt}: use a smaller dt"
-                + (" or integrator='rk4'" if self.system.integrator != "rk4" else "")
-                + " (or smaller torques)"
-            )
+        truncated = self._t + 1 >= self.system.horizon
+        try:
+            nxt, cost = bound.step_cost(x, u, bound.h)
+            if truncated:
+                cost = cost + self.system.final_cost(nxt)
+        except (ArithmeticError, ValueError) as exc:  # overflow, x/0, "math domain error" in the physics
+            raise self._divergence(x, u, f"{type(exc).__name__}: {exc}") from None
+        # a sum is finite only if every term is (or it overflowed): one check on the common path
+        if not math.isfinite(cost + sum(nxt)) and not (math.isfinite(cost) and all(math.isfinite(v) for v in nxt)):
+            raise self._divergence(x, u, f"next state {nxt}, cost {cost}")
         self._state = nxt
         self._t += 1
-        truncated = self._t >= self.system.horizon
-        if truncated:
-            cost = cost + self.system.final_cost(nxt)
         if self.render_mode == "human":
             self.render()
         applied = np.array(u)
@@ -309,6 +305,15 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
             False,
             truncated,
             {"t": self._t, "control": applied, "torque": applied, "cost": float(cost)},
+        )
+
+    def _divergence(self, x: tuple[float, ...], u: tuple[float, ...], what: str) -> DivergenceError:
+        return DivergenceError(
+            f"the {self.robot.name} simulation diverged at step {self._t} ({what}; from x={x}, u={u}, "
+            f"design={self._design}); the {self.system.integrator} integrator at dt={self.system.dt}: "
+            "use a smaller dt"
+            + (" or integrator='rk4'" if self.system.integrator != "rk4" else "")
+            + ", smaller torques or a less extreme design; reset() to go on"
         )
 
     _fast: tuple[Any, ...] | None = None  # (system, design, its kernels.Bound), per process
@@ -322,9 +327,15 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
         # Hot path (runs every step): one conversion, then plain floats; no NumPy
         # reductions, which cost more than the pendulum's whole physics step.
         try:
-            a = np.asarray(action, dtype=np.float64)
+            a = np.asarray(action)
+            if a.dtype.kind != "f":
+                # real numbers only: a complex torque would silently lose its imaginary part,
+                # a string or a bool is no torque
+                if a.dtype.kind not in "iu" and not (a.dtype.kind == "O" and _all_real(a)):
+                    raise TypeError
+                a = a.astype(np.float64)
         except (TypeError, ValueError):
-            raise ValueError(f"action must be {self.robot.nu} number(s), got {action!r}") from None
+            raise ValueError(f"action must be {self.robot.nu} real number(s), got {action!r}") from None
         if a.size != self.robot.nu:
             raise ValueError(
                 f"action must have shape ({self.robot.nu},) {self.robot.control_names}, got shape {np.shape(action)}"
@@ -368,6 +379,18 @@ def unwrap(env: Any, purpose: str = "this") -> PendularEnv:
         kind = f"{type(base).__module__}.{type(base).__qualname__}"
         raise ValueError(f"{purpose} needs an env of pendular_envs (gym.make('pendular/...')), got {kind}")
     return base
+
+
+def _all_real(a: np.ndarray) -> bool:
+    return all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) for v in a.flat)
+
+
+def _float_design(d: Design) -> Design:
+    """``d`` if every field is a float (what the env's float physics takes), else ``ValueError``."""
+    for name in d.names():
+        if not isinstance(getattr(d, name), float):
+            raise ValueError(f"env design field {name} must be a real number (a float), got {getattr(d, name)!r}")
+    return d
 
 
 def _check_noise(value: Any) -> float:

@@ -14,6 +14,8 @@ import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from . import physics
 
 if TYPE_CHECKING:
@@ -91,9 +93,10 @@ class QuadraticCost:
 
 
 def check_positive_int(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+    """``value`` as an ``int`` if it is an integer >= 1 (NumPy integers too), else ``ValueError``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
         raise ValueError(f"{name} must be a positive integer (>= 1), got {value!r}")
-    return value
+    return int(value)
 
 
 @dataclass(frozen=True)
@@ -120,7 +123,7 @@ class System:
         if integrator not in physics.INTEGRATORS:
             raise ValueError(f"integrator must be one of {sorted(physics.INTEGRATORS)}, got {integrator!r}")
         object.__setattr__(self, "integrator", integrator)
-        check_positive_int("horizon", self.horizon)
+        object.__setattr__(self, "horizon", check_positive_int("horizon", self.horizon))
         start = tuple(self.start) if len(self.start) else self.robot.start
         if len(start) != self.robot.nx or not all(math.isfinite(float(s)) for s in start):
             raise ValueError(

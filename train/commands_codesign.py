@@ -68,6 +68,12 @@ def run_codesign(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
             raise
+    if result.final_cost is None:  # every solve failed: result.json says so, nothing to plot
+        print(
+            f"pendular codesign: error: no finite cost: {result.stop_reason}; see {out / 'history.jsonl'}",
+            file=sys.stderr,
+        )
+        return 1
     if cd.config.check_global:
         result.global_check = global_check(cd, result)
         RunStore(out).write_result(result)

@@ -488,6 +488,8 @@ def _run_codesign(job: dict[str, Any], out: Path, mode: str, figures: bool) -> d
         out.mkdir(parents=True, exist_ok=True)
         cd = CoDesign(CodesignConfig.from_dict(job["config"]))
         result = cd.run(out, progress=False)
+    if result.final_cost is None:  # the run ended without a finite cost: a failed job, not an ok one
+        raise RuntimeError(f"no finite cost: {result.stop_reason}")
     if cd.config.check_global:  # as `pendular codesign --check-global` does
         result.global_check = global_check(cd, result)
         RunStore(out).write_result(result)

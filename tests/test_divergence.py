@@ -1,0 +1,158 @@
+"""No silent non-finite numbers: every diverging step raises DivergenceError; evaluation, MPPI and
+sweeps treat divergence as what it is. Also the env's documented behaviour on odd inputs."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from pendular.agents import ILQR, MPPI, evaluate
+
+from pendular_envs import DivergenceError
+
+TINY_ACRO = {"m1": 0.05, "m2": 0.05, "l1": 0.1, "l2": 0.1}
+
+
+class _Bang:
+    """+-50 N m, alternating each step: drives small designs into divergence."""
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):  # noqa: ANN001, ANN201
+        self.k = getattr(self, "k", 0) + 1
+        return np.array([50.0 if self.k % 2 else -50.0]), None
+
+
+def _steps_until_divergence(env, actions):
+    """Number of finite steps before DivergenceError; fails on any non-finite step returned."""
+    for t, u in enumerate(actions):
+        try:
+            obs, reward, *_ = env.step(u)
+        except DivergenceError as exc:
+            assert "diverged" in str(exc) and "dt" in str(exc)
+            return t
+        assert math.isfinite(reward) and np.all(np.isfinite(obs)), f"step {t}: reward {reward}, obs {obs}"
+    return len(actions)
+
+
+def test_rk4_pendulum_bang_bang_raises_instead_of_returning_minus_inf():
+    env = gym.make("pendular/Pendulum-v0", integrator="rk4", m=0.05, l=0.1)
+    env.reset(seed=0)
+    assert _steps_until_divergence(env, [[50.0 if t % 2 == 0 else -50.0] for t in range(50)]) < 50
+
+
+def test_huge_start_state_raises_on_the_first_step():
+    env = gym.make("pendular/Pendulum-v0")
+    env.reset(options={"state": [1e200, 0.0]})
+    with pytest.raises(DivergenceError, match="step 0"):
+        env.step([0.0])
+    assert np.array_equal(env.unwrapped.state, [1e200, 0.0])  # the failed step was not applied
+
+
+@pytest.mark.parametrize(
+    "design, state",
+    [
+        # states found on random-action episodes where the generated kernel raised
+        # ValueError("math domain error") (sin/cos of a huge angle) before this fix
+        ({}, (3.6126661252483115e70, -8.350979459102684e70, 5.742284286702942e142, -5.203109876699737e142)),
+        (TINY_ACRO, (5.337372325783286e77, -8.187095459375716e77, 3.418837007174447e155, 1.5810356148031873e157)),
+    ],
+)
+def test_kernel_math_errors_become_divergence_errors(design, state):
+    env = gym.make("pendular/Acrobot-v0", **design)
+    env.reset(options={"state": state})
+    with pytest.raises(DivergenceError, match="ValueError: math domain error"):
+        env.step([1.0])
+
+
+def test_divergence_error_is_a_floating_point_error():
+    assert issubclass(DivergenceError, FloatingPointError)
+
+
+def test_random_actions_on_a_tiny_acrobot_raise_only_divergence_errors():
+    env = gym.make("pendular/Acrobot-v0", **TINY_ACRO)
+    rng = np.random.default_rng(0)
+    diverged = 0
+    for episode in range(20):
+        env.reset(seed=episode)
+        diverged += _steps_until_divergence(env, rng.uniform(-50, 50, size=(50, 1))) < 50
+    assert diverged == 20
+
+
+def test_evaluate_scores_a_diverging_episode_inf():
+    r = evaluate(_Bang(), "acrobot", env_kwargs=TINY_ACRO, episodes=2)
+    assert r.J == [math.inf, math.inf] and r.diverged == [True, True] and r.success_rate == 0.0
+
+
+@pytest.mark.parametrize("planner", ["mppi", "ilqr"])
+def test_planners_on_a_diverging_design_return_inf_never_nan(planner):
+    env = gym.make("pendular/Acrobot-v0", **TINY_ACRO, horizon=10)
+    agent = MPPI(env, num_samples=64, seed=0, iterations=2) if planner == "mppi" else ILQR(env)
+    r = agent.plan()
+    assert not np.isnan(r.states).any() and not np.isnan(r.controls).any() and not math.isnan(r.cost)
+    assert np.all(np.isfinite(r.controls))
+    if math.isfinite(r.cost):
+        assert np.all(np.isfinite(r.states))
+    elif planner == "mppi":  # its states say where: inf from the divergence on
+        assert np.isinf(r.states[-1]).all()
+
+
+def test_a_sweep_job_whose_solver_failed_is_failed(tmp_path):
+    from pendular.train.sweep import parse_sweep, sweep
+
+    spec = parse_sweep({"base": {"env": "acrobot", "env_kwargs": {"dt": 5.0, "horizon": 10}, "iterations": 3}})
+    result = sweep(spec, tmp_path / "s", workers=1)
+    (job,) = result.jobs
+    rec = result.records[job.id]
+    assert rec["status"] == "failed" and "no finite cost" in rec["error"]
+    assert result.failed == [job.id] and result.ok == []
+
+
+def test_codesign_cli_with_failed_solves_exits_1_with_one_line(tmp_path, capsys):
+    from pendular.train.cli import main
+
+    argv = ["codesign", "--env", "acrobot", "--env-kwargs", '{"dt": 5.0, "horizon": 10}', "--iterations", "3"]
+    assert main([*argv, "--out", str(tmp_path / "r"), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no finite cost" in err
+    assert (tmp_path / "r" / "result.json").is_file()
+
+
+# ---- odd inputs: each a clear, documented behaviour -----------------------------------------------
+@pytest.mark.parametrize("value", ["1", [1.0], True, np.array([1.0, 2.0])])
+def test_non_float_design_values_are_refused_naming_the_field(value):
+    with pytest.raises(ValueError, match=r"\bm\b.*real number"):
+        gym.make("pendular/Pendulum-v0", m=value)
+    env = gym.make("pendular/Pendulum-v0")
+    with pytest.raises(ValueError, match=r"\bm\b.*real number"):
+        env.unwrapped.design = {"m": value}
+
+
+def test_numpy_integers_are_integers():
+    env = gym.make("pendular/Pendulum-v0", horizon=np.int64(5), m=np.int32(2))
+    assert env.unwrapped.horizon == 5 and type(env.unwrapped.horizon) is int
+    assert env.unwrapped.design.m == 2.0 and type(env.unwrapped.design.m) is float
+
+
+@pytest.mark.parametrize("action", [np.array([1 + 2j]), [1j], ["1"], [True], np.array([None])])
+def test_non_real_actions_are_refused(action):
+    env = gym.make("pendular/Pendulum-v0")
+    env.reset()
+    with pytest.raises(ValueError, match="real number"):
+        env.step(action)
+
+
+def test_design_change_mid_episode_is_refused_and_allowed_between_episodes():
+    env = gym.make("pendular/Pendulum-v0", horizon=3)
+    env.reset()
+    env.unwrapped.design = {"m": 0.5}  # before the first step: fine
+    env.step([0.0])
+    for change in (lambda: env.unwrapped.set_design(m=0.7), lambda: setattr(env.unwrapped, "l", 3.0)):
+        with pytest.raises(RuntimeError, match="during an episode"):
+            change()
+    assert env.unwrapped.design.m == 0.5
+    env.reset(options={"design": {"m": 0.7}})  # a new episode may bring its design, even cut short
+    assert env.unwrapped.design.m == 0.7
+    env.step([0.0])
+    env.step([0.0])
+    env.step([0.0])
+    env.unwrapped.design = {"m": 0.9}  # after the last step: fine
+    assert env.unwrapped.design.m == 0.9
