@@ -515,9 +515,17 @@ class MPPI(Planner):
             all_finite = all_finite and all(w.finite > 0 for w in logs)
             history.append(incoming)
             applied[t] = np.clip(window[0], -bound, bound)
-            with np.errstate(all="ignore"):
-                nxt = system.step(tuple(float(v) for v in x), tuple(float(v) for v in applied[t]), design)
+            try:
+                with np.errstate(all="ignore"):
+                    nxt = system.step(tuple(float(v) for v in x), tuple(float(v) for v in applied[t]), design)
+            except (ArithmeticError, ValueError):  # the physics overflowed (e.g. sin of a huge angle)
+                nxt = (math.inf,) * len(x)
             x = np.array(nxt, dtype=np.float64)
+            if not np.all(np.isfinite(x)):
+                # diverged: nothing to plan from; the rest stays zero and plan() reports J = inf
+                all_finite = False
+                history += [math.inf] * (h - t - 1)
+                break
             nxt_index = t + len(window)
             window = self._shift(window, init[nxt_index] if nxt_index < h else None)
         return {

@@ -100,7 +100,7 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
             dt=robot.dt if task["dt"] is None else task["dt"],
             integrator=task["integrator"] or "",
             horizon=robot.horizon if task["horizon"] is None else task["horizon"],
-            start=tuple(start) if start is not None else (),
+            start=_start_tuple(start, robot),
             cost=cost,
         )
         self.robot = robot
@@ -112,7 +112,7 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
         self._set_limits(task["limits"])
         #: documented bounds of state components (index -> (low, high)), e.g. the cart's track
         self.state_limits: dict[int, tuple[float, float]] = task["state_limits"]
-        self.reset_noise = _check_noise(task["reset_noise"])
+        self.reset_noise = _check_noise(task["reset_noise"], "reset_noise")
         render_mode = task["render_mode"]
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
@@ -128,9 +128,10 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
 
     @design.setter
     def design(self, value: Any) -> None:
+        d = _float_design(self.robot.design_cls.coerce(value, self._design))
         # the physics of an episode is one design: a change mid-episode would mix two
         self._between_episodes("the design")
-        self._design = _float_design(self.robot.design_cls.coerce(value, self._design))
+        self._design = d
 
     def set_design(self, design: Any = None, **fields: float) -> None:
         """Change the design (all fields or some of them); works through ``env.call``."""
@@ -261,7 +262,7 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
                 )
         else:
             x0 = np.array(self.system.start, dtype=np.float64)
-        noise = _check_noise(options.get("noise", self.reset_noise))
+        noise = _check_noise(options.get("noise", self.reset_noise), "reset option 'noise'")
         if noise > 0:
             x0 = x0 + self.np_random.uniform(-noise, noise, size=x0.shape)
         self._state = tuple(float(v) for v in x0)
@@ -335,7 +336,7 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
                     raise TypeError
                 a = a.astype(np.float64)
         except (TypeError, ValueError):
-            raise ValueError(f"action must be {self.robot.nu} real number(s), got {action!r}") from None
+            raise ValueError(f"action must be {self.robot.nu} number(s), all real, got {action!r}") from None
         if a.size != self.robot.nu:
             raise ValueError(
                 f"action must have shape ({self.robot.nu},) {self.robot.control_names}, got shape {np.shape(action)}"
@@ -381,6 +382,27 @@ def unwrap(env: Any, purpose: str = "this") -> PendularEnv:
     return base
 
 
+def _start_tuple(start: Any, robot: Robot) -> tuple[float, ...]:
+    """``start`` as a tuple of floats for :class:`System` (which checks that they are finite),
+    ``()`` for the robot's default, or ``ValueError`` naming ``start``."""
+    if start is None:
+        return ()
+    bad = ValueError(
+        f"start state of the {robot.name} must be {robot.nx} finite numbers {robot.state_names}, got {start!r}"
+    )
+    if isinstance(start, (str, bytes, bool)):
+        raise bad
+    try:
+        values = np.asarray(start, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise bad from None
+    if values.shape == (0,):
+        return ()
+    if values.shape != (robot.nx,):
+        raise bad
+    return tuple(values.tolist())
+
+
 def _all_real(a: np.ndarray) -> bool:
     return all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) for v in a.flat)
 
@@ -393,9 +415,10 @@ def _float_design(d: Design) -> Design:
     return d
 
 
-def _check_noise(value: Any) -> float:
-    if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-        raise ValueError(f"reset noise must be a finite number in [0, inf), got {value!r}")
+def _check_noise(value: Any, name: str) -> float:
+    real = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if not real or not math.isfinite(value) or value < 0:
+        raise ValueError(f"{name} must be a finite number in [0, inf) (start-state noise), got {value!r}")
     return float(value)
 
 
@@ -458,7 +481,7 @@ def _parse_keywords(
     values: dict[str, Any] = {}
     if robot.presets:
         preset = kwargs.pop("preset", robot.default_preset)
-        if preset not in robot.presets:
+        if not isinstance(preset, str) or preset not in robot.presets:
             raise ValueError(f"preset must be one of {sorted(robot.presets)}, got {preset!r}")
         values.update(robot.presets[preset])
         values["preset"] = preset

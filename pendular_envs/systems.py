@@ -120,7 +120,7 @@ class System:
             raise ValueError(f"dt must be a finite number in (0, inf) seconds, got {self.dt!r}")
         object.__setattr__(self, "dt", float(self.dt))
         integrator = self.integrator or self.robot.integrator
-        if integrator not in physics.INTEGRATORS:
+        if not isinstance(integrator, str) or integrator not in physics.INTEGRATORS:
             raise ValueError(f"integrator must be one of {sorted(physics.INTEGRATORS)}, got {integrator!r}")
         object.__setattr__(self, "integrator", integrator)
         object.__setattr__(self, "horizon", check_positive_int("horizon", self.horizon))

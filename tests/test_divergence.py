@@ -136,7 +136,7 @@ def test_numpy_integers_are_integers():
 def test_non_real_actions_are_refused(action):
     env = gym.make("pendular/Pendulum-v0")
     env.reset()
-    with pytest.raises(ValueError, match="real number"):
+    with pytest.raises(ValueError, match="action must be 1 number.*real"):
         env.step(action)
 
 

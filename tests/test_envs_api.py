@@ -188,7 +188,11 @@ def test_vector_env_holds_a_design_per_sub_env(env_id):
     want = twin.step(x0, torch.as_tensor(actions), design=batch).numpy()
     np.testing.assert_allclose(obs, want, rtol=1e-12, atol=1e-12)
     assert np.any(obs[0] != obs[1]) and np.any(obs[1] != obs[2])
-    # call() passes the same arguments to every sub-env (set_attr takes one value per sub-env)
+    # call() passes the same arguments to every sub-env (set_attr takes one value per sub-env);
+    # a design changes between episodes only
+    with pytest.raises(RuntimeError, match="during an episode"):
+        envs.call("set_design", designs[0])
+    envs.reset(seed=0)
     envs.call("set_design", designs[0])
     assert list(envs.get_attr("design")) == [designs[0]] * 3
     # reset options also go to every sub-env alike
