@@ -457,6 +457,17 @@ def _check_limit(keyword: str, value: Any, nu: int) -> tuple[float, ...]:
     return tuple(float(v) for v in values)
 
 
+def env_keywords(robot: Robot) -> tuple[str, ...]:
+    """Every keyword the env of ``robot`` takes: its design fields, its constants, ``preset``
+    (robots with presets), its limit and state-limit keywords and the task settings."""
+    names = [*robot.design_cls.names(), *robot.constants_cls().to_dict(), robot.limit_keyword]
+    if robot.presets:
+        names.append("preset")
+    if robot.state_limit_keyword is not None:
+        names.append(robot.state_limit_keyword)
+    return tuple(dict.fromkeys([*names, *_TASK_DEFAULTS]))
+
+
 def _parse_keywords(
     robot: Robot, owner: str, design_args: tuple[Any, ...], kwargs: dict[str, Any]
 ) -> tuple[Design, Any, dict[str, Any]]:
@@ -470,11 +481,7 @@ def _parse_keywords(
             raise TypeError(f"{owner} got multiple values for the design field {name!r}")
         kwargs[name] = value
     const_names = tuple(robot.constants_cls().to_dict())
-    known = set(design_names) | set(const_names) | set(_TASK_DEFAULTS) | {robot.limit_keyword}
-    if robot.presets:
-        known.add("preset")
-    if robot.state_limit_keyword is not None:
-        known.add(robot.state_limit_keyword)
+    known = set(env_keywords(robot))
     unknown = sorted(set(kwargs) - known)
     if unknown:
         raise TypeError(f"{owner} got unexpected keyword argument(s) {unknown}; known: {sorted(known)}")

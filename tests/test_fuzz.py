@@ -11,7 +11,6 @@ robots (the total stays the same however many there are).
 from __future__ import annotations
 
 import functools
-import inspect
 import math
 import re
 from typing import Any
@@ -24,6 +23,7 @@ from hypothesis import strategies as st
 
 import pendular_envs
 from pendular_envs import DivergenceError
+from pendular_envs.envs import env_keywords
 
 ROBOT_IDS = sorted(i for i in gym.registry if i.startswith("pendular/"))
 #: examples per property, over all robots together
@@ -53,10 +53,7 @@ def _base(env_id: str) -> pendular_envs.PendularEnv:
 
 @functools.cache
 def _keywords(env_id: str) -> list[str]:
-    params = inspect.signature(type(_base(env_id)).__init__).parameters
-    return [
-        p for p in params if p != "self" and p not in NOT_FUZZED and params[p].kind is not inspect.Parameter.VAR_KEYWORD
-    ]
+    return [k for k in env_keywords(_base(env_id).robot) if k not in NOT_FUZZED]
 
 
 def _names(message: str, names: Any) -> bool:
