@@ -241,7 +241,23 @@ class Run:
         return self.setup_s + self.solve_s
 
 
-def ipopt_codesign(problem: Problem) -> Run:
+def reduced_design(problem: Problem, free: Any) -> dict[str, Any]:
+    """The paper preset by substitution: the design from its one free parameter (``m`` of the
+    pendulum, ``l1`` of the acrobot), the invariants holding by construction."""
+    inv = invariants(problem, problem.initial)
+    if problem.robot == "pendulum":
+        return {"m": free, "l": (inv[0] / free) ** 0.5}
+    l2 = inv[2] - free
+    return {"m1": inv[0] / free**2, "m2": inv[1] / l2**2, "l1": free, "l2": l2}
+
+
+FORMULATIONS = ("full", "reduced")
+"""``full``: every design parameter an NLP variable, the invariants as equality constraints, the
+bounds as variable bounds. ``reduced``: the one free parameter of the preset an NLP variable, the
+others substituted (:func:`reduced_design`), their bounds as inequality constraints."""
+
+
+def ipopt_codesign(problem: Problem, formulation: str = "full") -> Run:
     import casadi as ca
 
     t0 = time.perf_counter()
@@ -255,52 +271,61 @@ def ipopt_codesign(problem: Problem) -> Run:
     step = step_fn(problem, ca)
     f = ca.Function("f", [x, u, th], [ca.vertcat(*step(xl, [u[0]], {n: th[i] for i, n in enumerate(names)}))])
     stage = ca.Function("stage", [x, u], [state_cost(problem, xl) + CONTROL_WEIGHT * u[0] ** 2])
-    theta, xs, us = ca.MX.sym("theta", len(names)), ca.MX.sym("x", nx, h + 1), ca.MX.sym("u", nu, h)
+    xs, us = ca.MX.sym("x", nx, h + 1), ca.MX.sym("u", nu, h)
+    constraints: list[Any] = []  # (expression, lower, upper) besides the dynamics
+    if formulation == "full":
+        theta = ca.MX.sym("theta", len(names))
+        design = {n: theta[i] for i, n in enumerate(names)}
+        ref = invariants(problem, problem.initial)
+        constraints += [(a - b, 0.0, 0.0) for a, b in zip(invariants(problem, design), ref)]
+        decision, lbw, ubw = theta, [problem.bounds[n][0] for n in names], [problem.bounds[n][1] for n in names]
+        w0 = [problem.initial[n] for n in names]
+    else:
+        free_name = "m" if problem.robot == "pendulum" else "l1"
+        decision = ca.MX.sym(free_name)
+        design = reduced_design(problem, decision)
+        theta = ca.vertcat(*[design[n] for n in names])
+        constraints += [(design[n], *problem.bounds[n]) for n in names if n != free_name]
+        lbw, ubw = [problem.bounds[free_name][0]], [problem.bounds[free_name][1]]
+        w0 = [problem.initial[free_name]]
+    n_design = len(w0)
     defects = xs[:, 1:] - f.map(h)(xs[:, :-1], us, ca.repmat(theta, 1, h))
     cost = ca.sum2(stage.map(h)(xs[:, :-1], us)) + state_cost(problem, [xs[i, h] for i in range(nx)])
-    ref = invariants(problem, problem.initial)
-    equalities = [ca.vec(defects)] + [
-        a - b for a, b in zip(invariants(problem, {n: theta[i] for i, n in enumerate(names)}), ref)
-    ]
-    w = ca.vertcat(theta, ca.vec(xs), ca.vec(us))
-    g = ca.vertcat(*equalities)
-    nlp = {"x": w, "f": cost, "g": g}
+    w = ca.vertcat(decision, ca.vec(xs), ca.vec(us))
+    g = ca.vertcat(ca.vec(defects), *[c[0] for c in constraints])
+    n_dyn = nx * h
+    lbg = [0.0] * n_dyn + [c[1] for c in constraints]
+    ubg = [0.0] * n_dyn + [c[2] for c in constraints]
     # bound_relax_factor 0: IPOPT otherwise may end 1e-8 (relative) outside a design bound
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.bound_relax_factor": 0.0}
-    solver = ca.nlpsol("codesign", "ipopt", nlp, opts)
-    lbw = [problem.bounds[n][0] for n in names]
-    ubw = [problem.bounds[n][1] for n in names]
-    w0 = [problem.initial[n] for n in names]
+    solver = ca.nlpsol("codesign", "ipopt", {"x": w, "f": cost, "g": g}, opts)
     guess = np.linspace(problem.start, problem.target, h + 1)  # (h+1, nx), straight line
     lo, hi = np.full((h + 1, nx), -np.inf), np.full((h + 1, nx), np.inf)
     lo[0] = hi[0] = problem.start  # x_0 fixed by its bounds
     # ca.vec stacks columns: x_0 (all components), x_1, ... = the rows of these (h+1, nx) arrays
-    lbw += lo.reshape(-1).tolist()
-    ubw += hi.reshape(-1).tolist()
-    w0 += guess.reshape(-1).tolist()
-    lbw += [-np.inf] * (nu * h)
-    ubw += [np.inf] * (nu * h)
-    w0 += [0.0] * (nu * h)
-    n_g = g.shape[0]
+    lbw += lo.reshape(-1).tolist() + [-np.inf] * (nu * h)
+    ubw += hi.reshape(-1).tolist() + [np.inf] * (nu * h)
+    w0 += guess.reshape(-1).tolist() + [0.0] * (nu * h)
     t1 = time.perf_counter()
-    sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=[0.0] * n_g, ubg=[0.0] * n_g)
+    sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
     t2 = time.perf_counter()
     stats = solver.stats()
     wv = np.asarray(sol["x"]).reshape(-1)
-    design = {n: float(wv[i]) for i, n in enumerate(names)}
-    controls = wv[len(names) + nx * (h + 1) :].reshape(h, nu)
+    theta_value = np.asarray(ca.Function("theta", [decision], [theta])(wv[:n_design])).reshape(-1)
+    gv = np.asarray(sol["g"]).reshape(-1)
     return Run(
-        solver="ipopt",
+        solver=f"ipopt-{formulation}",
         setup_s=t1 - t0,
         solve_s=t2 - t1,
-        design=design,
-        controls=controls,
+        design={n: float(v) for n, v in zip(names, theta_value)},
+        controls=wv[n_design + nx * (h + 1) :].reshape(h, nu),
         reported_J=float(sol["f"]),
         info={
+            "formulation": formulation,
             "status": stats["return_status"],
             "success": bool(stats["success"]),
             "iterations": int(stats["iter_count"]),
-            "max_equality_residual": float(np.max(np.abs(np.asarray(sol["g"])))),
+            "max_defect": float(np.max(np.abs(gv[:n_dyn]))),
         },
     )
 
@@ -340,7 +365,11 @@ def ours_codesign(problem: Problem) -> Run:
     )
 
 
-SOLVERS: dict[str, Callable[[Problem], Run]] = {"ipopt": ipopt_codesign, "ours": ours_codesign}
+SOLVERS: dict[str, Callable[[Problem], Run]] = {
+    "ipopt-full": lambda p: ipopt_codesign(p, "full"),
+    "ipopt-reduced": lambda p: ipopt_codesign(p, "reduced"),
+    "ours": ours_codesign,
+}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -389,22 +418,31 @@ def versions() -> dict[str, str]:
 def table(results: dict[str, Any]) -> list[str]:
     rows = [
         "| problem | solver | J (re-scored) | design | active bounds | wall median [s] (setup + solve) "
-        "| first run [s] | notes |",
-        "|---|---|---:|---|---|---|---:|---|",
+        "| vs fastest IPOPT | first run [s] | notes |",
+        "|---|---|---:|---|---|---|---:|---:|---|",
     ]
     for name, r in results["problems"].items():
         for solver in SOLVERS:
             s = r[solver]
             d = ", ".join(f"{k} {v:.4f}" for k, v in s["rescored"]["design"].items())
             info = s["info"]
-            if solver == "ipopt":
+            if solver.startswith("ipopt"):
                 note = f"{info['iterations']} IPOPT iterations, {info['status']}"
             else:
-                note = f"{info.get('stop_reason', '?')}, {info['logged_iterations']} logged iterations"
+                parts = [str(info.get("method", "")), str(info.get("stop_reason", "?"))]
+                if "control_solves" in info:
+                    parts.append(f"{info['control_solves']} control solves")
+                else:
+                    parts.append(f"{info['logged_iterations']} iterations")
+                cert = info.get("certificate") or {}
+                if "relative_projected_gradient" in cert:
+                    parts.append(f"relative projected gradient {cert['relative_projected_gradient']:.1e}")
+                note = ", ".join(p for p in parts if p)
+            ratio = s["total_s_median"] / min(r[k]["total_s_median"] for k in SOLVERS if k.startswith("ipopt"))
             rows.append(
-                f"| {name} | {solver} | {s['rescored']['J']:.4f} | {d} | {', '.join(s['rescored']['active_bounds'])} "
+                f"| {name} | {solver} | {s['rescored']['J']:.6f} | {d} | {', '.join(s['rescored']['active_bounds'])} "
                 f"| {s['total_s_median']:.3f} ({s['setup_s_median']:.3f} + {s['solve_s_median']:.3f}) "
-                f"| {s['first_total_s']:.2f} | {note} |"
+                f"| {ratio:.2f}x | {s['first_total_s']:.2f} | {note} |"
             )
     return rows
 
