@@ -118,8 +118,9 @@ class ILQRSettings:
     control_limits: Any = None
     #: initial control sequences solved side by side (``"zero"``, ``"lqr"``, ``"random"``)
     starts: tuple[str, ...] = ("zero", "lqr", "random")
-    #: standard deviation [N m] of the ``"random"`` starts
-    init_scale: float = 5.0
+    #: standard deviation [N m] of the ``"random"`` starts: one number, or one per ``"random"``
+    #: start (cycled when there are more random starts than numbers)
+    init_scale: float | tuple[float, ...] = 5.0
     #: seed of the ``"random"`` starts (a ``numpy.random.Generator`` per call: deterministic)
     seed: int = 0
     #: ``predict`` mode: ``"closed-loop"`` (plan once per episode, track with K_t) or ``"mpc"``
@@ -285,15 +286,20 @@ class ILQR(Planner):
         return hit[1]
 
     # ---- public API -----------------------------------------------------------------------
-    def plan(self, x0: Any = None, design: Any = None, init: Any = None) -> ILQRResult:
+    def plan(self, x0: Any = None, design: Any = None, init: Any = None, warm_start: Any = None) -> ILQRResult:
+        """Solve (see the class docstring).  ``warm_start`` (controls ``(H, nu)`` or
+        ``(B, H, nu)``, e.g. a neighbouring design's solution) is solved as one more start
+        beside the default starts (named ``"warm"``), where ``init`` replaces them."""
         start_time = time.perf_counter()
         system = self.system
         horizon = system.horizon
-        problem = self._problem(x0, design, init, horizon)
+        problem = self._problem(x0, design, init, horizon, warm_start)
         if problem.init is not None:
             starts = [("init", problem.init)]
         else:
             starts = self._starts(problem, horizon)
+            if problem.warm is not None:
+                starts.append(("warm", problem.warm))
         out = self._solve(problem, starts, self.settings.max_iterations)
         out.wall_time = time.perf_counter() - start_time
         return out
@@ -403,7 +409,7 @@ class ILQR(Planner):
         return np.clip(u, space.low, space.high).astype(np.float64)
 
     # ---- problem set-up -------------------------------------------------------------------------
-    def _problem(self, x0: Any, design: Any, init: Any, horizon: int) -> SimpleNamespace:
+    def _problem(self, x0: Any, design: Any, init: Any, horizon: int, warm: Any = None) -> SimpleNamespace:
         system = self.system
         nx, nu = system.nx, system.nu
         if x0 is None:
@@ -414,24 +420,20 @@ class ILQR(Planner):
                 raise ValueError(f"x0 must have shape ({nx},) or (B, {nx}), got {x0_arr.shape}")
             if not np.all(np.isfinite(x0_arr)):
                 raise ValueError(f"x0 must be finite, got {x0!r}")
-        init_arr = None
-        if init is not None:
-            init_arr = _to_numpy("init", init).copy()
-            if init_arr.ndim not in (2, 3) or init_arr.shape[-2:] != (horizon, nu):
-                raise ValueError(
-                    f"init must have shape ({horizon}, {nu}) or (B, {horizon}, {nu}), got {init_arr.shape}"
-                )
-            if not np.all(np.isfinite(init_arr)):
-                raise ValueError("init must be finite")
+        if init is not None and warm is not None:
+            raise ValueError("give init (replaces the starts) or warm_start (one more start), not both")
+        init_arr = _controls_arg("init", init, horizon, nu)
+        warm_arr = _controls_arg("warm_start", warm, horizon, nu)
         fields, design_batch = self._design_fields(design)
         sizes = {
             "x0": x0_arr.shape[0] if x0_arr.ndim == 2 else None,
             "design": design_batch,
             "init": init_arr.shape[0] if init_arr is not None and init_arr.ndim == 3 else None,
+            "warm_start": warm_arr.shape[0] if warm_arr is not None and warm_arr.ndim == 3 else None,
         }
         given = {k: v for k, v in sizes.items() if v is not None}
         if len(set(given.values())) > 1:
-            raise ValueError(f"batch sizes of x0, design and init must agree, got {given}")
+            raise ValueError(f"batch sizes of x0, design, init and warm_start must agree, got {given}")
         batched = bool(given)
         batch = next(iter(given.values())) if given else 1
         if batch < 1:
@@ -440,6 +442,9 @@ class ILQR(Planner):
         if init_arr is not None:
             init_arr = np.broadcast_to(init_arr if init_arr.ndim == 3 else init_arr[None], (batch, horizon, nu))
             init_arr = init_arr.copy()
+        if warm_arr is not None:
+            warm_arr = np.broadcast_to(warm_arr if warm_arr.ndim == 3 else warm_arr[None], (batch, horizon, nu))
+            warm_arr = warm_arr.copy()
         if fields is not None:
             fields = {k: np.broadcast_to(v, (batch,)).copy() for k, v in fields.items()}
         return SimpleNamespace(
@@ -447,6 +452,7 @@ class ILQR(Planner):
             fields=fields,
             raw_design=None if fields is not None else design,
             init=init_arr,
+            warm=warm_arr,
             batch=batch,
             batched=batched,
             horizon=horizon,
@@ -488,12 +494,17 @@ class ILQR(Planner):
         rng = np.random.default_rng(self.settings.seed)
         clip = self._init_clip()
         out = []
+        scales = self.settings.init_scale
+        scales = scales if isinstance(scales, tuple) else (scales,)
+        n_random = 0
         for kind in self.settings.starts:
             if kind == "zero":
                 u = np.zeros((batch, horizon, nu))
             elif kind == "random":
                 # one draw shared by all problems of a batch, so batched == individual
-                u = self.settings.init_scale * rng.standard_normal((horizon, nu))
+                scale = scales[n_random % len(scales)]
+                n_random += 1
+                u = scale * rng.standard_normal((horizon, nu))
                 if clip is not None:
                     u = np.clip(u, clip[0], clip[1])
                 u = np.broadcast_to(u, (batch, horizon, nu)).copy()
@@ -1142,6 +1153,18 @@ def _to_numpy(name: str, value: Any) -> np.ndarray:
         raise ValueError(f"{name} must be an array of real numbers, got {value!r}") from None
 
 
+def _controls_arg(name: str, value: Any, horizon: int, nu: int) -> np.ndarray | None:
+    """A control sequence argument ``(H, nu)`` or ``(B, H, nu)`` as a float64 copy (checked)."""
+    if value is None:
+        return None
+    arr = _to_numpy(name, value).copy()
+    if arr.ndim not in (2, 3) or arr.shape[-2:] != (horizon, nu):
+        raise ValueError(f"{name} must have shape ({horizon}, {nu}) or (B, {horizon}, {nu}), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite")
+    return arr
+
+
 def _tsum(v: Any) -> Any:
     return v.sum() if isinstance(v, torch.Tensor) else torch.tensor(float(v), dtype=DTYPE)
 
@@ -1263,7 +1286,11 @@ def _check_settings(s: ILQRSettings) -> ILQRSettings:
     positive_int("mpc_iterations", s.mpc_iterations)
     positive_int("float_rollouts_max", s.float_rollouts_max)
     positive("tolerance", s.tolerance)
-    positive("init_scale", s.init_scale, allow_zero=True)
+    scales = s.init_scale if isinstance(s.init_scale, (tuple, list)) else (s.init_scale,)
+    if not scales:
+        raise ValueError("init_scale must be a number or a non-empty sequence of numbers, got ()")
+    for v in scales:
+        positive("init_scale", v, allow_zero=True)
     positive("reg_init", s.reg_init, allow_zero=True)
     positive("reg_min", s.reg_min)
     positive("reg_max", s.reg_max)
@@ -1296,7 +1323,8 @@ def _check_settings(s: ILQRSettings) -> ILQRSettings:
             bad = True
         if bad:
             raise ValueError(f"control_limits must be None, 'env' or (lo, hi) with lo < hi, got {lim!r}")
-    return dataclasses.replace(s, starts=starts, step_sizes=steps)
+    init_scale = tuple(float(v) for v in scales) if isinstance(s.init_scale, (tuple, list)) else s.init_scale
+    return dataclasses.replace(s, starts=starts, step_sizes=steps, init_scale=init_scale)
 
 
 __all__ = ["ILQR", "ILQRResult", "ILQRSettings"]

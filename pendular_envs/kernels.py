@@ -37,13 +37,15 @@ kernel is a faster way to run it.
 
 A system whose functions use anything but ``+ - * /``, unary minus, ``sin`` and
 ``cos`` of their inputs (a branch on a state value, say) cannot be traced:
-:func:`kernels` then returns ``None`` and callers keep the generic functions.
+:func:`kernels` then warns once (:class:`UntraceableWarning`, with the reason) and
+returns ``None``, and callers keep the generic functions (the same results, slower).
 """
 
 from __future__ import annotations
 
 import math
 import re
+import warnings
 from collections.abc import Callable
 from types import SimpleNamespace
 from typing import Any, NamedTuple
@@ -56,6 +58,23 @@ _DESIGN, _STATE = 1, 2
 
 class TraceError(TypeError):
     """The system's functions did something a trace cannot record."""
+
+
+class UntraceableWarning(UserWarning):
+    """A system could not be traced: its generic (slower) functions serve instead."""
+
+
+#: type names of unhashable system-like models already warned about (they cannot be cached)
+_WARNED_TYPES: set[str] = set()
+
+
+def _warn_untraceable(what: str, reason: str) -> None:
+    warnings.warn(
+        f"{what} cannot be traced into fast kernels ({reason}); its generic functions serve "
+        "instead (the same results, several times slower)",
+        UntraceableWarning,
+        stacklevel=3,
+    )
 
 
 class _Var:
@@ -660,7 +679,8 @@ def _namespace(name: str) -> dict[str, Any]:
 
 def kernels(system: Any, namespace: str = "math") -> Kernels | None:
     """The traced kernels of ``system`` for ``namespace`` (``"math"``: Python floats,
-    ``"numpy"``: arrays, ``"torch"``: tensors); ``None`` if the system cannot be traced.
+    ``"numpy"``: arrays, ``"torch"``: tensors); ``None`` if the system cannot be traced
+    (warned once per system, or per type for an unhashable model).
 
     Cached: a system is traced once (a few milliseconds for the acrobot) and each
     group of functions compiled once, whatever the number of namespaces.
@@ -670,6 +690,10 @@ def kernels(system: Any, namespace: str = "math") -> Kernels | None:
     try:
         hit = _KERNELS.get((system, namespace))
     except TypeError:  # an unhashable system-like model: not a System of this package
+        name = type(system).__qualname__
+        if name not in _WARNED_TYPES:
+            _WARNED_TYPES.add(name)
+            _warn_untraceable(f"the unhashable model {name}", "kernels are cached per system")
         return None
     if hit is not None:
         return hit
@@ -680,8 +704,10 @@ def kernels(system: Any, namespace: str = "math") -> Kernels | None:
         try:
             fields, values, jvp = trace_source(system)
             _TRACES[system] = _Traced(system, fields, values, jvp)
-        except TraceError:
-            _TRACES[system] = None
+        except TraceError as exc:
+            _TRACES[system] = None  # warned once: the next lookups hit this entry
+            robot = getattr(getattr(system, "robot", None), "name", type(system).__qualname__)
+            _warn_untraceable(f"the system {robot!r}", str(exc))
     traced = _TRACES[system]
     if traced is None:
         return None
@@ -693,6 +719,7 @@ __all__ = [
     "Bound",
     "Kernels",
     "TraceError",
+    "UntraceableWarning",
     "bind",
     "constant_cost_hessians",
     "kernels",

@@ -11,6 +11,7 @@ from pendular.agents import ILQR, ILQRResult
 
 import pendular_envs  # noqa: F401  (registers the envs)
 from pendular_envs import PendulumDesign
+from pendular_envs.kernels import UntraceableWarning
 
 
 # ---- a linear system with a quadratic cost, behind the twin interface --------------------------
@@ -93,7 +94,10 @@ def linear_model():
 
 
 def test_linear_quadratic_equals_riccati_lqr(linear_model):
-    res = ILQR(linear_model, starts=("zero",)).plan()
+    # a model of no pendular robot cannot be traced: the planner says so (once) and runs
+    # the model's own functions
+    with pytest.warns(UntraceableWarning, match="LinearSystem"):
+        res = ILQR(linear_model, starts=("zero",)).plan()
     ref = riccati_lqr(linear_model.system, 30, linear_model.system.start)
     assert isinstance(res, ILQRResult)
     assert res.converged and res.iterations <= 2
@@ -149,6 +153,38 @@ def test_acrobot_as_printed_escapes_the_bad_local_minimum():
     assert res.info["start"] == "lqr"
     zero_only = ILQR(env, starts=("zero",), max_iterations=200).plan()
     assert zero_only.cost == pytest.approx(4780.06, abs=0.01)
+
+
+def test_warm_start_is_one_more_start_beside_the_default_ones():
+    env = gym.make("pendular/Acrobot-v0")
+    best = ILQR(env).plan()  # 1470.97 from its LQR start
+    # zero controls alone end at 4780.06; the warm start (a neighbour's solution: here the
+    # optimum itself) joins them as a second start and wins
+    res = ILQR(env, starts=("zero",)).plan(warm_start=best.controls)
+    assert res.info["start"] == "warm"
+    assert res.info["start_costs"].shape == (2,)
+    assert res.cost == pytest.approx(best.cost, rel=1e-9)
+    assert res.iterations <= 2
+    # batched: one warm start per problem
+    batch = ILQR(env, starts=("zero",)).plan(x0=np.stack([env.unwrapped.system.start] * 2), warm_start=best.controls)
+    assert list(batch.info["start"]) == ["warm", "warm"]
+    with pytest.raises(ValueError, match="warm_start"):
+        ILQR(env).plan(warm_start=np.zeros((49, 1)))
+    with pytest.raises(ValueError, match="not both"):
+        ILQR(env).plan(init=best.controls, warm_start=best.controls)
+
+
+def test_random_starts_take_one_scale_each():
+    env = gym.make("pendular/Pendulum-v0", horizon=10)
+    agent = ILQR(env, starts=("random", "zero", "random", "random"), init_scale=(1.0, 30.0), seed=3)
+    starts = agent._starts(agent._problem(None, None, None, 10), 10)
+    assert [name for name, _ in starts] == ["random", "zero", "random", "random"]
+    rng = np.random.default_rng(3)
+    for (_, u), scale in zip([starts[0], starts[2], starts[3]], (1.0, 30.0, 1.0)):
+        np.testing.assert_array_equal(u[0], np.clip(scale * rng.standard_normal((10, 1)), -50.0, 50.0))
+    for bad in ((), (1.0, -2.0), "big"):
+        with pytest.raises(ValueError, match="init_scale"):
+            ILQR(env, init_scale=bad)
 
 
 def test_cost_never_increases(pendulum, acrobot_code):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import re
+import warnings
 from types import SimpleNamespace
 
 import numpy as np
@@ -17,7 +18,7 @@ import torch
 
 from pendular_envs import ACROBOT, PENDULUM, AcrobotConstants, PendulumConstants
 from pendular_envs import kernels as kmod
-from pendular_envs.kernels import TraceError, kernels, trace_source
+from pendular_envs.kernels import TraceError, UntraceableWarning, kernels, trace_source
 from pendular_envs.systems import System, physics
 
 SYSTEMS = {
@@ -165,12 +166,21 @@ def test_untraceable_systems_fall_back_to_none() -> None:
 
     with pytest.raises(TraceError, match="branch"):
         trace_source(Branchy())
-    assert kernels(Branchy()) is None
+    branchy = Branchy()
+    with pytest.warns(UntraceableWarning, match="'pendulum' cannot be traced .*branch"):
+        assert kernels(branchy) is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # once per system: the second lookup is quiet
+        assert kernels(branchy, "numpy") is None
 
     class Unhashable(Branchy):
         __hash__ = None  # type: ignore[assignment]
 
-    assert kernels(Unhashable()) is None
+    with pytest.warns(UntraceableWarning, match="unhashable model .*Unhashable"):
+        assert kernels(Unhashable()) is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert kernels(Unhashable()) is None
     with pytest.raises(ValueError, match="namespace"):
         kernels(SYSTEMS["pendulum"], "jax")
 
