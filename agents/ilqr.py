@@ -81,6 +81,7 @@ from pendular_envs.designs import Design
 from pendular_envs.kernels import Kernels, bind, constant_cost_hessians, kernels
 
 from .base import Planner, PlanResult, unwrap, vector_envs
+from .ilqr_rollout import generic_rollout, traced_rollout
 
 DTYPE = torch.float64
 START_KINDS = ("zero", "lqr", "random")
@@ -793,9 +794,9 @@ class ILQR(Planner):
         b = bind(self.system, self._kernels("math"), _member_design(members, i))
         h = b.h
         if b.kernels is not None:
-            rollout = b.kernels.rollout  # the traced rollout: one straight-line loop
+            rollout = traced_rollout(b.kernels)  # the traced rollout: one straight-line loop
         else:
-            rollout = functools.partial(_generic_rollout, b.step_cost, b.final)
+            rollout = functools.partial(generic_rollout, b.step_cost, b.final)
         lo: Any = None
         hi: Any = None
         if limits is not None:
@@ -1206,30 +1207,6 @@ def _stack_steps(steps: list[tuple[Any, ...]], shape: tuple[int, ...]) -> np.nda
             for i, c in enumerate(comps):
                 out[t, i] = c
     return out
-
-
-def _generic_rollout(step_cost, final, x0, ff, k_rows, xb, h, lo, hi) -> tuple[float, list[Any], list[Any]]:  # noqa: ANN001
-    """The traced ``rollout`` (see :mod:`pendular_envs.kernels`) for untraceable models."""
-    x = x0
-    xs = [x]
-    us = []
-    total = 0.0
-    for t in range(len(ff)):
-        u_list = []
-        for j in range(len(ff[t])):
-            v = ff[t][j]
-            for kij, xi, xbi in zip(k_rows[t][j], x, xb[t]):
-                v = v + kij * (xi - xbi)
-            if lo is not None:
-                v = min(max(v, lo[j]), hi[j])
-            u_list.append(v)
-        u = tuple(u_list)
-        x, cost_t = step_cost(x, u, h)
-        total += cost_t
-        xs.append(x)
-        us.append(u)
-    total += final(x)
-    return total, xs, us
 
 
 def _members_at(fields: Any, raw_design: Any, index: np.ndarray) -> SimpleNamespace:

@@ -14,10 +14,13 @@ inputs, and emits Python source for them:
   hoisted tuple); ``step_cost(x, u, h)``: the next state and the stage cost
   ``l(x, u)`` together;
 * ``final(x)``: the final cost ``l_f(x)``;
-* ``rollout(...)``: a whole closed-loop rollout on Python floats, one loop;
 * ``step_cost_jvp`` and ``final_jvp``: the same with forward-mode derivatives
   (every traced operation followed by its chain-rule tangent, all input
-  directions at once on a leading axis), compiled on first use.
+  directions at once on a leading axis), compiled on first use;
+* templates: a caller's own function built around the traced step (a whole
+  loop in one function, such as the iLQR's closed-loop rollout on floats in
+  :mod:`pendular.agents.ilqr_rollout`), from the pieces in :class:`StepCode`
+  (:meth:`Kernels.template`).
 
 :func:`constant_cost_hessians` reads the traced costs once more: when they are
 polynomials of degree at most 2 in the state and control (the paper's), their
@@ -47,6 +50,7 @@ import math
 import re
 import warnings
 from collections.abc import Callable
+from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any, NamedTuple
 
@@ -226,51 +230,6 @@ class _Tape:
         return [ln for ln in self.lines if ln.name in seen]
 
 
-def _rollout_source(
-    nx: int,
-    nu: int,
-    carried: list[str],
-    body: list[str],
-    final_body: list[str],
-    nxt: tuple[Any, ...],
-    stage: Any,
-    final: Any,
-) -> list[str]:
-    """Source of ``rollout``: a whole closed-loop rollout on Python floats, one function.
-
-    ``rollout(x, ff, gains, xbar, h, lo, hi) -> (J, states, controls)`` applies
-    ``u_tj = clip(ff_tj + sum_i K_tji (x_ti - xbar_ti))`` (terms added in ``i`` order,
-    ``lo``/``hi``: ``None`` or per-control bounds) for ``t < len(ff)`` and returns the
-    total cost ``sum_t l(x_t, u_t) + l_f(x_H)`` and the visited states and controls.
-    """
-    xs = _tup([f"x{i}" for i in range(nx)])
-    us = _tup([f"u{j}" for j in range(nu)])
-    lines = ["def rollout(x, ff, gains, xbar, h, lo, hi):", f"    {xs} = x"]
-    if carried:
-        lines.append(f"    {_tup(carried)} = h")
-    lines += ["    states = [x]", "    controls = []", "    total = 0.0", "    for t in range(len(ff)):"]
-    lines.append(f"        {_tup([f'xb{i}' for i in range(nx)])} = xbar[t]")
-    lines.append("        k = gains[t]")
-    lines.append("        f = ff[t]")
-    for j in range(nu):
-        lines.append(f"        {_tup([f'k{j}_{i}' for i in range(nx)])} = k[{j}]")
-        lines.append(f"        u{j} = f[{j}]")
-        lines += [f"        u{j} = u{j} + k{j}_{i} * (x{i} - xb{i})" for i in range(nx)]
-        lines.append("        if lo is not None:")
-        lines.append(f"            u{j} = min(max(u{j}, lo[{j}]), hi[{j}])")
-    tail = "\n".join(
-        [
-            f"total += {_out(stage)}",
-            f"controls.append({us})",
-            f"{xs} = {_tup([_out(v) for v in nxt])}",
-            f"states.append({xs})",
-        ]
-    )
-    lines += _reuse_names(body, tail, indent="        ")
-    lines += _reuse_names(final_body, f"total += {_out(final)}\nreturn total, states, controls")
-    return lines + [""]
-
-
 def _tup(names: list[str]) -> str:
     """Source of a tuple of ``names`` (one-element tuples included)."""
     return "(" + ", ".join(names) + ("," if names else "") + ")"
@@ -340,6 +299,32 @@ def _tangent_lines(lines: list[_Line], tangents: dict[str, str], tape: _Tape) ->
     return out
 
 
+@dataclass(frozen=True)
+class StepCode:
+    """One system's traced step and costs as source pieces, for :meth:`Kernels.template`.
+
+    A template is a function whose source a caller writes around these pieces (a
+    whole loop over time steps, say), so that the loop pays no call per step.  The
+    statements are straight-line ``"name = expr"`` lines over the state components
+    ``x0, x1, ...``, the controls ``u0, u1, ...`` and the :attr:`carried` names; put
+    them through :func:`reuse_names` with the code that reads their results.
+    """
+
+    #: state and control dimensions
+    nx: int
+    nu: int
+    #: names the per-step code reads from the hoisted tuple ``h`` (unpack them once)
+    carried: tuple[str, ...]
+    #: statements of the next state and the stage cost ``l(x, u)``
+    body: tuple[str, ...]
+    #: statements of the final cost ``l_f(x)``
+    final_body: tuple[str, ...]
+    #: source of each next-state component, of the stage cost and of the final cost
+    next_state: tuple[str, ...]
+    stage: str
+    final: str
+
+
 class Kernels:
     """The traced functions of one system for one array namespace (see the module docstring).
 
@@ -365,8 +350,6 @@ class Kernels:
         self.step: Callable[[Any, Any, Any], tuple[Any, ...]] = namespace["step"]
         self.step_cost: Callable[[Any, Any, Any], tuple[tuple[Any, ...], Any]] = namespace["step_cost"]
         self.final: Callable[[Any], Any] = namespace["final"]
-        #: whole closed-loop rollouts on Python floats (``"math"`` kernels)
-        self.rollout: Callable[..., tuple[float, list[Any], list[Any]]] = namespace["rollout"]
 
     @property
     def source(self) -> str:
@@ -395,6 +378,16 @@ class Kernels:
             exec(self._traced.code("jvp_design"), self._ns)  # noqa: S102 - our own generated source
         fn: Callable[..., tuple[Any, Any, Any, Any]] = self._ns["step_cost_jvp_design"]
         return fn
+
+    def template(self, name: str, make_source: Callable[[StepCode], str]) -> Callable[..., Any]:
+        """The function ``name`` that ``make_source(step_code)`` defines around this system's
+        traced step (see :class:`StepCode`), compiled once per system and template and run
+        in this kernel's namespace (``sin``/``cos`` of its backend)."""
+        fn = self._ns.get(name)
+        if fn is None:
+            exec(self._traced.template_code(name, make_source), self._ns)  # noqa: S102 - generated source
+            fn = self._ns[name]
+        return fn  # type: ignore[no-any-return]
 
     def hoist(self, design: Any) -> tuple[Any, ...]:
         """Design-only intermediates for ``design`` (any object with the design's fields)."""
@@ -439,12 +432,20 @@ def bind(system: Any, kern: Kernels | None, design: Any) -> Bound:
 class _Traced:
     """One system's trace: its sources, compiled once each on demand, shared by all namespaces."""
 
-    def __init__(self, system: Any, fields: tuple[str, ...], values: str, jvp: str) -> None:
+    def __init__(self, system: Any, fields: tuple[str, ...], values: str, jvp: str, step_code: StepCode) -> None:
         self.name = system.robot.name
         self.system = system
         self.fields = fields
         self.sources = {"values": values, "jvp": jvp}
+        self.step_code = step_code
         self._codes: dict[str, Any] = {}
+
+    def template_code(self, name: str, make_source: Callable[[StepCode], str]) -> Any:
+        key = f"template:{name}"
+        if key not in self._codes:
+            self.sources[key] = make_source(self.step_code)
+            self._codes[key] = compile(self.sources[key], f"<pendular kernels: {self.name} {name}>", "exec")
+        return self._codes[key]
 
     def code(self, group: str) -> Any:
         if group == "jvp_design" and group not in self.sources:
@@ -591,9 +592,19 @@ def _reuse_names(statements: list[str], tail: str, indent: str = "    ") -> list
     return out + [f"{indent}{line}" for line in rename(tail).split("\n")]
 
 
+#: public name of the register allocator, for templates (see :class:`StepCode`)
+reuse_names = _reuse_names
+
+
 def trace_source(system: Any) -> tuple[tuple[str, ...], str, str]:
     """Trace ``system``: its design field names, the source of ``hoist``, ``step``,
     ``step_cost`` and ``final``, and the source of the two ``*_jvp`` functions."""
+    fields, values, jvp, _ = _trace(system)
+    return fields, values, jvp
+
+
+def _trace(system: Any) -> tuple[tuple[str, ...], str, str, StepCode]:
+    """:func:`trace_source` and the :class:`StepCode` of the same trace."""
     try:
         robot = system.robot
         nx, nu = robot.nx, robot.nu
@@ -645,7 +656,6 @@ def trace_source(system: Any) -> tuple[tuple[str, ...], str, str]:
     src += _reuse_names(code(body), f"return {x_next}, {_out(stage)}") + [""]
     src += ["def final(x):", f"    {xs} = x"]
     src += _reuse_names(code(final_body), f"return {_out(final)}") + [""]
-    src += _rollout_source(nx, nu, carried, code(body), code(final_body), nxt, stage, final)
 
     tangents = {f"x{i}": f"dx{i}" for i in range(nx)} | {f"u{j}": f"du{j}" for j in range(nu)}
     lines = _tangent_lines(body, tangents, tape)
@@ -658,7 +668,17 @@ def trace_source(system: Any) -> tuple[tuple[str, ...], str, str]:
     lines = _tangent_lines(final_body, tangents, tape)
     src += ["def final_jvp(x, e):", f"    {xs} = x", f"    {seeds} = e"]
     src += _reuse_names(lines, f"return {_out(final)}, {_tangent_of(final, tangents)}")
-    return fields, "\n".join(src[:values]) + "\n", "\n".join(src[values:]) + "\n"
+    pieces = StepCode(
+        nx=nx,
+        nu=nu,
+        carried=tuple(carried),
+        body=tuple(code(body)),
+        final_body=tuple(code(final_body)),
+        next_state=tuple(_out(v) for v in nxt),
+        stage=_out(stage),
+        final=_out(final),
+    )
+    return fields, "\n".join(src[:values]) + "\n", "\n".join(src[values:]) + "\n", pieces
 
 
 _NAMESPACES = ("math", "numpy", "torch")
@@ -702,8 +722,8 @@ def kernels(system: Any, namespace: str = "math") -> Kernels | None:
             _TRACES.clear()
             _KERNELS.clear()
         try:
-            fields, values, jvp = trace_source(system)
-            _TRACES[system] = _Traced(system, fields, values, jvp)
+            fields, values, jvp, pieces = _trace(system)
+            _TRACES[system] = _Traced(system, fields, values, jvp, pieces)
         except TraceError as exc:
             _TRACES[system] = None  # warned once: the next lookups hit this entry
             robot = getattr(getattr(system, "robot", None), "name", type(system).__qualname__)
@@ -718,11 +738,13 @@ def kernels(system: Any, namespace: str = "math") -> Kernels | None:
 __all__ = [
     "Bound",
     "Kernels",
+    "StepCode",
     "TraceError",
     "UntraceableWarning",
     "bind",
     "constant_cost_hessians",
     "kernels",
+    "reuse_names",
     "trace_design_jvp_source",
     "trace_source",
 ]

@@ -1,0 +1,95 @@
+"""The iLQR's closed-loop rollout on Python floats: one generated loop per system.
+
+A float rollout of the iLQR's forward pass evaluates, for ``t < H``::
+
+    u_tj = clip(ff_tj + sum_i K_tji (x_ti - xbar_ti))      (terms added in i order)
+    x_{t+1}, l_t = step_cost(x_t, u_t)
+
+and returns ``J = sum_t l_t + l_f(x_H)`` with the visited states and controls.  Calling
+the traced ``step_cost`` once per step costs a Python call and tuple packing per step;
+:func:`rollout_source` instead writes the whole loop around the system's traced step
+(:class:`pendular_envs.kernels.StepCode`), compiled once per system through
+:meth:`pendular_envs.kernels.Kernels.template`.  :func:`generic_rollout` is the same
+loop over a system's generic functions, for systems that cannot be traced; both perform
+the same operations in the same order as the NumPy rollouts of :mod:`.ilqr`, so all
+return the same bits.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from pendular_envs.kernels import Kernels, StepCode, reuse_names
+
+#: ``rollout(x, ff, gains, xbar, h, lo, hi) -> (J, states, controls)``
+Rollout = Callable[..., tuple[float, list[Any], list[Any]]]
+
+
+def _tup(names: list[str]) -> str:
+    return "(" + ", ".join(names) + ("," if names else "") + ")"
+
+
+def rollout_source(code: StepCode) -> str:
+    """Source of ``rollout(x, ff, gains, xbar, h, lo, hi)`` around one system's traced step.
+
+    ``x``: the start state (a tuple); ``ff[t][j]``: the feedforward controls; ``gains[t][j][i]``:
+    the feedback gains ``K_tji``; ``xbar[t][i]``: the nominal states; ``h``: the hoisted design
+    tuple; ``lo``/``hi``: ``None`` or per-control bounds.
+    """
+    nx, nu = code.nx, code.nu
+    xs = _tup([f"x{i}" for i in range(nx)])
+    us = _tup([f"u{j}" for j in range(nu)])
+    lines = ["def rollout(x, ff, gains, xbar, h, lo, hi):", f"    {xs} = x"]
+    if code.carried:
+        lines.append(f"    {_tup(list(code.carried))} = h")
+    lines += ["    states = [x]", "    controls = []", "    total = 0.0", "    for t in range(len(ff)):"]
+    lines.append(f"        {_tup([f'xb{i}' for i in range(nx)])} = xbar[t]")
+    lines.append("        k = gains[t]")
+    lines.append("        f = ff[t]")
+    for j in range(nu):
+        lines.append(f"        {_tup([f'k{j}_{i}' for i in range(nx)])} = k[{j}]")
+        lines.append(f"        u{j} = f[{j}]")
+        lines += [f"        u{j} = u{j} + k{j}_{i} * (x{i} - xb{i})" for i in range(nx)]
+        lines.append("        if lo is not None:")
+        lines.append(f"            u{j} = min(max(u{j}, lo[{j}]), hi[{j}])")
+    tail = "\n".join(
+        [
+            f"total += {code.stage}",
+            f"controls.append({us})",
+            f"{xs} = {_tup(list(code.next_state))}",
+            f"states.append({xs})",
+        ]
+    )
+    lines += reuse_names(list(code.body), tail, indent="        ")
+    lines += reuse_names(list(code.final_body), f"total += {code.final}\nreturn total, states, controls")
+    return "\n".join(lines + [""])
+
+
+def traced_rollout(kern: Kernels) -> Rollout:
+    """The compiled :func:`rollout_source` loop of ``kern``'s system (``"math"`` kernels)."""
+    return kern.template("rollout", rollout_source)
+
+
+def generic_rollout(step_cost, final, x0, ff, k_rows, xb, h, lo, hi) -> tuple[float, list[Any], list[Any]]:  # noqa: ANN001
+    """The traced rollout's loop over ``step_cost(x, u, h)`` and ``final(x)`` (any system)."""
+    x = x0
+    xs = [x]
+    us = []
+    total = 0.0
+    for t in range(len(ff)):
+        u_list = []
+        for j in range(len(ff[t])):
+            v = ff[t][j]
+            for kij, xi, xbi in zip(k_rows[t][j], x, xb[t]):
+                v = v + kij * (xi - xbi)
+            if lo is not None:
+                v = min(max(v, lo[j]), hi[j])
+            u_list.append(v)
+        u = tuple(u_list)
+        x, cost_t = step_cost(x, u, h)
+        total += cost_t
+        xs.append(x)
+        us.append(u)
+    total += final(x)
+    return total, xs, us
