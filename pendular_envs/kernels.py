@@ -387,7 +387,7 @@ class Kernels:
         if fn is None:
             exec(self._traced.template_code(name, make_source), self._ns)  # noqa: S102 - generated source
             fn = self._ns[name]
-        return fn  # type: ignore[no-any-return]
+        return fn
 
     def hoist(self, design: Any) -> tuple[Any, ...]:
         """Design-only intermediates for ``design`` (any object with the design's fields)."""
