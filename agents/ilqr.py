@@ -69,7 +69,6 @@ import functools
 import math
 import time
 from dataclasses import dataclass
-from types import SimpleNamespace
 from typing import Any
 
 import gymnasium as gym
@@ -81,13 +80,20 @@ from pendular_envs.designs import Design
 from pendular_envs.kernels import Kernels, bind, constant_cost_hessians, kernels
 
 from .base import Planner, PlanResult, unwrap, vector_envs
-from .ilqr_rollout import generic_rollout, traced_rollout
+from .ilqr_backward import augment, backward, decrease_regularization, increase_regularization
+from .ilqr_problem import (
+    Members,
+    Problem,
+    controls_arg,
+    member_design,
+    numpy_design,
+    to_numpy,
+    torch_design,
+)
+from .ilqr_rollout import LineSearch, Rollouts, generic_rollout, traced_rollout
+from .ilqr_settings import ILQRSettings, check_settings
 
 DTYPE = torch.float64
-START_KINDS = ("zero", "lqr", "random")
-MODES = ("closed-loop", "mpc")
-DERIVATIVES = ("forward", "autograd")
-
 
 #: elements of one forward-mode derivative call's tangent arrays (directions x members x steps)
 _JVP_BLOCK_ELEMENTS = 40_000
@@ -105,55 +111,6 @@ class ILQRResult(PlanResult):
     """
 
     gains: np.ndarray | None = None
-
-
-@dataclass(frozen=True)
-class ILQRSettings:
-    """Settings of :class:`ILQR` (every keyword of its constructor)."""
-
-    #: cap on iterations (backward passes) per member
-    max_iterations: int = 100
-    #: relative tolerance on the last accepted step's cost decrease and on the expected reduction
-    tolerance: float = 1e-7
-    #: ``None`` (unconstrained, as the paper), ``"env"`` (the env's action box) or ``(lo, hi)``
-    control_limits: Any = None
-    #: initial control sequences solved side by side (``"zero"``, ``"lqr"``, ``"random"``)
-    starts: tuple[str, ...] = ("zero", "lqr", "random")
-    #: standard deviation [N m] of the ``"random"`` starts: one number, or one per ``"random"``
-    #: start (cycled when there are more random starts than numbers)
-    init_scale: float | tuple[float, ...] = 5.0
-    #: seed of the ``"random"`` starts (a ``numpy.random.Generator`` per call: deterministic)
-    seed: int = 0
-    #: ``predict`` mode: ``"closed-loop"`` (plan once per episode, track with K_t) or ``"mpc"``
-    mode: str = "closed-loop"
-    #: MPC planning window (control steps); ``None``: to the end of the episode (shrinking)
-    mpc_horizon: int | None = None
-    #: iteration cap of the warm-started MPC re-plans
-    mpc_iterations: int = 10
-    #: line-search step sizes, tried in this order; the first acceptable one is taken
-    step_sizes: tuple[float, ...] = (1.0, 0.5, 0.25, 0.125, 0.0625, 0.03125, 0.0078125, 0.001953125)
-    #: accept a step when actual reduction >= accept_ratio * expected reduction (and J decreases)
-    accept_ratio: float = 1e-4
-    #: initial, minimal and maximal regularization mu, and the base growth factor (Tassa 2012)
-    reg_init: float = 0.0
-    reg_min: float = 1e-6
-    reg_max: float = 1e10
-    reg_factor: float = 2.0
-    #: stop a start once another start of the same problem has converged below its current
-    #: cost, and the start either would need more than ``prune_catch_up`` steps like its last
-    #: one to get below it, or is within ``prune_margin`` (relative) of it.  On 3 x 64 designs
-    #: (bench/agents.py's samples, pendulum and both acrobots) no problem ended above its
-    #: unpruned solve; stopping every start above the converged one at once lost 14 % of the
-    #: total cost of the 64 authors'-code acrobot designs
-    prune_starts: bool = True
-    prune_catch_up: float = 5.0
-    prune_margin: float = 0.02
-    #: forward passes run on Python floats up to this many rollouts per stage, on NumPy above
-    float_rollouts_max: int = 32
-    #: derivatives by ``"forward"``-mode AD through the system's traced kernels (NumPy), or by
-    #: ``"autograd"`` (torch reverse mode through the generic functions); both give the same
-    #: derivatives to rounding, forward mode is faster at these sizes
-    derivatives: str = "forward"
 
 
 class ILQR(Planner):
@@ -178,7 +135,7 @@ class ILQR(Planner):
         if unknown:
             known = [f.name for f in dataclasses.fields(ILQRSettings)]
             raise ValueError(f"unknown ILQR setting(s) {sorted(unknown)}; known: {known}")
-        self.settings = _check_settings(ILQRSettings(**settings))
+        self.settings = check_settings(ILQRSettings(**settings))
         self._settings_dict: tuple[ILQRSettings, dict[str, Any]] | None = None
         if isinstance(getattr(env, "unwrapped", env), PendularEnv) or isinstance(env, gym.Env) or vector_envs(env):
             super().__init__(env)
@@ -410,21 +367,21 @@ class ILQR(Planner):
         return np.clip(u, space.low, space.high).astype(np.float64)
 
     # ---- problem set-up -------------------------------------------------------------------------
-    def _problem(self, x0: Any, design: Any, init: Any, horizon: int, warm: Any = None) -> SimpleNamespace:
+    def _problem(self, x0: Any, design: Any, init: Any, horizon: int, warm: Any = None) -> Problem:
         system = self.system
         nx, nu = system.nx, system.nu
         if x0 is None:
             x0_arr = np.asarray(system.start, dtype=np.float64)
         else:
-            x0_arr = _to_numpy("x0", x0)
+            x0_arr = to_numpy("x0", x0)
             if x0_arr.ndim not in (1, 2) or x0_arr.shape[-1] != nx:
                 raise ValueError(f"x0 must have shape ({nx},) or (B, {nx}), got {x0_arr.shape}")
             if not np.all(np.isfinite(x0_arr)):
                 raise ValueError(f"x0 must be finite, got {x0!r}")
         if init is not None and warm is not None:
             raise ValueError("give init (replaces the starts) or warm_start (one more start), not both")
-        init_arr = _controls_arg("init", init, horizon, nu)
-        warm_arr = _controls_arg("warm_start", warm, horizon, nu)
+        init_arr = controls_arg("init", init, horizon, nu)
+        warm_arr = controls_arg("warm_start", warm, horizon, nu)
         fields, design_batch = self._design_fields(design)
         sizes = {
             "x0": x0_arr.shape[0] if x0_arr.ndim == 2 else None,
@@ -448,7 +405,7 @@ class ILQR(Planner):
             warm_arr = warm_arr.copy()
         if fields is not None:
             fields = {k: np.broadcast_to(v, (batch,)).copy() for k, v in fields.items()}
-        return SimpleNamespace(
+        return Problem(
             x0=x0_b,
             fields=fields,
             raw_design=None if fields is not None else design,
@@ -471,13 +428,13 @@ class ILQR(Planner):
         elif isinstance(design, cls):
             d = design
         elif isinstance(design, dict):
-            d = cls.coerce({k: _to_numpy(f"design.{k}", v) for k, v in design.items()}, base)
+            d = cls.coerce({k: to_numpy(f"design.{k}", v) for k, v in design.items()}, base)
         else:
             raise ValueError(f"design must be a {cls.__name__}, a dict of its fields or None, got {design!r}")
         fields = {}
         batch = None
         for name in d.names():
-            v = _to_numpy(f"design.{name}", getattr(d, name))
+            v = to_numpy(f"design.{name}", getattr(d, name))
             if v.ndim > 1:
                 raise ValueError(f"design.{name} must be a number or have shape (B,), got shape {v.shape}")
             if v.ndim == 1:
@@ -489,7 +446,7 @@ class ILQR(Planner):
             cls.coerce({k: v for k, v in fields.items()}, base)  # validate the batch
         return fields, batch
 
-    def _starts(self, problem: SimpleNamespace, horizon: int) -> list[tuple[str, np.ndarray]]:
+    def _starts(self, problem: Problem, horizon: int) -> list[tuple[str, np.ndarray]]:
         nu = self.system.nu
         batch = problem.batch
         rng = np.random.default_rng(self.settings.seed)
@@ -514,7 +471,7 @@ class ILQR(Planner):
             out.append((kind, u))
         return out
 
-    def _lqr_start(self, problem: SimpleNamespace, horizon: int, clip: Any) -> np.ndarray:
+    def _lqr_start(self, problem: Problem, horizon: int, clip: Any) -> np.ndarray:
         """Controls of a time-varying LQR stabilizer about ``(target, u = 0)``, from ``x_0``."""
         system = self.system
         nx, nu = system.nx, system.nu
@@ -527,19 +484,17 @@ class ILQR(Planner):
             k: v if k.startswith("lf_") else np.broadcast_to(v, (batch, horizon) + v.shape[2:])
             for k, v in deriv.items()
         }
-        fa, la, p_final = _augment(expand)
+        fa, la, p_final = augment(expand)
         mu = np.zeros(batch)
-        bw = _backward(fa, la, p_final, mu, nx, nu, None, None)
+        bw = backward(fa, la, p_final, mu, nx, nu, None, None)
         xbar = np.broadcast_to(target, (batch, horizon + 1, nx))
         ubar = np.zeros((batch, horizon, nu))
-        members = SimpleNamespace(
-            x0=problem.x0, fields=problem.fields, raw_design=problem.raw_design, index=np.arange(batch)
-        )
+        members = Members(x0=problem.x0, fields=problem.fields, raw_design=problem.raw_design, index=np.arange(batch))
         roll = self._rollouts(members, xbar, ubar, bw.gains, np.ones((batch, 1)), clip)
         return roll.controls[:, 0]
 
     # ---- the solver ------------------------------------------------------------------------------
-    def _solve(self, problem: SimpleNamespace, starts: list[tuple[str, np.ndarray]], max_iterations: int) -> ILQRResult:
+    def _solve(self, problem: Problem, starts: list[tuple[str, np.ndarray]], max_iterations: int) -> ILQRResult:
         s = self.settings
         system = self.system
         nx, nu = system.nx, system.nu
@@ -553,7 +508,7 @@ class ILQR(Planner):
         controls0 = np.stack([u for _, u in starts], axis=1).reshape(n_members, horizon, nu)
         if limits is not None:
             controls0 = np.clip(controls0, limits[0], limits[1])
-        members = SimpleNamespace(
+        members = Members(
             x0=problem.x0[prob_of],
             fields=None if problem.fields is None else {k: v[prob_of] for k, v in problem.fields.items()},
             raw_design=problem.raw_design,
@@ -582,16 +537,16 @@ class ILQR(Planner):
             iterations[idx] += 1
             previous = cost.copy()
             deriv = self._derivatives(states[idx], controls[idx], members.fields, members.raw_design, idx)
-            fa, la, p_final = _augment(deriv)
+            fa, la, p_final = augment(deriv)
             lo_t = hi_t = None
             if limits is not None:
                 lo_t = limits[0] - controls[idx]
                 hi_t = limits[1] - controls[idx]
-            bw = _backward(fa, la, p_final, mu[idx], nx, nu, lo_t, hi_t)
+            bw = backward(fa, la, p_final, mu[idx], nx, nu, lo_t, hi_t)
             ok = bw.ok
             # failed backward pass (Q_uu not positive definite, or overflow): raise mu
             bad = idx[~ok]
-            _increase(mu, delta, bad, s)
+            increase_regularization(mu, delta, bad, s)
             good = idx[ok]
             gains[good] = bw.gains[ok]
             d1, d2 = bw.d1[ok], bw.d2[ok]
@@ -615,7 +570,7 @@ class ILQR(Planner):
                 states[acc_m] = ls.states[acc]
                 controls[acc_m] = ls.controls[acc]
                 cost[acc_m] = ls.cost[acc]
-                _decrease(mu, delta, acc_m, s)
+                decrease_regularization(mu, delta, acc_m, s)
                 # converged: the accepted step changed J by less than the tolerance and the
                 # model expected no more (or no step helps although the model expects next
                 # to nothing)
@@ -624,7 +579,7 @@ class ILQR(Planner):
                 flat = small[search] & (flat | ~acc)
                 converged[cand[flat]] = True
                 active[cand[flat]] = False
-                _increase(mu, delta, cand[~acc & ~flat], s)
+                increase_regularization(mu, delta, cand[~acc & ~flat], s)
             for m in idx:
                 history[m].append(cost[m])
             if s.prune_starts and n_starts > 1:
@@ -678,7 +633,7 @@ class ILQR(Planner):
 
     def _line_search(
         self,
-        members: SimpleNamespace,
+        members: Members,
         cand: np.ndarray,
         states: np.ndarray,
         controls: np.ndarray,
@@ -688,7 +643,7 @@ class ILQR(Planner):
         d2: np.ndarray,
         steps: np.ndarray,
         limits: Any,
-    ) -> SimpleNamespace:
+    ) -> LineSearch:
         """First acceptable step size of ``steps`` for each candidate member."""
         s = self.settings
         n = cand.size
@@ -698,7 +653,7 @@ class ILQR(Planner):
         out_states = np.zeros((n, horizon + 1, nx))
         out_controls = np.zeros((n, horizon, nu))
         accepted = np.zeros(n, dtype=bool)
-        sub = _subset(members, cand)
+        sub = members.subset(cand)
 
         def acceptable(j: np.ndarray, alpha: np.ndarray, new_cost: np.ndarray) -> np.ndarray:
             exp_red = -(alpha * d1[j] + 0.5 * alpha * alpha * d2[j])
@@ -736,7 +691,7 @@ class ILQR(Planner):
             stage = steps[start:stop]
             rows_m = cand[pending]
             alphas = np.broadcast_to(stage, (pending.size, stage.size))
-            r = self._rollouts(_subset(sub, pending), states[rows_m], controls[rows_m], gains[rows_m], alphas, limits)
+            r = self._rollouts(sub.subset(pending), states[rows_m], controls[rows_m], gains[rows_m], alphas, limits)
             ok = acceptable(pending[:, None], alphas, r.costs)
             has = ok.any(axis=1)
             first = np.argmax(ok, axis=1)
@@ -747,18 +702,18 @@ class ILQR(Planner):
             out_states[done] = r.states[rows, first[rows]]
             out_controls[done] = r.controls[rows, first[rows]]
             pending = pending[~has]
-        return SimpleNamespace(accepted=accepted, cost=out_cost, states=out_states, controls=out_controls)
+        return LineSearch(accepted=accepted, cost=out_cost, states=out_states, controls=out_controls)
 
     # ---- rollouts (forward passes) ------------------------------------------------------------
     def _rollouts(
         self,
-        members: SimpleNamespace,
+        members: Members,
         xbar: np.ndarray,
         ubar: np.ndarray,
         gains: np.ndarray,
         alphas: np.ndarray,
         limits: Any,
-    ) -> SimpleNamespace:
+    ) -> Rollouts:
         """Closed-loop rollouts ``u_t = clip(ubar_t + alpha k_t + K_t (x_t - xbar_t))``.
 
         ``xbar (m, H+1, nx)``, ``ubar (m, H, nu)``, ``gains (m, H, nu, nx+1)`` ([K | k]),
@@ -770,7 +725,7 @@ class ILQR(Planner):
             return self._rollouts_float(members, xbar, ubar, gains, alphas, limits)
         return self._rollouts_numpy(members, xbar, ubar, gains, alphas, limits)
 
-    def _rollouts_float(self, members, xbar, ubar, gains, alphas, limits) -> SimpleNamespace:  # noqa: ANN001
+    def _rollouts_float(self, members, xbar, ubar, gains, alphas, limits) -> Rollouts:  # noqa: ANN001
         n, n_alpha = alphas.shape
         horizon, nu = ubar.shape[1], ubar.shape[2]
         nx = xbar.shape[-1]
@@ -783,7 +738,7 @@ class ILQR(Planner):
                 r = run(float(alphas[i, a]))
                 if r is not None:
                     costs[i, a], states[i, a], controls[i, a] = r
-        return SimpleNamespace(costs=costs, states=states, controls=controls)
+        return Rollouts(costs=costs, states=states, controls=controls)
 
     def _float_rollout(self, members, i, xbar, ubar, gains, limits) -> Any:  # noqa: ANN001
         """``run(alpha) -> (J, states, controls)`` or ``None`` (diverged): member ``i``'s
@@ -791,7 +746,7 @@ class ILQR(Planner):
         K_ti (x_ti - x_bar_ti)`` term by term in the order of the NumPy rollouts, so that
         both give the same bits."""
         nx = xbar.shape[-1]
-        b = bind(self.system, self._kernels("math"), _member_design(members, i))
+        b = bind(self.system, self._kernels("math"), member_design(members, i))
         h = b.h
         if b.kernels is not None:
             rollout = traced_rollout(b.kernels)  # the traced rollout: one straight-line loop
@@ -816,12 +771,12 @@ class ILQR(Planner):
 
         return run
 
-    def _rollouts_numpy(self, members, xbar, ubar, gains, alphas, limits) -> SimpleNamespace:  # noqa: ANN001
+    def _rollouts_numpy(self, members, xbar, ubar, gains, alphas, limits) -> Rollouts:  # noqa: ANN001
         system = self.system
         n, n_alpha = alphas.shape
         horizon, nu = ubar.shape[1], ubar.shape[2]
         nx = xbar.shape[-1]
-        design = _numpy_design(members, (n, 1))
+        design = numpy_design(members, (n, 1))
         bound = bind(system, self._kernels("numpy"), design)
         step_cost, h, final = bound.step_cost, bound.h, bound.final
         # component-major copies, split into per-step views once (``list()`` of an array makes
@@ -860,7 +815,7 @@ class ILQR(Planner):
             controls = _stack_steps(us, (n, n_alpha)).transpose(2, 3, 0, 1)
             finite = np.isfinite(total) & np.isfinite(states).all(axis=(2, 3))
         costs = np.where(finite, total, np.inf)
-        return SimpleNamespace(costs=costs, states=states, controls=controls)
+        return Rollouts(costs=costs, states=states, controls=controls)
 
     # ---- derivatives (torch autograd, one vectorized call) ------------------------------------
     def _derivatives(
@@ -874,7 +829,7 @@ class ILQR(Planner):
         """
         kern = self._kernels("numpy") if self.settings.derivatives == "forward" else None
         if kern is not None:
-            design = _numpy_design(_members_at(fields, raw_design, index), (index.size, 1))
+            design = numpy_design(Members.at(fields, raw_design, index), (index.size, 1))
             h = kern.try_hoist(design)
             if h is not None:
                 return self._derivatives_forward(kern, h, states, controls)
@@ -941,7 +896,7 @@ class ILQR(Planner):
         n = nx + nu
         z = torch.from_numpy(np.concatenate([states[:, :-1], controls], axis=-1))  # (m, T, n)
         xh = torch.from_numpy(np.ascontiguousarray(states[:, -1]))  # (m, nx)
-        design = _torch_design(fields, raw_design, index)
+        design = torch_design(fields, raw_design, index)
         # replicate the inputs nx times: replica i carries the output weight e_i, so one
         # reverse pass returns row i of the Jacobian in replica i.  Component-major
         # layout (n, nx, m, T): every component is a contiguous tensor (strided views
@@ -1003,180 +958,9 @@ class ILQR(Planner):
         return const
 
 
-# ---- the backward pass (NumPy) -----------------------------------------------------------------
-def _augment(d: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Homogeneous matrices of the LQ subproblem in the variable order ``z = [dx, 1, du]``.
-
-    Time-major: ``fa (T, m, nx+1, N)`` maps ``z`` to ``[dx', 1]``; ``la (T, m, N, N)``
-    holds the stage cost's expansion ``z' la z / 2``; ``p (m, nx+1, nx+1)`` the final cost's.
-    """
-    fz = np.swapaxes(d["fz"], 0, 1)
-    lz = np.swapaxes(d["lz"], 0, 1)
-    lzz = np.swapaxes(d["lzz"], 0, 1)
-    horizon, m, nx, n = fz.shape
-    a = nx + 1
-    big_n = n + 1
-    fa = np.zeros((horizon, m, a, big_n))
-    fa[..., :nx, :nx] = fz[..., :nx]
-    fa[..., :nx, a:] = fz[..., nx:]
-    fa[..., nx, nx] = 1.0
-    la = np.empty((horizon, m, big_n, big_n))
-    if lzz.ndim == 4 and lzz.strides[:2] == (0, 0):
-        # one Hessian for every step and member (the paper's costs): fill by broadcasting
-        la[...] = _augment_hessian(lzz[0, 0], nx, a)
-    else:
-        la[...] = 0.0
-        la[..., :nx, :nx] = lzz[..., :nx, :nx]
-        la[..., :nx, a:] = lzz[..., :nx, nx:]
-        la[..., a:, :nx] = lzz[..., nx:, :nx]
-        la[..., a:, a:] = lzz[..., nx:, nx:]
-    la[..., :nx, nx] = lz[..., :nx]
-    la[..., nx, :nx] = lz[..., :nx]
-    la[..., a:, nx] = lz[..., nx:]
-    la[..., nx, a:] = lz[..., nx:]
-    p = np.zeros((m, a, a))
-    p[:, :nx, :nx] = d["lf_xx"]
-    p[:, :nx, nx] = d["lf_x"]
-    p[:, nx, :nx] = d["lf_x"]
-    return fa, la, p
-
-
-def _augment_hessian(lzz: np.ndarray, nx: int, a: int) -> np.ndarray:
-    """``lzz (n, n)`` in the homogeneous order ``[dx, 1, du]`` (zero row/column for the 1)."""
-    n = lzz.shape[-1]
-    out = np.zeros((n + 1, n + 1))
-    out[:nx, :nx] = lzz[:nx, :nx]
-    out[:nx, a:] = lzz[:nx, nx:]
-    out[a:, :nx] = lzz[nx:, :nx]
-    out[a:, a:] = lzz[nx:, nx:]
-    return out
-
-
-def _backward(
-    fa: np.ndarray,
-    la: np.ndarray,
-    p: np.ndarray,
-    mu: np.ndarray,
-    nx: int,
-    nu: int,
-    lo: np.ndarray | None,
-    hi: np.ndarray | None,
-) -> SimpleNamespace:
-    """Backward Riccati pass of Algorithm 1, batched over members, homogeneous form.
-
-    With ``z = [dx, 1, du]``, ``Q_t = la_t + fa_t' P_{t+1} fa_t`` holds Q_xx, Q_x, Q_u,
-    Q_uu, Q_ux at once; the policy ``du = K dx + k`` is ``G = [K | k] =
-    -(Q_uu + mu I)^-1 [Q_ux | Q_u]`` (box limits, ``lo``/``hi`` of shape ``(m, T, nu)``
-    relative to the current controls: ``k`` clamped and the rows of ``K`` of clamped
-    controls zeroed, the exact box-QP solution for ``nu = 1``), and ``P_t = M' Q_t M``
-    with ``M = [[I], [G]]`` is the value of that policy (Algorithm 1's V_x, V_xx).
-    ``P_t`` is never formed: ``Q_{t-1} = A' Q_t A + la_{t-1}`` with ``A = M fa_{t-1}``
-    (three small matmuls per step instead of four).
-    Returns ``gains (m, T, nu, nx+1)``, ``d1 = sum Q_u' k``, ``d2 = sum k' Q_uu k`` and
-    ``ok`` (all finite and ``Q_uu + mu I`` positive definite).
-    """
-    horizon, m = fa.shape[:2]
-    a = nx + 1
-    big_n = a + nu
-    qall = np.empty((horizon, m, big_n, big_n))
-    mm = np.zeros((horizon, m, big_n, a))
-    mm[:, :, :a, :a] = np.eye(a)
-    gains = mm[:, :, a:, :]  # a view: writing the gains fills M = [[I], [G]]
-    mu3 = mu.reshape(m, 1, 1)
-    neg_mu = -mu3
-    eye_u = np.eye(nu)
-    if lo is not None:
-        assert hi is not None
-        lo = np.swapaxes(lo, 0, 1)
-        hi = np.swapaxes(hi, 0, 1)
-    with np.errstate(all="ignore"):
-        last = horizon - 1
-        np.matmul(np.matmul(fa[last].transpose(0, 2, 1), p), fa[last], out=qall[last])
-        qall[last] += la[last]
-        # per-step views made once (indexing in the loop costs as much as the arithmetic)
-        q_t, g_t, m_t, fa_t, la_t = list(qall), list(gains), list(mm), list(fa), list(la)
-        qua_t, quu_t = list(qall[:, :, a:, :a]), list(qall[:, :, a:, a:])
-        for t in range(last, -1, -1):
-            q = q_t[t]
-            g = g_t[t]
-            if nu == 1:
-                np.divide(qua_t[t], neg_mu - quu_t[t], out=g)
-            else:
-                g[...] = -np.linalg.solve(q[:, a:, a:] + mu3 * eye_u, q[:, a:, :a])
-            if lo is not None and hi is not None:
-                k = g[:, :, nx]
-                kc = np.clip(k, lo[t], hi[t])
-                g[:, :, :nx] *= (kc == k)[:, :, None]
-                g[:, :, nx] = kc
-            if t:
-                am = np.matmul(m_t[t], fa_t[t - 1])
-                out = q_t[t - 1]
-                np.matmul(np.matmul(am.transpose(0, 2, 1), q), am, out=out)
-                out += la_t[t - 1]
-        k = gains[..., nx]  # (T, m, nu)
-        qu = qall[:, :, a:, nx]
-        quu = qall[:, :, a:, a:]
-        d1 = np.einsum("tmi,tmi->m", qu, k)
-        d2 = np.einsum("tmi,tmij,tmj->m", k, quu, k)
-        quu_reg = quu + mu3 * eye_u
-        if nu == 1:
-            pd = (quu_reg[..., 0, 0] > 0).all(axis=0)
-        else:
-            pd = (np.linalg.eigvalsh(quu_reg) > 0).all(axis=(0, 2))
-        out = np.ascontiguousarray(np.swapaxes(gains, 0, 1))
-        ok = pd & np.isfinite(out).all(axis=(1, 2, 3)) & np.isfinite(d1) & np.isfinite(d2)
-    return SimpleNamespace(gains=out, d1=d1, d2=d2, ok=ok)
-
-
-def _increase(mu: np.ndarray, delta: np.ndarray, idx: np.ndarray, s: ILQRSettings) -> None:
-    # Tassa et al. 2012, Sec. II-F: a growing factor, mu at least reg_min
-    if idx.size == 0:
-        return
-    delta[idx] = np.maximum(s.reg_factor, delta[idx] * s.reg_factor)
-    mu[idx] = np.maximum(s.reg_min, mu[idx] * delta[idx])
-
-
-def _decrease(mu: np.ndarray, delta: np.ndarray, idx: np.ndarray, s: ILQRSettings) -> None:
-    if idx.size == 0:
-        return
-    delta[idx] = np.minimum(1.0 / s.reg_factor, delta[idx] / s.reg_factor)
-    new = mu[idx] * delta[idx]
-    mu[idx] = np.where(new >= s.reg_min, new, 0.0)
-
-
 # ---- small helpers ----------------------------------------------------------------------------------
-def _to_numpy(name: str, value: Any) -> np.ndarray:
-    if isinstance(value, torch.Tensor):
-        value = value.detach().cpu().numpy()
-    try:
-        return np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be an array of real numbers, got {value!r}") from None
-
-
-def _controls_arg(name: str, value: Any, horizon: int, nu: int) -> np.ndarray | None:
-    """A control sequence argument ``(H, nu)`` or ``(B, H, nu)`` as a float64 copy (checked)."""
-    if value is None:
-        return None
-    arr = _to_numpy(name, value).copy()
-    if arr.ndim not in (2, 3) or arr.shape[-2:] != (horizon, nu):
-        raise ValueError(f"{name} must have shape ({horizon}, {nu}) or (B, {horizon}, {nu}), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite")
-    return arr
-
-
 def _tsum(v: Any) -> Any:
     return v.sum() if isinstance(v, torch.Tensor) else torch.tensor(float(v), dtype=DTYPE)
-
-
-def _subset(members: SimpleNamespace, rows: np.ndarray) -> SimpleNamespace:
-    return SimpleNamespace(
-        x0=members.x0[rows],
-        fields=None if members.fields is None else {k: v[rows] for k, v in members.fields.items()},
-        raw_design=members.raw_design,
-        index=members.index[rows],
-    )
 
 
 _HESSIANS: dict[Any, dict[str, Any]] = {}
@@ -1207,101 +991,6 @@ def _stack_steps(steps: list[tuple[Any, ...]], shape: tuple[int, ...]) -> np.nda
             for i, c in enumerate(comps):
                 out[t, i] = c
     return out
-
-
-def _members_at(fields: Any, raw_design: Any, index: np.ndarray) -> SimpleNamespace:
-    return SimpleNamespace(
-        fields=None if fields is None else {k: v[index] for k, v in fields.items()}, raw_design=raw_design
-    )
-
-
-def _member_design(members: SimpleNamespace, i: int) -> Any:
-    if members.fields is None:
-        return members.raw_design
-    return SimpleNamespace(**{k: float(v[i]) for k, v in members.fields.items()})
-
-
-def _numpy_design(members: SimpleNamespace, shape: tuple[int, ...]) -> Any:
-    if members.fields is None:
-        return members.raw_design
-    return SimpleNamespace(**{k: _scalar_or(v, shape) for k, v in members.fields.items()})
-
-
-def _scalar_or(v: np.ndarray, shape: tuple[int, ...]) -> Any:
-    # a field equal for all members is passed as a float (cheaper in every backend)
-    if v.size and np.all(v == v[0]):
-        return float(v[0])
-    return v.reshape(shape)
-
-
-def _torch_design(fields: Any, raw_design: Any, index: np.ndarray) -> Any:
-    if fields is None:
-        return raw_design
-    out: dict[str, Any] = {}
-    for k, v in fields.items():
-        sel = v[index]
-        if sel.size and np.all(sel == sel[0]):
-            out[k] = float(sel[0])
-        else:
-            out[k] = torch.from_numpy(np.ascontiguousarray(sel)).view(1, -1, 1)
-    return SimpleNamespace(**out)
-
-
-def _check_settings(s: ILQRSettings) -> ILQRSettings:
-    def positive_int(name: str, v: Any) -> None:
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise ValueError(f"{name} must be a positive integer (>= 1), got {v!r}")
-
-    def positive(name: str, v: Any, allow_zero: bool = False) -> None:
-        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-        ok = ok and (v >= 0 if allow_zero else v > 0)
-        if not ok:
-            rng = "[0, inf)" if allow_zero else "(0, inf)"
-            raise ValueError(f"{name} must be a finite number in {rng}, got {v!r}")
-
-    positive_int("max_iterations", s.max_iterations)
-    positive_int("mpc_iterations", s.mpc_iterations)
-    positive_int("float_rollouts_max", s.float_rollouts_max)
-    positive("tolerance", s.tolerance)
-    scales = s.init_scale if isinstance(s.init_scale, (tuple, list)) else (s.init_scale,)
-    if not scales:
-        raise ValueError("init_scale must be a number or a non-empty sequence of numbers, got ()")
-    for v in scales:
-        positive("init_scale", v, allow_zero=True)
-    positive("reg_init", s.reg_init, allow_zero=True)
-    positive("reg_min", s.reg_min)
-    positive("reg_max", s.reg_max)
-    positive("accept_ratio", s.accept_ratio, allow_zero=True)
-    positive("prune_catch_up", s.prune_catch_up, allow_zero=True)
-    positive("prune_margin", s.prune_margin, allow_zero=True)
-    if not (isinstance(s.reg_factor, (int, float)) and s.reg_factor > 1 and math.isfinite(s.reg_factor)):
-        raise ValueError(f"reg_factor must be a finite number in (1, inf), got {s.reg_factor!r}")
-    if s.mpc_horizon is not None:
-        positive_int("mpc_horizon", s.mpc_horizon)
-    if s.derivatives not in DERIVATIVES:
-        raise ValueError(f"derivatives must be one of {list(DERIVATIVES)}, got {s.derivatives!r}")
-    if s.mode not in MODES:
-        raise ValueError(f"mode must be one of {list(MODES)}, got {s.mode!r}")
-    starts = tuple(s.starts) if not isinstance(s.starts, str) else (s.starts,)
-    if not starts or any(k not in START_KINDS for k in starts):
-        raise ValueError(f"starts must be a non-empty sequence of {list(START_KINDS)}, got {s.starts!r}")
-    steps = tuple(float(a) for a in s.step_sizes)
-    if not steps or any(not (0 < a <= 1) for a in steps):
-        raise ValueError(f"step_sizes must be a non-empty sequence of numbers in (0, 1], got {s.step_sizes!r}")
-    if isinstance(s.seed, bool) or not isinstance(s.seed, (int, np.integer)):
-        raise ValueError(f"seed must be an integer, got {s.seed!r}")
-    lim = s.control_limits
-    if lim is not None and not (isinstance(lim, str) and lim == "env"):
-        try:
-            lo = np.asarray(lim[0], dtype=np.float64)
-            hi = np.asarray(lim[1], dtype=np.float64)
-            bad = len(lim) != 2 or np.isnan(lo).any() or np.isnan(hi).any() or not np.all(lo < hi)
-        except (TypeError, ValueError, IndexError):
-            bad = True
-        if bad:
-            raise ValueError(f"control_limits must be None, 'env' or (lo, hi) with lo < hi, got {lim!r}")
-    init_scale = tuple(float(v) for v in scales) if isinstance(s.init_scale, (tuple, list)) else s.init_scale
-    return dataclasses.replace(s, starts=starts, step_sizes=steps, init_scale=init_scale)
 
 
 __all__ = ["ILQR", "ILQRResult", "ILQRSettings"]

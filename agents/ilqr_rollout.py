@@ -18,9 +18,36 @@ return the same bits.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from pendular_envs.kernels import Kernels, StepCode, reuse_names
+
+
+@dataclass
+class Rollouts:
+    """Closed-loop rollouts of ``m`` members at ``A`` step sizes each."""
+
+    #: total cost ``(m, A)`` (``inf`` where a rollout diverged)
+    costs: np.ndarray
+    #: visited states ``(m, A, H+1, nx)`` and applied controls ``(m, A, H, nu)``
+    states: np.ndarray
+    controls: np.ndarray
+
+
+@dataclass
+class LineSearch:
+    """The first acceptable step of each of ``n`` candidate members."""
+
+    #: whether a step size was accepted ``(n,)``
+    accepted: np.ndarray
+    #: its cost ``(n,)`` (``inf`` where none), states ``(n, H+1, nx)`` and controls ``(n, H, nu)``
+    cost: np.ndarray
+    states: np.ndarray
+    controls: np.ndarray
+
 
 #: ``rollout(x, ff, gains, xbar, h, lo, hi) -> (J, states, controls)``
 Rollout = Callable[..., tuple[float, list[Any], list[Any]]]

@@ -26,14 +26,15 @@ import json
 import statistics
 import time
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
 from pendular.agents import ILQR
-from pendular.agents.ilqr import _augment, _backward
+from pendular.agents.ilqr_backward import augment as _augment
+from pendular.agents.ilqr_backward import backward as _backward
+from pendular.agents.ilqr_problem import Members
 
 import pendular_envs  # noqa: F401
 
@@ -85,13 +86,13 @@ class Counter:
         agent._float_rollout = count_float  # type: ignore[method-assign]
 
 
-def members_of(agent: ILQR, design: dict[str, np.ndarray], rows: np.ndarray, horizon: int) -> SimpleNamespace:
+def members_of(agent: ILQR, design: dict[str, np.ndarray], rows: np.ndarray, horizon: int) -> Members:
     prob = agent._problem(None, {f: v[rows] for f, v in design.items()}, None, horizon)
-    return SimpleNamespace(x0=prob.x0, fields=prob.fields, raw_design=prob.raw_design, index=np.arange(rows.size))
+    return Members(x0=prob.x0, fields=prob.fields, raw_design=prob.raw_design, index=np.arange(rows.size))
 
 
 def width_costs(
-    agent: ILQR, mem: SimpleNamespace, states: np.ndarray, controls: np.ndarray, reps: int, iterations: bool
+    agent: ILQR, mem: Members, states: np.ndarray, controls: np.ndarray, reps: int, iterations: bool
 ) -> tuple:
     """Seconds per member at this width: derivatives + backward pass (if ``iterations``), NumPy
     rollout, float rollout (at small widths)."""

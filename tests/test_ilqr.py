@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 from pendular.agents import ILQR, ILQRResult
+from pendular.agents.ilqr_problem import Members
 
 import pendular_envs  # noqa: F401  (registers the envs)
 from pendular_envs import PendulumDesign
@@ -285,7 +286,7 @@ def test_float_and_numpy_rollouts_agree_bit_for_bit(env_id, kwargs, fields, limi
     prob = agent._problem(
         rng.normal(0, 0.3, (n, nx)), {f: base[f] * rng.uniform(0.8, 1.2, n) for f in fields}, None, horizon
     )
-    members = SimpleNamespace(x0=prob.x0, fields=prob.fields, raw_design=prob.raw_design, index=np.arange(n))
+    members = Members(x0=prob.x0, fields=prob.fields, raw_design=prob.raw_design, index=np.arange(n))
     xbar = rng.normal(0, 0.5, (n, horizon + 1, nx))
     ubar = rng.normal(0, 2.0, (n, horizon, nu))
     gains = rng.normal(0, 0.3, (n, horizon, nu, nx + 1))

@@ -1,0 +1,174 @@
+"""The iLQR's backward pass: the homogeneous LQ subproblem, the batched Riccati recursion of
+Algorithm 1 and the regularization schedule (NumPy, batched over members)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .ilqr_settings import ILQRSettings
+
+
+@dataclass
+class BackwardPass:
+    """Result of :func:`backward` for ``m`` members."""
+
+    #: ``[K | k]`` per member and step, ``(m, T, nu, nx+1)``
+    gains: np.ndarray
+    #: ``sum_t Q_u' k`` and ``sum_t k' Q_uu k`` per member: the expected reduction of a step
+    #: ``alpha`` is ``-(alpha d1 + alpha^2 d2 / 2)``
+    d1: np.ndarray
+    d2: np.ndarray
+    #: all finite and ``Q_uu + mu I`` positive definite, per member
+    ok: np.ndarray
+
+
+def augment(d: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Homogeneous matrices of the LQ subproblem in the variable order ``z = [dx, 1, du]``.
+
+    Time-major: ``fa (T, m, nx+1, N)`` maps ``z`` to ``[dx', 1]``; ``la (T, m, N, N)``
+    holds the stage cost's expansion ``z' la z / 2``; ``p (m, nx+1, nx+1)`` the final cost's.
+    """
+    fz = np.swapaxes(d["fz"], 0, 1)
+    lz = np.swapaxes(d["lz"], 0, 1)
+    lzz = np.swapaxes(d["lzz"], 0, 1)
+    horizon, m, nx, n = fz.shape
+    a = nx + 1
+    big_n = n + 1
+    fa = np.zeros((horizon, m, a, big_n))
+    fa[..., :nx, :nx] = fz[..., :nx]
+    fa[..., :nx, a:] = fz[..., nx:]
+    fa[..., nx, nx] = 1.0
+    la = np.empty((horizon, m, big_n, big_n))
+    if lzz.ndim == 4 and lzz.strides[:2] == (0, 0):
+        # one Hessian for every step and member (the paper's costs): fill by broadcasting
+        la[...] = augment_hessian(lzz[0, 0], nx, a)
+    else:
+        la[...] = 0.0
+        la[..., :nx, :nx] = lzz[..., :nx, :nx]
+        la[..., :nx, a:] = lzz[..., :nx, nx:]
+        la[..., a:, :nx] = lzz[..., nx:, :nx]
+        la[..., a:, a:] = lzz[..., nx:, nx:]
+    la[..., :nx, nx] = lz[..., :nx]
+    la[..., nx, :nx] = lz[..., :nx]
+    la[..., a:, nx] = lz[..., nx:]
+    la[..., nx, a:] = lz[..., nx:]
+    p = np.zeros((m, a, a))
+    p[:, :nx, :nx] = d["lf_xx"]
+    p[:, :nx, nx] = d["lf_x"]
+    p[:, nx, :nx] = d["lf_x"]
+    return fa, la, p
+
+
+def augment_hessian(lzz: np.ndarray, nx: int, a: int) -> np.ndarray:
+    """``lzz (n, n)`` in the homogeneous order ``[dx, 1, du]`` (zero row/column for the 1)."""
+    n = lzz.shape[-1]
+    out = np.zeros((n + 1, n + 1))
+    out[:nx, :nx] = lzz[:nx, :nx]
+    out[:nx, a:] = lzz[:nx, nx:]
+    out[a:, :nx] = lzz[nx:, :nx]
+    out[a:, a:] = lzz[nx:, nx:]
+    return out
+
+
+def backward(
+    fa: np.ndarray,
+    la: np.ndarray,
+    p: np.ndarray,
+    mu: np.ndarray,
+    nx: int,
+    nu: int,
+    lo: np.ndarray | None,
+    hi: np.ndarray | None,
+) -> BackwardPass:
+    """Backward Riccati pass of Algorithm 1, batched over members, homogeneous form.
+
+    With ``z = [dx, 1, du]``, ``Q_t = la_t + fa_t' P_{t+1} fa_t`` holds Q_xx, Q_x, Q_u,
+    Q_uu, Q_ux at once; the policy ``du = K dx + k`` is ``G = [K | k] =
+    -(Q_uu + mu I)^-1 [Q_ux | Q_u]`` (box limits, ``lo``/``hi`` of shape ``(m, T, nu)``
+    relative to the current controls: ``k`` clamped and the rows of ``K`` of clamped
+    controls zeroed, the exact box-QP solution for ``nu = 1``), and ``P_t = M' Q_t M``
+    with ``M = [[I], [G]]`` is the value of that policy (Algorithm 1's V_x, V_xx).
+    ``P_t`` is never formed: ``Q_{t-1} = A' Q_t A + la_{t-1}`` with ``A = M fa_{t-1}``
+    (three small matmuls per step instead of four).
+    Returns ``gains (m, T, nu, nx+1)``, ``d1 = sum Q_u' k``, ``d2 = sum k' Q_uu k`` and
+    ``ok`` (all finite and ``Q_uu + mu I`` positive definite).
+    """
+    horizon, m = fa.shape[:2]
+    a = nx + 1
+    big_n = a + nu
+    qall = np.empty((horizon, m, big_n, big_n))
+    mm = np.zeros((horizon, m, big_n, a))
+    mm[:, :, :a, :a] = np.eye(a)
+    gains = mm[:, :, a:, :]  # a view: writing the gains fills M = [[I], [G]]
+    mu3 = mu.reshape(m, 1, 1)
+    neg_mu = -mu3
+    eye_u = np.eye(nu)
+    if lo is not None:
+        assert hi is not None
+        lo = np.swapaxes(lo, 0, 1)
+        hi = np.swapaxes(hi, 0, 1)
+    with np.errstate(all="ignore"):
+        last = horizon - 1
+        np.matmul(np.matmul(fa[last].transpose(0, 2, 1), p), fa[last], out=qall[last])
+        qall[last] += la[last]
+        # per-step views made once (indexing in the loop costs as much as the arithmetic)
+        q_t, g_t, m_t, fa_t, la_t = list(qall), list(gains), list(mm), list(fa), list(la)
+        qua_t, quu_t = list(qall[:, :, a:, :a]), list(qall[:, :, a:, a:])
+        for t in range(last, -1, -1):
+            q = q_t[t]
+            g = g_t[t]
+            if nu == 1:
+                np.divide(qua_t[t], neg_mu - quu_t[t], out=g)
+            else:
+                g[...] = -np.linalg.solve(q[:, a:, a:] + mu3 * eye_u, q[:, a:, :a])
+            if lo is not None and hi is not None:
+                k = g[:, :, nx]
+                kc = np.clip(k, lo[t], hi[t])
+                g[:, :, :nx] *= (kc == k)[:, :, None]
+                g[:, :, nx] = kc
+            if t:
+                am = np.matmul(m_t[t], fa_t[t - 1])
+                out = q_t[t - 1]
+                np.matmul(np.matmul(am.transpose(0, 2, 1), q), am, out=out)
+                out += la_t[t - 1]
+        k = gains[..., nx]  # (T, m, nu)
+        qu = qall[:, :, a:, nx]
+        quu = qall[:, :, a:, a:]
+        d1 = np.einsum("tmi,tmi->m", qu, k)
+        d2 = np.einsum("tmi,tmij,tmj->m", k, quu, k)
+        quu_reg = quu + mu3 * eye_u
+        if nu == 1:
+            pd = (quu_reg[..., 0, 0] > 0).all(axis=0)
+        else:
+            pd = (np.linalg.eigvalsh(quu_reg) > 0).all(axis=(0, 2))
+        out = np.ascontiguousarray(np.swapaxes(gains, 0, 1))
+        ok = pd & np.isfinite(out).all(axis=(1, 2, 3)) & np.isfinite(d1) & np.isfinite(d2)
+    return BackwardPass(gains=out, d1=d1, d2=d2, ok=ok)
+
+
+def increase_regularization(mu: np.ndarray, delta: np.ndarray, idx: np.ndarray, s: ILQRSettings) -> None:
+    # Tassa et al. 2012, Sec. II-F: a growing factor, mu at least reg_min
+    if idx.size == 0:
+        return
+    delta[idx] = np.maximum(s.reg_factor, delta[idx] * s.reg_factor)
+    mu[idx] = np.maximum(s.reg_min, mu[idx] * delta[idx])
+
+
+def decrease_regularization(mu: np.ndarray, delta: np.ndarray, idx: np.ndarray, s: ILQRSettings) -> None:
+    if idx.size == 0:
+        return
+    delta[idx] = np.minimum(1.0 / s.reg_factor, delta[idx] / s.reg_factor)
+    new = mu[idx] * delta[idx]
+    mu[idx] = np.where(new >= s.reg_min, new, 0.0)
+
+
+__all__ = [
+    "BackwardPass",
+    "augment",
+    "augment_hessian",
+    "backward",
+    "decrease_regularization",
+    "increase_regularization",
+]

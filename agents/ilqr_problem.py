@@ -1,0 +1,132 @@
+"""The iLQR's problem description: the batch of problems of one ``plan()`` call and the
+members (problem x start) that the solver iterates, with their designs per backend."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import torch
+
+
+@dataclass
+class Problem:
+    """The ``B`` problems of one ``plan()`` call, validated and broadcast to the batch."""
+
+    #: start states ``(B, nx)``
+    x0: np.ndarray
+    #: design fields ``{name: (B,)}``, or ``None`` for a model without a design dataclass
+    fields: dict[str, np.ndarray] | None
+    #: the design passed through unchanged where ``fields`` is ``None``
+    raw_design: Any
+    #: controls ``(B, H, nu)`` that replace the multi-start, or ``None``
+    init: np.ndarray | None
+    #: controls ``(B, H, nu)`` solved as one more start beside the multi-start, or ``None``
+    warm: np.ndarray | None
+    #: number of problems, and whether the caller passed a batch (batched outputs)
+    batch: int
+    batched: bool
+    #: control steps
+    horizon: int
+
+
+@dataclass
+class Members:
+    """Rows of the solver's batch: one per (problem, start), or a subset of them."""
+
+    #: start state of each member ``(m, nx)`` (``None`` where only the designs are needed)
+    x0: np.ndarray | None
+    #: design fields of each member ``{name: (m,)}``, or ``None`` (then ``raw_design``)
+    fields: dict[str, np.ndarray] | None
+    raw_design: Any
+    #: the members' rows in the solver's full batch
+    index: np.ndarray
+
+    def subset(self, rows: np.ndarray) -> Members:
+        """The members ``rows`` of these."""
+        return Members(
+            x0=None if self.x0 is None else self.x0[rows],
+            fields=None if self.fields is None else {k: v[rows] for k, v in self.fields.items()},
+            raw_design=self.raw_design,
+            index=self.index[rows],
+        )
+
+    @classmethod
+    def at(cls, fields: dict[str, np.ndarray] | None, raw_design: Any, index: np.ndarray) -> Members:
+        """The designs of rows ``index`` of a full batch (no start states)."""
+        return cls(
+            x0=None,
+            fields=None if fields is None else {k: v[index] for k, v in fields.items()},
+            raw_design=raw_design,
+            index=index,
+        )
+
+
+def to_numpy(name: str, value: Any) -> np.ndarray:
+    if isinstance(value, torch.Tensor):
+        value = value.detach().cpu().numpy()
+    try:
+        return np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an array of real numbers, got {value!r}") from None
+
+
+def controls_arg(name: str, value: Any, horizon: int, nu: int) -> np.ndarray | None:
+    """A control sequence argument ``(H, nu)`` or ``(B, H, nu)`` as a float64 copy (checked)."""
+    if value is None:
+        return None
+    arr = to_numpy(name, value).copy()
+    if arr.ndim not in (2, 3) or arr.shape[-2:] != (horizon, nu):
+        raise ValueError(f"{name} must have shape ({horizon}, {nu}) or (B, {horizon}, {nu}), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite")
+    return arr
+
+
+def member_design(members: Members, i: int) -> Any:
+    """Member ``i``'s design as floats (an object with the design's fields)."""
+    if members.fields is None:
+        return members.raw_design
+    return SimpleNamespace(**{k: float(v[i]) for k, v in members.fields.items()})
+
+
+def numpy_design(members: Members, shape: tuple[int, ...]) -> Any:
+    """The members' designs as arrays of ``shape`` (a field equal for all: a float)."""
+    if members.fields is None:
+        return members.raw_design
+    return SimpleNamespace(**{k: scalar_or(v, shape) for k, v in members.fields.items()})
+
+
+def scalar_or(v: np.ndarray, shape: tuple[int, ...]) -> Any:
+    # a field equal for all members is passed as a float (cheaper in every backend)
+    if v.size and np.all(v == v[0]):
+        return float(v[0])
+    return v.reshape(shape)
+
+
+def torch_design(fields: Any, raw_design: Any, index: np.ndarray) -> Any:
+    """The designs of rows ``index`` as torch values broadcastable to ``(n, m, T)``."""
+    if fields is None:
+        return raw_design
+    out: dict[str, Any] = {}
+    for k, v in fields.items():
+        sel = v[index]
+        if sel.size and np.all(sel == sel[0]):
+            out[k] = float(sel[0])
+        else:
+            out[k] = torch.from_numpy(np.ascontiguousarray(sel)).view(1, -1, 1)
+    return SimpleNamespace(**out)
+
+
+__all__ = [
+    "Members",
+    "Problem",
+    "controls_arg",
+    "member_design",
+    "numpy_design",
+    "scalar_or",
+    "to_numpy",
+    "torch_design",
+]
