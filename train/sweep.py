@@ -520,7 +520,68 @@ def _run_rl(job: dict[str, Any], out: Path, mode: str) -> dict[str, Any]:
     }
 
 
-def _worker_init() -> None:
+def _wait_unlocked(run_dir: Path, timeout: float = 30.0) -> None:
+    """Return once no process holds ``run_dir``'s lock (``ValueError`` after ``timeout`` s)."""
+    from .codesign import RunStore
+
+    lock = run_dir / RunStore.LOCK
+    deadline = time.monotonic() + timeout
+    while lock.exists():
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX: no locks to wait for
+            return
+        try:
+            with open(lock) as f:
+                try:
+                    fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    holder = f.read().strip() or "another process"
+                else:
+                    return  # a stale lock file: nobody holds it
+        except FileNotFoundError:
+            return
+        if time.monotonic() > deadline:
+            raise ValueError(f"{run_dir} is in use by process {holder}: is another sweep running in it?")
+        time.sleep(0.1)
+
+
+def _process_token(pid: int) -> str | None:
+    """``pid``'s start time (Linux ``/proc``), so that a reused pid is not taken for the process."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
+    except (OSError, IndexError):
+        return None
+
+
+def _alive(pid: int, token: str | None) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by someone else
+        pass
+    return token is None or _process_token(pid) == token
+
+
+def _watch_driver(pid: int, token: str | None, every: float = 0.2) -> None:
+    """Exit this worker as soon as the sweep driver ``pid`` is gone (killed with SIGKILL, say):
+    the pool's workers are the forkserver's children, not the driver's, so nothing else would
+    stop them, and they would go on running queued jobs into directories a resumed sweep
+    is about to use. The job in progress keeps its checkpoint; ``--resume`` continues it."""
+    import threading
+
+    def watch() -> None:
+        while _alive(pid, token):
+            time.sleep(every)
+        os._exit(70)
+
+    threading.Thread(target=watch, name="pendular-driver-watch", daemon=True).start()
+
+
+def _worker_init(driver: tuple[int, str | None] | None = None) -> None:
+    if driver is not None:
+        _watch_driver(*driver)
     # Sweep workers are processes this module owns: one job per core, so torch's
     # intra-op threads would only oversubscribe the cores (and change nothing in
     # the results, which are computed with one thread on every backend).
@@ -714,6 +775,9 @@ def run_sweep(
     tasks = []
     for jid, mode in todo.items():
         run_dir = out / "jobs" / jid
+        # a worker of a killed driver may still be finishing (it exits within a fraction of
+        # a second): wait for it to let go of the run directory before touching it
+        _wait_unlocked(run_dir)
         if mode == "fresh" and (run_dir.exists() or run_dir.is_symlink()):
             _remove(run_dir)  # a failed or half-written attempt: start over
         tasks.append(_Task(by_id[jid], mode, run_dir))
@@ -813,7 +877,8 @@ def _run_local(tasks: list[_Task], workers: int | None, figures: bool, on_done: 
     from concurrent.futures.process import BrokenProcessPool
 
     n = min(workers or _cpu_count(), len(tasks))
-    pool = ProcessPoolExecutor(max_workers=n, mp_context=_pool_context(), initializer=_worker_init)
+    driver = (os.getpid(), _process_token(os.getpid()))
+    pool = ProcessPoolExecutor(max_workers=n, mp_context=_pool_context(), initializer=_worker_init, initargs=(driver,))
     try:
         futures = {
             pool.submit(run_job, t.job.to_dict(), str(t.run_dir), t.mode, figures): t
