@@ -229,3 +229,39 @@ def test_unusable_paths_are_one_line_exit_2(tmp_path, capsys, argv, where):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith(f"pendular {argv[0]}: error:"), err
     assert (tmp_path / "file").read_text() == "x"
+
+
+# ---- resume equivalence: bit-identical result.json (wall times aside) ------------------------------
+@pytest.mark.parametrize(
+    "controller, extra",
+    [
+        ("ilqr", {}),
+        ("mppi", {"controller_kwargs": {"num_samples": 64, "mode": "open-loop", "iterations": 5}}),
+    ],
+)
+@pytest.mark.parametrize("cut", [1, 3])
+def test_interrupted_run_resumes_to_the_identical_result_json(tmp_path, monkeypatch, controller, extra, cut):
+    config = CodesignConfig(**PEND, controller=controller, iterations=5, starts=2, **extra)
+    full = tmp_path / "full"
+    CoDesign(config).run(full, progress=False)
+    out = tmp_path / "cut"
+    real_solve = CoDesign.solve
+
+    def dying_solve(self, phi, warm, iteration):  # noqa: ANN001, ANN202
+        if iteration == cut:
+            raise KeyboardInterrupt
+        return real_solve(self, phi, warm, iteration)
+
+    monkeypatch.setattr(CoDesign, "solve", dying_solve)
+    with pytest.raises(KeyboardInterrupt):
+        CoDesign(config).run(out, progress=False)
+    monkeypatch.setattr(CoDesign, "solve", real_solve)
+    resume(out, progress=False)
+    assert _result(out) == _result(full)
+    timing = ("solve_time", "grad_time", "wall_time")
+
+    def rows(run):
+        lines = (run / "history.jsonl").read_text().splitlines()
+        return [{k: v for k, v in json.loads(x).items() if k not in timing} for x in lines]
+
+    assert rows(out) == rows(full)
