@@ -262,6 +262,59 @@ class ILQR(Planner):
         out.wall_time = time.perf_counter() - start_time
         return out
 
+    def plan_path(self, design: Any, x0: Any = None, max_passes: int | None = None) -> ILQRResult:
+        """Solve ``B`` designs that lie in order along a path (a grid line, a constraint curve),
+        each also from its neighbours' solutions: continuation along the path.
+
+        J*(design) has several local minima (swing-up strategies), and the multi-start of
+        :meth:`plan` can miss the best one for some designs while it finds it for their
+        neighbours.  After the batched :meth:`plan`, every design next to one whose
+        solution improved is re-solved from that neighbour's controls (one batched call per
+        pass, left and right neighbours as two starts); a better local minimum so spreads
+        along the path until no design improves (or ``max_passes``, default ``B``).  The
+        returned result is a batched solve from each design's best controls.
+        ``info["path_passes"]``: the passes made; ``info["path_improved"]``: how many designs
+        ended below their own multi-start solve.
+        """
+        start_time = time.perf_counter()
+        first = self.plan(x0=x0, design=design)
+        cost = np.atleast_1d(np.asarray(first.cost, dtype=np.float64)).copy()
+        if cost.size < 2 or not isinstance(first.controls, np.ndarray) or first.controls.ndim != 3:
+            return first
+        problem = self._problem(x0, design, None, self.system.horizon)
+        n = problem.batch
+        own = np.where(np.isfinite(cost), cost, np.inf)
+        best_cost = own.copy()
+        best_controls = np.array(first.controls)
+        changed = np.ones(n, dtype=bool)  # every solution is new at first
+        # an improvement beyond the solver's own convergence tolerance (not rounding)
+        better = 1.0 - 10.0 * self.settings.tolerance
+        passes = 0
+        limit = n if max_passes is None else max_passes
+        while changed.any() and passes < limit:
+            passes += 1
+            # members: (design i, neighbour j) for j = i -+ 1 where j's solution changed
+            pairs = [(i, j) for i in range(n) for j in (i - 1, i + 1) if 0 <= j < n and changed[j]]
+            rows = np.array([i for i, _ in pairs])
+            sub_design = None if problem.fields is None else {k: v[rows] for k, v in problem.fields.items()}
+            res = self.plan(
+                x0=problem.x0[rows],
+                design=sub_design if sub_design is not None else problem.raw_design,
+                init=best_controls[[j for _, j in pairs]],
+            )
+            new_cost = np.where(np.isfinite(res.cost), res.cost, np.inf)
+            changed[:] = False
+            for k, i in enumerate(rows.tolist()):
+                if new_cost[k] < best_cost[i] * better:
+                    best_cost[i] = new_cost[k]
+                    best_controls[i] = res.controls[k]
+                    changed[i] = True
+        out = self.plan(x0=x0, design=design, init=best_controls) if passes else first
+        out.info["path_passes"] = passes
+        out.info["path_improved"] = int(np.sum(best_cost < own * better))
+        out.wall_time = time.perf_counter() - start_time
+        return out
+
     def predict(
         self,
         observation: Any,

@@ -18,8 +18,10 @@ DERIVATIVES = ("forward", "autograd")
 class ILQRSettings:
     """Settings of :class:`ILQR` (every keyword of its constructor)."""
 
-    #: cap on iterations (backward passes) per member
-    max_iterations: int = 100
+    #: cap on iterations (backward passes) per member.  Solves that converge stop long before
+    #: (the paper problems in 4-6); on bench/ilqr_robustness.py's 192 problems a cap of 100
+    #: instead of 400 ended 6 more above the best known cost (40 vs 34 misses)
+    max_iterations: int = 400
     #: relative tolerance on the last accepted step's cost decrease and on the expected reduction
     tolerance: float = 1e-7
     #: ``None`` (unconstrained, as the paper), ``"env"`` (the env's action box) or ``(lo, hi)``

@@ -91,6 +91,11 @@ class FamilyResult:
     #: wall time of the default's batched call and of the reference
     default_seconds: float = 0.0
     reference_seconds: float = 0.0
+    #: ILQR.plan_path over the family's designs in order along their constraint curve
+    #: (families with designs on a curve and the task's start state only)
+    path_gaps: list[float] = field(default_factory=list)
+    path_misses: int = 0
+    path_seconds: float = 0.0
 
 
 def sample_designs(env: Any, kind: str, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -169,18 +174,35 @@ def reference(
     return best, names
 
 
-def run_family(fam: Family, n: int, rng: np.random.Generator, args: argparse.Namespace) -> FamilyResult:
+def draw_problems(fam: Family, n: int, rng: np.random.Generator) -> tuple[Any, dict[str, np.ndarray], np.ndarray]:
+    """The env, designs and start states of a family's ``n`` problems."""
     import gymnasium as gym
-    from pendular.agents import ILQR
 
     env = gym.make(fam.env_id, **fam.kwargs)
     design = sample_designs(env, fam.designs, n, rng)
     x0 = sample_starts(env, fam.starts, n, rng)
+    return env, design, x0
+
+
+def run_family(fam: Family, n: int, rng: np.random.Generator, args: argparse.Namespace) -> FamilyResult:
+    from pendular.agents import ILQR
+
+    env, design, x0 = draw_problems(fam, n, rng)
     planner = ILQR(env, **args.settings)
     planner.plan(x0=x0[:2], design={k: v[:2] for k, v in design.items()})  # warm-up
     t = time.perf_counter()
     default = np.asarray(planner.plan(x0=x0, design=design).cost, dtype=np.float64)
     t_default = time.perf_counter() - t
+    path: np.ndarray | None = None
+    t_path = 0.0
+    if fam.designs == "constraint" and fam.starts == "task":
+        # the designs of a constraint curve in order along it: continuation (ILQR.plan_path)
+        order = np.argsort(design[next(iter(design))])
+        t = time.perf_counter()
+        res = planner.plan_path(design={k: v[order] for k, v in design.items()}, x0=x0[order])
+        t_path = time.perf_counter() - t
+        path = np.empty(n)
+        path[order] = res.cost
     t = time.perf_counter()
     previous = args.previous.get(fam.name)
     if previous is not None and len(previous["best"]) == n:
@@ -190,7 +212,10 @@ def run_family(fam: Family, n: int, rng: np.random.Generator, args: argparse.Nam
         ref, found = reference(env, x0, design, args)
     t_ref = time.perf_counter() - t
     best = np.minimum(ref, np.where(np.isfinite(default), default, np.inf))
+    if path is not None:
+        best = np.minimum(best, np.where(np.isfinite(path), path, np.inf))
     gaps = default / best - 1.0
+    path_gaps = [] if path is None else (path / best - 1.0).tolist()
     found = ["default" if d <= r else f for d, r, f in zip(default, ref, found)]
     return FamilyResult(
         name=fam.name,
@@ -200,6 +225,9 @@ def run_family(fam: Family, n: int, rng: np.random.Generator, args: argparse.Nam
         best=best.tolist(),
         default=default.tolist(),
         found_by=found,
+        path_gaps=path_gaps,
+        path_misses=sum(g > args.rtol for g in path_gaps),
+        path_seconds=t_path,
         default_seconds=t_default,
         reference_seconds=t_ref,
     )
@@ -238,10 +266,14 @@ def main(argv: list[str] | None = None) -> None:
 
     torch.set_num_threads(1)
     rng = np.random.default_rng(args.seed)
-    families = FAMILIES if args.families is None else [FAMILIES[i] for i in args.families]
+    chosen = range(len(FAMILIES)) if args.families is None else args.families
     results = []
     print(f"{'family':44s} {'misses':>7s} {'max gap':>9s} {'mean gap':>9s} {'default':>8s} {'ref':>7s}")
-    for fam in families:
+    for index, fam in enumerate(FAMILIES):
+        if index not in chosen:
+            # draw its problems anyway: every family gets the same problems whichever run
+            draw_problems(fam, args.problems, rng)
+            continue
         r = run_family(fam, args.problems, rng, args)
         results.append(r)
         print(
@@ -249,6 +281,12 @@ def main(argv: list[str] | None = None) -> None:
             f"{r.default_seconds:7.2f}s {r.reference_seconds:6.1f}s",
             flush=True,
         )
+        if r.path_gaps:
+            print(
+                f"{'  ... plan_path along the curve':44s} {r.path_misses:3d}/{r.problems:<3d} {max(r.path_gaps):9.2e} "
+                f"{statistics.fmean(r.path_gaps):9.2e} {r.path_seconds:7.2f}s",
+                flush=True,
+            )
         if args.json is not None:  # after every family: an interrupted run keeps what it did
             out = {"seed": args.seed, "settings": args.settings, "families": [asdict(r) for r in results]}
             args.json.write_text(json.dumps(out))

@@ -175,6 +175,27 @@ def test_warm_start_is_one_more_start_beside_the_default_ones():
         ILQR(env).plan(init=best.controls, warm_start=best.controls)
 
 
+def test_plan_path_carries_better_minima_to_neighbouring_designs():
+    # designs along the paper's constraint m l^2 = 4; from zero controls alone the heavier
+    # designs end in worse swing-up minima than their neighbours' solutions lead to
+    env = gym.make("pendular/Pendulum-v0", horizon=30)
+    agent = ILQR(env, starts=("zero",))
+    m = np.geomspace(0.3, 15.0, 8)
+    design = {"m": m, "l": np.sqrt(4.0 / m)}
+    alone = agent.plan(design=design)
+    path = agent.plan_path(design=design)
+    assert np.all(path.cost <= alone.cost * (1 + 1e-9))
+    assert path.info["path_improved"] >= 1 and path.info["path_passes"] >= 1
+    i = int(np.argmax(alone.cost / path.cost))
+    assert path.cost[i] < 0.9 * alone.cost[i]
+    # oracle: the env, at that design, returns minus the path solution's cost
+    env.unwrapped.set_design(m=float(m[i]), l=float(np.sqrt(4.0 / m[i])))
+    env.reset()
+    total = sum(env.step(u)[1] for u in path.controls[i])
+    assert total == pytest.approx(-path.cost[i], rel=1e-9)
+    assert bool(path.converged[i])
+
+
 def test_random_starts_take_one_scale_each():
     env = gym.make("pendular/Pendulum-v0", horizon=10)
     agent = ILQR(env, starts=("random", "zero", "random", "random"), init_scale=(1.0, 30.0), seed=3)
