@@ -19,10 +19,10 @@ from pendular.train.codesign import CoDesign, CodesignConfig
 
 RUNS = {
     "pendulum, iLQR, 30 it, lr 0.03": CodesignConfig(
-        env="pendulum", env_kwargs={"horizon": 49}, iterations=30, lr=0.03
+        env="pendulum", env_kwargs={"horizon": 49}, method="paper", iterations=30, lr=0.03
     ),
     "acrobot (authors' code), iLQR, 50 it, lr 0.01": CodesignConfig(
-        env="acrobot", env_kwargs={"preset": "authors-code", "horizon": 49}, iterations=50, lr=0.01
+        env="acrobot", env_kwargs={"preset": "authors-code", "horizon": 49}, method="paper", iterations=50, lr=0.01
     ),
 }
 

@@ -15,7 +15,8 @@ ACRO_AUTHORS = {"env": "acrobot", "env_kwargs": {"preset": "authors-code", "hori
 
 def test_pendulum_reproduces_authors_run():
     # authors' code: 30 iterations, lr 0.03, paper constraint: 1207.17 -> 1044.54, m = 0.1295, l = 5.557
-    r = CoDesign(CodesignConfig(**PEND, iterations=30, lr=0.03)).run(progress=False)
+    r = CoDesign(CodesignConfig(**PEND, method="paper")).run(progress=False)
+    assert r.config.iterations == 30 and r.config.lr == 0.03 and r.config.optimizer == "Adam"
     assert r.initial_cost == pytest.approx(1207.17296, abs=1e-4)
     assert r.final_cost == pytest.approx(1044.502, abs=5e-3)
     assert r.final_design["m"] == pytest.approx(0.1295, rel=0.01)
@@ -27,7 +28,8 @@ def test_pendulum_reproduces_authors_run():
 
 def test_acrobot_reproduces_authors_trends():
     # authors' code: 50 iterations, lr 0.01: 749.56 -> 479.47 at (7.957, 0.762, 0.709, 2.291)
-    r = CoDesign(CodesignConfig(**ACRO_AUTHORS, iterations=50, lr=0.01)).run(progress=False)
+    r = CoDesign(CodesignConfig(**ACRO_AUTHORS, method="paper")).run(progress=False)
+    assert r.config.iterations == 50 and r.config.lr == 0.01
     assert r.initial_cost == pytest.approx(749.56448, abs=1e-4)
     # float64 gradients go further than the authors' float32 ones along the same trend (README)
     assert r.final_cost == pytest.approx(411.808, abs=5e-3)
@@ -92,7 +94,7 @@ def test_resume_after_interruption_gives_the_same_result(tmp_path, monkeypatch):
 
 
 def test_torn_history_line_is_redone(tmp_path):
-    config = CodesignConfig(**PEND, iterations=4)
+    config = CodesignConfig(**PEND, method="paper", iterations=4)
     out = tmp_path / "run"
     CoDesign(config).run(out, progress=False)
     with open(out / "history.jsonl", "a") as f:
@@ -136,14 +138,14 @@ def test_mppi_codesign_lowers_cost():
 
 
 def test_multistart_batch_equals_separate_runs():
-    config = CodesignConfig(**PEND, iterations=4, starts=3, seed=1)
+    config = CodesignConfig(**PEND, method="paper", iterations=4, starts=3, seed=1)
     r = CoDesign(config).run(progress=False)
     cd = CoDesign(config)
     for k in range(3):
         init = dict(zip(cd.space.free_names, cd.phi0[k]))
         d = cd.designs(cd.phi0[k : k + 1])[0].to_dict()
         assert set(init) <= set(d)
-        single = CoDesign(CodesignConfig(**PEND, iterations=4, initial_design=d)).run(progress=False)
+        single = CoDesign(CodesignConfig(**PEND, method="paper", iterations=4, initial_design=d)).run(progress=False)
         assert r.starts[k]["final_cost"] == pytest.approx(single.final_cost, rel=1e-7)
 
 
@@ -155,7 +157,7 @@ def test_failed_solve_is_recorded_not_nan(monkeypatch):
         return j, g * np.nan
 
     monkeypatch.setattr(cdmod.CoDesign, "design_gradient", nan_grad)
-    r = CoDesign(CodesignConfig(**PEND, iterations=6)).run(progress=False)
+    r = CoDesign(CodesignConfig(**PEND, method="paper", iterations=6)).run(progress=False)
     assert r.stop_reason.startswith("solver failure")
     assert all(h["failed"] for h in r.history)
     assert all(np.isfinite(h["design"]["m"]) for h in r.history)
@@ -200,6 +202,8 @@ def test_cli_run_writes_run_directory_and_refuses_overwrite(tmp_path, capsys):
             "codesign",
             "--env",
             "pendulum",
+            "--method",
+            "paper",
             "--iterations",
             "3",
             "--out",
@@ -231,7 +235,23 @@ def test_cli_run_writes_run_directory_and_refuses_overwrite(tmp_path, capsys):
     assert cli(["codesign", "--iterations", "3", "--out", str(out), "--quiet"]) == 2
     assert "exists" in capsys.readouterr().err
     assert (out / "result.json").read_text() == before
-    assert cli(["codesign", "--iterations", "2", "--out", str(out), "--quiet", "--force", "--no-plots"]) == 0
+    assert (
+        cli(
+            [
+                "codesign",
+                "--method",
+                "paper",
+                "--iterations",
+                "2",
+                "--out",
+                str(out),
+                "--quiet",
+                "--force",
+                "--no-plots",
+            ]
+        )
+        == 0
+    )
     assert len((out / "history.jsonl").read_text().splitlines()) == 2
 
 
@@ -249,6 +269,8 @@ def test_killed_process_resumes_to_the_uninterrupted_result(tmp_path):
         "acrobot",
         "--env-kwargs",
         '{"preset": "authors-code", "horizon": 49}',
+        "--method",
+        "paper",
         "--iterations",
         "40",
         "--quiet",

@@ -50,7 +50,7 @@ import torch
 import pendular_envs
 from pendular_envs import Design
 
-from . import gradients
+from . import gradients, newton
 from .constraints import DesignSpace, check_preset, make_design_space
 from .jsonio import json_default, write_atomic
 from .rundirs import LOCK, prepare_dir
@@ -63,6 +63,12 @@ GRADIENT_METHODS = ("adjoint", "autograd")
 #: derivative, at 1e-9 1e-5 off, for about 5 % more solve time.
 ILQR_CODESIGN_TOLERANCE = 1e-9
 RUN_FILES = ("config.json", "history.jsonl", "result.json", "checkpoint.pt")
+METHODS = ("newton", "global", "paper")
+#: defaults of the ``newton``/``global`` methods (see CodesignConfig)
+NEWTON_TOL = 1e-6
+NEWTON_ITERATIONS = 100
+GLOBAL_STARTS = 4
+GLOBAL_SCREEN = 32
 
 
 @dataclass
@@ -78,16 +84,27 @@ class CodesignConfig:
     controller_kwargs: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments of the controller's constructor. For iLQR, ``tolerance`` defaults to
     :data:`ILQR_CODESIGN_TOLERANCE` here (the envelope gradient is exact only at a converged optimum)."""
+    method: str | None = None
+    """Design optimizer. ``newton``: bound-constrained trust-region Newton on the re-solved
+    ``J*`` (exact envelope gradient, Hessian from warm-started re-solves), stopping on the KKT
+    certificate (see :mod:`train.newton`); an accepted step never raises ``J*``. ``global``:
+    ``newton`` from the initial design and from the best designs of a space-filling screen,
+    returning the best. ``paper``: the paper's Algorithm 3, a fixed number of ``torch.optim``
+    steps (Adam with the authors' iterations and lr). Default: ``paper`` when ``lr``, a non-Adam
+    ``optimizer`` or ``optimizer_kwargs`` is set or the controller is MPPI (a noisy ``J*``), else
+    ``newton``."""
     iterations: int | None = None
-    """Outer iterations: each solves the control problem and logs J; the design is updated
-    between consecutive iterations (``iterations - 1`` updates), as in the authors' runs.
-    Default per robot (its declaration's ``codesign.iterations``: pendulum 30, acrobot 50, the authors')."""
+    """``paper``: outer iterations; each solves the control problem and logs J, the design is
+    updated between consecutive iterations (``iterations - 1`` updates), as in the authors' runs;
+    default per robot (its declaration's ``codesign.iterations``: pendulum 30, acrobot 50, the
+    authors'). ``newton``/``global``: the cap on trust-region iterations per start (default 100)."""
     lr: float | None = None
-    """Learning rate of the design optimizer. Default per robot (``codesign.lr``: pendulum 0.03, acrobot 0.01)."""
+    """``paper`` only: learning rate of the design optimizer. Default per robot (``codesign.lr``:
+    pendulum 0.03, acrobot 0.01)."""
     optimizer: str = "Adam"
-    """Any ``torch.optim`` optimizer class name."""
+    """``paper`` only: any ``torch.optim`` optimizer class name."""
     optimizer_kwargs: dict[str, Any] = field(default_factory=dict)
-    """Extra keyword arguments of the optimizer."""
+    """``paper`` only: extra keyword arguments of the optimizer."""
     constraint: str = "paper"
     """Constraint preset: one the robot declares (``paper`` for the paper's robots) or ``none``
     (see :mod:`train.constraints`)."""
@@ -102,13 +119,26 @@ class CodesignConfig:
     (backprop through the sequential rollout); they agree to rounding."""
     seed: int = 0
     """Seed of the controller's noise (MPPI) and of multi-start sampling."""
-    starts: int = 1
-    """Number of initial designs, co-optimized as one batch (the first is ``initial_design``)."""
+    starts: int | None = None
+    """Number of initial designs (the first is ``initial_design``). ``paper``: the others uniform
+    in the free box, co-optimized as one batch; ``newton``: the others from a space-filling set;
+    ``global``: the others are the best screened designs (default 4). Default 1."""
     tol: float | None = None
-    """Stop early when the relative cost change is below ``tol`` and the projected gradient
-    norm below ``grad_tol`` (for every start). ``None``: run all iterations."""
+    """``newton``/``global``: the certificate's tolerance (default 1e-6): converged when every
+    free parameter's projected gradient in scaled coordinates, relative to ``|J*|``, is at most
+    ``tol`` (for a log-scaled parameter: ``|d log J* / d log p| <= tol``). ``paper``: stop early
+    when the relative cost change is below ``tol`` and the projected gradient norm below
+    ``grad_tol`` (for every start); ``None``: run all iterations."""
     grad_tol: float = 1e-6
-    """Projected-gradient threshold of the early stop."""
+    """``paper`` only: projected-gradient threshold of the early stop."""
+    screen: int | None = None
+    """Designs of a space-filling (shifted Halton) set over the free box whose ``J*`` is solved in
+    one batched cold call. ``global``: the extra starts are the best of them (default 32);
+    ``newton``: a check that warns when one of them beats the result (default 0: off)."""
+    basin_check: bool = True
+    """``newton``/``global``: at a converged design, solve the control problem again cold (the
+    controller's multi-start); a lower ``J*`` (another control basin) is adopted and the search
+    goes on from it."""
     check_global: bool = False
     """Evaluate J* on a grid of the feasible set (1 or 2 free parameters) at the end."""
     grid_points: int = 41
@@ -119,17 +149,42 @@ class CodesignConfig:
         c = dataclasses.replace(self)
         env_id = pendular_envs.resolve_env_id(c.env)
         robot = _robot(env_id, c.env_kwargs)
+        if c.controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {list(CONTROLLERS)}, got {c.controller!r}")
+        if c.method is None:
+            paper_only = c.lr is not None or c.optimizer != "Adam" or bool(c.optimizer_kwargs)
+            c.method = "paper" if paper_only or c.controller == "mppi" else "newton"
+        if c.method not in METHODS:
+            raise ValueError(f"method must be one of {list(METHODS)}, got {c.method!r}")
+        if c.method != "paper":
+            for name, value, unset in (
+                ("lr", c.lr, None),
+                ("optimizer", c.optimizer, "Adam"),
+                ("optimizer_kwargs", c.optimizer_kwargs, {}),
+            ):
+                if value != unset:
+                    raise ValueError(f"{name} applies to method 'paper' only, got {name}={value!r} with {c.method!r}")
+            if c.controller != "ilqr":
+                raise ValueError(
+                    f"method {c.method!r} needs a deterministic control solve: use --controller ilqr "
+                    f"(or --method paper for {c.controller})"
+                )
+            if c.tol is None:
+                c.tol = NEWTON_TOL
+        if c.starts is None:
+            c.starts = GLOBAL_STARTS if c.method == "global" else 1
+        if c.screen is None:
+            c.screen = GLOBAL_SCREEN if c.method == "global" else 0
         if c.iterations is None:
-            c.iterations = int(robot.codesign.iterations)
-        if c.lr is None:
+            c.iterations = int(robot.codesign.iterations) if c.method == "paper" else NEWTON_ITERATIONS
+        if c.lr is None and c.method == "paper":
             c.lr = robot.codesign.lr
         if isinstance(c.iterations, bool) or not isinstance(c.iterations, int) or c.iterations < 1:
             raise ValueError(f"iterations must be an integer >= 1, got {c.iterations!r}")
-        if not isinstance(c.lr, (int, float)) or not math.isfinite(c.lr) or c.lr <= 0:
-            raise ValueError(f"lr must be a finite number > 0, got {c.lr!r}")
-        c.lr = float(c.lr)
-        if c.controller not in CONTROLLERS:
-            raise ValueError(f"controller must be one of {list(CONTROLLERS)}, got {c.controller!r}")
+        if c.method == "paper":
+            if not isinstance(c.lr, (int, float)) or not math.isfinite(c.lr) or c.lr <= 0:
+                raise ValueError(f"lr must be a finite number > 0, got {c.lr!r}")
+            c.lr = float(c.lr)
         if c.gradient not in GRADIENTS:
             raise ValueError(f"gradient must be one of {list(GRADIENTS)}, got {c.gradient!r}")
         if c.gradient_method not in GRADIENT_METHODS:
@@ -141,8 +196,16 @@ class CodesignConfig:
             raise ValueError(f"optimizer must be a torch.optim class name (e.g. Adam, SGD), got {c.optimizer!r}")
         if isinstance(c.starts, bool) or not isinstance(c.starts, int) or c.starts < 1:
             raise ValueError(f"starts must be an integer >= 1, got {c.starts!r}")
-        if c.tol is not None and not (isinstance(c.tol, (int, float)) and c.tol > 0):
-            raise ValueError(f"tol must be a number > 0 or None, got {c.tol!r}")
+        if c.tol is not None and not (
+            isinstance(c.tol, (int, float)) and not isinstance(c.tol, bool) and math.isfinite(c.tol) and c.tol > 0
+        ):
+            raise ValueError(f"tol must be a finite number > 0 or None, got {c.tol!r}")
+        if isinstance(c.screen, bool) or not isinstance(c.screen, int) or c.screen < 0:
+            raise ValueError(f"screen must be an integer >= 0, got {c.screen!r}")
+        if c.method == "global" and c.screen < c.starts - 1:
+            raise ValueError(f"method 'global' needs screen >= starts - 1 = {c.starts - 1}, got screen={c.screen}")
+        if not isinstance(c.basin_check, bool):
+            raise ValueError(f"basin_check must be true or false, got {c.basin_check!r}")
         if not (isinstance(c.grad_tol, (int, float)) and c.grad_tol >= 0):
             raise ValueError(f"grad_tol must be a number >= 0, got {c.grad_tol!r}")
         if isinstance(c.grid_points, bool) or not isinstance(c.grid_points, int) or c.grid_points < 2:
@@ -228,6 +291,55 @@ class Solve:
     gains: np.ndarray | None = None
 
 
+@dataclass
+class LocalSearch:
+    """State of one trust-region Newton search (checkpointed as plain floats, lists, tensors)."""
+
+    phi: list[float]
+    """Current (accepted) free parameters."""
+    cost: float
+    """Re-solved J* there."""
+    grad: list[float]
+    """Envelope gradient dJ*/dphi there."""
+    controls: np.ndarray
+    """Optimal controls there (H, nu): the warm start of every solve near it."""
+    radius: float = newton.RADIUS_INIT
+    """Trust radius in scaled coordinates."""
+    hessian: list[list[float]] | None = None
+    """d^2 J*/dz^2 at ``phi`` once computed (kept across rejected steps)."""
+    solves: int = 0
+    """Control solves spent by this search."""
+    basin_checked: bool = False
+    """Whether a cold solve has checked the current design's control basin."""
+    done: bool = False
+    stop_reason: str | None = None
+
+    @classmethod
+    def at(cls, phi: np.ndarray, s: Solve, row: int, solves: int) -> LocalSearch:
+        return cls(phi.tolist(), float(s.cost[row]), s.grad[row].tolist(), s.controls[row].copy(), solves=solves)
+
+    def adopt(self, phi: np.ndarray, s: Solve, radius: float) -> None:
+        """Move to ``phi`` with the solve's J*, gradient and controls (a new model is needed)."""
+        self.phi = [float(v) for v in phi]
+        self.cost = float(s.cost[0])
+        self.grad = s.grad[0].tolist()
+        self.controls = s.controls[0].copy()
+        self.radius = radius
+        self.hessian = None
+        self.basin_checked = False
+
+    def to_state(self) -> dict[str, Any]:
+        state = dataclasses.asdict(self)
+        state["controls"] = torch.from_numpy(np.ascontiguousarray(self.controls))
+        return state
+
+    @classmethod
+    def from_state(cls, state: dict[str, Any]) -> LocalSearch:
+        values = dict(state)
+        values["controls"] = np.asarray(values["controls"], dtype=np.float64)
+        return cls(**values)
+
+
 class CoDesign:
     """A co-design run bound to a config (and optionally a run directory)."""
 
@@ -242,13 +354,19 @@ class CoDesign:
         self.initial_design = design_cls.coerce(c.initial_design, self.base.design)
         self.space: DesignSpace = make_design_space(design_cls, self.initial_design, c.constraint, c.bounds)
         phi0 = self.space.from_design(self.initial_design)[None, :]
-        if c.starts > 1:
+        assert c.starts is not None  # resolved() filled it
+        if c.starts > 1 and c.method == "paper":
             rng = np.random.default_rng(np.random.SeedSequence([c.seed, 7919]))
             phi0 = np.concatenate([phi0, self.space.sample(c.starts - 1, rng)], axis=0)
+        elif c.starts > 1 and c.method == "newton":
+            rng = np.random.default_rng(np.random.SeedSequence([c.seed, 7919]))
+            phi0 = np.concatenate([phi0, self.space.space_filling(c.starts - 1, rng)], axis=0)
+        #: initial free parameters of the starts (``global``: the first; the others come from the screen)
         self.phi0 = phi0
         # Validates controller kwargs now, before anything is written.
         self._controller_for(0)
-        _check_optimizer(c)
+        if c.method == "paper":
+            _check_optimizer(c)
         if c.check_global and self.space.dim > 2:
             raise ValueError(
                 f"check_global needs 1 or 2 free design parameters; constraint {c.constraint!r} leaves "
@@ -331,6 +449,11 @@ class CoDesign:
             return self._run(store, resume=resume, progress=progress)
 
     def _run(self, store: RunStore | None, *, resume: bool, progress: bool) -> CodesignResult:
+        if self.config.method == "paper":
+            return self._run_paper(store, resume=resume, progress=progress)
+        return self._run_newton(store, resume=resume, progress=progress)
+
+    def _run_paper(self, store: RunStore | None, *, resume: bool, progress: bool) -> CodesignResult:
         c = self.config
         phi = torch.tensor(self.phi0, dtype=torch.float64, requires_grad=True)
         optimizer = getattr(torch.optim, c.optimizer)([phi], lr=c.lr, **c.optimizer_kwargs)
@@ -431,6 +554,279 @@ class CoDesign:
             store.write_result(result)
         return result
 
+    # ---- the default: trust-region Newton on J* (train.newton) -----------------------------
+    def _run_newton(self, store: RunStore | None, *, resume: bool, progress: bool) -> CodesignResult:
+        c = self.config
+        assert c.iterations is not None and c.tol is not None and c.screen is not None
+        coords = newton.Coordinates.of_box(self.space.free_lower, self.space.free_upper)
+        history: list[dict[str, Any]] = []
+        searches: list[LocalSearch] = []
+        screen: dict[str, Any] | None = None
+        start_iteration = 0
+        wall0 = time.perf_counter()
+        if resume:
+            if store is None:
+                raise ValueError("resume needs a run directory")
+            ckpt = store.load_checkpoint()
+            if ckpt.get("searches") is not None:
+                searches = [LocalSearch.from_state(x) for x in ckpt["searches"]]
+                screen = ckpt.get("screen")
+                start_iteration = ckpt["next_iteration"]
+                wall0 -= float(ckpt.get("wall_time", 0.0))
+            history = store.truncate_history(start_iteration)
+        elif store is not None:
+            store.write_config(self)
+        if not searches:
+            history = store.truncate_history(0) if store is not None else []
+            if c.screen > 0:
+                screen = self._screen(c.screen)
+            searches = self._initial_searches(screen)
+        bar = _progress(c.iterations, start_iteration, progress, self.env_id)
+        it = start_iteration
+        while it < c.iterations and not all(x.done for x in searches):
+            t0 = time.perf_counter()
+            lines = []
+            for k, search in enumerate(searches):
+                if not search.done:
+                    lines.append(self._newton_iteration(search, k, it, coords, t0))
+            history.extend(lines)
+            it += 1
+            if store is not None:
+                store.append_history(lines)
+                store.save_checkpoint(
+                    {
+                        "next_iteration": it,
+                        "searches": [x.to_state() for x in searches],
+                        "screen": screen,
+                        "wall_time": time.perf_counter() - wall0,
+                    }
+                )
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix_str(_postfix_newton(lines[0]))
+        if bar is not None:
+            bar.close()
+        for search in searches:
+            if not search.done:
+                search.stop_reason = f"iterations (cap {c.iterations} reached; certificate above tol {c.tol:g})"
+        result = self._result_newton(history, searches, screen, time.perf_counter() - wall0, coords)
+        if store is not None:
+            store.write_result(result)
+        return result
+
+    def _screen(self, n: int) -> dict[str, Any]:
+        """J* at ``n`` space-filling designs, one batched cold solve (the controller's multi-start)."""
+        rng = np.random.default_rng(np.random.SeedSequence([self.config.seed, 104729]))
+        free = self.space.space_filling(n, rng)
+        t0 = time.perf_counter()
+        s = self.solve(free, None, 0)
+        cost = np.where(np.isfinite(s.cost), s.cost, np.inf)
+        return {
+            "free": free.tolist(),
+            "cost": [float(v) if np.isfinite(v) else None for v in cost],
+            "controls": torch.from_numpy(s.controls.copy()),
+            "solve_time": time.perf_counter() - t0,
+        }
+
+    def _initial_searches(self, screen: dict[str, Any] | None) -> list[LocalSearch]:
+        """Cold solves at the starts: the initial design, then (global) the best screened designs."""
+        c = self.config
+        assert c.starts is not None
+        out = []
+        first = self.solve(self.phi0, None, 0)
+        for k in range(self.phi0.shape[0]):
+            out.append(LocalSearch.at(self.phi0[k], first, k, solves=1))
+        if c.method == "global" and screen is not None and c.starts > 1:
+            cost = np.array([np.inf if v is None else v for v in screen["cost"]])
+            order = [int(i) for i in np.argsort(cost, kind="stable") if np.isfinite(cost[i])][: c.starts - 1]
+            free = np.array(screen["free"])[order]
+            # warm-started from the screen's own solutions: the same control basins, at the run's tolerance
+            again = self.solve(free, screen["controls"].numpy()[order], 0)
+            for row in range(len(order)):
+                out.append(LocalSearch.at(free[row], again, row, solves=1))
+        return out
+
+    def _warm_solve(self, phi: np.ndarray, controls: np.ndarray) -> Solve:
+        """Control solve at ``phi (k,)`` warm-started from ``controls (H, nu)`` (no random starts)."""
+        return self.solve(phi[None, :], controls[None], 0)
+
+    def _newton_iteration(self, search: LocalSearch, k: int, it: int, coords: newton.Coordinates, t0: float) -> dict:
+        """One trust-region iteration of ``search`` (updated in place); returns its history line."""
+        c = self.config
+        assert c.tol is not None
+        phi = np.array(search.phi)
+        grad_z = np.array(search.grad) * coords.dphi_dz(phi)
+        cert = newton.certificate(phi, grad_z, search.cost, coords)
+        design = self.designs(phi[None])[0]
+        line: dict[str, Any] = {
+            "iteration": it,
+            "start": k,
+            "design": design.to_dict(),
+            "free": phi.tolist(),
+            "cost": search.cost,
+            "grad": list(search.grad),
+            "projected_grad_norm": float(np.linalg.norm(newton.projected_gradient(phi, np.array(search.grad), coords))),
+            "certificate": cert,
+            "active_bounds": self.space.active_bounds(design),
+            "radius": search.radius,
+            "max_abs_u": float(np.max(np.abs(search.controls))),
+            "failed": False,
+        }
+        if not (np.isfinite(search.cost) and np.all(np.isfinite(grad_z))):
+            search.done = True
+            search.stop_reason = "solver failure (non-finite J* or gradient at the start)"
+            line.update(failed=True, cost=None, grad=None, event="solver failure")
+            return self._finish_line(line, search, t0)
+        if cert <= c.tol:
+            if c.basin_check and not search.basin_checked:
+                cold = self.solve(phi[None], None, it)
+                search.solves += 1
+                search.basin_checked = True
+                if np.isfinite(cold.cost[0]) and cold.cost[0] < search.cost - 1e-9 * abs(search.cost):
+                    line["event"] = f"basin check: a cold solve found J* {cold.cost[0]:.6f}, search goes on"
+                    search.adopt(phi, cold, newton.RADIUS_INIT)
+                    return self._finish_line(line, search, t0)
+            search.done = True
+            search.stop_reason = "converged"
+            line["event"] = "converged"
+            return self._finish_line(line, search, t0)
+        if search.hessian is None:
+            search.hessian = self._hessian(phi, grad_z, search, coords).tolist()
+        step = newton.trust_region_step(phi, grad_z, np.array(search.hessian), search.radius, coords)
+        trial = coords.to_phi(step.z)
+        sol = self._warm_solve(trial, search.controls)
+        search.solves += 1
+        cost = float(sol.cost[0])
+        finite = bool(np.isfinite(cost) and np.all(np.isfinite(sol.grad)))
+        ratio = (search.cost - cost) / step.predicted if finite and step.predicted > 0 else -np.inf
+        accepted = finite and cost < search.cost and ratio >= newton.ACCEPT
+        size = float(np.max(np.abs(step.s), initial=0.0))
+        line.update(trial_free=trial.tolist(), trial_cost=cost if finite else None, ratio=float(ratio))
+        line["accepted"] = accepted
+        radius = newton.update_radius(search.radius, float(ratio), size)
+        if accepted:
+            search.adopt(trial, sol, radius)
+            line["event"] = "step accepted"
+        else:
+            search.radius = radius
+            line["event"] = "step rejected"
+            if radius < newton.RADIUS_MIN or size == 0.0:
+                search.done = True
+                search.stop_reason = (
+                    f"stalled (no step lowers J*; trust radius {radius:.3g}, certificate {cert:.3g} > tol {c.tol:g})"
+                )
+        return self._finish_line(line, search, t0)
+
+    def _finish_line(self, line: dict[str, Any], search: LocalSearch, t0: float) -> dict[str, Any]:
+        line["control_solves"] = search.solves
+        line["wall_time"] = time.perf_counter() - t0
+        return line
+
+    def _hessian(
+        self, phi: np.ndarray, grad_z: np.ndarray, search: LocalSearch, coords: newton.Coordinates
+    ) -> np.ndarray:
+        """``d^2 J*/dz^2`` by forward differences of the envelope gradient of re-solved controls.
+
+        Only the free coordinates' columns (the step holds the others at their bounds); the
+        difference goes inwards at an upper bound.
+        """
+        k = phi.shape[0]
+        z = coords.to_z(phi)
+        at_lo, at_hi = newton.active_bounds(phi, grad_z, coords)
+        h = np.zeros((k, k))
+        for i in np.flatnonzero(~(at_lo | at_hi)):
+            step = newton.FD_STEP if z[i] + newton.FD_STEP <= coords.z_upper[i] else -newton.FD_STEP
+            zi = z.copy()
+            zi[i] += step
+            phi_i = coords.to_phi(zi)
+            sol = self._warm_solve(phi_i, search.controls)
+            search.solves += 1
+            h[:, i] = (sol.grad[0] * coords.dphi_dz(phi_i) - grad_z) / step
+        if not np.all(np.isfinite(h)):
+            # a failed neighbouring solve: fall back to a gradient step of about one scaled unit
+            return np.diag(np.maximum(np.abs(grad_z), 1e-12 * abs(search.cost)))
+        return 0.5 * (h + h.T)
+
+    def _result_newton(
+        self,
+        history: list[dict[str, Any]],
+        searches: list[LocalSearch],
+        screen: dict[str, Any] | None,
+        wall: float,
+        coords: newton.Coordinates,
+    ) -> CodesignResult:
+        per_start = []
+        for k, search in enumerate(searches):
+            rows = [h for h in history if h["start"] == k]
+            phi = np.array(search.phi)
+            design = self.designs(phi[None])[0]
+            grad_z = np.array(search.grad) * coords.dphi_dz(phi)
+            at_lo, at_hi = newton.active_bounds(phi, grad_z, coords)
+            per_start.append(
+                {
+                    "start": k,
+                    "initial_design": rows[0]["design"] if rows else design.to_dict(),
+                    "initial_cost": rows[0]["cost"] if rows else search.cost,
+                    "final_design": design.to_dict(),
+                    "final_cost": search.cost,
+                    "best_iteration": rows[-1]["iteration"] if rows else 0,
+                    "best_cost": search.cost,
+                    "best_design": design.to_dict(),
+                    "active_bounds": self.space.active_bounds(design),
+                    "constraint_residual": self.space.max_violation(design),
+                    "iterations": rows[-1]["iteration"] if rows else 0,
+                    "stop_reason": search.stop_reason,
+                    "certificate": {
+                        "relative_projected_gradient": newton.certificate(phi, grad_z, search.cost, coords),
+                        "tol": self.config.tol,
+                        "free": list(self.space.free_names),
+                        "final_free": search.phi,
+                        "gradient": list(search.grad),
+                        "projected_gradient_scaled": newton.projected_gradient(phi, grad_z, coords).tolist(),
+                        "scaling": ["log" if v else "linear" for v in coords.log],
+                        "held_at_lower": [n for n, a in zip(self.space.free_names, at_lo) if a],
+                        "held_at_upper": [n for n, a in zip(self.space.free_names, at_hi) if a],
+                    },
+                    "control_solves": search.solves,
+                }
+            )
+        finals = np.array([p["final_cost"] for p in per_start])
+        best = int(np.argmin(finals))
+        search = searches[best]
+        phi = np.array(search.phi)
+        states = gradients.rollout_states(self.twin, search.controls[None], self.space.numpy_design(phi[None]))[0]
+        solves = sum(x.solves for x in searches) + (len(screen["cost"]) if screen is not None else 0)
+        result = CodesignResult(
+            config=self.config,
+            env_id=self.env_id,
+            starts=per_start,
+            best_start=best,
+            stop_reason=search.stop_reason or "",
+            wall_time=wall,
+            history=history,
+            final_controls=search.controls,
+            final_states=states,
+            space=self.space,
+            control_solves=solves,
+        )
+        if screen is not None:
+            cost = np.array([np.inf if v is None else v for v in screen["cost"]])
+            i = int(np.argmin(cost))
+            gap = float(search.cost - cost[i])
+            result.screen = {
+                "designs": len(cost),
+                "best_cost": float(cost[i]),
+                "best_design": self.designs(np.array(screen["free"][i : i + 1]))[0].to_dict(),
+                "better_than_result": bool(gap > 1e-6 * abs(cost[i])),
+                "solve_time": screen["solve_time"],
+            }
+            if result.screen["better_than_result"]:
+                result.warnings.append(
+                    f"a screened design has J* {cost[i]:.6f} < the result's {search.cost:.6f}: another basin "
+                    f"is better; try --method global"
+                )
+        return result
+
     def _result(self, history: list[dict[str, Any]], stop_reason: str, wall: float, last: Solve) -> CodesignResult:
         n = self.phi0.shape[0]
         per_start = []
@@ -486,6 +882,11 @@ class CodesignResult:
     final_states: np.ndarray
     space: DesignSpace
     global_check: dict[str, Any] | None = None
+    control_solves: int | None = None
+    """Control solves of the run (every start, the screen's designs included)."""
+    screen: dict[str, Any] | None = None
+    """The space-filling screen's best design and whether it beats the result."""
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def best(self) -> dict[str, Any]:
@@ -533,6 +934,13 @@ class CodesignResult:
         }
         if self.global_check is not None:
             out["global_check"] = self.global_check
+        out["method"] = self.config.method
+        if self.config.method != "paper":
+            out["certificate"] = self.best["certificate"]
+            out["control_solves"] = self.control_solves
+        if self.screen is not None:
+            out["screen"] = self.screen
+        out["warnings"] = list(self.warnings)
         return out
 
 
@@ -834,6 +1242,15 @@ def _progress(total: int, initial: int, enabled: bool, label: str) -> Any:
     from tqdm import tqdm
 
     return tqdm(total=total, initial=initial, desc=f"co-design {label}", unit="it", dynamic_ncols=True)
+
+
+def _postfix_newton(line: dict[str, Any]) -> str:
+    d = " ".join(f"{k}={v:.4g}" for k, v in line["design"].items())
+    active = ",".join(line["active_bounds"]) or "none"
+    return (
+        f"J*={line['cost']:.6f} {d} kkt={line['certificate']:.2e} active={active} "
+        f"solves={line['control_solves']} {line.get('event', '')}"
+    )
 
 
 def _postfix(line: dict[str, Any]) -> str:

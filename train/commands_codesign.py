@@ -12,6 +12,7 @@ from .codesign import (
     CONTROLLERS,
     GRADIENT_METHODS,
     GRADIENTS,
+    METHODS,
     CoDesign,
     CodesignConfig,
     RunStore,
@@ -44,6 +45,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 #: (constraint presets are per robot: CodesignConfig.resolved checks them)
 CHOICES = {
     "controller": CONTROLLERS,
+    "method": METHODS,
     "gradient": GRADIENTS,
     "gradient_method": GRADIENT_METHODS,
 }
@@ -88,6 +90,14 @@ def _summary(result: Any, out: Path) -> None:
     fmt = ", ".join(f"{k}={v:.4g}" for k, v in b["final_design"].items())
     print(f"J: {b['initial_cost']:.4f} -> {b['final_cost']:.4f}  final design: {fmt}")
     print(f"active bounds: {b['active_bounds'] or 'none'}; stop: {result.stop_reason}; {result.wall_time:.2f} s")
+    if "certificate" in b:
+        cert = b["certificate"]
+        print(
+            f"certificate: relative projected gradient {cert['relative_projected_gradient']:.3g} "
+            f"(tol {cert['tol']:g}); control solves: {result.control_solves}"
+        )
+    for warning in result.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
     if len(result.starts) > 1:
         s = result.to_dict()["final_cost_spread"]
         print(f"{len(result.starts)} starts: final J min {s['min']:.2f} mean {s['mean']:.2f} max {s['max']:.2f}")

@@ -166,6 +166,35 @@ class DesignSpace:
         mesh = np.meshgrid(*axes, indexing="ij")
         return np.stack([m.reshape(-1) for m in mesh], axis=-1)
 
+    def space_filling(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """``n`` points of a randomly shifted Halton set over the free box: ``(n, k)``.
+
+        Low discrepancy in any dimension (unlike :meth:`grid`'s ``points**k``); the random
+        (Cranley-Patterson) shift makes the set depend on ``rng`` only.  Axes are spaced like
+        :meth:`grid` (geometrically when spanning more than a factor 10 with a positive low end).
+        """
+        primes = [2, 3, 5, 7, 11, 13, 17, 19, 23, 29][: self.dim]
+        if len(primes) < self.dim:
+            raise ValueError(f"space_filling supports up to 10 free parameters, this space has {self.dim}")
+        unit = np.empty((n, self.dim))
+        for j, base in enumerate(primes):
+            for i in range(n):
+                # radical inverse of i + 1 in this base (the Halton coordinate)
+                q, f, k = 0.0, 1.0 / base, i + 1
+                while k > 0:
+                    q += f * (k % base)
+                    k //= base
+                    f /= base
+                unit[i, j] = q
+        unit = (unit + rng.uniform(size=self.dim)) % 1.0
+        out = np.empty_like(unit)
+        for j, (lo, hi) in enumerate(zip(self.free_lower, self.free_upper)):
+            if lo > 0 and hi / lo > 10:
+                out[:, j] = np.exp(np.log(lo) + unit[:, j] * (np.log(hi) - np.log(lo)))
+            else:
+                out[:, j] = lo + unit[:, j] * (hi - lo)
+        return np.clip(out, self.free_lower, self.free_upper)
+
     def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """``n`` free vectors uniform in the free box: ``(n, k)``."""
         return rng.uniform(self.free_lower, self.free_upper, size=(n, self.dim))

@@ -383,6 +383,7 @@ def codesign_runs(cfg: ReproduceConfig) -> dict[str, Any]:
             env_kwargs=env_kwargs(robot, setting, controller),
             controller=controller,
             controller_kwargs=dict(ckw),
+            method="paper",  # Algorithm 3 as the authors ran it (Adam, their iterations and lr)
             iterations=cfg.pendulum_iterations if robot == "pendulum" else cfg.acrobot_iterations,
             constraint="paper",
             grid_points=cfg.grid_points,

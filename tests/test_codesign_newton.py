@@ -1,0 +1,170 @@
+"""The default co-design (trust-region Newton on J*): oracles on the optimum, its certificate, resume."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from pendular.train import newton
+from pendular.train.cli import main as cli
+from pendular.train.codesign import CoDesign, CodesignConfig, RunStore, resume
+
+PEND = {"env": "pendulum", "env_kwargs": {"horizon": 49}}
+ACRO_AUTHORS = {"env": "acrobot", "env_kwargs": {"preset": "authors-code", "horizon": 49}}
+#: m l^2 = 4 with the bounds opened: J*(m) has an interior minimum near m = 0.022 (FACTS)
+PEND_OPEN = {**PEND, "bounds": {"m": [0.005, 20.0], "l": [0.1, 40.0]}}
+
+
+def resolved_cost(cd, free, warm):
+    """J* re-solved at free parameters ``free (k,)``, warm-started from ``warm``: (J*, controls)."""
+    s = cd.solve(np.asarray(free, dtype=float)[None], warm[None], 0)
+    return float(s.cost[0]), s.controls[0]
+
+
+def test_pendulum_paper_problem_converges_to_the_bound_with_certificate():
+    r = CoDesign(CodesignConfig(**PEND)).run(progress=False)
+    d = r.to_dict()
+    assert r.config.method == "newton" and r.stop_reason == "converged"
+    # CasADi + IPOPT simultaneous: 1034.124 at m = 0.05 (FACTS)
+    assert r.final_cost == pytest.approx(1034.1241, abs=2e-4)
+    assert r.final_design["m"] == 0.05
+    assert d["active_bounds"] == ["m>=0.05"] and d["certificate"]["held_at_lower"] == ["m"]
+    assert d["certificate"]["relative_projected_gradient"] <= 1e-6
+    assert d["control_solves"] == sum(s["control_solves"] for s in r.starts) > 0
+    costs = r.costs()
+    assert all(b <= a for a, b in zip(costs, costs[1:]))  # accepted steps never raise J*
+    # oracle: re-solved J* rises going inwards from the active bound (the gradient points outwards)
+    cd = CoDesign(CodesignConfig(**PEND))
+    j_in, _ = resolved_cost(cd, [0.05 * (1 + 1e-4)], r.final_controls)
+    assert j_in > r.final_cost
+
+
+def test_interior_optimum_matches_golden_section_search_of_resolved_cost():
+    config = CodesignConfig(**PEND_OPEN)
+    r = CoDesign(config).run(progress=False)
+    assert r.stop_reason == "converged" and r.best["active_bounds"] == []
+    m_star = r.final_design["m"]
+    cd = CoDesign(config)
+    # independent search: a dense grid of re-solved J* (cold, batched), refined by golden section
+    grid = cd.space.grid(41)
+    coarse = cd.solve(grid, None, 0)
+    i = int(np.argmin(coarse.cost))
+    lo, hi = float(grid[max(i - 1, 0), 0]), float(grid[min(i + 1, len(grid) - 1), 0])
+    warm = coarse.controls[i]
+    inv = (math.sqrt(5) - 1) / 2
+    a, b = lo, hi
+    c1, c2 = b - inv * (b - a), a + inv * (b - a)
+    f1, _ = resolved_cost(cd, [c1], warm)
+    f2, _ = resolved_cost(cd, [c2], warm)
+    while b - a > 1e-7 * b:
+        if f1 < f2:
+            b, c2, f2 = c2, c1, f1
+            c1 = b - inv * (b - a)
+            f1, _ = resolved_cost(cd, [c1], warm)
+        else:
+            a, c1, f1 = c1, c2, f2
+            c2 = a + inv * (b - a)
+            f2, _ = resolved_cost(cd, [c2], warm)
+    golden_m, golden_j = 0.5 * (a + b), min(f1, f2)
+    assert r.final_cost == pytest.approx(golden_j, rel=1e-6)
+    assert r.final_cost <= golden_j * (1 + 1e-9)
+    # J* is flat at the minimum: the design agrees to the square root of J*'s precision
+    assert m_star == pytest.approx(golden_m, rel=1e-3)
+    # oracle: central differences of re-solved J* vanish at the interior optimum
+    h = 1e-4 * m_star
+    jp, _ = resolved_cost(cd, [m_star + h], r.final_controls)
+    jm, _ = resolved_cost(cd, [m_star - h], r.final_controls)
+    assert abs(jp - jm) / (2 * h) * m_star / r.final_cost < 1e-5
+
+
+def test_hessian_equals_second_differences_of_resolved_cost():
+    cd = CoDesign(CodesignConfig(**PEND_OPEN))
+    coords = newton.Coordinates.of_box(cd.space.free_lower, cd.space.free_upper)
+    phi = np.array([0.3])
+    s = cd.solve(phi[None], None, 0)
+    from pendular.train.codesign import LocalSearch
+
+    search = LocalSearch.at(phi, s, 0, solves=0)
+    grad_z = s.grad[0] * coords.dphi_dz(phi)
+    hess = cd._hessian(phi, grad_z, search, coords)
+    z, h = coords.to_z(phi), 1e-2
+    jp, _ = resolved_cost(cd, coords.to_phi(z + h), s.controls[0])
+    jm, _ = resolved_cost(cd, coords.to_phi(z - h), s.controls[0])
+    second = (jp - 2 * float(s.cost[0]) + jm) / h**2
+    assert hess[0, 0] == pytest.approx(second, rel=2e-2)
+
+
+def test_continuing_a_converged_run_does_not_move_the_design():
+    r = CoDesign(CodesignConfig(**PEND_OPEN)).run(progress=False)
+    again = CoDesign(CodesignConfig(**PEND_OPEN, initial_design=r.final_design)).run(progress=False)
+    assert again.stop_reason == "converged"
+    for name, value in r.final_design.items():
+        assert again.final_design[name] == pytest.approx(value, rel=1e-6)
+
+
+def test_newton_resume_after_interruption_gives_the_same_result(tmp_path, monkeypatch):
+    config = CodesignConfig(**ACRO_AUTHORS)
+    full = CoDesign(config).run(tmp_path / "full", progress=False)
+    real = CoDesign._newton_iteration
+
+    def dying(self, search, k, it, coords, t0):
+        if it == 1:
+            raise KeyboardInterrupt
+        return real(self, search, k, it, coords, t0)
+
+    out = tmp_path / "cut"
+    monkeypatch.setattr(CoDesign, "_newton_iteration", dying)
+    with pytest.raises(KeyboardInterrupt):
+        CoDesign(config).run(out, progress=False)
+    monkeypatch.setattr(CoDesign, "_newton_iteration", real)
+    assert len(RunStore(out).read_history()) == 1
+    _, resumed = resume(out, progress=False)
+    assert resumed.final_cost == full.final_cost and resumed.final_design == full.final_design
+    a = [h["cost"] for h in RunStore(out).read_history()]
+    b = [h["cost"] for h in RunStore(tmp_path / "full").read_history()]
+    assert a == b
+    result = json.loads((out / "result.json").read_text())
+    assert result["stop_reason"] == "converged" and result["method"] == "newton"
+
+
+def test_paper_mode_is_the_default_with_lr_or_mppi():
+    assert CodesignConfig(**PEND, lr=0.05).resolved().method == "paper"
+    assert CodesignConfig(**PEND, controller="mppi").resolved().method == "paper"
+    assert CodesignConfig(**PEND).resolved().method == "newton"
+    with pytest.raises(ValueError, match="lr applies to method 'paper' only"):
+        CodesignConfig(**PEND, method="newton", lr=0.1).resolved()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--tol", "0"], "tol must be a finite number > 0"),
+        (["--tol", "-1e-6"], "tol must be a finite number > 0"),
+        (["--method", "bfgs"], "method must be one of"),
+        (["--method", "newton", "--controller", "mppi"], "needs a deterministic control solve"),
+        (["--bounds", '{"m": [2, 5]}'], "outside its bounds"),
+        (["--bounds", '{"m": [0.05, 0.2], "l": [0.1, 1]}'], "leave no feasible design"),
+        (["--screen", "-1"], "screen must be"),
+        (["--method", "global", "--starts", "5", "--screen", "2"], "needs screen >= starts - 1"),
+    ],
+)
+def test_cli_bad_input_exits_2_before_writing(tmp_path, capsys, args, message):
+    out = tmp_path / "run"
+    assert cli(["codesign", *args, "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_box_qp_is_exact_against_a_dense_search():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        a = rng.standard_normal((2, 2))
+        h = a @ a.T + 0.1 * np.eye(2)
+        g = rng.standard_normal(2)
+        lo, hi = -rng.uniform(0.1, 1, 2), rng.uniform(0.1, 1, 2)
+        s = newton.box_qp(g, h, lo, hi)
+        xs = np.stack(np.meshgrid(np.linspace(lo[0], hi[0], 201), np.linspace(lo[1], hi[1], 201)), -1).reshape(-1, 2)
+        vals = xs @ g + 0.5 * np.einsum("ni,ij,nj->n", xs, h, xs)
+        assert g @ s + 0.5 * s @ h @ s <= vals.min() + 1e-12
+        assert np.all(s >= lo) and np.all(s <= hi)

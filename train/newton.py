@@ -1,0 +1,190 @@
+"""Bound-constrained trust-region Newton on the free design parameters (the default co-design).
+
+The design problem is ``min_phi J*(phi)`` over the free box ``lower <= phi <= upper`` of a
+:class:`~train.constraints.DesignSpace`, where ``J*(phi)`` is the optimal control cost, re-solved
+(warm-started) at every design.  Each iteration, in scaled coordinates ``z`` (``log phi`` for a
+positive box spanning more than a factor 10, so that a mass of 0.05 and one of 20 get the same
+resolution; ``phi`` otherwise):
+
+1. the gradient ``g = dJ*/dz`` is the exact envelope gradient at the re-solved controls;
+2. the KKT certificate is the projected gradient ``P g``: the components of ``g`` pushing a
+   parameter out of its box at an active bound are zeroed.  The run has converged when
+   ``max_i |P g|_i / |J*| <= tol`` (in log coordinates: the largest elasticity
+   ``d log J* / d log phi_i`` of a free parameter);
+3. the Hessian ``d^2 J*/dz^2`` of the *re-solved* cost (controls follow the design) is the forward
+   difference of the envelope gradient along each free coordinate, one warm-started control solve
+   per free coordinate;
+4. the step ``s`` minimizes the quadratic model ``g.s + s.H s / 2`` (``H`` made positive definite)
+   over the box intersected with the trust region ``|s|_inf <= radius``;
+5. the trial design is accepted only if its re-solved ``J*`` (warm-started from the current
+   controls) is below the current one by at least ``ACCEPT`` times the model's predicted decrease,
+   so an accepted step never raises ``J*``; otherwise the radius shrinks and the step is recomputed
+   from the same model (no new solves).
+
+Everything here is pure NumPy on small arrays (``k`` free parameters, ``k <= 4`` for the robots of
+this package); the control solves live in :mod:`train.codesign`.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+#: accept a trial when the actual decrease is at least this fraction of the predicted one
+ACCEPT = 1e-4
+#: forward-difference step of the Hessian in scaled coordinates (log units: 0.3 % of the value).
+#: Measured on the pendulum at the co-design control tolerance: 1e-4 is 14 % off (the control
+#: solve's rounding in the gradient), 3e-3 under 1 %
+FD_STEP = 3e-3
+#: initial and largest trust radius, scaled coordinates (log units: factors e and e^3)
+RADIUS_INIT = 1.0
+RADIUS_MAX = 3.0
+#: below this radius the run stops as stalled
+RADIUS_MIN = 1e-12
+
+
+@dataclass(frozen=True)
+class Coordinates:
+    """Scaled coordinates ``z`` of the free box (``log`` per wide positive axis)."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+    log: np.ndarray  # bool per axis
+
+    @classmethod
+    def of_box(cls, lower: np.ndarray, upper: np.ndarray) -> Coordinates:
+        lower = np.asarray(lower, dtype=np.float64)
+        upper = np.asarray(upper, dtype=np.float64)
+        return cls(lower, upper, (lower > 0) & (upper / np.where(lower > 0, lower, 1.0) > 10))
+
+    @property
+    def z_lower(self) -> np.ndarray:
+        return self.to_z(self.lower)
+
+    @property
+    def z_upper(self) -> np.ndarray:
+        return self.to_z(self.upper)
+
+    def to_z(self, phi: np.ndarray) -> np.ndarray:
+        phi = np.asarray(phi, dtype=np.float64)
+        return np.where(self.log, np.log(np.where(self.log, phi, 1.0)), phi)
+
+    def to_phi(self, z: np.ndarray) -> np.ndarray:
+        """``phi`` of ``z``; a ``z`` at (or beyond) a bound gives the bound exactly."""
+        phi = np.where(self.log, np.exp(np.where(self.log, z, 0.0)), z)
+        phi = np.where(z <= self.z_lower, self.lower, phi)
+        phi = np.where(z >= self.z_upper, self.upper, phi)
+        return np.clip(phi, self.lower, self.upper)
+
+    def dphi_dz(self, phi: np.ndarray) -> np.ndarray:
+        return np.where(self.log, phi, 1.0)
+
+
+def active_bounds(phi: np.ndarray, grad_z: np.ndarray, coords: Coordinates) -> tuple[np.ndarray, np.ndarray]:
+    """Masks of parameters held at their lower / upper bound by a gradient pushing outwards."""
+    at_lo = (phi <= coords.lower) & (grad_z > 0)
+    at_hi = (phi >= coords.upper) & (grad_z < 0)
+    return at_lo, at_hi
+
+
+def projected_gradient(phi: np.ndarray, grad_z: np.ndarray, coords: Coordinates) -> np.ndarray:
+    """``P g``: the gradient with the components at active bounds zeroed (the KKT residual)."""
+    at_lo, at_hi = active_bounds(phi, grad_z, coords)
+    return np.where(at_lo | at_hi, 0.0, grad_z)
+
+
+def certificate(phi: np.ndarray, grad_z: np.ndarray, cost: float, coords: Coordinates) -> float:
+    """``max_i |P g|_i / |J*|`` (0 when every parameter is held at a bound)."""
+    pg = projected_gradient(phi, grad_z, coords)
+    return float(np.max(np.abs(pg), initial=0.0) / max(abs(cost), 1e-300))
+
+
+def positive_definite(h: np.ndarray, floor: float = 1e-8) -> np.ndarray:
+    """Symmetric ``h`` with its eigenvalues replaced by ``max(|lambda|, floor * max|lambda|)``.
+
+    Flipping negative curvature keeps the model's step a descent direction scaled by the
+    curvature's magnitude (saddle-free Newton); the trust region bounds it.
+    """
+    sym = 0.5 * (h + h.T)
+    w, v = np.linalg.eigh(sym)
+    top = max(float(np.max(np.abs(w), initial=0.0)), 1e-300)
+    w = np.maximum(np.abs(w), floor * top)
+    return (v * w) @ v.T
+
+
+def box_qp(g: np.ndarray, h: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """``argmin g.s + s.h s / 2`` over ``lo <= s <= hi`` for a positive definite ``h``.
+
+    Exact by enumerating the active sets (each variable free, at ``lo`` or at ``hi``): the
+    minimizer of a convex QP is the free minimizer of its own active set, and every feasible
+    candidate bounds the minimum from above.  ``3^k`` tiny solves; projected gradient beyond
+    ``k = 6``.
+    """
+    k = g.shape[0]
+    if k == 0:
+        return np.zeros(0)
+    if k > 6:
+        return _box_qp_projected_gradient(g, h, lo, hi)
+    best, best_val = np.clip(np.zeros(k), lo, hi), np.inf
+    for pattern in itertools.product((0, 1, 2), repeat=k):
+        p = np.array(pattern)
+        s = np.where(p == 1, lo, np.where(p == 2, hi, 0.0))
+        free = p == 0
+        if free.any():
+            rhs = -(g[free] + h[np.ix_(free, ~free)] @ s[~free])
+            s[free] = np.linalg.solve(h[np.ix_(free, free)], rhs)
+        if np.all(s >= lo - 1e-15 * (1 + np.abs(lo))) and np.all(s <= hi + 1e-15 * (1 + np.abs(hi))):
+            s = np.clip(s, lo, hi)
+            val = float(g @ s + 0.5 * s @ h @ s)
+            if val < best_val:
+                best, best_val = s, val
+    return best
+
+
+def _box_qp_projected_gradient(g: np.ndarray, h: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    step = 1.0 / float(np.max(np.linalg.eigvalsh(h)))
+    s = np.clip(np.zeros_like(g), lo, hi)
+    for _ in range(2000):
+        s = np.clip(s - step * (g + h @ s), lo, hi)
+    return s
+
+
+@dataclass
+class Step:
+    """A trust-region step in scaled coordinates and the model's predicted decrease."""
+
+    z: np.ndarray  # trial point
+    s: np.ndarray  # step
+    predicted: float  # -(g.s + s.H s / 2) >= 0 with the positive definite model
+
+
+def trust_region_step(
+    phi: np.ndarray, grad_z: np.ndarray, hessian: np.ndarray, radius: float, coords: Coordinates
+) -> Step:
+    """The model's minimizer over the box and ``|s|_inf <= radius`` (active bounds held)."""
+    z = coords.to_z(phi)
+    at_lo, at_hi = active_bounds(phi, grad_z, coords)
+    free = ~(at_lo | at_hi)
+    h = positive_definite(hessian[np.ix_(free, free)]) if free.any() else np.zeros((0, 0))
+    lo = np.maximum(coords.z_lower - z, -radius)[free]
+    hi = np.minimum(coords.z_upper - z, radius)[free]
+    s = np.zeros_like(z)
+    s[free] = box_qp(grad_z[free], h, lo, hi)
+    # land exactly on a bound the step reaches (z + (z_lower - z) can miss it by an ulp)
+    z_new = z + s
+    tiny = 1e-12 * (1.0 + np.abs(z))
+    z_new = np.where(np.abs(z_new - coords.z_lower) <= tiny, coords.z_lower, z_new)
+    z_new = np.where(np.abs(z_new - coords.z_upper) <= tiny, coords.z_upper, z_new)
+    predicted = -float(grad_z[free] @ s[free] + 0.5 * s[free] @ h @ s[free]) if free.any() else 0.0
+    return Step(z_new, s, predicted)
+
+
+def update_radius(radius: float, ratio: float, step_size: float) -> float:
+    """Classic trust-region radius update from the actual/predicted decrease ratio."""
+    if ratio < 0.25:
+        return 0.25 * step_size
+    if ratio > 0.75 and step_size >= 0.99 * radius:
+        return min(2.0 * radius, RADIUS_MAX)
+    return radius
