@@ -42,10 +42,15 @@ def main() -> None:
     result = evaluate(lambda e: ILQR(e), "pendulum", env_kwargs={"horizon": 49})
     print(f"evaluate(ILQR): J = {result.J_mean:.4f}, success = {result.success_rate:.0%}")
 
-    # 5. Co-design (the paper's Algorithm 3): 30 iterations of iLQR + Adam on the design.
+    # 5. Co-design: by default trust-region Newton on the re-solved J*, to a KKT certificate ...
     codesign = CoDesign(CodesignConfig(env="pendulum", env_kwargs={"horizon": 49})).run(progress=False)
     d = codesign.final_design
     print(f"co-design: J {codesign.initial_cost:.2f} -> {codesign.final_cost:.2f}, m = {d['m']:.4f}, l = {d['l']:.3f}")
+    print(f"  stop: {codesign.stop_reason}, active bounds: {codesign.best['active_bounds']}")
+    # ... and the paper's Algorithm 3 (30 iterations of iLQR + Adam, lr 0.03) as a named mode.
+    paper = CoDesign(CodesignConfig(env="pendulum", env_kwargs={"horizon": 49}, method="paper")).run(progress=False)
+    d = paper.final_design
+    print(f"paper co-design: J {paper.initial_cost:.2f} -> {paper.final_cost:.2f}, m = {d['m']:.4f}, l = {d['l']:.3f}")
     assert np.isclose(ret, -plan.cost)
 
 

@@ -139,12 +139,12 @@ def test_paper_mode_is_the_default_with_lr_or_mppi():
     "args, message",
     [
         (["--tol", "0"], "tol must be a finite number > 0"),
-        (["--tol", "-1e-6"], "tol must be a finite number > 0"),
+        (["--tol=-1e-6"], "tol must be a finite number > 0"),
         (["--method", "bfgs"], "method must be one of"),
         (["--method", "newton", "--controller", "mppi"], "needs a deterministic control solve"),
         (["--bounds", '{"m": [2, 5]}'], "outside its bounds"),
-        (["--bounds", '{"m": [0.05, 0.2], "l": [0.1, 1]}'], "leave no feasible design"),
-        (["--screen", "-1"], "screen must be"),
+        (["--bounds", '{"m": [1, 2], "l": [2, 3]}'], "leave no feasible design"),
+        (["--screen=-1"], "screen must be"),
         (["--method", "global", "--starts", "5", "--screen", "2"], "needs screen >= starts - 1"),
     ],
 )
