@@ -329,8 +329,9 @@ class LocalSearch:
         self.basin_checked = False
 
     def to_state(self) -> dict[str, Any]:
+        """Plain values only (JSON in the checkpoint; floats round-trip exactly)."""
         state = dataclasses.asdict(self)
-        state["controls"] = torch.from_numpy(np.ascontiguousarray(self.controls))
+        state["controls"] = self.controls.tolist()
         return state
 
     @classmethod
@@ -568,16 +569,18 @@ class CoDesign:
             if store is None:
                 raise ValueError("resume needs a run directory")
             ckpt = store.load_checkpoint()
-            if ckpt.get("searches") is not None:
-                searches = [LocalSearch.from_state(x) for x in ckpt["searches"]]
-                screen = ckpt.get("screen")
-                start_iteration = ckpt["next_iteration"]
-                wall0 -= float(ckpt.get("wall_time", 0.0))
-            history = store.truncate_history(start_iteration)
+            if ckpt is not None:
+                ckpt.check_config(c, store.path)
+                if ckpt.search is None:
+                    raise ValueError(f"{store.path}: the checkpoint is not one of a {c.method!r} run")
+                searches = [LocalSearch.from_state(x) for x in ckpt.search["searches"]]
+                screen = ckpt.search["screen"]
+                start_iteration = ckpt.next_iteration
+                wall0 -= float(ckpt.search["wall_time"])
+            history = store.restore_history(ckpt)
         elif store is not None:
             store.write_config(self)
         if not searches:
-            history = store.truncate_history(0) if store is not None else []
             if c.screen > 0:
                 screen = self._screen(c.screen)
             searches = self._initial_searches(screen)
@@ -594,12 +597,20 @@ class CoDesign:
             if store is not None:
                 store.append_history(lines)
                 store.save_checkpoint(
-                    {
-                        "next_iteration": it,
-                        "searches": [x.to_state() for x in searches],
-                        "screen": screen,
-                        "wall_time": time.perf_counter() - wall0,
-                    }
+                    Checkpoint(
+                        next_iteration=it,
+                        phi=torch.tensor([x.phi for x in searches], dtype=torch.float64),
+                        optimizer={},
+                        warm=np.stack([x.controls for x in searches]),
+                        failures=0,
+                        config=json.loads(json.dumps(c.to_dict(), default=json_default)),
+                        history=history,
+                        search={
+                            "searches": [x.to_state() for x in searches],
+                            "screen": screen,
+                            "wall_time": time.perf_counter() - wall0,
+                        },
+                    )
                 )
             if bar is not None:
                 bar.update(1)
@@ -624,7 +635,7 @@ class CoDesign:
         return {
             "free": free.tolist(),
             "cost": [float(v) if np.isfinite(v) else None for v in cost],
-            "controls": torch.from_numpy(s.controls.copy()),
+            "controls": s.controls.tolist(),
             "solve_time": time.perf_counter() - t0,
         }
 
@@ -641,7 +652,7 @@ class CoDesign:
             order = [int(i) for i in np.argsort(cost, kind="stable") if np.isfinite(cost[i])][: c.starts - 1]
             free = np.array(screen["free"])[order]
             # warm-started from the screen's own solutions: the same control basins, at the run's tolerance
-            again = self.solve(free, screen["controls"].numpy()[order], 0)
+            again = self.solve(free, np.array(screen["controls"])[order], 0)
             for row in range(len(order)):
                 out.append(LocalSearch.at(free[row], again, row, solves=1))
         return out
@@ -1144,9 +1155,13 @@ class Checkpoint:
     ``config.json`` and refuses a changed one."""
     history: list[dict[str, Any]]
     """The history lines of the finished iterations (rebuilds ``history.jsonl``)."""
+    search: dict[str, Any] | None = None
+    """``newton``/``global`` runs: the searches' states (:meth:`LocalSearch.to_state`), the
+    screen and the wall time so far (plain values, saved as JSON); ``None`` for ``paper``."""
 
     def to_state(self) -> dict[str, Any]:
         return {
+            "search": None if self.search is None else json.dumps(self.search, default=json_default),
             "format": CHECKPOINT_FORMAT,
             "next_iteration": self.next_iteration,
             "phi": self.phi,
@@ -1179,10 +1194,14 @@ class Checkpoint:
         warm = state.get("warm")
         if warm is not None and not isinstance(warm, torch.Tensor):
             raise bad(f"'warm' is {type(warm).__name__}, expected a tensor")
+        search = state.get("search")
+        if search is not None and not isinstance(search, str):
+            raise bad(f"'search' is {type(search).__name__}, expected a JSON string")
         try:
             config, history = json.loads(state["config"]), json.loads(state["history"])
+            search = None if search is None else json.loads(search)
         except json.JSONDecodeError as exc:
-            raise bad(f"config/history is not JSON: {exc.msg}") from None
+            raise bad(f"config/history/search is not JSON: {exc.msg}") from None
         return cls(
             next_iteration=state["next_iteration"],
             phi=state["phi"],
@@ -1191,6 +1210,7 @@ class Checkpoint:
             failures=state["failures"],
             config=config,
             history=history,
+            search=search,
         )
 
     def check_config(self, config: CodesignConfig, run_dir: Path) -> None:
