@@ -26,7 +26,7 @@ class _Payload:
 
 def _run(tmp_path, iterations=4, name="run"):
     out = tmp_path / name
-    result = CoDesign(CodesignConfig(**PEND, iterations=iterations)).run(out, progress=False)
+    result = CoDesign(CodesignConfig(**PEND, method="paper", iterations=iterations)).run(out, progress=False)
     return out, result
 
 
