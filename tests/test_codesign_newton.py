@@ -128,6 +128,8 @@ def test_newton_resume_after_interruption_gives_the_same_result(tmp_path, monkey
 
 
 def test_paper_mode_is_the_default_with_lr_or_mppi():
+    with pytest.raises(ValueError, match="method must be one of"):
+        CodesignConfig(**PEND, method="bfgs").resolved()
     assert CodesignConfig(**PEND, lr=0.05).resolved().method == "paper"
     assert CodesignConfig(**PEND, controller="mppi").resolved().method == "paper"
     assert CodesignConfig(**PEND).resolved().method == "newton"
@@ -140,7 +142,7 @@ def test_paper_mode_is_the_default_with_lr_or_mppi():
     [
         (["--tol", "0"], "tol must be a finite number > 0"),
         (["--tol=-1e-6"], "tol must be a finite number > 0"),
-        (["--method", "bfgs"], "method must be one of"),
+        (["--method", "bfgs"], "argument --method: invalid choice"),
         (["--method", "newton", "--controller", "mppi"], "needs a deterministic control solve"),
         (["--bounds", '{"m": [2, 5]}'], "outside its bounds"),
         (["--bounds", '{"m": [1, 2], "l": [2, 3]}'], "leave no feasible design"),
