@@ -779,9 +779,9 @@ class CoDesign:
                     "initial_design": rows[0]["design"] if rows else design.to_dict(),
                     "initial_cost": rows[0]["cost"] if rows else search.cost,
                     "final_design": design.to_dict(),
-                    "final_cost": search.cost,
+                    "final_cost": search.cost if math.isfinite(search.cost) else None,
                     "best_iteration": rows[-1]["iteration"] if rows else 0,
-                    "best_cost": search.cost,
+                    "best_cost": search.cost if math.isfinite(search.cost) else None,
                     "best_design": design.to_dict(),
                     "active_bounds": self.space.active_bounds(design),
                     "constraint_residual": self.space.max_violation(design),
@@ -801,7 +801,7 @@ class CoDesign:
                     "control_solves": search.solves,
                 }
             )
-        finals = np.array([p["final_cost"] for p in per_start])
+        finals = np.array([np.inf if p["final_cost"] is None else p["final_cost"] for p in per_start])
         best = int(np.argmin(finals))
         search = searches[best]
         phi = np.array(search.phi)
