@@ -155,7 +155,8 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
         "--agents",
         nargs="+",
         required=True,
-        help="ilqr, mppi, zero and/or RL run directories (DIR@best: best checkpoint)",
+        help="ilqr, mppi, zero and/or RL run directories (DIR@best: best checkpoint; SB3 models are pickles: "
+        "load only runs you trust)",
     )
     p.add_argument("--design", default=None, help='JSON object of design fields, e.g. \'{"m": 0.13, "l": 5.56}\'')
     p.add_argument("--episodes", type=int, default=1, help="episodes per agent (default: 1)")
@@ -222,7 +223,12 @@ def _add_compare(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--env", default=None, help="env (default: the co-design run's)")
     p.add_argument("--codesign-run", required=True, help="co-design run directory (result.json, config.json)")
-    p.add_argument("--rl-runs", nargs="*", default=[], help="RL run directories (DIR@best: best checkpoint)")
+    p.add_argument(
+        "--rl-runs",
+        nargs="*",
+        default=[],
+        help="RL run directories (DIR@best: best checkpoint; SB3 pickles: trusted runs only)",
+    )
     p.add_argument("--agents", nargs="*", default=list(PLANNERS), help="planners to include (default: all)")
     p.add_argument("--seed", type=int, default=0, help="seed of the episodes (default: 0)")
     add_run_options(
