@@ -265,3 +265,23 @@ def test_interrupted_run_resumes_to_the_identical_result_json(tmp_path, monkeypa
         return [{k: v for k, v in json.loads(x).items() if k not in timing} for x in lines]
 
     assert rows(out) == rows(full)
+
+
+def test_rl_resume_refuses_an_edited_config_but_allows_more_timesteps(tmp_path, capsys):
+    from pendular.train.rl import RLConfig, train_rl
+
+    hp = {"learning_starts": 16, "batch_size": 16, "policy_kwargs": {"net_arch": [8]}}
+    run = tmp_path / "sac"
+    train_rl(RLConfig(timesteps=60, hparams=hp, eval_every=0, checkpoints=2), run, progress=False)
+    (run / "evaluation.json").unlink()  # as if killed after its last checkpoint
+    saved = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**saved, "seed": 7}))
+    assert cli(["train-rl", "--resume", str(run), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "seed (0 -> 7)" in err
+    (run / "config.json").write_text(json.dumps({**saved, "timesteps": 40}))
+    assert cli(["train-rl", "--resume", str(run), "--quiet"]) == 2
+    assert "timesteps (60 -> 40)" in capsys.readouterr().err
+    (run / "config.json").write_text(json.dumps({**saved, "timesteps": 90}))  # training longer: allowed
+    assert cli(["train-rl", "--resume", str(run), "--quiet"]) == 0
+    assert json.loads((run / "evaluation.json").read_text())["steps"] == 90
