@@ -167,11 +167,18 @@ class Renderer:
 
     # ---- public -------------------------------------------------------------------------------
     def draw(
-        self, state: Sequence[float], design: Any, target: Sequence[float] | None = None, constants: Any = None
+        self,
+        state: Sequence[float],
+        design: Any,
+        target: Sequence[float] | None = None,
+        constants: Any = None,
+        status: str | None = None,
     ) -> np.ndarray:
-        """``constants``: the env's (they set the drawn masses of robots whose mass depends on them)."""
+        """``constants``: the env's (they set the drawn masses of robots whose mass depends on them);
+        ``status``: a second text line under the design (e.g. time, torque and running cost)."""
         ghosts = [] if target is None else [(target, design, GHOST_ALPHA)]
-        image = self.draw_poses([(state, design, 1.0)], ghosts=ghosts, label=self._label(design), constants=constants)
+        label = self._label(design) + ("\n" + status if status else "")
+        image = self.draw_poses([(state, design, 1.0)], ghosts=ghosts, label=label, constants=constants)
         if self.human:
             self._show(image)
         return image
@@ -195,8 +202,8 @@ class Renderer:
         for state, design, alpha in all_poses:
             self._draw_pose(surface, pose(self.robot, state, design, constants), scale, alpha)
         self._draw_scale_bar(surface, scale)
-        if label:
-            self._text(surface, label, (8, 6))
+        for row, line in enumerate((label or "").splitlines()):
+            self._text(surface, line, (8, 6 + 16 * row))
         # surfarray is (W, H, 3); images are (H, W, 3)
         return np.ascontiguousarray(np.transpose(pg.surfarray.array3d(surface), (1, 0, 2)), dtype=np.uint8)
 
@@ -364,6 +371,12 @@ class EpisodeRecording:
     frames: int
 
 
+def _status(t: int, dt: float, u: np.ndarray | None, cost: float, unit: str) -> str:
+    """A frame's status line: the time, the torque that led to this state, the cost so far."""
+    torque = "" if u is None else "u = " + ", ".join(f"{v:+.1f}" for v in u) + f" {unit}   "
+    return f"t = {t * dt:.1f} s   {torque}J = {cost:.1f}"
+
+
 def record_episode(
     env: Any,
     policy_or_controls: Any,
@@ -410,7 +423,8 @@ def record_episode(
     obs, _ = env.reset(seed=seed, options=options)
     states, actions, rewards = [np.array(obs)], [], []
     consts = base.system.constants
-    frames = [renderer.draw(base.state, base.design, target, consts)]
+    unit = base.robot.controls[0].unit
+    frames = [renderer.draw(base.state, base.design, target, consts, status=_status(0, base.dt, None, 0.0, unit))]
     truncated = terminated = False
     t = 0
     while not (truncated or terminated):
@@ -424,8 +438,9 @@ def record_episode(
         states.append(np.array(obs))
         actions.append(np.asarray(info.get("control", action), dtype=np.float64).reshape(-1))
         rewards.append(float(reward))
-        frames.append(renderer.draw(base.state, base.design, target, consts))
         t += 1
+        status = _status(t, base.dt, actions[-1], -float(np.sum(rewards)), unit)
+        frames.append(renderer.draw(base.state, base.design, target, consts, status=status))
     out = save_gif(frames, path, fps=fps)
     return EpisodeRecording(
         path=out,

@@ -186,3 +186,13 @@ def test_settings_and_config_errors() -> None:
     with pytest.raises(ValueError, match="mppi_trials must be an integer >= 1, got 0"):
         rp.ReproduceConfig(mppi_trials=0).checked()
     assert main(["reproduce", "--out", "/nonexistent/x", "--mppi-trials", "0", "--quiet"]) == 2
+
+
+def test_report_has_figures_12_to_15_and_embeds_the_global_checks(report: dict) -> None:
+    out, text = report["out"], report["text"]
+    for name, (key, figure) in rp.CODESIGN_FIGURES.items():
+        assert (out / name).read_bytes() == (out / key.replace("/", "-") / figure).read_bytes()
+        assert f"]({name})" in text and f"![Figure {name[3:5]}]" in text
+    for key in ("pendulum-ilqr/authors-code", "acrobot-ilqr/authors-code"):
+        folder = key.replace("/", "-")
+        assert f"]({folder}/global.png)" in text and f"![global check, {key}]" in text

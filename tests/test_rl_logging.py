@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 
 import pytest
 from pendular.train.rl import RLConfig, train_rl
@@ -46,3 +47,22 @@ def test_user_callbacks_run_and_the_evaluation_is_logged(tmp_path):
     scalars = events.Scalars("eval/J")
     assert [s.step for s in scalars] == [32, 64]
     assert [s.value for s in scalars] == pytest.approx([c["J"] for c in result.curve], rel=1e-6)
+
+
+def test_codesign_iterations_in_tensorboard(tmp_path):
+    from pendular.train.cli import main
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out = tmp_path / "run"
+    argv = ["codesign", "--iterations", "3", "--env-kwargs", '{"horizon": 20}', "--tensorboard", "--no-plots"]
+    assert main([*argv, "--quiet", "--out", str(out)]) == 0
+    history = [json.loads(line) for line in (out / "history.jsonl").read_text().splitlines()]
+    events = EventAccumulator(str(out / "tensorboard"))
+    events.Reload()
+    j = events.Scalars("codesign/J")
+    assert [s.step for s in j] == [0, 1, 2]
+    assert [s.value for s in j] == pytest.approx([h["cost"] for h in history], rel=1e-6)
+    m = events.Scalars("codesign/design/m")
+    assert [s.value for s in m] == pytest.approx([h["design"]["m"] for h in history], rel=1e-6)
+    g = events.Scalars("codesign/grad_norm")
+    assert [s.value for s in g] == pytest.approx([h["projected_grad_norm"] for h in history], rel=1e-6)

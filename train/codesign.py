@@ -29,6 +29,7 @@ with the same result as an uninterrupted run.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -435,26 +436,40 @@ class CoDesign:
         return g
 
     # ---- the loop --------------------------------------------------------------------------
-    def run(self, out: str | Path | None = None, *, resume: bool = False, progress: bool = True) -> CodesignResult:
+    def run(
+        self,
+        out: str | Path | None = None,
+        *,
+        resume: bool = False,
+        progress: bool = True,
+        tensorboard: str | Path | None = None,
+    ) -> CodesignResult:
         """Run (or resume) the co-design; write the run directory if ``out`` is given.
 
         The run directory is locked for the duration (a second process trying to run or
         resume in it gets a ``ValueError``); the lock dies with the process, even on SIGKILL.
+        ``tensorboard``: a log directory for TensorBoard, written as the iterations finish:
+        ``codesign/J``, ``codesign/grad_norm`` (projected) and ``codesign/design/<field>`` per
+        iteration (``.../start<k>`` for the other starts of a multi-start run).
         """
-        if out is None:
-            return self._run(None, resume=resume, progress=progress)
-        store = RunStore(Path(out))
-        if not resume:
+        store = RunStore(Path(out)) if out is not None else None
+        if store is not None and not resume:
             RunStore.prepare(store.path, force=False)  # never overwrite a run
-        with store.locked():
-            return self._run(store, resume=resume, progress=progress)
+        with store.locked() if store is not None else contextlib.nullcontext():
+            # opened after the run directory is prepared: the log may live inside it
+            writer = _tensorboard_writer(tensorboard) if tensorboard is not None else None
+            try:
+                return self._run(store, resume=resume, progress=progress, writer=writer)
+            finally:
+                if writer is not None:
+                    writer.close()
 
-    def _run(self, store: RunStore | None, *, resume: bool, progress: bool) -> CodesignResult:
+    def _run(self, store: RunStore | None, *, resume: bool, progress: bool, writer: Any = None) -> CodesignResult:
         if self.config.method == "paper":
-            return self._run_paper(store, resume=resume, progress=progress)
-        return self._run_newton(store, resume=resume, progress=progress)
+            return self._run_paper(store, resume=resume, progress=progress, writer=writer)
+        return self._run_newton(store, resume=resume, progress=progress, writer=writer)
 
-    def _run_paper(self, store: RunStore | None, *, resume: bool, progress: bool) -> CodesignResult:
+    def _run_paper(self, store: RunStore | None, *, resume: bool, progress: bool, writer: Any = None) -> CodesignResult:
         c = self.config
         phi = torch.tensor(self.phi0, dtype=torch.float64, requires_grad=True)
         optimizer = getattr(torch.optim, c.optimizer)([phi], lr=c.lr, **c.optimizer_kwargs)
@@ -515,6 +530,8 @@ class CoDesign:
             history.extend(lines)
             if store is not None:
                 store.append_history(lines)
+            if writer is not None:
+                _log_iteration(writer, lines)
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix_str(_postfix(lines[0]))
@@ -556,7 +573,9 @@ class CoDesign:
         return result
 
     # ---- the default: trust-region Newton on J* (train.newton) -----------------------------
-    def _run_newton(self, store: RunStore | None, *, resume: bool, progress: bool) -> CodesignResult:
+    def _run_newton(
+        self, store: RunStore | None, *, resume: bool, progress: bool, writer: Any = None
+    ) -> CodesignResult:
         c = self.config
         assert c.iterations is not None and c.tol is not None and c.screen is not None
         coords = newton.Coordinates.of_box(self.space.free_lower, self.space.free_upper)
@@ -593,6 +612,8 @@ class CoDesign:
                 if not search.done:
                     lines.append(self._newton_iteration(search, k, it, coords, t0))
             history.extend(lines)
+            if writer is not None:
+                _log_iteration(writer, lines)
             it += 1
             if store is not None:
                 store.append_history(lines)
@@ -1229,7 +1250,30 @@ class Checkpoint:
             )
 
 
-def resume(out: str | Path, progress: bool = True) -> tuple[CoDesign, CodesignResult]:
+def _tensorboard_writer(logdir: str | Path) -> Any:
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:  # torch's writer needs the tensorboard package
+        raise ValueError('TensorBoard logging needs the tensorboard package: pip install -e ".[tensorboard]"') from None
+    return SummaryWriter(str(logdir))
+
+
+def _log_iteration(writer: Any, lines: list[dict[str, Any]]) -> None:
+    """One co-design iteration's J*, projected gradient norm and design, per start."""
+    for line in lines:
+        suffix = "" if line["start"] == 0 else f"/start{line['start']}"
+        step = line["iteration"]
+        if line["cost"] is not None:
+            writer.add_scalar("codesign/J" + suffix, line["cost"], step)
+        writer.add_scalar("codesign/grad_norm" + suffix, line["projected_grad_norm"], step)
+        for name, value in line["design"].items():
+            writer.add_scalar(f"codesign/design/{name}" + suffix, float(value), step)
+    writer.flush()
+
+
+def resume(
+    out: str | Path, progress: bool = True, tensorboard: str | Path | None = None
+) -> tuple[CoDesign, CodesignResult]:
     """Continue an interrupted run in ``out`` (same result as an uninterrupted run).
 
     Refuses (``ValueError``) a run whose ``config.json`` changed since its checkpoint was written,
@@ -1241,7 +1285,7 @@ def resume(out: str | Path, progress: bool = True) -> tuple[CoDesign, CodesignRe
         ckpt.check_config(cd.config, store.path)
     if progress:
         print(f"resuming {out} at iteration {0 if ckpt is None else ckpt.next_iteration}", file=sys.stderr)
-    return cd, cd.run(out, resume=True, progress=progress)
+    return cd, cd.run(out, resume=True, progress=progress, tensorboard=tensorboard)
 
 
 def package_versions() -> dict[str, str]:
@@ -1289,9 +1333,12 @@ def write_figures(cd: CoDesign, result: CodesignResult, out: str | Path, gif: bo
     out = Path(out)
     robot = cd.base.robot
     label = f"{robot.name}, {cd.config.controller}, {cd.config.constraint} constraint"
+    units = plots.design_units(robot.design_cls)
     paths = [
         plots.plot_cost(result.history, out / "cost.png", f"co-design cost ({label})"),
-        plots.plot_design(result.history, out / "design.png", f"design ({label})", start=result.best_start),
+        plots.plot_design(
+            result.history, out / "design.png", f"design ({label})", start=result.best_start, units=units
+        ),
     ]
     design_cls = robot.design_cls
     init_design = design_cls(**result.starts[0]["initial_design"])
@@ -1305,7 +1352,9 @@ def write_figures(cd: CoDesign, result: CodesignResult, out: str | Path, gif: bo
     ]
     paths.append(plots.plot_poses(robot, poses, cd.base.system.target, out / "poses.png", label))
     if result.global_check is not None:
-        paths.append(plots.plot_global(result.global_check, result.history, cd.space.free_names, out / "global.png"))
+        paths.append(
+            plots.plot_global(result.global_check, result.history, cd.space.free_names, out / "global.png", units)
+        )
     if gif:
         try:
             from pendular_envs.rendering import save_gif

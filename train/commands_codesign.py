@@ -38,6 +38,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     run.add_argument(
         "--plots", action=argparse.BooleanOptionalAction, default=True, help="write the figures (default: on)"
     )
+    run.add_argument(
+        "--tensorboard",
+        action="store_true",
+        help="log J*, the design and the gradient norm per iteration to OUT/tensorboard (tensorboard --logdir runs/)",
+    )
     p.set_defaults(run=run_codesign, option_defaults=option_defaults(p))
 
 
@@ -54,8 +59,8 @@ CHOICES = {
 def run_codesign(args: argparse.Namespace) -> int:
     if args.resume is not None:
         out = Path(args.resume)
-        refuse_options_with_resume(args, allowed=("quiet", "gif", "plots"))
-        cd, result = resume(out, progress=not args.quiet)
+        refuse_options_with_resume(args, allowed=("quiet", "gif", "plots", "tensorboard"))
+        cd, result = resume(out, progress=not args.quiet, tensorboard=out / "tensorboard" if args.tensorboard else None)
     else:
         base = read_config_file(args.config) if args.config else None
         config = config_from_args(CodesignConfig, args, args.config_options, base)
@@ -63,7 +68,7 @@ def run_codesign(args: argparse.Namespace) -> int:
         out = Path(args.out)
         RunStore.prepare(out, args.force)
         try:
-            result = cd.run(out, progress=not args.quiet)
+            result = cd.run(out, progress=not args.quiet, tensorboard=out / "tensorboard" if args.tensorboard else None)
         except KeyboardInterrupt:
             print(
                 f"\nsaved up to the last finished iteration; continue with: pendular codesign --resume {out}",

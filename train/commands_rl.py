@@ -318,7 +318,8 @@ def compare(
     lines = [
         f"# {env}: J on the initial and the co-designed design",
         "",
-        f"Initial design: `{json.dumps(shown_initial)}`; co-designed: `{json.dumps(final_design)}`; "
+        f"Initial design: `{json.dumps(_rounded(shown_initial))}`; co-designed: "
+        f"`{json.dumps(_rounded(final_design))}` (4 significant digits; compare.csv's runs used the exact values); "
         f"env_kwargs: `{json.dumps(env_kwargs)}`.",
         "J is the paper's total cost of the executed episode (= -sum of the env's rewards); "
         "success: final angles within 0.1 rad (wrapped) and velocities within 0.5 rad/s.",
@@ -334,6 +335,10 @@ def compare(
     (out / "compare.md").write_text("\n".join(lines) + "\n")
     _plot(rows, out / "compare.png", env)
     return rows
+
+
+def _rounded(design: dict[str, float]) -> dict[str, float]:
+    return {k: float(f"{v:.4g}") for k, v in design.items()}
 
 
 def _plot(rows: list[dict[str, Any]], path: Path, title: str) -> None:

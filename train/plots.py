@@ -6,13 +6,31 @@ touching global matplotlib state.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from pendular_envs import Robot
+
+
+def axis_label(name: str, units: Mapping[str, str] | None) -> str:
+    """``name [unit]`` from the design's declared units (``name`` alone where none is known)."""
+    unit = (units or {}).get(name)
+    return f"{name} [{unit}]" if unit and unit != "-" else name
+
+
+def design_units(design_cls: Any) -> dict[str, str]:
+    """``{field: unit}`` of a design dataclass, from its field metadata."""
+    return {n: design_cls.field_info(n)["units"] for n in design_cls.names()}
+
+
+def integer_ticks(axis: Any) -> None:
+    """Ticks at integers only (iterations, counts)."""
+    from matplotlib.ticker import MaxNLocator
+
+    axis.set_major_locator(MaxNLocator(integer=True))
 
 
 def _figure(width: float = 6.0, height: float = 4.0) -> Any:
@@ -36,6 +54,7 @@ def plot_cost(history: list[dict[str, Any]], path: Path, title: str) -> Path:
         )
     ax.set_xlabel("co-design iteration")
     ax.set_ylabel("total cost J")
+    integer_ticks(ax.xaxis)
     ax.set_title(title)
     ax.grid(alpha=0.3)
     if len({h["start"] for h in history}) > 1:
@@ -68,8 +87,11 @@ def plot_learning_curve(
     return path
 
 
-def plot_design(history: list[dict[str, Any]], path: Path, title: str, start: int = 0) -> Path:
-    """Each design parameter against iteration (paper Figures 11, 14)."""
+def plot_design(
+    history: list[dict[str, Any]], path: Path, title: str, start: int = 0, units: Mapping[str, str] | None = None
+) -> Path:
+    """Each design parameter against iteration (paper Figures 11, 14); ``units``: ``{name: unit}``
+    for the axis labels (see :func:`design_units`)."""
     rows = [h for h in history if h["start"] == start]
     names = list(rows[0]["design"])
     fig = _figure(6.0, 1.0 + 1.6 * len(names))
@@ -77,10 +99,11 @@ def plot_design(history: list[dict[str, Any]], path: Path, title: str, start: in
     its = [h["iteration"] for h in rows]
     for ax, name in zip(axes, names):
         ax.plot(its, [h["design"][name] for h in rows], color="C1")
-        ax.set_ylabel(name)
+        ax.set_ylabel(axis_label(name, units))
         ax.grid(alpha=0.3)
     axes[0].set_title(title)
     axes[-1].set_xlabel("co-design iteration")
+    integer_ticks(axes[-1].xaxis)
     fig.savefig(path)
     return path
 
@@ -125,14 +148,23 @@ def plot_poses(
         ax.set_ylim(-1.1 * extent, 1.1 * extent)
         ax.set_aspect("equal")
         ax.set_title(label, fontsize=9)
+        ax.set_xlabel("x [m]", fontsize=8)
+        ax.set_ylabel("z [m]", fontsize=8)
         ax.tick_params(labelsize=7)
     fig.suptitle(title, fontsize=10)
     fig.savefig(path)
     return path
 
 
-def plot_global(check: dict[str, Any], history: list[dict[str, Any]], free_names: Sequence[str], path: Path) -> Path:
-    """J*(phi) on the grid, with the gradient method's path (1-D: curve; 2-D: contour)."""
+def plot_global(
+    check: dict[str, Any],
+    history: list[dict[str, Any]],
+    free_names: Sequence[str],
+    path: Path,
+    units: Mapping[str, str] | None = None,
+) -> Path:
+    """J*(phi) on the grid, with the gradient method's path (1-D: curve; 2-D: contour); ``units``
+    label the free parameters' axes."""
     grid = np.asarray(check["grid_free"])
     cost = np.asarray(check["grid_cost"], dtype=np.float64)
     rows = [h for h in history if h["start"] == 0 and h["cost"] is not None]
@@ -141,8 +173,8 @@ def plot_global(check: dict[str, Any], history: list[dict[str, Any]], free_names
     if grid.shape[1] == 1:
         ax.plot(grid[:, 0], cost, "-", color="0.4", label="J* on the grid (iLQR)")
         ax.plot([h["free"][0] for h in rows], [h["cost"] for h in rows], "o-", ms=3, color="C3", label="co-design path")
-        ax.set_xlabel(free_names[0])
-        ax.set_ylabel("J*")
+        ax.set_xlabel(axis_label(free_names[0], units))
+        ax.set_ylabel("J* (total cost)")
         if grid[0, 0] > 0 and grid[-1, 0] / grid[0, 0] > 10:
             ax.set_xscale("log")
         finite = cost[np.isfinite(cost)]
@@ -153,8 +185,8 @@ def plot_global(check: dict[str, Any], history: list[dict[str, Any]], free_names
         cs = ax.contourf(grid[:, 0].reshape(n, n), grid[:, 1].reshape(n, n), cost.reshape(n, n), levels=30)
         fig.colorbar(cs, ax=ax, label="J*")
         ax.plot([h["free"][0] for h in rows], [h["free"][1] for h in rows], "o-", ms=3, color="C3")
-        ax.set_xlabel(free_names[0])
-        ax.set_ylabel(free_names[1])
+        ax.set_xlabel(axis_label(free_names[0], units))
+        ax.set_ylabel(axis_label(free_names[1], units))
     ax.axvline(check["best_grid_free"][0], color="C2", ls="--", lw=1, label="best grid point")
     ax.set_title(f"global check: gap {check['gap']:.3g} ({100 * check['relative_gap']:.2g}%)")
     ax.legend(fontsize=7)

@@ -26,6 +26,7 @@ import dataclasses
 import json
 import math
 import platform
+import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -39,6 +40,7 @@ import torch
 
 import pendular_envs
 
+from . import plots
 from .jsonio import json_default
 from .rundirs import prepare_dir
 
@@ -445,7 +447,21 @@ def codesign_section(cfg: ReproduceConfig, out: Path) -> tuple[dict[str, Any], l
     res = ILQR(cd.env).plan(design=design)
     numbers["acrobot_at_authors_final_design"] = {"design": design.to_dict(), "cost": float(res.cost)}
     files += overlay_figures(numbers, out)
+    # Figures 12-15 under the paper's numbers, beside Figures 10 and 11 (the runs' own figures)
+    for name, (key, figure) in CODESIGN_FIGURES.items():
+        source = out / key.replace("/", "-") / figure
+        shutil.copyfile(source, out / name)
+        files.append(out / name)
     return numbers, files
+
+
+#: report file -> (co-design run, its figure): the paper's Figures 12-15
+CODESIGN_FIGURES = {
+    "fig12_pendulum_codesign_poses.png": ("pendulum-ilqr/authors-code", "poses.png"),
+    "fig13_acrobot_codesign_cost.png": ("acrobot-ilqr/authors-code", "cost.png"),
+    "fig14_acrobot_codesign_design.png": ("acrobot-ilqr/authors-code", "design.png"),
+    "fig15_acrobot_codesign_poses.png": ("acrobot-ilqr/authors-code", "poses.png"),
+}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -723,6 +739,7 @@ def plot_histograms(groups: dict[str, list[float]], marks: dict[str, float], pat
         ax.set_title(label, fontsize=9)
         ax.set_xlabel("total cost J")
         ax.set_ylabel("trials")
+        plots.integer_ticks(ax.yaxis)
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
     fig.suptitle(title, fontsize=10)
@@ -744,14 +761,16 @@ def overlay_figures(codesign: dict[str, Any], out: Path) -> list[Path]:
     ]
     fig = _figure(6.0, 4.4)
     axes = fig.subplots(2, 1, sharex=True)
+    units = plots.design_units(pendular_envs.PendulumDesign)
     for ax, name in zip(axes, ("m", "l")):
         for label, run in (("iLQR", a), ("MPPI (paper's preset)", b)):
             ax.plot([d[name] for d in run["designs"]], marker="o", ms=3, label=label)
-        ax.set_ylabel(name)
+        ax.set_ylabel(plots.axis_label(name, units))
         ax.grid(alpha=0.3)
     axes[0].set_title("Figure 11: pendulum design during co-design (m l^2 = 4)", fontsize=10)
     axes[0].legend(fontsize=7)
     axes[1].set_xlabel("co-design iteration")
+    plots.integer_ticks(axes[1].xaxis)
     path = out / "fig11_pendulum_codesign_design.png"
     fig.savefig(path)
     return paths + [path]
@@ -759,8 +778,6 @@ def overlay_figures(codesign: dict[str, Any], out: Path) -> list[Path]:
 
 def control_figures(control: dict[str, Any], out: Path, gifs: bool) -> list[Path]:
     from pendular_envs import ROBOTS as ROBOT_SPECS
-
-    from . import plots
 
     files = []
     fig_ids = {"pendulum": (4, 5, 6), "acrobot": (7, 8, 9)}
@@ -1091,6 +1108,8 @@ def write_report(n: dict[str, Any], check_list: list[dict[str, Any]], out: Path)
     L += [
         "![Figure 10](fig10_pendulum_codesign_cost.png) ![Figure 11](fig11_pendulum_codesign_design.png)",
         "",
+        " ".join(f"![Figure {name[3:5]}]({name})" for name in CODESIGN_FIGURES),
+        "",
         f"Authors' code (not computed here): pendulum 1207.17 → {AUTHORS_CODE['pendulum_codesign_final_cost']}; "
         f"acrobot 749.56 → {AUTHORS_CODE['acrobot_codesign_final_cost']} at l1 = "
         f"{AUTHORS_CODE['acrobot_codesign_final_l1']}. This package's J* at that design "
@@ -1174,7 +1193,7 @@ def beyond_text(n: dict[str, Any]) -> list[str]:
             f"{' (on a bound of the design box)' if g['at_bound'] else ''}; the gradient path ends at "
             f"{r['final_cost']:.2f}, {g['gap']:.2f} above it after {len(r['costs'])} iterations, moving towards it "
             f"(design {_design_text(r['final_design'])}). "
-            f"Plot: [{r['folder']}/global.png]({r['folder']}/global.png)."
+            f"\n\n  ![global check, {key}]({r['folder']}/global.png)"
         )
     L += ["", *unbounded_text(n["unbounded"]), ""]
     L += [

@@ -159,8 +159,27 @@ class SweepSpec:
         return out
 
 
+def example_sweeps() -> dict[str, Path]:
+    """The example sweep files installed with the package (``sweeps/`` of the source tree), by name."""
+    from importlib.resources import files
+
+    folder = files("pendular.sweeps")
+    return {p.name: Path(str(p)) for p in folder.iterdir() if p.name.endswith((".yaml", ".yml", ".toml"))}
+
+
+#: prefix naming an installed example sweep file: ``example:acrobot-lr.yaml``
+EXAMPLE_PREFIX = "example:"
+
+
 def load_sweep(path: str | Path) -> SweepSpec:
-    """Read a sweep file (``.yaml``/``.yml`` or ``.toml``); ``ValueError`` naming any bad key."""
+    """Read a sweep file (``.yaml``/``.yml`` or ``.toml``; ``example:NAME`` for an installed example,
+    see :func:`example_sweeps`); ``ValueError`` naming any bad key."""
+    if isinstance(path, str) and path.startswith(EXAMPLE_PREFIX):
+        examples = example_sweeps()
+        name = path[len(EXAMPLE_PREFIX) :]
+        if name not in examples:
+            raise ValueError(f"no example sweep {name!r}; installed: {sorted(examples)}")
+        path = examples[name]
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"sweep file {path} does not exist")

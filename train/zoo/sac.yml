@@ -3,8 +3,8 @@
 #   python -m rl_zoo3.train --algo sac --env pendular/Pendulum-v0 --gym-packages pendular_envs \
 #       --conf-file train/zoo/sac.yml
 # The env_wrapper is train_rl's training stack (features, terminal horizon, unit actions, reward x 0.1,
-# divergence guard); keywords given to it override WrapperConfig fields. Scores: rl_zoo3 logs the
-# training stack's (scaled) reward; `pendular evaluate` scores J on the env's own reward.
+# divergence guard); keywords given to it override WrapperConfig fields. rl_zoo3's Monitor sits under
+# the wrappers, so its ep_rew_mean is -J of the task; `pendular evaluate RUN` scores J the same way.
 pendular/Pendulum-v0: &sac
   n_timesteps: 20000
   policy: 'MlpPolicy'

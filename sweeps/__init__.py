@@ -1,0 +1,1 @@
+"""The example sweep files (YAML/TOML), installed with the package: ``pendular sweep example:NAME``."""
