@@ -241,7 +241,8 @@ def test_unusable_paths_are_one_line_exit_2(tmp_path, capsys, argv, where):
 )
 @pytest.mark.parametrize("cut", [1, 3])
 def test_interrupted_run_resumes_to_the_identical_result_json(tmp_path, monkeypatch, controller, extra, cut):
-    config = CodesignConfig(**PEND, controller=controller, iterations=5, starts=2, **extra)
+    # the paper loop: one solve per iteration, so the cut lands at iteration `cut`
+    config = CodesignConfig(**PEND, method="paper", controller=controller, iterations=5, starts=2, **extra)
     full = tmp_path / "full"
     CoDesign(config).run(full, progress=False)
     out = tmp_path / "cut"
