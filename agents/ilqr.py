@@ -88,15 +88,12 @@ from .ilqr_problem import (
     member_design,
     numpy_design,
     to_numpy,
-    torch_design,
 )
 from .ilqr_rollout import LineSearch, Rollouts, generic_rollout, traced_rollout
 from .ilqr_settings import ILQRSettings, check_settings
+from .linearize import linearize, tsum
 
 DTYPE = torch.float64
-
-#: elements of one forward-mode derivative call's tangent arrays (directions x members x steps)
-_JVP_BLOCK_ELEMENTS = 40_000
 
 
 @dataclass
@@ -148,7 +145,6 @@ class ILQR(Planner):
             unwrap(env)  # raises the base class's error
         self._own_hessians: dict[int, dict[str, Any]] = {}
         self._kernel_cache: dict[str, tuple[Any, Kernels | None]] = {}
-        self._seeds: dict[int, tuple[np.ndarray, ...]] = {}
         self._episode: dict[str, Any] = {}
         self._prepare()
 
@@ -878,59 +874,26 @@ class ILQR(Planner):
 
         ``states (m, T+1, nx)``, ``controls (m, T, nu)``; returns ``fz (m, T, nx, nx+nu)``,
         ``lz (m, T, n)``, ``lzz (m, T, n, n)``
-        and the final cost's ``lf_x (m, nx)``, ``lf_xx (m, nx, nx)``.
+        and the final cost's ``lf_x (m, nx)``, ``lf_xx (m, nx, nx)`` (:func:`.linearize.linearize`
+        and the cost Hessians).
         """
-        kern = self._kernels("numpy") if self.settings.derivatives == "forward" else None
-        if kern is not None:
-            design = numpy_design(Members.at(fields, raw_design, index), (index.size, 1))
-            h = kern.try_hoist(design)
-            if h is not None:
-                return self._derivatives_forward(kern, h, states, controls)
-        return self._derivatives_autograd(states, controls, fields, raw_design, index)
+        design = numpy_design(Members.at(fields, raw_design, index), (index.size,))
+        lin = linearize(self.system, states, controls, design, method=self.settings.derivatives)
+        out = {"fz": lin.fz, "lz": lin.lz, "lf_x": lin.lf_x}
+        self._cost_expansions(out, states, controls)
+        return out
 
-    def _derivatives_forward(
-        self, kern: Kernels, h: tuple[Any, ...], states: np.ndarray, controls: np.ndarray
-    ) -> dict[str, np.ndarray]:
-        """Forward-mode AD through the traced kernels, all steps and members in one call."""
+    def _cost_expansions(self, out: dict[str, Any], states: np.ndarray, controls: np.ndarray) -> None:
+        """Add the cost Hessians ``lzz (m, T, n, n)``, ``lf_xx (m, nx, nx)`` to ``out``, along
+        ``states (m, T+1, nx)`` and ``controls (m, T, nu)``: cached when they are constant."""
         m, horizon, nu = controls.shape
         nx = states.shape[-1]
         n = nx + nu
-        seeds = self._seeds.get(n)
-        if seeds is None:
-            eye = np.eye(n)
-            seeds = self._seeds[n] = tuple(eye[k].reshape(n, 1, 1) for k in range(n))
-        z = np.concatenate([states[:, :-1], controls], axis=-1).transpose(2, 0, 1).copy()  # (n, m, T)
-        xh = np.ascontiguousarray(states[:, -1].T)  # (nx, m)
-        fz = np.empty((m, horizon, nx, n))
-        lz = np.empty((m, horizon, n))
-        # blocks of members: the tangents (n, members, T) of a block stay in cache (one call
-        # for 1536 acrobot members cost 1.5x per member what blocks of ~160 do)
-        block = max(1, _JVP_BLOCK_ELEMENTS // (n * horizon))
-        with np.errstate(all="ignore"):
-            for a in range(0, m, block):
-                b = min(m, a + block)
-                hb = h if (a, b) == (0, m) else tuple(_member_rows(v, m, a, b) for v in h)
-                _, _, dnext, dstage = kern.step_cost_jvp(tuple(z[:nx, a:b]), tuple(z[nx:, a:b]), hb, seeds)
-                full = (n, b - a, horizon)
-                for i, d in enumerate(dnext):
-                    fz[a:b, :, i, :] = np.broadcast_to(d, full).transpose(1, 2, 0)
-                lz[a:b] = np.broadcast_to(dstage, full).transpose(1, 2, 0)
-            _, dfinal = kern.final_jvp(tuple(xh), tuple(e[..., 0] for e in seeds))
-        out = {"fz": fz, "lz": lz, "lf_x": np.broadcast_to(dfinal, (n, m))[:nx].T}
-        self._cost_expansions(out, z.transpose(1, 2, 0), xh.T)
-        return out
-
-    def _cost_expansions(self, out: dict[str, Any], z: Any, xh: Any) -> None:
-        """Add the cost Hessians ``lzz (m, T, n, n)``, ``lf_xx (m, nx, nx)`` to ``out``, at
-        ``z (m, T, n)`` and ``xh (m, nx)`` (arrays or tensors): cached when autograd finds
-        them constant."""
-        m, horizon, n = z.shape
-        nx = xh.shape[-1]
         cache = self._hessian_cache
         const = cache.get("const")
         if const is None or not const:
-            zt = torch.as_tensor(z)
-            xt = torch.as_tensor(xh)
+            zt = torch.from_numpy(np.concatenate([states[:, :-1], controls], axis=-1))
+            xt = torch.from_numpy(np.ascontiguousarray(states[:, -1]))
             if const is None:
                 const = self._cost_hessians(zt, xt)
         if const:
@@ -938,39 +901,6 @@ class ILQR(Planner):
             out["lf_xx"] = np.broadcast_to(cache["lfxx"], (m, nx, nx))
         else:
             out["lzz"], out["lf_xx"] = self._cost_hessian_values(zt, xt)
-
-    def _derivatives_autograd(
-        self, states: np.ndarray, controls: np.ndarray, fields: Any, raw_design: Any, index: np.ndarray
-    ) -> dict[str, np.ndarray]:
-        """Reverse-mode AD (torch autograd) through the system's generic functions."""
-        system = self.system
-        m, horizon, nu = controls.shape
-        nx = states.shape[-1]
-        n = nx + nu
-        z = torch.from_numpy(np.concatenate([states[:, :-1], controls], axis=-1))  # (m, T, n)
-        xh = torch.from_numpy(np.ascontiguousarray(states[:, -1]))  # (m, nx)
-        design = torch_design(fields, raw_design, index)
-        # replicate the inputs nx times: replica i carries the output weight e_i, so one
-        # reverse pass returns row i of the Jacobian in replica i.  Component-major
-        # layout (n, nx, m, T): every component is a contiguous tensor (strided views
-        # made torch's sin/cos over 10x slower at large batches)
-        zf = z.permute(2, 0, 1).unsqueeze(1).expand(n, nx, m, horizon).clone().requires_grad_(True)
-        zc = z.permute(2, 0, 1).clone().requires_grad_(True)
-        xf = xh.t().clone().requires_grad_(True)
-        comps = zf.unbind(0)
-        nxt = system.step(comps[:nx], comps[nx:], design)
-        cz = zc.unbind(0)
-        stage = system.stage_cost(cz[:nx], cz[nx:])
-        final = system.final_cost(xf.unbind(0))
-        total = sum(nxt[i][i].sum() for i in range(nx)) + _tsum(stage) + _tsum(final)
-        jf, gz, gf = torch.autograd.grad(total, (zf, zc, xf), allow_unused=True, materialize_grads=True)
-        out = {
-            "fz": jf.permute(2, 3, 1, 0).numpy(),
-            "lz": gz.permute(1, 2, 0).numpy(),
-            "lf_x": gf.t().numpy(),
-        }
-        self._cost_expansions(out, z, xh)
-        return out
 
     def _cost_hessian_values(self, z: torch.Tensor, xh: torch.Tensor, keep_graph: bool = False) -> Any:
         system = self.system
@@ -982,7 +912,7 @@ class ILQR(Planner):
         stage = system.stage_cost(cz[:nx], cz[nx:])
         final = system.final_cost(xf.unbind(-1))
         g, gf = torch.autograd.grad(
-            (_tsum(stage), _tsum(final)), (zc, xf), create_graph=True, allow_unused=True, materialize_grads=True
+            (tsum(stage), tsum(final)), (zc, xf), create_graph=True, allow_unused=True, materialize_grads=True
         )
         sel = torch.diagonal(g, 0, 0, -1).sum() + torch.diagonal(gf, 0, 0, -1).sum()
         if not sel.requires_grad:  # the cost is linear: zero Hessians
@@ -1012,10 +942,6 @@ class ILQR(Planner):
 
 
 # ---- small helpers ----------------------------------------------------------------------------------
-def _tsum(v: Any) -> Any:
-    return v.sum() if isinstance(v, torch.Tensor) else torch.tensor(float(v), dtype=DTYPE)
-
-
 _HESSIANS: dict[Any, dict[str, Any]] = {}
 
 
@@ -1025,13 +951,6 @@ def _shared_hessian_cache(system: Any, own: dict[int, dict[str, Any]]) -> dict[s
         return _HESSIANS.setdefault(system, {})
     except TypeError:  # an unhashable model: a cache of the planner's own (``own``, by id)
         return own.setdefault(id(system), {})
-
-
-def _member_rows(v: Any, m: int, a: int, b: int) -> Any:
-    """Rows ``a:b`` of a per-member value of ``m`` members (a float or a broadcast row: itself)."""
-    if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == m:
-        return v[a:b]
-    return v
 
 
 def _stack_steps(steps: list[tuple[Any, ...]], shape: tuple[int, ...]) -> np.ndarray:

@@ -106,20 +106,6 @@ def scalar_or(v: np.ndarray, shape: tuple[int, ...]) -> Any:
     return v.reshape(shape)
 
 
-def torch_design(fields: Any, raw_design: Any, index: np.ndarray) -> Any:
-    """The designs of rows ``index`` as torch values broadcastable to ``(n, m, T)``."""
-    if fields is None:
-        return raw_design
-    out: dict[str, Any] = {}
-    for k, v in fields.items():
-        sel = v[index]
-        if sel.size and np.all(sel == sel[0]):
-            out[k] = float(sel[0])
-        else:
-            out[k] = torch.from_numpy(np.ascontiguousarray(sel)).view(1, -1, 1)
-    return SimpleNamespace(**out)
-
-
 __all__ = [
     "Members",
     "Problem",
@@ -128,5 +114,4 @@ __all__ = [
     "numpy_design",
     "scalar_or",
     "to_numpy",
-    "torch_design",
 ]

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import torch
+from pendular.agents.linearize import linearize
 from pendular.train import gradients
 from pendular.train.codesign import make_env
 from pendular.train.constraints import make_design_space
@@ -71,17 +72,17 @@ def test_forward_mode_jacobians_equal_torch_reverse_mode(env, kwargs, cls, prese
     twin, space, phi, controls, _ = _setup(env, kwargs, cls, preset)
     system = twin.system
     fdesign = space.numpy_design(phi)
-    names = fdesign.names()
     states = gradients.rollout_states(twin, controls, fdesign)
-    n, h, _ = controls.shape
-    theta = np.stack([np.broadcast_to(getattr(fdesign, k), (n,)) for k in names], -1)
-    z = np.concatenate([states[:, :-1], controls, np.broadcast_to(theta[:, None, :], (n, h, len(names)))], -1)
-    z = z.reshape(n * h, -1)
-    kern = gradients.kernels(system, "numpy")
-    fwd = gradients._jacobians_forward(kern, z, states[:, -1], system.nx, system.nu)
-    rev = gradients._jacobians_autograd(system, type(fdesign), names, z, states[:, -1])
-    for a, b in zip(fwd, rev):
-        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-10)
+    fwd = linearize(system, states, controls, fdesign, with_design=True, method="forward")
+    rev = linearize(system, states, controls, fdesign, with_design=True, method="autograd")
+    p = len(fdesign.names())
+    assert fwd.fz.shape == (*controls.shape[:2], system.nx, system.nx + system.nu + p)
+    for field in ("fz", "lz", "lf_x", "stage", "final"):
+        np.testing.assert_allclose(getattr(fwd, field), getattr(rev, field), rtol=1e-12, atol=1e-10)
+    # without the design: the iLQR's linearization, the same columns
+    plain = linearize(system, states, controls, fdesign, method="forward")
+    np.testing.assert_allclose(plain.fz, fwd.fz[..., : system.nx + system.nu], rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(plain.lz, fwd.lz[..., : system.nx + system.nu], rtol=1e-13, atol=1e-13)
 
 
 def test_rollout_states_float_and_numpy_paths_agree(monkeypatch):

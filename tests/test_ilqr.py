@@ -439,7 +439,7 @@ def test_envs_and_planners_pickle():
 def test_forward_mode_derivatives_in_blocks_of_members_equal_one_call(monkeypatch):
     # wide batches are differentiated in blocks of members (cache-sized tangents); each
     # block must get its own members' designs, and the result must not depend on blocking
-    import pendular.agents.ilqr as ilqr_module
+    import pendular.agents.linearize as linearize_module
 
     env = gym.make("pendular/Acrobot-v0", horizon=12)
     agent = ILQR(env)
@@ -453,7 +453,7 @@ def test_forward_mode_derivatives_in_blocks_of_members_equal_one_call(monkeypatc
     controls = rng.normal(0, 2.0, (m, 12, 1))
     idx = np.arange(m)
     whole = agent._derivatives(states, controls, prob.fields, prob.raw_design, idx)
-    monkeypatch.setattr(ilqr_module, "_JVP_BLOCK_ELEMENTS", 2 * 5 * 12)  # blocks of 2 members
+    monkeypatch.setattr(linearize_module, "JVP_BLOCK_ELEMENTS", 2 * 5 * 12)  # blocks of 2 members
     blocks = agent._derivatives(states, controls, prob.fields, prob.raw_design, idx)
     for key in ("fz", "lz", "lf_x", "lzz", "lf_xx"):
         np.testing.assert_array_equal(blocks[key], whole[key], err_msg=key)

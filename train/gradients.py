@@ -11,9 +11,9 @@ is computed two ways:
 ``adjoint`` (default)
     the same chain rule organized as a costate recursion. All Jacobians
     ``f_x, f_u, f_theta`` and cost gradients at every time step come from one
-    vectorized autodiff call on the twin's step (forward mode through the system's
-    traced kernels, with the design as an input; torch reverse mode for a system
-    that cannot be traced); the recursion
+    vectorized autodiff call on the twin's step (:func:`pendular.agents.linearize.linearize`
+    with the design as an input, the iLQR's linearization: forward mode through the
+    system's traced kernels; torch reverse mode for a system that cannot be traced); the recursion
 
         lambda_H = d l_f / dx (x_H)
         lambda_t = l_x + K_t^T l_u + (f_x + f_u K_t)^T lambda_{t+1}     (K = 0: envelope)
@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from pendular.agents.linearize import linearize
 
 from pendular_envs import Design, Twin
 from pendular_envs.kernels import bind, kernels
@@ -111,59 +112,6 @@ def autograd(
     return total.detach().numpy(), grad.numpy()
 
 
-def _jacobians_forward(kern: Any, z: np.ndarray, x_final: np.ndarray, nx: int, nu: int) -> tuple[np.ndarray, ...]:
-    """Forward-mode AD through the system's traced kernels (design as an input).
-
-    ``z (M, nx+nu+p)`` rows ``[x, u, theta]``; returns ``jac (M, nx, nx+nu+p)``, the stage
-    cost's gradient ``(M, nx+nu+p)``, its values ``(M,)``, and the final cost's gradient
-    ``(N, nx)`` and values ``(N,)`` at ``x_final (N, nx)``.
-    """
-    m, d = z.shape
-    cols = np.ascontiguousarray(z.T)
-    eye = np.eye(d)
-    seeds = tuple(eye[k].reshape(d, 1) for k in range(d))
-    with np.errstate(all="ignore"):
-        _, stage, dnext, dstage = kern.step_cost_jvp_design(
-            tuple(cols[:nx]), tuple(cols[nx : nx + nu]), tuple(cols[nx + nu :]), seeds
-        )
-        # final_jvp takes the x and u seeds; its tangents keep all d directions
-        final, dfinal = kern.final_jvp(tuple(np.ascontiguousarray(x_final.T)), seeds[: nx + nu])
-    jac = np.stack([np.broadcast_to(di, (d, m)).T for di in dnext], axis=1)  # (M, nx, d)
-    lgrad = np.broadcast_to(dstage, (d, m)).T
-    lam = np.broadcast_to(dfinal, (d, x_final.shape[0]))[:nx].T.copy()
-    return jac, lgrad, np.broadcast_to(stage, (m,)), lam, np.broadcast_to(final, (x_final.shape[0],))
-
-
-def _jacobians_autograd(
-    system: Any, design_cls: Any, names: tuple[str, ...], z: np.ndarray, x_final: np.ndarray
-) -> tuple[np.ndarray, ...]:
-    """:func:`_jacobians_forward` by torch reverse mode through the generic functions."""
-    nx, nu = system.nx, system.nu
-    # One vectorized reverse pass for all Jacobians: replicate the inputs nx times
-    # and pull back the identity, row i giving d f_i / d (x, u, theta).
-    zr = torch.as_tensor(z, dtype=DTYPE).expand(nx, -1, -1).clone().requires_grad_(True)
-    xs = zr[..., :nx].unbind(-1)
-    us = zr[..., nx : nx + nu].unbind(-1)
-    design = design_cls(**{k: zr[..., nx + nu + i] for i, k in enumerate(names)})
-    nxt = system.step(xs, us, design)
-    out = torch.stack(torch.broadcast_tensors(*nxt), -1)  # (nx, M, nx)
-    sel = torch.eye(nx, dtype=DTYPE)[:, None, :].expand_as(out)
-    (jac,) = torch.autograd.grad(out, zr, grad_outputs=sel)
-    zs = torch.as_tensor(z, dtype=DTYPE).requires_grad_(True)
-    stage = system.stage_cost(zs[..., :nx].unbind(-1), zs[..., nx : nx + nu].unbind(-1))
-    (lgrad,) = torch.autograd.grad(stage.sum(), zs)
-    xf = torch.as_tensor(x_final, dtype=DTYPE).requires_grad_(True)
-    final = system.final_cost(xf.unbind(-1))
-    (lam,) = torch.autograd.grad(final.sum(), xf)
-    return (
-        np.transpose(jac.numpy(), (1, 0, 2)),
-        lgrad.numpy(),
-        stage.detach().numpy(),
-        lam.numpy(),
-        final.detach().numpy(),
-    )
-
-
 def adjoint(
     twin: Twin, space: DesignSpace, phi: np.ndarray, controls: np.ndarray, gains: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -173,23 +121,12 @@ def adjoint(
     n, h, _ = controls.shape
     fdesign = space.numpy_design(phi)
     states = rollout_states(twin, controls, fdesign)
-    names = fdesign.names()
-    p_dim = len(names)
-    theta_np = np.stack([np.broadcast_to(getattr(fdesign, k), (n,)) for k in names], -1)  # (N, p)
-
-    z = np.concatenate(
-        [states[:, :-1], controls, np.broadcast_to(theta_np[:, None, :], (n, h, p_dim))], axis=-1
-    ).reshape(n * h, nx + nu + p_dim)
-    kern = kernels(system, "numpy")
-    if kern is not None and kern.fields == tuple(names):
-        jac, lgrad, stage_cost, lam, final_cost = _jacobians_forward(kern, z, states[:, -1], nx, nu)
-    else:
-        jac, lgrad, stage_cost, lam, final_cost = _jacobians_autograd(system, type(fdesign), names, z, states[:, -1])
-    lgrad = lgrad.reshape(n, h, -1)
-    jac = jac.reshape(n, h, nx, nx + nu + p_dim)
-    fx, fu, fth = jac[..., :nx], jac[..., nx : nx + nu], jac[..., nx + nu :]
-    lx, lu = lgrad[..., :nx], lgrad[..., nx : nx + nu]
-    cost = final_cost + stage_cost.reshape(n, h).sum(-1)
+    lin = linearize(system, states, controls, fdesign, with_design=True)
+    p_dim = len(fdesign.names())
+    fx, fu, fth = lin.fz[..., :nx], lin.fz[..., nx : nx + nu], lin.fz[..., nx + nu :]
+    lx, lu = lin.lz[..., :nx], lin.lz[..., nx : nx + nu]
+    lam = lin.lf_x
+    cost = lin.final + lin.stage.sum(-1)
 
     grad_theta = np.zeros((n, p_dim))
     for t in range(h - 1, -1, -1):

@@ -1,0 +1,269 @@
+"""Linearizations of a system along trajectories: one API for the iLQR and the design gradients.
+
+:func:`linearize` returns the Jacobians of the step ``f(x, u; design)`` and the gradients of
+the stage and final costs at every time step of every member, in one vectorized call:
+
+* ``method="forward"`` (default): forward-mode AD through the system's traced kernels
+  (:mod:`pendular_envs.kernels`), all directions on one leading axis; the design is hoisted
+  (derivatives along ``x`` and ``u``) or, with ``with_design=True``, an input too
+  (derivatives along ``x``, ``u`` and the design fields, for design gradients);
+* ``method="autograd"``: torch reverse mode through the system's generic functions, the
+  inputs replicated ``nx`` times so that one backward pass returns every Jacobian row.
+
+Both give the same derivatives to rounding (tests hold them to 1e-12); forward mode is several
+times faster at these sizes.  A system that cannot be traced (or a design without the traced
+fields) is linearized by autograd whatever ``method`` says.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import torch
+
+from pendular_envs.kernels import Kernels, kernels
+
+DTYPE = torch.float64
+METHODS = ("forward", "autograd")
+
+#: elements of one forward-mode derivative call's tangent arrays (directions x members x steps)
+JVP_BLOCK_ELEMENTS = 40_000
+
+_SEEDS: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
+
+
+@dataclass
+class Linearization:
+    """Derivatives along ``m`` trajectories of ``T`` steps; ``d = nx + nu`` directions (``x``,
+    then ``u``), plus the design fields in their declared order with ``with_design``."""
+
+    #: Jacobians of the next state ``(m, T, nx, d)``
+    fz: np.ndarray
+    #: gradients of the stage cost ``(m, T, d)``
+    lz: np.ndarray
+    #: gradient of the final cost at the last state ``(m, nx)``
+    lf_x: np.ndarray
+    #: stage costs ``(m, T)`` and final costs ``(m,)``
+    stage: np.ndarray
+    final: np.ndarray
+
+
+def linearize(
+    system: Any,
+    states: np.ndarray,
+    controls: np.ndarray,
+    design: Any,
+    *,
+    with_design: bool = False,
+    method: str = "forward",
+) -> Linearization:
+    """Linearize ``system`` along ``states (m, T+1, nx)`` and ``controls (m, T, nu)``.
+
+    ``design``: an object with the design's fields, each a float or an array of shape ``(m,)``
+    (one value per member).  With ``with_design`` the derivatives include the design fields.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
+    m = controls.shape[0]
+    kern = kernels(system, "numpy") if method == "forward" else None
+    names = tuple(system.robot.design_cls.names()) if with_design else ()
+    if kern is not None and with_design and kern.fields == names:
+        return _forward_with_design(kern, states, controls, _design_columns(design, names, m))
+    if kern is not None and not with_design:
+        h = kern.try_hoist(_as_rows(design, m))
+        if h is not None:
+            return _forward(kern, h, states, controls)
+    if with_design:
+        return _autograd_with_design(system, names, states, controls, _design_columns(design, names, m))
+    return _autograd(system, states, controls, _torch_rows(design, m))
+
+
+def _fields_of(design: Any) -> dict[str, Any] | None:
+    """The fields of a design dataclass or a namespace of fields (``None``: another model's design)."""
+    names = getattr(design, "names", None)
+    if callable(names):
+        return {k: getattr(design, k) for k in names()}
+    if isinstance(design, SimpleNamespace):
+        return dict(vars(design))
+    return None
+
+
+def _as_rows(design: Any, m: int) -> Any:
+    """The design with per-member arrays as ``(m, 1)`` columns (broadcast over time steps)."""
+    fields = _fields_of(design)
+    if fields is None:
+        return design
+    return SimpleNamespace(**{k: v.reshape(m, 1) if isinstance(v, np.ndarray) else v for k, v in fields.items()})
+
+
+def _torch_rows(design: Any, m: int) -> Any:
+    """The design with per-member arrays as torch tensors ``(1, m, 1)``."""
+    fields = _fields_of(design)
+    if fields is None:
+        return design
+    out = {}
+    for k, v in fields.items():
+        out[k] = torch.from_numpy(np.ascontiguousarray(v)).view(1, -1, 1) if isinstance(v, np.ndarray) else v
+    return SimpleNamespace(**out)
+
+
+def _design_columns(design: Any, names: tuple[str, ...], m: int) -> np.ndarray:
+    """The design fields as a matrix ``(m, p)``."""
+    return np.stack([np.broadcast_to(np.asarray(getattr(design, k), dtype=np.float64), (m,)) for k in names], -1)
+
+
+def _seeds(n: int, trailing: int) -> tuple[np.ndarray, ...]:
+    key = (n, trailing)
+    hit = _SEEDS.get(key)
+    if hit is None:
+        eye = np.eye(n)
+        hit = _SEEDS[key] = tuple(eye[k].reshape((n,) + (1,) * trailing) for k in range(n))
+    return hit
+
+
+def _member_rows(v: Any, m: int, a: int, b: int) -> Any:
+    """Rows ``a:b`` of a per-member value of ``m`` members (a float or a broadcast row: itself)."""
+    if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == m:
+        return v[a:b]
+    return v
+
+
+def _forward(kern: Kernels, h: tuple[Any, ...], states: np.ndarray, controls: np.ndarray) -> Linearization:
+    """Forward mode through the traced kernels (design hoisted), all steps and members at once."""
+    m, horizon, nu = controls.shape
+    nx = states.shape[-1]
+    n = nx + nu
+    seeds = _seeds(n, 2)
+    z = np.concatenate([states[:, :-1], controls], axis=-1).transpose(2, 0, 1).copy()  # (n, m, T)
+    xh = np.ascontiguousarray(states[:, -1].T)  # (nx, m)
+    fz = np.empty((m, horizon, nx, n))
+    lz = np.empty((m, horizon, n))
+    stage = np.empty((m, horizon))
+    # blocks of members: the tangents (n, members, T) of a block stay in cache (one call
+    # for 1536 acrobot members cost 1.5x per member what blocks of ~160 do)
+    block = max(1, JVP_BLOCK_ELEMENTS // (n * horizon))
+    with np.errstate(all="ignore"):
+        for a in range(0, m, block):
+            b = min(m, a + block)
+            hb = h if (a, b) == (0, m) else tuple(_member_rows(v, m, a, b) for v in h)
+            _, cost, dnext, dstage = kern.step_cost_jvp(tuple(z[:nx, a:b]), tuple(z[nx:, a:b]), hb, seeds)
+            full = (n, b - a, horizon)
+            for i, d in enumerate(dnext):
+                fz[a:b, :, i, :] = np.broadcast_to(d, full).transpose(1, 2, 0)
+            lz[a:b] = np.broadcast_to(dstage, full).transpose(1, 2, 0)
+            stage[a:b] = cost
+        final, dfinal = kern.final_jvp(tuple(xh), tuple(e[..., 0] for e in seeds))
+    return Linearization(
+        fz=fz,
+        lz=lz,
+        lf_x=np.broadcast_to(dfinal, (n, m))[:nx].T,
+        stage=stage,
+        final=np.broadcast_to(final, (m,)),
+    )
+
+
+def _rows_with_design(states: np.ndarray, controls: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Rows ``[x, u, theta]`` of every step of every member, ``(m T, nx + nu + p)``."""
+    m, horizon, _ = controls.shape
+    p = theta.shape[-1]
+    z = np.concatenate([states[:, :-1], controls, np.broadcast_to(theta[:, None, :], (m, horizon, p))], axis=-1)
+    return z.reshape(m * horizon, -1)
+
+
+def _forward_with_design(kern: Kernels, states: np.ndarray, controls: np.ndarray, theta: np.ndarray) -> Linearization:
+    """Forward mode through the traced kernels with the design as an input."""
+    m, horizon, nu = controls.shape
+    nx = states.shape[-1]
+    z = _rows_with_design(states, controls, theta)
+    rows, d = z.shape
+    cols = np.ascontiguousarray(z.T)
+    seeds = _seeds(d, 1)
+    x_final = states[:, -1]
+    with np.errstate(all="ignore"):
+        _, stage, dnext, dstage = kern.step_cost_jvp_design(
+            tuple(cols[:nx]), tuple(cols[nx : nx + nu]), tuple(cols[nx + nu :]), seeds
+        )
+        # final_jvp takes the x and u seeds; its tangents keep all d directions
+        final, dfinal = kern.final_jvp(tuple(np.ascontiguousarray(x_final.T)), seeds[: nx + nu])
+    jac = np.stack([np.broadcast_to(di, (d, rows)).T for di in dnext], axis=1)  # (rows, nx, d)
+    return Linearization(
+        fz=jac.reshape(m, horizon, nx, d),
+        lz=np.broadcast_to(dstage, (d, rows)).T.reshape(m, horizon, d),
+        lf_x=np.broadcast_to(dfinal, (d, m))[:nx].T.copy(),
+        stage=np.broadcast_to(stage, (rows,)).reshape(m, horizon),
+        final=np.broadcast_to(final, (m,)),
+    )
+
+
+def tsum(v: Any) -> Any:
+    return v.sum() if isinstance(v, torch.Tensor) else torch.tensor(float(v), dtype=DTYPE)
+
+
+def _autograd(system: Any, states: np.ndarray, controls: np.ndarray, design: Any) -> Linearization:
+    """Reverse mode (torch) through the system's generic functions (design fixed)."""
+    m, horizon, nu = controls.shape
+    nx = states.shape[-1]
+    n = nx + nu
+    z = torch.from_numpy(np.concatenate([states[:, :-1], controls], axis=-1))  # (m, T, n)
+    xh = torch.from_numpy(np.ascontiguousarray(states[:, -1]))  # (m, nx)
+    # replicate the inputs nx times: replica i carries the output weight e_i, so one
+    # reverse pass returns row i of the Jacobian in replica i.  Component-major
+    # layout (n, nx, m, T): every component is a contiguous tensor (strided views
+    # made torch's sin/cos over 10x slower at large batches)
+    zf = z.permute(2, 0, 1).unsqueeze(1).expand(n, nx, m, horizon).clone().requires_grad_(True)
+    zc = z.permute(2, 0, 1).clone().requires_grad_(True)
+    xf = xh.t().clone().requires_grad_(True)
+    comps = zf.unbind(0)
+    nxt = system.step(comps[:nx], comps[nx:], design)
+    cz = zc.unbind(0)
+    stage = system.stage_cost(cz[:nx], cz[nx:])
+    final = system.final_cost(xf.unbind(0))
+    total = sum(nxt[i][i].sum() for i in range(nx)) + tsum(stage) + tsum(final)
+    jf, gz, gf = torch.autograd.grad(total, (zf, zc, xf), allow_unused=True, materialize_grads=True)
+    return Linearization(
+        fz=jf.permute(2, 3, 1, 0).numpy(),
+        lz=gz.permute(1, 2, 0).numpy(),
+        lf_x=gf.t().numpy(),
+        stage=np.broadcast_to(torch.as_tensor(stage).detach().numpy(), (m, horizon)),
+        final=np.broadcast_to(torch.as_tensor(final).detach().numpy(), (m,)),
+    )
+
+
+def _autograd_with_design(
+    system: Any, names: tuple[str, ...], states: np.ndarray, controls: np.ndarray, theta: np.ndarray
+) -> Linearization:
+    """Reverse mode (torch) with the design as an input."""
+    m, horizon, nu = controls.shape
+    nx = states.shape[-1]
+    z = _rows_with_design(states, controls, theta)
+    x_final = states[:, -1]
+    # One vectorized reverse pass for all Jacobians: replicate the inputs nx times
+    # and pull back the identity, row i giving d f_i / d (x, u, theta).
+    zr = torch.as_tensor(z, dtype=DTYPE).expand(nx, -1, -1).clone().requires_grad_(True)
+    xs = zr[..., :nx].unbind(-1)
+    us = zr[..., nx : nx + nu].unbind(-1)
+    design = SimpleNamespace(**{k: zr[..., nx + nu + i] for i, k in enumerate(names)})
+    nxt = system.step(xs, us, design)
+    out = torch.stack(torch.broadcast_tensors(*nxt), -1)  # (nx, M, nx)
+    sel = torch.eye(nx, dtype=DTYPE)[:, None, :].expand_as(out)
+    (jac,) = torch.autograd.grad(out, zr, grad_outputs=sel)
+    zs = torch.as_tensor(z, dtype=DTYPE).requires_grad_(True)
+    stage = system.stage_cost(zs[..., :nx].unbind(-1), zs[..., nx : nx + nu].unbind(-1))
+    (lgrad,) = torch.autograd.grad(stage.sum(), zs)
+    xf = torch.as_tensor(x_final, dtype=DTYPE).requires_grad_(True)
+    final = system.final_cost(xf.unbind(-1))
+    (lam,) = torch.autograd.grad(final.sum(), xf)
+    d = z.shape[1]
+    return Linearization(
+        fz=np.transpose(jac.numpy(), (1, 0, 2)).reshape(m, horizon, nx, d),
+        lz=lgrad.numpy().reshape(m, horizon, d),
+        lf_x=lam.numpy(),
+        stage=stage.detach().numpy().reshape(m, horizon),
+        final=final.detach().numpy(),
+    )
+
+
+__all__ = ["JVP_BLOCK_ELEMENTS", "METHODS", "Linearization", "linearize"]
