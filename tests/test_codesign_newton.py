@@ -86,7 +86,7 @@ def test_hessian_equals_second_differences_of_resolved_cost():
 
     search = LocalSearch.at(phi, s, 0, solves=0)
     grad_z = s.grad[0] * coords.dphi_dz(phi)
-    hess = cd._hessian(phi, grad_z, search, coords)
+    hess = cd._hessian(phi, grad_z, search, coords, 0)
     z, h = coords.to_z(phi), 1e-2
     jp, _ = resolved_cost(cd, coords.to_phi(z + h), s.controls[0])
     jm, _ = resolved_cost(cd, coords.to_phi(z - h), s.controls[0])

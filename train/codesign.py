@@ -678,9 +678,9 @@ class CoDesign:
                 out.append(LocalSearch.at(free[row], again, row, solves=1))
         return out
 
-    def _warm_solve(self, phi: np.ndarray, controls: np.ndarray) -> Solve:
+    def _warm_solve(self, phi: np.ndarray, controls: np.ndarray, iteration: int) -> Solve:
         """Control solve at ``phi (k,)`` warm-started from ``controls (H, nu)`` (no random starts)."""
-        return self.solve(phi[None, :], controls[None], 0)
+        return self.solve(phi[None, :], controls[None], iteration)
 
     def _newton_iteration(self, search: LocalSearch, k: int, it: int, coords: newton.Coordinates, t0: float) -> dict:
         """One trust-region iteration of ``search`` (updated in place); returns its history line."""
@@ -723,10 +723,10 @@ class CoDesign:
             line["event"] = "converged"
             return self._finish_line(line, search, t0)
         if search.hessian is None:
-            search.hessian = self._hessian(phi, grad_z, search, coords).tolist()
+            search.hessian = self._hessian(phi, grad_z, search, coords, it).tolist()
         step = newton.trust_region_step(phi, grad_z, np.array(search.hessian), search.radius, coords)
         trial = coords.to_phi(step.z)
-        sol = self._warm_solve(trial, search.controls)
+        sol = self._warm_solve(trial, search.controls, it)
         search.solves += 1
         cost = float(sol.cost[0])
         finite = bool(np.isfinite(cost) and np.all(np.isfinite(sol.grad)))
@@ -755,7 +755,7 @@ class CoDesign:
         return line
 
     def _hessian(
-        self, phi: np.ndarray, grad_z: np.ndarray, search: LocalSearch, coords: newton.Coordinates
+        self, phi: np.ndarray, grad_z: np.ndarray, search: LocalSearch, coords: newton.Coordinates, iteration: int
     ) -> np.ndarray:
         """``d^2 J*/dz^2`` by forward differences of the envelope gradient of re-solved controls.
 
@@ -771,7 +771,7 @@ class CoDesign:
             zi = z.copy()
             zi[i] += step
             phi_i = coords.to_phi(zi)
-            sol = self._warm_solve(phi_i, search.controls)
+            sol = self._warm_solve(phi_i, search.controls, iteration)
             search.solves += 1
             h[:, i] = (sol.grad[0] * coords.dphi_dz(phi_i) - grad_z) / step
         if not np.all(np.isfinite(h)):
