@@ -3,7 +3,7 @@
 from .base import Planner, PlanResult
 from .evaluation import EvaluationResult, evaluate
 from .ilqr import ILQR, ILQRResult, ILQRSettings
-from .mppi import MPPI, MPPIResult
+from .mppi import MPPI, MPPIResult, MPPISettings
 from .zero import ZeroTorque
 
 __all__ = [
@@ -15,6 +15,7 @@ __all__ = [
     "ILQRSettings",
     "MPPI",
     "MPPIResult",
+    "MPPISettings",
     "PlanResult",
     "Planner",
 ]

@@ -65,6 +65,7 @@ and the applied control wrapped back into the window's tail by ``np.roll``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -207,6 +208,47 @@ def rollout_costs(system: Any, design: Any, x0: np.ndarray, controls: np.ndarray
     return np.where(np.isfinite(total), total, np.inf)
 
 
+@dataclass(frozen=True)
+class MPPISettings:
+    """Settings of :class:`MPPI` (every keyword of its constructor; see its docstring)."""
+
+    #: K, samples per iteration
+    num_samples: int = 1000
+    #: seed of the agent's own ``numpy.random.Generator`` (re-seeded by ``reset(seed)``)
+    seed: int | None = 0
+    #: ``"receding"`` (the paper's MPC) or ``"open-loop"`` (iterate on the whole horizon)
+    mode: str = "receding"
+    #: open loop: number of iterations (an upper bound with ``tol``)
+    iterations: int = 250
+    #: initial noise standard deviation per control (scalar or ``(nu,)``)
+    sigma: Any = 10.0
+    #: sigma at iteration i is ``max(sigma_min, sigma * sigma_decay**i)``; ``None``: 0.98 open
+    #: loop (over iterations), 0.8 receding (over the iterations of each step)
+    sigma_decay: float | None = None
+    sigma_min: float = 0.3
+    #: the paper's lambda (cost units), in the control-cost term and the temperature
+    lambda_: float = 1.0
+    #: ``"ess"`` (adaptive) or ``"fixed"`` (tau = lambda, the paper)
+    temperature: str = "ess"
+    #: with ``"ess"``: the weights' effective sample size as a fraction of K
+    target_ess: float = 0.01
+    #: receding: the window length (``None``: the whole remaining horizon)
+    planning_horizon: int | None = 30
+    #: receding: iterations on the window before each applied control
+    iterations_per_step: int = 10
+    #: open loop: iterations of each re-plan in ``predict``
+    replan_iterations: int = 10
+    #: clip sampled controls to the env's control limits
+    clip: bool = True
+    #: open loop: converged when the best cost improved by at most ``tol`` (relative) over the
+    #: last ``patience`` iterations; ``stop_early`` then stops there
+    tol: float = 1e-4
+    patience: int = 30
+    stop_early: bool = False
+    #: open loop: return the lowest-cost sequence evaluated instead of the last iterate
+    keep_best: bool = True
+
+
 class MPPI(Planner):
     """MPPI planner on an env's physics (see the module docstring for the algorithm).
 
@@ -236,62 +278,48 @@ class MPPI(Planner):
     """
 
     def __init__(
-        self,
-        env: gym.Env | PendularEnv,
-        num_samples: int = 1000,
-        seed: int | None = 0,
-        *,
-        mode: str = "receding",
-        iterations: int = 250,
-        sigma: Any = 10.0,
-        sigma_decay: float | None = None,
-        sigma_min: float = 0.3,
-        lambda_: float = 1.0,
-        temperature: str = "ess",
-        target_ess: float = 0.01,
-        planning_horizon: int | None = 30,
-        iterations_per_step: int = 10,
-        replan_iterations: int = 10,
-        clip: bool = True,
-        tol: float = 1e-4,
-        patience: int = 30,
-        stop_early: bool = False,
-        keep_best: bool = True,
+        self, env: gym.Env | PendularEnv, num_samples: int = 1000, seed: int | None = 0, **settings: Any
     ) -> None:
+        known = [f.name for f in dataclasses.fields(MPPISettings)]
+        unknown = set(settings) - set(known)
+        if unknown:
+            raise ValueError(f"unknown MPPI setting(s) {sorted(unknown)}; known: {known}")
+        s = MPPISettings(num_samples=num_samples, seed=seed, **settings)
         super().__init__(env)
         nu = self.base_env.system.nu
-        self.num_samples = _positive_int("num_samples", num_samples)
-        if mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-        self.mode = mode
-        self.iterations = _positive_int("iterations", iterations)
-        sig = np.broadcast_to(np.asarray(sigma, dtype=np.float64), (nu,)).copy()
+        self.num_samples = _positive_int("num_samples", s.num_samples)
+        if s.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {s.mode!r}")
+        self.mode = s.mode
+        self.iterations = _positive_int("iterations", s.iterations)
+        sig = np.broadcast_to(np.asarray(s.sigma, dtype=np.float64), (nu,)).copy()
         if not (np.all(np.isfinite(sig)) and np.all(sig > 0)):
-            raise ValueError(f"sigma must be finite and in (0, inf) (scalar or {nu} values), got {sigma!r}")
+            raise ValueError(f"sigma must be finite and in (0, inf) (scalar or {nu} values), got {s.sigma!r}")
         self.sigma = sig
-        if sigma_decay is None:
-            sigma_decay = DEFAULT_SIGMA_DECAY[mode]
-        self.sigma_decay = _in_range("sigma_decay", sigma_decay, 0.0, 1.0, closed_low=False)
-        self.sigma_min = _in_range("sigma_min", sigma_min, 0.0, math.inf, closed_low=False)
-        self.lambda_ = _in_range("lambda_", lambda_, 0.0, math.inf, closed_low=False)
-        if temperature not in TEMPERATURES:
-            raise ValueError(f"temperature must be one of {TEMPERATURES}, got {temperature!r}")
-        self.temperature = temperature
-        self.target_ess = _in_range("target_ess", target_ess, 0.0, 1.0, closed_low=False)
-        if planning_horizon is not None:
-            _positive_int("planning_horizon", planning_horizon)
-        self.planning_horizon = planning_horizon
-        self.iterations_per_step = _positive_int("iterations_per_step", iterations_per_step)
-        if isinstance(replan_iterations, bool) or not isinstance(replan_iterations, int) or replan_iterations < 0:
-            raise ValueError(f"replan_iterations must be an integer >= 0, got {replan_iterations!r}")
-        self.replan_iterations = replan_iterations
-        self.clip = bool(clip)
-        self.tol = _in_range("tol", tol, 0.0, math.inf)
-        self.patience = _positive_int("patience", patience)
-        self.stop_early = bool(stop_early)
-        self.keep_best = bool(keep_best)
-        self.seed = seed
-        self.rng = np.random.default_rng(seed)
+        decay = DEFAULT_SIGMA_DECAY[s.mode] if s.sigma_decay is None else s.sigma_decay
+        self.sigma_decay = _in_range("sigma_decay", decay, 0.0, 1.0, closed_low=False)
+        self.sigma_min = _in_range("sigma_min", s.sigma_min, 0.0, math.inf, closed_low=False)
+        self.lambda_ = _in_range("lambda_", s.lambda_, 0.0, math.inf, closed_low=False)
+        if s.temperature not in TEMPERATURES:
+            raise ValueError(f"temperature must be one of {TEMPERATURES}, got {s.temperature!r}")
+        self.temperature = s.temperature
+        self.target_ess = _in_range("target_ess", s.target_ess, 0.0, 1.0, closed_low=False)
+        if s.planning_horizon is not None:
+            _positive_int("planning_horizon", s.planning_horizon)
+        self.planning_horizon = s.planning_horizon
+        self.iterations_per_step = _positive_int("iterations_per_step", s.iterations_per_step)
+        if isinstance(s.replan_iterations, bool) or not isinstance(s.replan_iterations, int) or s.replan_iterations < 0:
+            raise ValueError(f"replan_iterations must be an integer >= 0, got {s.replan_iterations!r}")
+        self.replan_iterations = s.replan_iterations
+        self.clip = bool(s.clip)
+        self.tol = _in_range("tol", s.tol, 0.0, math.inf)
+        self.patience = _positive_int("patience", s.patience)
+        self.stop_early = bool(s.stop_early)
+        self.keep_best = bool(s.keep_best)
+        self.seed = s.seed
+        self.rng = np.random.default_rng(s.seed)
+        #: the settings this planner was built with (``sigma_decay`` resolved for the mode)
+        self.settings = dataclasses.replace(s, sigma_decay=self.sigma_decay)
         self._mpc: dict[str, Any] | None = None
 
     @classmethod

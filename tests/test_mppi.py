@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from pendular.agents import MPPI, MPPIResult
+from pendular.agents import MPPI, MPPIResult, MPPISettings
 from pendular.agents import mppi as mppi_module
 from pendular.agents.base import PlanResult
 
@@ -286,6 +286,21 @@ def test_paper_preset():
 def test_bad_constructor_arguments(kwargs, name):
     with pytest.raises(ValueError, match=name):
         MPPI(pendulum(), **kwargs)
+
+
+def test_settings_dataclass_records_the_constructor_keywords():
+    import inspect
+
+    # the constructor's keywords are the dataclass's fields, with the same defaults
+    params = inspect.signature(MPPI).parameters
+    assert params["num_samples"].default == MPPISettings.num_samples
+    assert params["seed"].default == MPPISettings.seed
+    agent = MPPI(pendulum(), 64, 3, mode="open-loop", sigma=4.0)
+    assert agent.settings == MPPISettings(num_samples=64, seed=3, mode="open-loop", sigma=4.0, sigma_decay=0.98)
+    assert MPPI(pendulum()).settings.sigma_decay == 0.8  # the receding default, resolved
+    assert MPPI.paper(pendulum()).settings.planning_horizon == 10
+    with pytest.raises(ValueError, match="unknown MPPI setting.*samples"):
+        MPPI(pendulum(), samples=10)
 
 
 def test_bad_plan_arguments():
