@@ -146,6 +146,10 @@ class CodesignDefaults:
     """Learning rate of the design optimizer."""
     constraint: str = "paper"
     """Constraint preset."""
+    warm_start: bool = True
+    """Warm-start each solve from the previous one's controls (the paper's).  ``False`` for
+    swing-ups: their open-loop controls replayed at the next design leave the solution's basin
+    (the motion is chaotic), so each solve starts from the controller's own starts."""
 
 
 @dataclass(frozen=True, eq=False)

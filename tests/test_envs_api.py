@@ -30,11 +30,14 @@ def run_episode(env, controls, **reset_kwargs):
 @pytest.mark.parametrize("env_id", ENV_IDS)
 @pytest.mark.parametrize("horizon", [49, 50])
 def test_sum_of_rewards_is_minus_paper_cost_including_clipped_controls(env_id, horizon):
-    env = gym.make(env_id, horizon=horizon, max_torque=20.0)
+    robot = pendular_envs.robot_of(env_id)
+    # (two random torques of 20 N m spin the light double pendulum past RK4's stability at dt = 0.1)
+    limit = 20.0 if robot.nu == 1 else 5.0
+    env = gym.make(env_id, horizon=horizon, **{robot.limit_keyword: limit})
     twin = env.unwrapped.twin
-    controls = np.random.default_rng(20).uniform(-35, 35, (horizon, 1))  # many beyond the limit
+    controls = np.random.default_rng(20).uniform(-1.75, 1.75, (horizon, robot.nu)) * limit  # many beyond it
     total, applied = run_episode(env, controls, seed=0)
-    clipped = np.clip(controls, -20.0, 20.0)
+    clipped = np.clip(controls, -limit, limit)
     assert np.any(controls != clipped)
     np.testing.assert_array_equal(applied, clipped)
     j = twin.trajectory_cost(twin.x0, torch.as_tensor(clipped)).item()
@@ -50,8 +53,8 @@ def test_sum_of_rewards_is_minus_paper_cost_including_clipped_controls(env_id, h
     x = system.start
     j_loop = 0.0
     for u in clipped:
-        j_loop += sum(wi * (xi - ti) ** 2 for wi, xi, ti in zip(w, x, target)) + r * float(u[0]) ** 2
-        x = system.step(x, (float(u[0]),), env.unwrapped.design)
+        j_loop += sum(wi * (xi - ti) ** 2 for wi, xi, ti in zip(w, x, target)) + r * sum(float(v) ** 2 for v in u)
+        x = system.step(x, tuple(float(v) for v in u), env.unwrapped.design)
     j_loop += sum(wi * (xi - ti) ** 2 for wi, xi, ti in zip(wf, x, target))
     assert total == pytest.approx(-j_loop, rel=1e-13)
 
@@ -62,15 +65,16 @@ def test_truncated_exactly_at_horizon(env_id, horizon):
     env = gym.make(env_id, horizon=horizon)
     assert env.unwrapped.horizon == horizon
     env.reset(seed=0)
+    zero = np.zeros(env.action_space.shape)
     for t in range(horizon):
-        _, _, terminated, truncated, info = env.step(np.zeros(1))
+        _, _, terminated, truncated, info = env.step(zero)
         assert not terminated
         assert truncated == (t == horizon - 1)
         assert info["t"] == t + 1
     with pytest.raises(RuntimeError, match="reset"):
-        env.unwrapped.step(np.zeros(1))
+        env.unwrapped.step(zero)
     env.reset()
-    _, _, _, truncated, _ = env.step(np.zeros(1))
+    _, _, _, truncated, _ = env.step(zero)
     assert not truncated
 
 
@@ -179,7 +183,7 @@ def test_vector_env_holds_a_design_per_sub_env(env_id):
     envs.set_attr("design", designs)
     assert list(envs.get_attr("design")) == designs
     envs.reset(seed=0)
-    actions = np.array([[1.0], [1.0], [1.0]])  # same torque: differences come from the designs
+    actions = np.ones((3, pendular_envs.robot_of(env_id).nu))  # same torque: differences come from the designs
     obs, rewards, _, _, _ = envs.step(actions)
     base = gym.make(env_id).unwrapped
     twin = base.twin
@@ -200,7 +204,7 @@ def test_vector_env_holds_a_design_per_sub_env(env_id):
     assert list(envs.get_attr("design")) == [designs[2]] * 3
     # episodes roll over at the horizon (next-step autoreset): no error after H steps
     for _ in range(base.horizon + 2):
-        envs.step(np.zeros((3, 1)))
+        envs.step(np.zeros_like(actions))
     envs.close()
 
 
@@ -311,6 +315,10 @@ def test_bad_inertia_coefficient(kappa):
 )
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_bad_env_keywords(env_id, kwargs, pattern):
+    keyword = pendular_envs.robot_of(env_id).limit_keyword
+    if "max_torque" in kwargs and keyword != "max_torque":  # the same check under the robot's name
+        kwargs = {keyword: kwargs["max_torque"]}
+        pattern = pattern.replace("max_torque", keyword)
     with pytest.raises(ValueError, match=pattern):
         gym.make(env_id, **kwargs)
 
@@ -326,16 +334,26 @@ def test_bad_pendulum_damping_and_acrobot_preset():
 @pytest.mark.parametrize(
     ("action", "pattern"),
     [
-        (np.array([np.nan]), r"action must be finite"),
-        (np.array([np.inf]), r"action must be finite"),
-        (np.array([1.0, 2.0]), r"action must have shape \(1,\)"),
-        (np.zeros((2, 1)), r"action must have shape \(1,\)"),
-        (np.zeros(0), r"action must have shape \(1,\)"),
-        ("left", r"action must be 1 number"),
+        ("nan", r"action must be finite"),
+        ("inf", r"action must be finite"),
+        ("one more", r"action must have shape \(NU,\)"),
+        ("column", r"action must have shape \(NU,\)"),
+        ("empty", r"action must have shape \(NU,\)"),
+        ("left", r"action must be NU number"),
     ],
 )
 def test_bad_actions(env_id, action, pattern):
     env = gym.make(env_id).unwrapped  # below the passive checker, which only warns
+    nu = env.robot.nu
+    pattern = pattern.replace("NU", str(nu))
+    action = {
+        "nan": np.full(nu, np.nan),
+        "inf": np.full(nu, np.inf),
+        "one more": np.ones(nu + 1),
+        "column": np.zeros((nu + 1, 1)),
+        "empty": np.zeros(0),
+        "left": "left",
+    }[action]
     env.reset(seed=0)
     with pytest.raises(ValueError, match=pattern):
         env.step(action)

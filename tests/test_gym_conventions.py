@@ -30,10 +30,10 @@ def _episode(env: gym.Env, seed: int = 3) -> tuple[list[float], list[tuple[float
     obs, _ = env.reset(seed=seed)
     rewards, states, torques = [], [tuple(obs)], []
     while True:
-        obs, reward, terminated, truncated, info = env.step(rng.uniform(-8.0, 8.0, size=1))
+        obs, reward, terminated, truncated, info = env.step(rng.uniform(-8.0, 8.0, size=env.action_space.shape))
         rewards.append(float(reward))
         states.append(tuple(obs))
-        torques.append(float(info["torque"][0]))
+        torques.append(tuple(float(v) for v in info["control"]))
         if terminated or truncated:
             return rewards, states, torques
 
@@ -41,7 +41,7 @@ def _episode(env: gym.Env, seed: int = 3) -> tuple[list[float], list[tuple[float
 def _cost_j(base: pendular_envs.PendularEnv, states: list, torques: list) -> float:
     """The paper's J of a trajectory, from the system's cost functions (not the env's rewards)."""
     system = base.system
-    stage = sum(float(system.stage_cost(x, (u,))) for x, u in zip(states[:-1], torques))
+    stage = sum(float(system.stage_cost(x, u)) for x, u in zip(states[:-1], torques))
     return stage + float(system.final_cost(states[-1]))
 
 
@@ -63,7 +63,7 @@ def test_max_episode_steps_is_the_horizon_and_the_return_is_minus_j(env_id, step
     assert len(rewards) == steps  # neither cut at the old 50 nor run past
     assert sum(rewards) == pytest.approx(-_cost_j(base, states, torques), rel=1e-12)
     # the last step pays the final cost: it is the one reward beyond the stage cost
-    last_stage = float(base.system.stage_cost(states[-2], (torques[-1],)))
+    last_stage = float(base.system.stage_cost(states[-2], torques[-1]))
     assert -rewards[-1] == pytest.approx(last_stage + float(base.system.final_cost(states[-1])), rel=1e-12)
 
 
@@ -101,10 +101,11 @@ def _settings(base: pendular_envs.PendularEnv) -> dict[str, object]:
     new: dict[str, object] = {}
     for f in dataclasses.fields(base.system.constants):
         value = getattr(base.system.constants, f.name)
-        new[f.name] = 0.6 * value if f.name != "g" else 3.0
+        # larger, not smaller: kappa below 1/4 is no rigid link (the new robots' default is 1/3)
+        new[f.name] = 1.2 * value + 0.1 if f.name != "g" else 3.0
     new["dt"] = 0.05
     new["integrator"] = "rk4" if base.system.integrator == "euler" else "euler"
-    new["max_torque"] = 7.0
+    new[base.robot.limit_keyword] = 7.0
     return new
 
 
@@ -127,12 +128,12 @@ def test_assigned_constants_take_effect_between_episodes(env_id):
 def test_assigning_constants_mid_episode_raises(env_id):
     env = gym.make(env_id, horizon=10)
     env.reset(seed=0)
-    env.step(np.zeros(1))
+    env.step(np.zeros(env.action_space.shape))
     for name, value in _settings(env.unwrapped).items():
         before = getattr(env.unwrapped, name)
         with pytest.raises(RuntimeError, match=rf"cannot change {name} during an episode \(step 1 of 10\)"):
             setattr(env.unwrapped, name, value)
-        assert getattr(env.unwrapped, name) == before
+        assert np.array_equal(getattr(env.unwrapped, name), before)
 
 
 def test_constants_are_properties_of_every_registered_env():

@@ -10,15 +10,16 @@ import pendular_envs
 ENV_IDS = [robot.env_id for robot in pendular_envs.ROBOTS.values()]
 
 
-def random_design(env_id, rng):
-    if "Pendulum" in env_id:
-        return {"m": float(rng.uniform(0.2, 5.0)), "l": float(rng.uniform(0.3, 4.0))}
-    return {k: float(rng.uniform(0.3, 3.0)) for k in ("m1", "m2", "l1", "l2")}
+def robot(env_id):
+    return pendular_envs.robot_of(env_id)
+
+
+def random_design(env_id, rng, low=0.3, high=3.0):
+    return {k: float(rng.uniform(low, high)) for k in robot(env_id).design_cls.names()}
 
 
 def random_state(env_id, rng):
-    nx = 2 if "Pendulum" in env_id else 4
-    return rng.uniform(-4.0, 4.0, nx)
+    return rng.uniform(-4.0, 4.0, robot(env_id).nx)
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
@@ -30,7 +31,7 @@ def test_env_step_equals_twin_step_on_random_states_controls_designs(env_id, int
     for _ in range(40):
         design = random_design(env_id, rng)
         x = random_state(env_id, rng)
-        u = rng.uniform(-40, 40, 1)
+        u = rng.uniform(-0.8, 0.8, robot(env_id).nu) * base.control_limit  # within the limits
         env.reset(options={"state": x, "design": design})
         obs, *_ = env.step(u)
         twin = base.twin
@@ -50,9 +51,10 @@ def test_env_episode_equals_batched_twin_rollout(env_id):
     env = gym.make(env_id)
     base = env.unwrapped
     n, horizon = 6, base.horizon
-    designs = [random_design(env_id, rng) for _ in range(n)]
+    # not too light: 50 steps of random torques spin a light two-link arm past RK4's stability
+    designs = [random_design(env_id, rng, 0.8, 2.0) for _ in range(n)]
     x0 = np.stack([random_state(env_id, rng) * 0.3 for _ in range(n)])
-    controls = rng.uniform(-3, 3, (n, horizon, 1))
+    controls = rng.uniform(-3, 3, (n, horizon, robot(env_id).nu))
     env_states, env_returns = [], []
     for i in range(n):
         obs, _ = env.reset(options={"state": x0[i], "design": designs[i]})
@@ -85,7 +87,7 @@ def test_gradcheck_step_in_state_control_and_design(env_id):
     names = twin.design.names()
     x = torch.as_tensor(np.stack([random_state(env_id, rng) for _ in range(3)]), dtype=torch.float64)
     x.requires_grad_(True)
-    u = torch.as_tensor(rng.uniform(-10, 10, (3, 1)), dtype=torch.float64).requires_grad_(True)
+    u = torch.as_tensor(rng.uniform(-10, 10, (3, robot(env_id).nu)), dtype=torch.float64).requires_grad_(True)
     d = design_tensors(env_id, rng, batch=(3,))
 
     def step(x, u, *fields):
@@ -100,7 +102,7 @@ def test_gradcheck_rollout_and_cost_in_state_control_and_design(env_id):
     twin = gym.make(env_id).unwrapped.twin
     names = twin.design.names()
     x0 = torch.as_tensor(random_state(env_id, rng) * 0.5, dtype=torch.float64).requires_grad_(True)
-    controls = torch.as_tensor(rng.uniform(-3, 3, (2, 6, 1)), dtype=torch.float64).requires_grad_(True)
+    controls = torch.as_tensor(rng.uniform(-3, 3, (2, 6, robot(env_id).nu)), dtype=torch.float64).requires_grad_(True)
     d = design_tensors(env_id, rng)
 
     def rollout(x0, controls, *fields):
@@ -118,7 +120,7 @@ def test_design_gradient_matches_central_difference_of_env_return():
     # an oracle outside torch: the env's own return under perturbed designs
     env = gym.make("pendular/Pendulum-v0")
     base = env.unwrapped
-    controls = np.random.default_rng(14).uniform(-5, 5, (base.horizon, 1))
+    controls = np.random.default_rng(14).uniform(-5, 5, (base.horizon, base.robot.nu))
 
     def env_cost(m):
         env.reset(options={"design": {"m": m, "l": 2.0}})

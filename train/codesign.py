@@ -388,8 +388,12 @@ class CoDesign:
         return self.space.designs(phi)
 
     def solve(self, phi: np.ndarray, warm: np.ndarray | None, iteration: int) -> Solve:
-        """Solve the control problem at every design of ``phi (N, k)``; gradient of J."""
+        """Solve the control problem at every design of ``phi (N, k)``; gradient of J.
+
+        ``warm`` is ignored for a robot that declares ``codesign.warm_start = False`` (swing-ups)."""
         c = self.config
+        if not self.base.robot.codesign.warm_start:
+            warm = None
         n = phi.shape[0]
         designs = self.designs(phi)
         controller = self._controller_for(iteration)

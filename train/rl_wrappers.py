@@ -67,6 +67,10 @@ __all__ = [
 ]
 
 
+#: observation features are clipped to [-FEATURE_BOUND, FEATURE_BOUND] (inside float32's range)
+FEATURE_BOUND = 1e30
+
+
 def base_env(env: gym.Env) -> PendularEnv:
     return pendular_envs.unwrap(env, "these wrappers")
 
@@ -195,7 +199,9 @@ class PendularFeatures(gym.ObservationWrapper):
             parts.append(np.array([1.0 - base.elapsed_steps / base.horizon]))
         if self.design_bounds is not None:
             parts.append(normalized_design(base.design, self.design_bounds))
-        return np.concatenate(parts).astype(np.float32)
+        # a diverging episode's state can pass float32's range (3.4e38): clipped, the policy's
+        # input stays finite and the env reports the divergence itself
+        return np.clip(np.concatenate(parts), -FEATURE_BOUND, FEATURE_BOUND).astype(np.float32)
 
 
 class HorizonTermination(gym.Wrapper):
@@ -220,14 +226,18 @@ class DivergenceGuard(gym.Wrapper):
         base = base_env(self.env)
         remaining = base.horizon - base.elapsed_steps
         penalty = -(self.limit**2) * remaining
+        before = base.state
         try:
             obs, reward, terminated, truncated, info = self.env.step(action)
         except FloatingPointError:
             # the env raised before updating its state: observe the last finite state
             return base.state, penalty, True, False, {"diverged": True}
-        k = base.robot.nx // 2
+        k = base.robot.nq
         if not np.all(np.abs(base.state[k:]) <= self.limit):
-            return obs, penalty, True, False, {**info, "diverged": True}
+            # observe the state before the step: one RK4 step of a fast two-link arm can take the
+            # velocities from the limit to 1e40, past float32 (the policy's input), and a terminal
+            # observation still enters the replay buffer
+            return before, penalty, True, False, {**info, "diverged": True}
         return obs, float(reward), terminated, truncated, info
 
 

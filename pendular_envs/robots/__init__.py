@@ -41,9 +41,13 @@ def robot_for_design(design_cls: type) -> Robot:
 
 def _declare() -> None:
     from .acrobot import ACROBOT
+    from .cartpole import CARTPOLE
+    from .double_pendulum import DOUBLE_PENDULUM
+    from .furuta import FURUTA
+    from .pendubot import PENDUBOT
     from .pendulum import PENDULUM
 
-    for robot in (PENDULUM, ACROBOT):
+    for robot in (PENDULUM, ACROBOT, PENDUBOT, DOUBLE_PENDULUM, CARTPOLE, FURUTA):
         register_robot(robot)
 
 

@@ -1,0 +1,65 @@
+"""The fully actuated double pendulum: the acrobot's two links with a torque at each joint."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from ..designs import param
+from ..physics import Components
+from ..robot import CodesignDefaults, Control, Robot
+from ..systems import QuadraticCost
+from .two_link import PAPER_CONSTRAINT, TwoLinkConstants, TwoLinkDesign, two_link_bodies, two_link_xdot
+
+
+@dataclass(frozen=True)
+class DoublePendulumDesign(TwoLinkDesign):
+    """Design of the double pendulum: two uniform links (centres of mass at mid-length)."""
+
+    m1: Any = param(1.0, "mass of link 1 (shoulder)", "kg", bounds=(0.05, 20.0))
+    m2: Any = param(1.0, "mass of link 2 (elbow)", "kg", bounds=(0.05, 20.0))
+    l1: Any = param(1.0, "length of link 1", "m", bounds=(0.1, 5.0))
+    l2: Any = param(1.0, "length of link 2", "m", bounds=(0.1, 5.0))
+
+
+@dataclass(frozen=True)
+class DoublePendulumConstants(TwoLinkConstants):
+    """g and kappa (default 1/3: uniform rods)."""
+
+
+def double_pendulum_xdot(x: Components, u: Components, design: Any, consts: Any) -> Components:
+    """The double pendulum: :func:`~pendular_envs.robots.two_link.two_link_xdot` with ``B = I``.
+
+    x = (theta1, theta2, dtheta1, dtheta2) [rad, rad/s],
+    u = (shoulder torque, elbow torque) [N m].
+    """
+    return two_link_xdot(x, design, consts, u[0], u[1])
+
+
+DOUBLE_PENDULUM = Robot(
+    name="double_pendulum",
+    env_id="pendular/DoublePendulum-v0",
+    env_class_name="DoublePendulumEnv",
+    doc="The double pendulum: swing up from hanging (0, 0, 0, 0) to upright (pi, 0, 0, 0) with a torque "
+    "at the shoulder and one at the elbow (action shape (2,), a limit per joint).",
+    state_names=("theta1", "theta2", "dtheta1", "dtheta2"),
+    design_cls=DoublePendulumDesign,
+    constants_cls=DoublePendulumConstants,
+    bodies=two_link_bodies(),
+    controls=(
+        Control("shoulder_torque", "N m", joint=0, limit=50.0),
+        Control("elbow_torque", "N m", joint=1, limit=25.0),
+    ),
+    xdot=double_pendulum_xdot,
+    start=(0.0, 0.0, 0.0, 0.0),
+    cost=QuadraticCost(
+        target=(math.pi, 0.0, 0.0, 0.0),
+        state_weights=(10.0, 10.0, 1.0, 1.0),
+        control_weight=0.1,
+        final_weights=(10.0, 10.0, 1.0, 1.0),
+    ),
+    integrator="rk4",
+    constraints={"paper": PAPER_CONSTRAINT},
+    codesign=CodesignDefaults(iterations=30, lr=0.01, warm_start=False),
+)
