@@ -243,3 +243,20 @@ def test_double_pendulum_has_a_limit_per_joint():
     np.testing.assert_array_equal(info["control"], [30.0, -5.0])
     twin = base.twin
     assert twin.step(twin.x0, torch.tensor([30.0, -5.0])).shape == (4,)
+
+
+def test_cli_evaluates_the_zero_baseline_on_a_two_control_robot(tmp_path, capsys):
+    import json
+
+    from pendular.train.cli import main
+
+    out = tmp_path / "eval"
+    argv = ["evaluate", "--env", "double_pendulum", "--agents", "zero", "--out", str(out), "--gif"]
+    assert main(argv) == 0, capsys.readouterr().err
+    rows = json.loads((out / "evaluate.json").read_text())
+    hanging = ROBOTS["double_pendulum"].cost  # zero torques: the arm stays hanging at the start
+    per_step = sum(w * t * t for w, t in zip(hanging.state_weights, hanging.target))
+    final = sum(w * t * t for w, t in zip(hanging.final_weights, hanging.target))
+    assert rows[0]["spec"] == "zero"
+    assert rows[0]["J"][0] == pytest.approx(50 * per_step + final, rel=1e-12)
+    assert (out / "zero.gif").is_file()

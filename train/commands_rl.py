@@ -103,7 +103,8 @@ def resolve_agent(spec: str, seed: int = 0) -> Any:
     if spec == "zero":
         from pendular.agents.zero import ZeroTorque
 
-        return ZeroTorque()
+        # one zero per control of the env it acts in (the double pendulum has two)
+        return lambda env: ZeroTorque(pendular_envs.unwrap(env).robot.nu)
     if spec in ("ilqr", "mppi"):
         from pendular import agents
 

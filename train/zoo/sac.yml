@@ -16,3 +16,15 @@ pendular/Pendulum-v0: &sac
 
 pendular/Acrobot-v0:
   <<: *sac
+
+pendular/Pendubot-v0:
+  <<: *sac
+
+pendular/DoublePendulum-v0:
+  <<: *sac
+
+pendular/CartPole-v0:
+  <<: *sac
+
+pendular/Furuta-v0:
+  <<: *sac
