@@ -122,7 +122,10 @@ def backward(
             if nu == 1:
                 np.divide(qua_t[t], neg_mu - quu_t[t], out=g)
             else:
-                g[...] = -np.linalg.solve(q[:, a:, a:] + mu3 * eye_u, q[:, a:, :a])
+                try:
+                    g[...] = -np.linalg.solve(q[:, a:, a:] + mu3 * eye_u, q[:, a:, :a])
+                except np.linalg.LinAlgError:
+                    _solve_each(q[:, a:, a:] + mu3 * eye_u, q[:, a:, :a], g)
             if lo is not None and hi is not None:
                 k = g[:, :, nx]
                 kc = np.clip(k, lo[t], hi[t])
@@ -172,3 +175,14 @@ __all__ = [
     "decrease_regularization",
     "increase_regularization",
 ]
+
+
+def _solve_each(quu: np.ndarray, qua: np.ndarray, out: np.ndarray) -> None:
+    """``out[i] = -quu[i]^-1 qua[i]`` member by member, NaN where ``quu[i]`` is singular or not
+    finite (a diverged rollout; with one control the division gives NaN by itself): ``ok``
+    then rejects that member alone, whose regularization grows."""
+    for i in range(quu.shape[0]):
+        try:
+            out[i] = -np.linalg.solve(quu[i], qua[i])
+        except np.linalg.LinAlgError:
+            out[i] = np.nan
