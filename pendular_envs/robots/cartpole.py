@@ -125,7 +125,7 @@ CARTPOLE = Robot(
             tip=lambda d: (0.0, 0.0, -d.l),
         ),
     ),
-    controls=(Control("force", "N", joint=0, limit=30.0),),
+    controls=(Control("force", "N", joint=0, limit=50.0),),
     xdot=cartpole_xdot,
     manipulator=Manipulator(mass_matrix=mass_matrix, bias=bias, gravity=gravity),
     damping=lambda c: (c.cart_damping, c.pole_damping),
