@@ -94,6 +94,37 @@ def test_hessian_equals_second_differences_of_resolved_cost():
     assert hess[0, 0] == pytest.approx(second, rel=2e-2)
 
 
+@pytest.mark.parametrize("setting", [PEND, ACRO_AUTHORS])
+def test_all_parameters_free_never_ends_worse_and_certifies(setting):
+    r = CoDesign(CodesignConfig(**setting, constraint="none", iterations=60)).run(progress=False)
+    costs = r.costs()
+    assert all(b <= a for a, b in zip(costs, costs[1:]))
+    assert r.final_cost < r.initial_cost
+    assert r.stop_reason == "converged"
+    cert = r.best["certificate"]
+    assert cert["relative_projected_gradient"] <= 1e-6
+    # the light, short pendulum is stiff: the envelope gradient misleads there, differences do not
+    assert cert["gradient_source"] == "J* differences"
+    # every parameter strictly inside its box has a vanishing gradient; the others point outwards
+    lower, upper = r.space.free_lower, r.space.free_upper
+    for name, phi, g in zip(cert["free"], cert["final_free"], cert["gradient"]):
+        i = cert["free"].index(name)
+        if phi <= lower[i]:
+            assert g > 0 and name in cert["held_at_lower"]
+        elif phi >= upper[i]:
+            assert g < 0 and name in cert["held_at_upper"]
+        else:
+            assert abs(g) * phi / r.final_cost <= 1e-6
+    # oracle: re-solved J* at +-0.1 % of each free parameter is not below the result
+    cd = CoDesign(CodesignConfig(**setting, constraint="none"))
+    for i in range(len(cert["free"])):
+        for f in (0.999, 1.001):
+            free = np.array(cert["final_free"])
+            free[i] = np.clip(free[i] * f, lower[i], upper[i])
+            j, _ = resolved_cost(cd, free, r.final_controls)
+            assert j >= r.final_cost * (1 - 1e-9)
+
+
 def test_continuing_a_converged_run_does_not_move_the_design():
     r = CoDesign(CodesignConfig(**PEND_OPEN)).run(progress=False)
     again = CoDesign(CodesignConfig(**PEND_OPEN, initial_design=r.final_design)).run(progress=False)

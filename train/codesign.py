@@ -312,6 +312,14 @@ class LocalSearch:
     """Control solves spent by this search."""
     basin_checked: bool = False
     """Whether a cold solve has checked the current design's control basin."""
+    differences: bool = False
+    """Whether the model (gradient and Hessian) comes from central differences of re-solved J*
+    instead of the envelope gradient: switched on after two rejected steps in a row. Where the
+    control problem is stiff (a light, short pendulum) J* is accurate to rounding while the
+    envelope gradient is not (controls 5e-9 apart that agree in J* to 1e-15 gave dJ*/dl = -0.91
+    and +0.09), and only the differences then point downhill."""
+    rejections: int = 0
+    """Rejected steps in a row."""
     done: bool = False
     stop_reason: str | None = None
 
@@ -328,6 +336,7 @@ class LocalSearch:
         self.radius = radius
         self.hessian = None
         self.basin_checked = False
+        self.rejections = 0
 
     def to_state(self) -> dict[str, Any]:
         """Plain values only (JSON in the checkpoint; floats round-trip exactly)."""
@@ -691,6 +700,9 @@ class CoDesign:
         c = self.config
         assert c.tol is not None
         phi = np.array(search.phi)
+        if search.differences and search.hessian is None and math.isfinite(search.cost):
+            grad, hessian = self._difference_model(phi, search, coords, it)
+            search.grad, search.hessian = grad.tolist(), hessian.tolist()
         grad_z = np.array(search.grad) * coords.dphi_dz(phi)
         cert = newton.certificate(phi, grad_z, search.cost, coords)
         design = self.designs(phi[None])[0]
@@ -703,6 +715,7 @@ class CoDesign:
             "grad": list(search.grad),
             "projected_grad_norm": float(np.linalg.norm(newton.projected_gradient(phi, np.array(search.grad), coords))),
             "certificate": cert,
+            "gradient_source": "J* differences" if search.differences else "envelope",
             "active_bounds": self.space.active_bounds(design),
             "radius": search.radius,
             "max_abs_u": float(np.max(np.abs(search.controls))),
@@ -745,8 +758,15 @@ class CoDesign:
             line["event"] = "step accepted"
         else:
             search.radius = radius
+            search.rejections += 1
             line["event"] = "step rejected"
-            if radius < newton.RADIUS_MIN or size == 0.0:
+            if search.rejections >= 2 and not search.differences:
+                # the envelope model keeps promising decreases that re-solves do not give
+                search.differences = True
+                search.hessian = None
+                search.radius = newton.RADIUS_INIT
+                line["event"] = "step rejected; model from differences of re-solved J* from now on"
+            elif radius < newton.RADIUS_MIN or size == 0.0:
                 search.done = True
                 search.stop_reason = (
                     f"stalled (no step lowers J*; trust radius {radius:.3g}, certificate {cert:.3g} > tol {c.tol:g})"
@@ -757,6 +777,50 @@ class CoDesign:
         line["control_solves"] = search.solves
         line["wall_time"] = time.perf_counter() - t0
         return line
+
+    def _difference_model(
+        self, phi: np.ndarray, search: LocalSearch, coords: newton.Coordinates, iteration: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``dJ*/dphi`` and ``d^2 J*/dz^2`` from re-solved J* on a stencil of step ``DIFF_STEP``.
+
+        Central differences inside the box, second-order one-sided ones at a bound; the mixed
+        terms from one corner point per pair. All stencil designs in one batched warm-started solve.
+        """
+        k, h = phi.shape[0], newton.DIFF_STEP
+        z = coords.to_z(phi)
+        zl, zu = coords.z_lower, coords.z_upper
+        central = (z - h >= zl) & (z + h <= zu)
+        sign = np.where(central | (z + 2 * h <= zu), 1.0, -1.0)
+        points: list[np.ndarray] = []
+
+        def add(dz: np.ndarray) -> int:
+            points.append(coords.to_phi(z + dz))
+            return len(points) - 1
+
+        eye = np.eye(k) * h
+        plus = [add(sign[i] * eye[i]) for i in range(k)]
+        other = [add(-eye[i]) if central[i] else add(2 * sign[i] * eye[i]) for i in range(k)]
+        corner = {(i, j): add(sign[i] * eye[i] + sign[j] * eye[j]) for i in range(k) for j in range(i + 1, k)}
+        sol = self.solve(
+            np.array(points), np.broadcast_to(search.controls, (len(points), *search.controls.shape)), iteration
+        )
+        search.solves += len(points)
+        j0, j = search.cost, sol.cost
+        g = np.empty(k)
+        hess = np.empty((k, k))
+        for i in range(k):
+            if central[i]:
+                g[i] = (j[plus[i]] - j[other[i]]) / (2 * h)
+                hess[i, i] = (j[plus[i]] - 2 * j0 + j[other[i]]) / h**2
+            else:
+                g[i] = sign[i] * (-3 * j0 + 4 * j[plus[i]] - j[other[i]]) / (2 * h)
+                hess[i, i] = (j0 - 2 * j[plus[i]] + j[other[i]]) / h**2
+        for (i, jj), c in corner.items():
+            hess[i, jj] = hess[jj, i] = (j[c] - j[plus[i]] - j[plus[jj]] + j0) / (sign[i] * sign[jj] * h**2)
+        if not (np.all(np.isfinite(g)) and np.all(np.isfinite(hess))):
+            grad_z = np.array(search.grad) * coords.dphi_dz(phi)
+            return np.array(search.grad), np.diag(np.maximum(np.abs(grad_z), 1e-12 * abs(j0)))
+        return g / coords.dphi_dz(phi), hess
 
     def _hessian(
         self, phi: np.ndarray, grad_z: np.ndarray, search: LocalSearch, coords: newton.Coordinates, iteration: int
@@ -814,6 +878,7 @@ class CoDesign:
                     "stop_reason": search.stop_reason,
                     "certificate": {
                         "relative_projected_gradient": newton.certificate(phi, grad_z, search.cost, coords),
+                        "gradient_source": "J* differences" if search.differences else "envelope",
                         "tol": self.config.tol,
                         "free": list(self.space.free_names),
                         "final_free": search.phi,

@@ -38,6 +38,9 @@ ACCEPT = 1e-4
 #: Measured on the pendulum at the co-design control tolerance: 1e-4 is 14 % off (the control
 #: solve's rounding in the gradient), 3e-3 under 1 %
 FD_STEP = 3e-3
+#: stencil step of the model from differences of re-solved J* (scaled coordinates): J* is
+#: accurate to about 1e-13 relative, so the gradient is good to ~1e-9 and the Hessian to ~1e-5
+DIFF_STEP = 1e-4
 #: initial and largest trust radius, scaled coordinates (log units: factors e and e^3)
 RADIUS_INIT = 1.0
 RADIUS_MAX = 3.0
