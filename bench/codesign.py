@@ -1,4 +1,5 @@
-"""Co-design speed: the authors' two iLQR runs, timed end to end in this process.
+"""Co-design speed: the default (trust-region Newton to its certificate) against the paper's
+Algorithm 3 (Adam, the authors' two iLQR runs), timed end to end in this process, ratios in one run.
 
     .venv/bin/python bench/codesign.py [--repeats 5]
 
@@ -17,7 +18,13 @@ import time
 import torch
 from pendular.train.codesign import CoDesign, CodesignConfig
 
+PEND = {"env": "pendulum", "env_kwargs": {"horizon": 49}}
+ACRO = {"env": "acrobot", "env_kwargs": {"preset": "authors-code", "horizon": 49}}
 RUNS = {
+    "pendulum, paper constraint, newton (default)": CodesignConfig(**PEND),
+    "acrobot (authors' code), paper constraint, newton (default)": CodesignConfig(**ACRO),
+    "pendulum, constraint none, newton (default)": CodesignConfig(**PEND, constraint="none"),
+    "acrobot (authors' code), constraint none, newton (default)": CodesignConfig(**ACRO, constraint="none"),
     "pendulum, iLQR, 30 it, lr 0.03": CodesignConfig(
         env="pendulum", env_kwargs={"horizon": 49}, method="paper", iterations=30, lr=0.03
     ),
@@ -33,7 +40,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    print("| run | first run (s) | median (s) | min-max (s) | solve / gradient share | J | design |")
+    print("| run | first run (s) | median (s) | min-max (s) | solve / gradient (paper); solves (newton) | J | design |")
     print("|---|---|---|---|---|---|---|")
     for label, config in RUNS.items():
         t = time.perf_counter()
@@ -45,12 +52,16 @@ def main() -> None:
             result = CoDesign(config).run(progress=False)
             times.append(time.perf_counter() - t)
         assert result is not None
-        solve = sum(h["solve_time"] for h in result.history)
-        grad = sum(h["grad_time"] for h in result.history)
+        if result.config.method == "paper":
+            solve = sum(h["solve_time"] for h in result.history)
+            grad = sum(h["grad_time"] for h in result.history)
+            share = f"{solve:.2f} s / {grad:.2f} s"
+        else:
+            share = f"{result.control_solves} solves, {result.stop_reason}"
         design = ", ".join(f"{k}={v:.4g}" for k, v in result.final_design.items())
         print(
-            f"| {label} | {first:.2f} | {statistics.median(times):.2f} | {min(times):.2f}-{max(times):.2f} "
-            f"| {solve:.2f} s / {grad:.2f} s | {result.initial_cost:.2f} -> {result.final_cost:.2f} | {design} |"
+            f"| {label} | {first:.2f} | {statistics.median(times):.3f} | {min(times):.3f}-{max(times):.3f} "
+            f"| {share} | {result.initial_cost:.2f} -> {result.final_cost:.6f} | {design} |"
         )
 
 
