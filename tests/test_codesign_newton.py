@@ -201,3 +201,28 @@ def test_box_qp_is_exact_against_a_dense_search():
         vals = xs @ g + 0.5 * np.einsum("ni,ij,nj->n", xs, h, xs)
         assert g @ s + 0.5 * s @ h @ s <= vals.min() + 1e-12
         assert np.all(s >= lo) and np.all(s <= hi)
+
+
+def test_global_runs_newton_from_the_best_screened_designs():
+    r = CoDesign(CodesignConfig(**PEND_OPEN, method="global", screen=8, starts=3)).run(progress=False)
+    d = r.to_dict()
+    assert d["method"] == "global" and len(r.starts) == 3 and d["screen"]["designs"] == 8
+    # the extra starts are the two best screened designs, re-solved warm at the run's tolerance
+    screened = sorted(
+        c
+        for c in CoDesign(CodesignConfig(**PEND_OPEN))
+        .solve(
+            CoDesign(CodesignConfig(**PEND_OPEN, method="global", screen=8, starts=3)).space.space_filling(
+                8, np.random.default_rng(np.random.SeedSequence([0, 104729]))
+            ),
+            None,
+            0,
+        )
+        .cost
+    )
+    assert [s["initial_cost"] for s in r.starts[1:]] == pytest.approx(screened[:2], rel=1e-7)
+    assert all(s["stop_reason"] == "converged" for s in r.starts)
+    assert r.final_cost == min(s["final_cost"] for s in r.starts)
+    assert r.final_cost == pytest.approx(1032.588925, rel=1e-8)
+    assert d["control_solves"] == 8 + sum(s["control_solves"] for s in r.starts)
+    assert d["screen"]["best_cost"] >= r.final_cost and d["warnings"] == []
