@@ -257,7 +257,12 @@ def test_sb3_check_env(env_id):
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        check_env(gym.make(env_id), warn=True)
+        env = gym.make(env_id)
+        # check_env steps random actions: seeded, so the check is the same on every run (full-torque
+        # random actions can diverge on the light two-link robots within 10 steps, a documented
+        # DivergenceError, which is not what this test is about)
+        env.action_space.seed(0)
+        check_env(env, warn=True)
     assert unexplained(caught) == []
     assert any("symmetric and normalized" in str(w.message) for w in caught)
 
