@@ -9,9 +9,8 @@ from typing import Any
 from ..designs import Constants, param
 from ..physics import Components
 from ..robot import CodesignDefaults, Control, Robot
-from ..systems import QuadraticCost
 from .common import kappa_param
-from .two_link import PAPER_CONSTRAINT, TwoLinkDesign, two_link_bodies, two_link_xdot
+from .two_link import PAPER_CONSTRAINT, UPRIGHT_COST, TwoLinkDesign, two_link_bodies, two_link_xdot
 
 
 @dataclass(frozen=True)
@@ -57,12 +56,7 @@ ACROBOT = Robot(
     controls=(Control("elbow_torque", "N m", joint=1, limit=50.0),),
     xdot=acrobot_xdot,
     start=(0.95 * math.pi, 0.0, 0.0, 0.0),
-    cost=QuadraticCost(
-        target=(math.pi, 0.0, 0.0, 0.0),
-        state_weights=(10.0, 10.0, 1.0, 1.0),
-        control_weight=0.1,
-        final_weights=(10.0, 10.0, 1.0, 1.0),
-    ),
+    cost=UPRIGHT_COST,
     integrator="rk4",
     presets=ACROBOT_PRESETS,
     default_preset="paper",

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
 from ..designs import param
 from ..physics import Components
 from ..robot import CodesignDefaults, Control, Robot
-from ..systems import QuadraticCost
-from .two_link import PAPER_CONSTRAINT, TwoLinkConstants, TwoLinkDesign, two_link_bodies, two_link_xdot
+from .two_link import PAPER_CONSTRAINT, UPRIGHT_COST, TwoLinkConstants, TwoLinkDesign, two_link_bodies, two_link_xdot
 
 
 @dataclass(frozen=True)
@@ -53,12 +51,7 @@ DOUBLE_PENDULUM = Robot(
     ),
     xdot=double_pendulum_xdot,
     start=(0.0, 0.0, 0.0, 0.0),
-    cost=QuadraticCost(
-        target=(math.pi, 0.0, 0.0, 0.0),
-        state_weights=(10.0, 10.0, 1.0, 1.0),
-        control_weight=0.1,
-        final_weights=(10.0, 10.0, 1.0, 1.0),
-    ),
+    cost=UPRIGHT_COST,
     integrator="rk4",
     constraints={"paper": PAPER_CONSTRAINT},
     codesign=CodesignDefaults(iterations=30, lr=0.01, warm_start=False),

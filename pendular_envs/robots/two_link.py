@@ -15,6 +15,7 @@ from ..designs import Constants, Design, param
 from ..kinematics import Vec3
 from ..physics import Components, trig
 from ..robot import Body, ConstraintPreset
+from ..systems import QuadraticCost
 from .common import PLANAR_AXIS, ZERO3, interval, kappa_param, rod_inertia
 
 
@@ -151,3 +152,13 @@ class TwoLinkConstants(Constants):
 
     g: float = param(9.81, "gravitational acceleration", "m/s^2", closed=(True, False))
     inertia_coeff: float = kappa_param(1.0 / 3.0)
+
+
+#: The paper's acrobot cost (10 on angle errors, 1 on velocities, 0.1 on the control), swinging
+#: both links up to (pi, 0, 0, 0): the task of every two-link robot.
+UPRIGHT_COST = QuadraticCost(
+    target=(math.pi, 0.0, 0.0, 0.0),
+    state_weights=(10.0, 10.0, 1.0, 1.0),
+    control_weight=0.1,
+    final_weights=(10.0, 10.0, 1.0, 1.0),
+)
