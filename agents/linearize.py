@@ -249,7 +249,8 @@ def _autograd_with_design(
     nxt = system.step(xs, us, design)
     out = torch.stack(torch.broadcast_tensors(*nxt), -1)  # (nx, M, nx)
     sel = torch.eye(nx, dtype=DTYPE)[:, None, :].expand_as(out)
-    (jac,) = torch.autograd.grad(out, zr, grad_outputs=sel)
+    # the sum, not ``grad_outputs=sel``: a tensor ``grad_outputs`` imports sympy on first use
+    (jac,) = torch.autograd.grad((out * sel).sum(), zr)
     zs = torch.as_tensor(z, dtype=DTYPE).requires_grad_(True)
     stage = system.stage_cost(zs[..., :nx].unbind(-1), zs[..., nx : nx + nu].unbind(-1))
     (lgrad,) = torch.autograd.grad(stage.sum(), zs)

@@ -142,5 +142,7 @@ def adjoint(
     # chain rule through the design space: dJ/dphi = (dtheta/dphi)^T dJ/dtheta
     p = torch.tensor(phi, dtype=DTYPE, requires_grad=True)
     _, theta = _design_rows(space, p)
-    (grad_phi,) = torch.autograd.grad(theta, p, grad_outputs=torch.as_tensor(grad_theta, dtype=DTYPE))
+    # a scalar output: torch.autograd.grad with a tensor ``grad_outputs`` imports sympy on first use
+    # (0.36 s, three times a whole pendulum co-design run)
+    (grad_phi,) = torch.autograd.grad((theta * torch.as_tensor(grad_theta, dtype=DTYPE)).sum(), p)
     return cost, grad_phi.numpy()
