@@ -11,6 +11,12 @@ Each iteration linearizes ``f`` and takes second-order expansions of ``l`` and
 ``k_t`` and feedback gains ``K_t``, and then the closed-loop forward pass
 ``u_t = u_bar_t + alpha k_t + K_t (x_t - x_bar_t)`` on the nonlinear model.
 
+The parts: :mod:`.ilqr_settings` (:class:`ILQRSettings`), :mod:`.ilqr_problem` (the batch of
+problems and the solver's members), :mod:`.ilqr_backward` (the Riccati pass and the
+regularization schedule), :mod:`.ilqr_rollout` and :mod:`.ilqr_linesearch` (the forward passes
+and the line search), :mod:`.ilqr_solver` (the iteration over all members, pruning, the best
+start); this module holds the planner: its planning API, the starts, derivatives and ``predict``.
+
 Where each part runs, and why (measured on this project's 2-core machines):
 
 * Derivatives (default ``derivatives="forward"``): forward-mode automatic
@@ -65,10 +71,7 @@ lead to the local minimum J = 4780.06 and the LQR start to J = 1470.97.
 from __future__ import annotations
 
 import dataclasses
-import functools
-import math
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -77,37 +80,24 @@ import torch
 
 from pendular_envs import PendularEnv
 from pendular_envs.designs import Design
-from pendular_envs.kernels import Kernels, bind, constant_cost_hessians, kernels
+from pendular_envs.kernels import Kernels, constant_cost_hessians, kernels
 
-from .base import Planner, PlanResult, unwrap, vector_envs
-from .ilqr_backward import augment, backward, decrease_regularization, increase_regularization
+from .base import Planner, unwrap, vector_envs
+from .ilqr_backward import augment, backward
+from .ilqr_linesearch import ForwardPass, Limits
 from .ilqr_problem import (
     Members,
     Problem,
     controls_arg,
-    member_design,
     numpy_design,
     to_numpy,
 )
-from .ilqr_rollout import LineSearch, Rollouts, generic_rollout, traced_rollout
+from .ilqr_rollout import Rollouts
 from .ilqr_settings import ILQRSettings, check_settings
+from .ilqr_solver import ILQRResult, SolverModel, solve
 from .linearize import linearize, tsum
 
 DTYPE = torch.float64
-
-
-@dataclass
-class ILQRResult(PlanResult):
-    """Outcome of :meth:`ILQR.plan` (see :class:`~agents.base.PlanResult`).
-
-    ``gains (..., H, nu, nx)``: feedback gains ``K_t`` of the last backward pass
-    at the returned trajectory, for ``u_t = controls_t + K_t (x_t - states_t)``.
-    ``info``: ``"start"`` (name of the winning start per problem),
-    ``"start_costs"`` (final cost of every start, ``(..., S)``),
-    ``"regularization"`` (final ``mu``), ``"settings"``.
-    """
-
-    gains: np.ndarray | None = None
 
 
 class ILQR(Planner):
@@ -145,6 +135,7 @@ class ILQR(Planner):
             unwrap(env)  # raises the base class's error
         self._own_hessians: dict[int, dict[str, Any]] = {}
         self._kernel_cache: dict[str, tuple[Any, Kernels | None]] = {}
+        self._forward_pass: ForwardPass | None = None
         self._episode: dict[str, Any] = {}
         self._prepare()
 
@@ -218,6 +209,7 @@ class ILQR(Planner):
         # compiled kernels are per process: looked up again after unpickling
         state = self.__dict__.copy()
         state["_kernel_cache"] = {}
+        state["_forward_pass"] = None
         return state
 
     def _settings_as_dict(self) -> dict[str, Any]:
@@ -542,218 +534,32 @@ class ILQR(Planner):
         roll = self._rollouts(members, xbar, ubar, bw.gains, np.ones((batch, 1)), clip)
         return roll.controls[:, 0]
 
-    # ---- the solver ------------------------------------------------------------------------------
+    # ---- the solver and the forward passes ------------------------------------------------------
     def _solve(self, problem: Problem, starts: list[tuple[str, np.ndarray]], max_iterations: int) -> ILQRResult:
-        s = self.settings
+        model = SolverModel(
+            settings=self.settings,
+            nx=self.system.nx,
+            nu=self.system.nu,
+            limits=self._limits(),
+            derivatives=self._derivatives,
+            forward=self._forward(),
+            settings_info=self._settings_as_dict(),
+        )
+        return solve(model, problem, starts, max_iterations)
+
+    def _forward(self) -> ForwardPass:
+        """The forward passes of the current system and settings (made again when either changes)."""
         system = self.system
-        nx, nu = system.nx, system.nu
-        horizon = problem.horizon
-        batch = problem.batch
-        n_starts = len(starts)
-        n_members = batch * n_starts
-        limits = self._limits()
-        # member m <-> (problem m // S, start m % S)
-        prob_of = np.repeat(np.arange(batch), n_starts)
-        controls0 = np.stack([u for _, u in starts], axis=1).reshape(n_members, horizon, nu)
-        if limits is not None:
-            controls0 = np.clip(controls0, limits[0], limits[1])
-        members = Members(
-            x0=problem.x0[prob_of],
-            fields=None if problem.fields is None else {k: v[prob_of] for k, v in problem.fields.items()},
-            raw_design=problem.raw_design,
-            index=np.arange(n_members),
-        )
-        zero_gains = np.zeros((n_members, horizon, nu, nx + 1))
-        xbar0 = np.zeros((n_members, horizon + 1, nx))
-        first = self._rollouts(members, xbar0, controls0, zero_gains, np.ones((n_members, 1)), limits)
-        states = first.states[:, 0].copy()
-        controls = first.controls[:, 0].copy()
-        cost = first.costs[:, 0].copy()
-        history = [[c] for c in cost]
-        mu = np.full(n_members, s.reg_init)
-        delta = np.ones(n_members)
-        iterations = np.zeros(n_members, dtype=np.int64)
-        converged = np.zeros(n_members, dtype=bool)
-        active = np.isfinite(cost)
-        gains = np.zeros((n_members, horizon, nu, nx + 1))
-        steps = np.asarray(s.step_sizes, dtype=np.float64)
+        fp = self._forward_pass
+        if fp is None or fp.system is not system or fp.settings is not self.settings:
+            fp = self._forward_pass = ForwardPass(
+                system=system,
+                math_kernels=self._kernels("math"),
+                numpy_kernels=self._kernels("numpy"),
+                settings=self.settings,
+            )
+        return fp
 
-        while True:
-            active &= iterations < max_iterations
-            idx = np.flatnonzero(active)
-            if idx.size == 0:
-                break
-            iterations[idx] += 1
-            previous = cost.copy()
-            deriv = self._derivatives(states[idx], controls[idx], members.fields, members.raw_design, idx)
-            fa, la, p_final = augment(deriv)
-            lo_t = hi_t = None
-            if limits is not None:
-                lo_t = limits[0] - controls[idx]
-                hi_t = limits[1] - controls[idx]
-            bw = backward(fa, la, p_final, mu[idx], nx, nu, lo_t, hi_t)
-            ok = bw.ok
-            # failed backward pass (Q_uu not positive definite, or overflow): raise mu
-            bad = idx[~ok]
-            increase_regularization(mu, delta, bad, s)
-            good = idx[ok]
-            gains[good] = bw.gains[ok]
-            d1, d2 = bw.d1[ok], bw.d2[ok]
-            expected = -(d1 + 0.5 * d2)
-            scale = np.maximum(np.abs(cost[good]), 1e-12)
-            small = expected <= s.tolerance * scale
-            # the model predicts (almost) nothing more: converged at this iterate
-            no_descent = expected <= 1e-14 * scale
-            finished = good[no_descent]
-            converged[finished] = True
-            active[finished] = False
-            search = ~no_descent
-            cand = good[search]
-            if cand.size:
-                ls = self._line_search(
-                    members, cand, states, controls, gains, cost, d1[search], d2[search], steps, limits
-                )
-                acc = ls.accepted
-                acc_m = cand[acc]
-                rel = (cost[acc_m] - ls.cost[acc]) / np.maximum(np.abs(cost[acc_m]), 1e-12)
-                states[acc_m] = ls.states[acc]
-                controls[acc_m] = ls.controls[acc]
-                cost[acc_m] = ls.cost[acc]
-                decrease_regularization(mu, delta, acc_m, s)
-                # converged: the accepted step changed J by less than the tolerance and the
-                # model expected no more (or no step helps although the model expects next
-                # to nothing)
-                flat = np.zeros(cand.size, dtype=bool)
-                flat[acc] = rel <= s.tolerance
-                flat = small[search] & (flat | ~acc)
-                converged[cand[flat]] = True
-                active[cand[flat]] = False
-                increase_regularization(mu, delta, cand[~acc & ~flat], s)
-            for m in idx:
-                history[m].append(cost[m])
-            if s.prune_starts and n_starts > 1:
-                # race: once a start of a problem has converged, stop each start of that
-                # problem that is above its cost and either cannot catch up soon (at its
-                # last decrease, more than prune_catch_up steps away) or is within
-                # prune_margin of it (heading for the same minimum, as a rule)
-                best_conv = np.where(converged, cost, np.inf).reshape(batch, n_starts).min(axis=1)
-                with np.errstate(invalid="ignore"):  # inf - inf where nothing converged yet
-                    gap = cost - best_conv[prob_of]
-                    same = gap <= s.prune_margin * np.abs(best_conv[prob_of])
-                    hopeless = gap > s.prune_catch_up * (previous - cost)
-                losing = active & (gap >= 0) & (same | hopeless)
-                active[losing] = False
-            # mu beyond its bound: give up on that member (best iterate kept)
-            stuck = idx[mu[idx] > s.reg_max]
-            active[stuck] = False
-
-        # best start per problem
-        cost_ps = cost.reshape(batch, n_starts)
-        safe = np.where(np.isfinite(cost_ps), cost_ps, np.inf)
-        # lowest cost; on equal costs a converged start, then the earlier one (a start pruned
-        # at exactly the cost of a converged one reached that minimum: report the converged)
-        win = np.lexsort((~converged.reshape(batch, n_starts), safe), axis=1)[:, 0]
-        winners = np.arange(batch) * n_starts + win
-        n_hist = max(len(history[m]) for m in winners)
-        hist = np.array([[history[m][min(i, len(history[m]) - 1)] for i in range(n_hist)] for m in winners])
-        names = [starts[w][0] for w in win]
-
-        def pick(a: np.ndarray) -> Any:
-            return a if problem.batched else a[0]
-
-        result = ILQRResult(
-            states=pick(states[winners]),
-            controls=pick(controls[winners]),
-            cost=pick(cost[winners]) if problem.batched else float(cost[winners][0]),
-            cost_history=[pick(hist[:, i]) if problem.batched else float(hist[0, i]) for i in range(n_hist)],
-            iterations=pick(iterations[winners]) if problem.batched else int(iterations[winners][0]),
-            converged=pick(converged[winners]) if problem.batched else bool(converged[winners][0]),
-            wall_time=0.0,
-            gains=pick(gains[winners][..., :nx]),
-            info={
-                "start": names if problem.batched else names[0],
-                "start_costs": pick(cost_ps),
-                "regularization": pick(mu[winners]),
-                "feedforward": pick(gains[winners][..., nx]),
-                "settings": self._settings_as_dict(),
-            },
-        )
-        return result
-
-    def _line_search(
-        self,
-        members: Members,
-        cand: np.ndarray,
-        states: np.ndarray,
-        controls: np.ndarray,
-        gains: np.ndarray,
-        cost: np.ndarray,
-        d1: np.ndarray,
-        d2: np.ndarray,
-        steps: np.ndarray,
-        limits: Any,
-    ) -> LineSearch:
-        """First acceptable step size of ``steps`` for each candidate member."""
-        s = self.settings
-        n = cand.size
-        horizon = controls.shape[1]
-        nx, nu = states.shape[-1], controls.shape[-1]
-        out_cost = np.full(n, np.inf)
-        out_states = np.zeros((n, horizon + 1, nx))
-        out_controls = np.zeros((n, horizon, nu))
-        accepted = np.zeros(n, dtype=bool)
-        sub = members.subset(cand)
-
-        def acceptable(j: np.ndarray, alpha: np.ndarray, new_cost: np.ndarray) -> np.ndarray:
-            exp_red = -(alpha * d1[j] + 0.5 * alpha * alpha * d2[j])
-            actual = cost[cand[j]] - new_cost
-            return np.isfinite(new_cost) & (actual > 0) & (actual >= s.accept_ratio * exp_red)
-
-        def backtrack(j: int, alphas: list[float]) -> None:
-            # sequential backtracking on floats (the arithmetic of acceptable(), on floats)
-            m = cand[j]
-            run = self._float_rollout(sub, j, states[m], controls[m], gains[m], limits)
-            c0, d1j, d2j = float(cost[m]), float(d1[j]), float(d2[j])
-            for alpha in alphas:
-                r = run(alpha)
-                if r is None:
-                    continue
-                exp_red = -(alpha * d1j + 0.5 * alpha * alpha * d2j)
-                actual = c0 - r[0]
-                if actual > 0 and actual >= s.accept_ratio * exp_red:
-                    accepted[j] = True
-                    out_cost[j], out_states[j], out_controls[j] = r
-                    return
-
-        # few candidates: backtrack on floats (usually one rollout each); many: the full
-        # step for all of them as one NumPy rollout, then all other step sizes at once for
-        # those it did not suit (on floats again if they are few)
-        pending = np.arange(n)
-        step_list = steps.tolist()
-        for start, stop in ((0, 1), (1, len(step_list))):
-            if pending.size == 0 or start >= stop:
-                break
-            if pending.size <= s.float_rollouts_max:
-                for j in pending.tolist():
-                    backtrack(j, step_list[start:])
-                break
-            stage = steps[start:stop]
-            rows_m = cand[pending]
-            alphas = np.broadcast_to(stage, (pending.size, stage.size))
-            r = self._rollouts(sub.subset(pending), states[rows_m], controls[rows_m], gains[rows_m], alphas, limits)
-            ok = acceptable(pending[:, None], alphas, r.costs)
-            has = ok.any(axis=1)
-            first = np.argmax(ok, axis=1)
-            rows = np.flatnonzero(has)
-            done = pending[rows]
-            accepted[done] = True
-            out_cost[done] = r.costs[rows, first[rows]]
-            out_states[done] = r.states[rows, first[rows]]
-            out_controls[done] = r.controls[rows, first[rows]]
-            pending = pending[~has]
-        return LineSearch(accepted=accepted, cost=out_cost, states=out_states, controls=out_controls)
-
-    # ---- rollouts (forward passes) ------------------------------------------------------------
     def _rollouts(
         self,
         members: Members,
@@ -761,110 +567,32 @@ class ILQR(Planner):
         ubar: np.ndarray,
         gains: np.ndarray,
         alphas: np.ndarray,
-        limits: Any,
+        limits: Limits,
     ) -> Rollouts:
-        """Closed-loop rollouts ``u_t = clip(ubar_t + alpha k_t + K_t (x_t - xbar_t))``.
+        """:meth:`.ForwardPass.rollouts` of the current system."""
+        return self._forward().rollouts(members, xbar, ubar, gains, alphas, limits)
 
-        ``xbar (m, H+1, nx)``, ``ubar (m, H, nu)``, ``gains (m, H, nu, nx+1)`` ([K | k]),
-        ``alphas (m, A)``.  Returns ``costs (m, A)``, ``states (m, A, H+1, nx)``,
-        ``controls (m, A, H, nu)``; a diverging rollout has cost ``inf``.
-        """
-        n, n_alpha = alphas.shape
-        if n * n_alpha <= self.settings.float_rollouts_max:
-            return self._rollouts_float(members, xbar, ubar, gains, alphas, limits)
-        return self._rollouts_numpy(members, xbar, ubar, gains, alphas, limits)
+    def _rollouts_float(
+        self,
+        members: Members,
+        xbar: np.ndarray,
+        ubar: np.ndarray,
+        gains: np.ndarray,
+        alphas: np.ndarray,
+        limits: Limits,
+    ) -> Rollouts:
+        return self._forward().rollouts_float(members, xbar, ubar, gains, alphas, limits)
 
-    def _rollouts_float(self, members, xbar, ubar, gains, alphas, limits) -> Rollouts:  # noqa: ANN001
-        n, n_alpha = alphas.shape
-        horizon, nu = ubar.shape[1], ubar.shape[2]
-        nx = xbar.shape[-1]
-        costs = np.full((n, n_alpha), np.inf)
-        states = np.zeros((n, n_alpha, horizon + 1, nx))
-        controls = np.zeros((n, n_alpha, horizon, nu))
-        for i in range(n):
-            run = self._float_rollout(members, i, xbar[i], ubar[i], gains[i], limits)
-            for a in range(n_alpha):
-                r = run(float(alphas[i, a]))
-                if r is not None:
-                    costs[i, a], states[i, a], controls[i, a] = r
-        return Rollouts(costs=costs, states=states, controls=controls)
-
-    def _float_rollout(self, members, i, xbar, ubar, gains, limits) -> Any:  # noqa: ANN001
-        """``run(alpha) -> (J, states, controls)`` or ``None`` (diverged): member ``i``'s
-        closed-loop rollout on Python floats, ``u_t = (u_bar_t + alpha k_t) + sum_i
-        K_ti (x_ti - x_bar_ti)`` term by term in the order of the NumPy rollouts, so that
-        both give the same bits."""
-        nx = xbar.shape[-1]
-        b = bind(self.system, self._kernels("math"), member_design(members, i))
-        h = b.h
-        if b.kernels is not None:
-            rollout = traced_rollout(b.kernels)  # the traced rollout: one straight-line loop
-        else:
-            rollout = functools.partial(generic_rollout, b.step_cost, b.final)
-        lo: Any = None
-        hi: Any = None
-        if limits is not None:
-            lo, hi = limits[0].tolist(), limits[1].tolist()
-        x0 = tuple(members.x0[i].tolist())
-        k_rows = gains[..., :nx].tolist()
-        xb = xbar.tolist()
-        feedforward = gains[..., nx]
-
-        def run(alpha: float) -> tuple[float, list[Any], list[Any]] | None:
-            ff = (ubar + feedforward * alpha).tolist()
-            try:
-                total, xs, us = rollout(x0, ff, k_rows, xb, h, lo, hi)
-            except (OverflowError, ValueError, ZeroDivisionError):
-                return None
-            return (total, xs, us) if math.isfinite(total) else None
-
-        return run
-
-    def _rollouts_numpy(self, members, xbar, ubar, gains, alphas, limits) -> Rollouts:  # noqa: ANN001
-        system = self.system
-        n, n_alpha = alphas.shape
-        horizon, nu = ubar.shape[1], ubar.shape[2]
-        nx = xbar.shape[-1]
-        design = numpy_design(members, (n, 1))
-        bound = bind(system, self._kernels("numpy"), design)
-        step_cost, h, final = bound.step_cost, bound.h, bound.final
-        # component-major copies, split into per-step views once (``list()`` of an array makes
-        # its views at C speed; indexing inside the loop cost as much as the arithmetic)
-        xb = [list(c) for c in np.ascontiguousarray(np.moveaxis(xbar, (2, 1), (0, 1)))[..., None]]  # [nx][H+1] (n, 1)
-        ub = [list(c) for c in np.ascontiguousarray(np.moveaxis(ubar, (2, 1), (0, 1)))[..., None]]  # [nu][H] (n, 1)
-        gk = np.ascontiguousarray(np.moveaxis(gains[..., :nx], (2, 3, 1), (0, 1, 2)))[..., None]  # (nu, nx, H, n, 1)
-        gk_l = [[list(c) for c in row] for row in gk]  # [nu][nx][H] (n, 1)
-        ff = np.moveaxis(gains[..., nx], (2, 1), (0, 1))[..., None] * alphas[None, None]  # (nu, H, n, A)
-        ff_l = [list(c) for c in ff]
-        x = tuple(np.broadcast_to(members.x0[:, i : i + 1], (n, n_alpha)).copy() for i in range(nx))
-        xs = [x]
-        us = []
-        total = np.zeros((n, n_alpha))
-        with np.errstate(all="ignore"):
-            for t in range(horizon):
-                dx = [x[i] - xb[i][t] for i in range(nx)]
-                u_list = []
-                for j in range(nu):
-                    v = ub[j][t] + ff_l[j][t]
-                    gj = gk_l[j]
-                    for i in range(nx):
-                        v = v + gj[i][t] * dx[i]
-                    if limits is not None:
-                        v = np.clip(v, limits[0][j], limits[1][j])
-                    u_list.append(v)
-                u = tuple(u_list)
-                x, cost_t = step_cost(x, u, h)
-                total = total + cost_t
-                xs.append(x)
-                us.append(u)
-            total = total + final(x)
-            # (H+1, nx, n, A) -> (n, A, H+1, nx); a component that did not depend on the
-            # inputs may be a smaller (broadcastable) array
-            states = _stack_steps(xs, (n, n_alpha)).transpose(2, 3, 0, 1)
-            controls = _stack_steps(us, (n, n_alpha)).transpose(2, 3, 0, 1)
-            finite = np.isfinite(total) & np.isfinite(states).all(axis=(2, 3))
-        costs = np.where(finite, total, np.inf)
-        return Rollouts(costs=costs, states=states, controls=controls)
+    def _rollouts_numpy(
+        self,
+        members: Members,
+        xbar: np.ndarray,
+        ubar: np.ndarray,
+        gains: np.ndarray,
+        alphas: np.ndarray,
+        limits: Limits,
+    ) -> Rollouts:
+        return self._forward().rollouts_numpy(members, xbar, ubar, gains, alphas, limits)
 
     # ---- derivatives (torch autograd, one vectorized call) ------------------------------------
     def _derivatives(
@@ -951,18 +679,6 @@ def _shared_hessian_cache(system: Any, own: dict[int, dict[str, Any]]) -> dict[s
         return _HESSIANS.setdefault(system, {})
     except TypeError:  # an unhashable model: a cache of the planner's own (``own``, by id)
         return own.setdefault(id(system), {})
-
-
-def _stack_steps(steps: list[tuple[Any, ...]], shape: tuple[int, ...]) -> np.ndarray:
-    """``steps[t][i]`` (arrays broadcastable to ``shape``) as one array ``(T, C) + shape``."""
-    out = np.empty((len(steps), len(steps[0]), *shape))
-    try:
-        out[...] = steps
-    except ValueError:  # ragged (a broadcast component): element by element
-        for t, comps in enumerate(steps):
-            for i, c in enumerate(comps):
-                out[t, i] = c
-    return out
 
 
 __all__ = ["ILQR", "ILQRResult", "ILQRSettings"]

@@ -4,11 +4,12 @@ members (problem x start) that the solver iterates, with their designs per backe
 from __future__ import annotations
 
 from dataclasses import dataclass
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 import torch
+
+from pendular_envs.kernels import DesignValues
 
 
 @dataclass
@@ -89,14 +90,14 @@ def member_design(members: Members, i: int) -> Any:
     """Member ``i``'s design as floats (an object with the design's fields)."""
     if members.fields is None:
         return members.raw_design
-    return SimpleNamespace(**{k: float(v[i]) for k, v in members.fields.items()})
+    return DesignValues({k: float(v[i]) for k, v in members.fields.items()})
 
 
 def numpy_design(members: Members, shape: tuple[int, ...]) -> Any:
     """The members' designs as arrays of ``shape`` (a field equal for all: a float)."""
     if members.fields is None:
         return members.raw_design
-    return SimpleNamespace(**{k: scalar_or(v, shape) for k, v in members.fields.items()})
+    return DesignValues({k: scalar_or(v, shape) for k, v in members.fields.items()})
 
 
 def scalar_or(v: np.ndarray, shape: tuple[int, ...]) -> Any:

@@ -11,7 +11,7 @@ the traced ``step_cost`` once per step costs a Python call and tuple packing per
 (:class:`pendular_envs.kernels.StepCode`), compiled once per system through
 :meth:`pendular_envs.kernels.Kernels.template`.  :func:`generic_rollout` is the same
 loop over a system's generic functions, for systems that cannot be traced; both perform
-the same operations in the same order as the NumPy rollouts of :mod:`.ilqr`, so all
+the same operations in the same order as the NumPy rollouts of :mod:`.ilqr_linesearch`, so all
 return the same bits.
 """
 
@@ -33,18 +33,6 @@ class Rollouts:
     #: total cost ``(m, A)`` (``inf`` where a rollout diverged)
     costs: np.ndarray
     #: visited states ``(m, A, H+1, nx)`` and applied controls ``(m, A, H, nu)``
-    states: np.ndarray
-    controls: np.ndarray
-
-
-@dataclass
-class LineSearch:
-    """The first acceptable step of each of ``n`` candidate members."""
-
-    #: whether a step size was accepted ``(n,)``
-    accepted: np.ndarray
-    #: its cost ``(n,)`` (``inf`` where none), states ``(n, H+1, nx)`` and controls ``(n, H, nu)``
-    cost: np.ndarray
     states: np.ndarray
     controls: np.ndarray
 

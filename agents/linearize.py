@@ -18,13 +18,12 @@ fields) is linearized by autograd whatever ``method`` says.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 import torch
 
-from pendular_envs.kernels import Kernels, kernels
+from pendular_envs.kernels import DesignValues, Kernels, kernels
 
 DTYPE = torch.float64
 METHODS = ("forward", "autograd")
@@ -82,12 +81,10 @@ def linearize(
 
 
 def _fields_of(design: Any) -> dict[str, Any] | None:
-    """The fields of a design dataclass or a namespace of fields (``None``: another model's design)."""
+    """The fields of a design dataclass or of :class:`DesignValues` (``None``: another model's design)."""
     names = getattr(design, "names", None)
     if callable(names):
         return {k: getattr(design, k) for k in names()}
-    if isinstance(design, SimpleNamespace):
-        return dict(vars(design))
     return None
 
 
@@ -96,7 +93,7 @@ def _as_rows(design: Any, m: int) -> Any:
     fields = _fields_of(design)
     if fields is None:
         return design
-    return SimpleNamespace(**{k: v.reshape(m, 1) if isinstance(v, np.ndarray) else v for k, v in fields.items()})
+    return DesignValues({k: v.reshape(m, 1) if isinstance(v, np.ndarray) else v for k, v in fields.items()})
 
 
 def _torch_rows(design: Any, m: int) -> Any:
@@ -107,7 +104,7 @@ def _torch_rows(design: Any, m: int) -> Any:
     out = {}
     for k, v in fields.items():
         out[k] = torch.from_numpy(np.ascontiguousarray(v)).view(1, -1, 1) if isinstance(v, np.ndarray) else v
-    return SimpleNamespace(**out)
+    return DesignValues(out)
 
 
 def _design_columns(design: Any, names: tuple[str, ...], m: int) -> np.ndarray:
@@ -245,7 +242,7 @@ def _autograd_with_design(
     zr = torch.as_tensor(z, dtype=DTYPE).expand(nx, -1, -1).clone().requires_grad_(True)
     xs = zr[..., :nx].unbind(-1)
     us = zr[..., nx : nx + nu].unbind(-1)
-    design = SimpleNamespace(**{k: zr[..., nx + nu + i] for i, k in enumerate(names)})
+    design = DesignValues({k: zr[..., nx + nu + i] for i, k in enumerate(names)})
     nxt = system.step(xs, us, design)
     out = torch.stack(torch.broadcast_tensors(*nxt), -1)  # (nx, M, nx)
     sel = torch.eye(nx, dtype=DTYPE)[:, None, :].expand_as(out)

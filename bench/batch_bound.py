@@ -61,14 +61,15 @@ class Counter:
     def __init__(self, agent: ILQR) -> None:
         self.iterations = 0
         self.rollouts = 0
-        derivatives, rollouts, float_rollout = agent._derivatives, agent._rollouts, agent._float_rollout
+        forward = agent._forward()
+        derivatives, rollouts, float_rollout = agent._derivatives, forward.rollouts, forward.float_rollout
 
         def count_derivatives(states: np.ndarray, *a: Any) -> Any:
             self.iterations += states.shape[0]
             return derivatives(states, *a)
 
         def count_rollouts(members: Any, xbar: Any, ubar: Any, gains: Any, alphas: np.ndarray, limits: Any) -> Any:
-            if alphas.size > agent.settings.float_rollouts_max:  # else counted in _float_rollout
+            if alphas.size > agent.settings.float_rollouts_max:  # else counted in float_rollout
                 self.rollouts += alphas.size
             return rollouts(members, xbar, ubar, gains, alphas, limits)
 
@@ -82,8 +83,8 @@ class Counter:
             return counted
 
         agent._derivatives = count_derivatives  # type: ignore[method-assign]
-        agent._rollouts = count_rollouts  # type: ignore[method-assign]
-        agent._float_rollout = count_float  # type: ignore[method-assign]
+        forward.rollouts = count_rollouts  # type: ignore[method-assign]
+        forward.float_rollout = count_float  # type: ignore[method-assign]
 
 
 def members_of(agent: ILQR, design: dict[str, np.ndarray], rows: np.ndarray, horizon: int) -> Members:

@@ -51,7 +51,6 @@ import re
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
-from types import SimpleNamespace
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -66,6 +65,33 @@ class TraceError(TypeError):
 
 class UntraceableWarning(UserWarning):
     """A system could not be traced: its generic (slower) functions serve instead."""
+
+
+@dataclass(frozen=True, eq=False)
+class DesignValues:
+    """A design's fields by name, read as attributes (``values.m``) like a design dataclass.
+
+    The values may be anything the physics accepts: floats, NumPy arrays of one value per
+    member, torch tensors or traced symbols; unlike the design dataclasses they are not
+    validated (the callers hold validated designs, or trace, or differentiate).
+    """
+
+    #: field name -> value, in the design's declared order
+    values: dict[str, Any]
+
+    def __getattr__(self, name: str) -> Any:
+        # called only for names that are not attributes; ``values`` itself is one, except
+        # during unpickling/copying, before ``__init__`` ran
+        if name == "values":
+            raise AttributeError(name)
+        try:
+            return self.values[name]
+        except KeyError:
+            raise AttributeError(f"design has no field {name!r} (fields: {list(self.values)})") from None
+
+    def names(self) -> tuple[str, ...]:
+        """The field names, in order (as :meth:`pendular_envs.designs.Design.names`)."""
+        return tuple(self.values)
 
 
 #: type names of unhashable system-like models already warned about (they cannot be cached)
@@ -465,7 +491,7 @@ def trace_design_jvp_source(system: Any) -> str:
     x = tuple(tape.input(f"x{i}", _STATE) for i in range(nx))
     u = tuple(tape.input(f"u{j}", _STATE) for j in range(nu))
     params = tuple(tape.input(f"p{k}", _STATE) for k in range(len(fields)))  # inputs, not hoisted
-    nxt = tuple(system.step(x, u, SimpleNamespace(**dict(zip(fields, params)))))
+    nxt = tuple(system.step(x, u, DesignValues(dict(zip(fields, params)))))
     stage = system.stage_cost(x, u)
     tangents = {f"x{i}": f"dx{i}" for i in range(nx)} | {f"u{j}": f"du{j}" for j in range(nu)}
     tangents |= {f"p{k}": f"dp{k}" for k in range(len(fields))}
@@ -615,7 +641,7 @@ def _trace(system: Any) -> tuple[tuple[str, ...], str, str, StepCode]:
     x = tuple(tape.input(f"x{i}", _STATE) for i in range(nx))
     u = tuple(tape.input(f"u{j}", _STATE) for j in range(nu))
     params = tuple(tape.input(f"p{k}", _DESIGN) for k in range(len(fields)))
-    design = SimpleNamespace(**dict(zip(fields, params)))
+    design = DesignValues(dict(zip(fields, params)))
     try:
         nxt = tuple(system.step(x, u, design))
         stage = system.stage_cost(x, u)
@@ -737,6 +763,7 @@ def kernels(system: Any, namespace: str = "math") -> Kernels | None:
 
 __all__ = [
     "Bound",
+    "DesignValues",
     "Kernels",
     "StepCode",
     "TraceError",

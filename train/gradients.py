@@ -28,7 +28,6 @@ Both return ``J`` and ``dJ/dphi`` for a batch of free-parameter vectors ``phi``
 
 from __future__ import annotations
 
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -36,7 +35,7 @@ import torch
 from pendular.agents.linearize import linearize
 
 from pendular_envs import Design, Twin
-from pendular_envs.kernels import bind, kernels
+from pendular_envs.kernels import DesignValues, bind, kernels
 
 from .constraints import DesignSpace
 
@@ -57,7 +56,7 @@ def rollout_states(twin: Twin, controls: np.ndarray, design: Design) -> np.ndarr
     if n <= FLOAT_ROWS_MAX:
         floats = kernels(system, "math")
         for i in range(n):
-            row = SimpleNamespace(**{f: float(np.broadcast_to(getattr(design, f), (n,))[i]) for f in design.names()})
+            row = DesignValues({f: float(np.broadcast_to(getattr(design, f), (n,))[i]) for f in design.names()})
             b = bind(system, floats, row)
             x = tuple(system.start)
             states = [x]

@@ -1,0 +1,280 @@
+"""The iLQR's forward passes and line search: closed-loop rollouts of the nonlinear model.
+
+A forward pass of member ``m`` at step size ``alpha`` applies::
+
+    u_t = clip(u_bar_t + alpha k_t + K_t (x_t - x_bar_t))
+
+on the nonlinear model.  Few rollouts run on Python floats (one generated loop per system,
+:mod:`.ilqr_rollout`), many run on NumPy arrays over all members and step sizes at once; both
+evaluate the same operations in the same order, so they return the same bits, and batched and
+individual solves pick the same step sizes.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pendular_envs.kernels import Kernels, bind
+
+from .ilqr_problem import Members, member_design, numpy_design
+from .ilqr_rollout import Rollouts, generic_rollout, traced_rollout
+from .ilqr_settings import ILQRSettings
+
+#: control box ``(lo (nu,), hi (nu,))``, or ``None`` (unconstrained)
+Limits = tuple[np.ndarray, np.ndarray] | None
+#: ``run(alpha) -> (J, states, controls)``, or ``None`` where the rollout diverged
+FloatRun = Callable[[float], tuple[float, list[Any], list[Any]] | None]
+
+
+@dataclass
+class LineSearch:
+    """The first acceptable step of each of ``n`` candidate members."""
+
+    #: whether a step size was accepted ``(n,)``
+    accepted: np.ndarray
+    #: its cost ``(n,)`` (``inf`` where none), states ``(n, H+1, nx)`` and controls ``(n, H, nu)``
+    cost: np.ndarray
+    states: np.ndarray
+    controls: np.ndarray
+
+
+@dataclass
+class ForwardPass:
+    """Closed-loop rollouts and the line search of one system under one set of settings."""
+
+    #: the model's system (``nx``, ``nu``, and its generic functions where it cannot be traced)
+    system: Any
+    #: its traced kernels on Python floats and on NumPy arrays (``None``: not traceable)
+    math_kernels: Kernels | None
+    numpy_kernels: Kernels | None
+    #: the planner's settings (``accept_ratio``, ``float_rollouts_max``)
+    settings: ILQRSettings
+
+    def line_search(
+        self,
+        members: Members,
+        cand: np.ndarray,
+        states: np.ndarray,
+        controls: np.ndarray,
+        gains: np.ndarray,
+        cost: np.ndarray,
+        d1: np.ndarray,
+        d2: np.ndarray,
+        steps: np.ndarray,
+        limits: Limits,
+    ) -> LineSearch:
+        """First acceptable step size of ``steps`` for each candidate member."""
+        s = self.settings
+        n = cand.size
+        horizon = controls.shape[1]
+        nx, nu = states.shape[-1], controls.shape[-1]
+        out_cost = np.full(n, np.inf)
+        out_states = np.zeros((n, horizon + 1, nx))
+        out_controls = np.zeros((n, horizon, nu))
+        accepted = np.zeros(n, dtype=bool)
+        sub = members.subset(cand)
+
+        def acceptable(j: np.ndarray, alpha: np.ndarray, new_cost: np.ndarray) -> np.ndarray:
+            exp_red = -(alpha * d1[j] + 0.5 * alpha * alpha * d2[j])
+            actual = cost[cand[j]] - new_cost
+            return np.isfinite(new_cost) & (actual > 0) & (actual >= s.accept_ratio * exp_red)
+
+        def backtrack(j: int, alphas: list[float]) -> None:
+            # sequential backtracking on floats (the arithmetic of acceptable(), on floats)
+            m = cand[j]
+            run = self.float_rollout(sub, j, states[m], controls[m], gains[m], limits)
+            c0, d1j, d2j = float(cost[m]), float(d1[j]), float(d2[j])
+            for alpha in alphas:
+                r = run(alpha)
+                if r is None:
+                    continue
+                exp_red = -(alpha * d1j + 0.5 * alpha * alpha * d2j)
+                actual = c0 - r[0]
+                if actual > 0 and actual >= s.accept_ratio * exp_red:
+                    accepted[j] = True
+                    out_cost[j], out_states[j], out_controls[j] = r
+                    return
+
+        # few candidates: backtrack on floats (usually one rollout each); many: the full
+        # step for all of them as one NumPy rollout, then all other step sizes at once for
+        # those it did not suit (on floats again if they are few)
+        pending = np.arange(n)
+        step_list = steps.tolist()
+        for start, stop in ((0, 1), (1, len(step_list))):
+            if pending.size == 0 or start >= stop:
+                break
+            if pending.size <= s.float_rollouts_max:
+                for j in pending.tolist():
+                    backtrack(j, step_list[start:])
+                break
+            stage = steps[start:stop]
+            rows_m = cand[pending]
+            alphas = np.broadcast_to(stage, (pending.size, stage.size))
+            r = self.rollouts(sub.subset(pending), states[rows_m], controls[rows_m], gains[rows_m], alphas, limits)
+            ok = acceptable(pending[:, None], alphas, r.costs)
+            has = ok.any(axis=1)
+            first = np.argmax(ok, axis=1)
+            rows = np.flatnonzero(has)
+            done = pending[rows]
+            accepted[done] = True
+            out_cost[done] = r.costs[rows, first[rows]]
+            out_states[done] = r.states[rows, first[rows]]
+            out_controls[done] = r.controls[rows, first[rows]]
+            pending = pending[~has]
+        return LineSearch(accepted=accepted, cost=out_cost, states=out_states, controls=out_controls)
+
+    def rollouts(
+        self,
+        members: Members,
+        xbar: np.ndarray,
+        ubar: np.ndarray,
+        gains: np.ndarray,
+        alphas: np.ndarray,
+        limits: Limits,
+    ) -> Rollouts:
+        """Closed-loop rollouts ``u_t = clip(ubar_t + alpha k_t + K_t (x_t - xbar_t))``.
+
+        ``xbar (m, H+1, nx)``, ``ubar (m, H, nu)``, ``gains (m, H, nu, nx+1)`` ([K | k]),
+        ``alphas (m, A)``.  Returns ``costs (m, A)``, ``states (m, A, H+1, nx)``,
+        ``controls (m, A, H, nu)``; a diverging rollout has cost ``inf``.
+        """
+        n, n_alpha = alphas.shape
+        if n * n_alpha <= self.settings.float_rollouts_max:
+            return self.rollouts_float(members, xbar, ubar, gains, alphas, limits)
+        return self.rollouts_numpy(members, xbar, ubar, gains, alphas, limits)
+
+    def rollouts_float(
+        self,
+        members: Members,
+        xbar: np.ndarray,
+        ubar: np.ndarray,
+        gains: np.ndarray,
+        alphas: np.ndarray,
+        limits: Limits,
+    ) -> Rollouts:
+        """:meth:`rollouts` on Python floats, member by member."""
+        n, n_alpha = alphas.shape
+        horizon, nu = ubar.shape[1], ubar.shape[2]
+        nx = xbar.shape[-1]
+        costs = np.full((n, n_alpha), np.inf)
+        states = np.zeros((n, n_alpha, horizon + 1, nx))
+        controls = np.zeros((n, n_alpha, horizon, nu))
+        for i in range(n):
+            run = self.float_rollout(members, i, xbar[i], ubar[i], gains[i], limits)
+            for a in range(n_alpha):
+                r = run(float(alphas[i, a]))
+                if r is not None:
+                    costs[i, a], states[i, a], controls[i, a] = r
+        return Rollouts(costs=costs, states=states, controls=controls)
+
+    def float_rollout(
+        self, members: Members, i: int, xbar: np.ndarray, ubar: np.ndarray, gains: np.ndarray, limits: Limits
+    ) -> FloatRun:
+        """``run(alpha) -> (J, states, controls)`` or ``None`` (diverged): member ``i``'s
+        closed-loop rollout on Python floats, ``u_t = (u_bar_t + alpha k_t) + sum_i
+        K_ti (x_ti - x_bar_ti)`` term by term in the order of the NumPy rollouts, so that
+        both give the same bits."""
+        nx = xbar.shape[-1]
+        b = bind(self.system, self.math_kernels, member_design(members, i))
+        h = b.h
+        if b.kernels is not None:
+            rollout = traced_rollout(b.kernels)  # the traced rollout: one straight-line loop
+        else:
+            rollout = functools.partial(generic_rollout, b.step_cost, b.final)
+        lo: Any = None
+        hi: Any = None
+        if limits is not None:
+            lo, hi = limits[0].tolist(), limits[1].tolist()
+        assert members.x0 is not None, "a rollout needs the members' start states"
+        x0 = tuple(members.x0[i].tolist())
+        k_rows = gains[..., :nx].tolist()
+        xb = xbar.tolist()
+        feedforward = gains[..., nx]
+
+        def run(alpha: float) -> tuple[float, list[Any], list[Any]] | None:
+            ff = (ubar + feedforward * alpha).tolist()
+            try:
+                total, xs, us = rollout(x0, ff, k_rows, xb, h, lo, hi)
+            except (OverflowError, ValueError, ZeroDivisionError):
+                return None
+            return (total, xs, us) if math.isfinite(total) else None
+
+        return run
+
+    def rollouts_numpy(
+        self,
+        members: Members,
+        xbar: np.ndarray,
+        ubar: np.ndarray,
+        gains: np.ndarray,
+        alphas: np.ndarray,
+        limits: Limits,
+    ) -> Rollouts:
+        """:meth:`rollouts` as one NumPy loop over all members and step sizes."""
+        system = self.system
+        n, n_alpha = alphas.shape
+        horizon, nu = ubar.shape[1], ubar.shape[2]
+        nx = xbar.shape[-1]
+        design = numpy_design(members, (n, 1))
+        bound = bind(system, self.numpy_kernels, design)
+        step_cost, h, final = bound.step_cost, bound.h, bound.final
+        # component-major copies, split into per-step views once (``list()`` of an array makes
+        # its views at C speed; indexing inside the loop cost as much as the arithmetic)
+        xb = [list(c) for c in np.ascontiguousarray(np.moveaxis(xbar, (2, 1), (0, 1)))[..., None]]  # [nx][H+1] (n, 1)
+        ub = [list(c) for c in np.ascontiguousarray(np.moveaxis(ubar, (2, 1), (0, 1)))[..., None]]  # [nu][H] (n, 1)
+        gk = np.ascontiguousarray(np.moveaxis(gains[..., :nx], (2, 3, 1), (0, 1, 2)))[..., None]  # (nu, nx, H, n, 1)
+        gk_l = [[list(c) for c in row] for row in gk]  # [nu][nx][H] (n, 1)
+        ff = np.moveaxis(gains[..., nx], (2, 1), (0, 1))[..., None] * alphas[None, None]  # (nu, H, n, A)
+        ff_l = [list(c) for c in ff]
+        x0 = members.x0
+        assert x0 is not None, "a rollout needs the members' start states"
+        x = tuple(np.broadcast_to(x0[:, i : i + 1], (n, n_alpha)).copy() for i in range(nx))
+        xs = [x]
+        us = []
+        total = np.zeros((n, n_alpha))
+        with np.errstate(all="ignore"):
+            for t in range(horizon):
+                dx = [x[i] - xb[i][t] for i in range(nx)]
+                u_list = []
+                for j in range(nu):
+                    v = ub[j][t] + ff_l[j][t]
+                    gj = gk_l[j]
+                    for i in range(nx):
+                        v = v + gj[i][t] * dx[i]
+                    if limits is not None:
+                        v = np.clip(v, limits[0][j], limits[1][j])
+                    u_list.append(v)
+                u = tuple(u_list)
+                x, cost_t = step_cost(x, u, h)
+                total = total + cost_t
+                xs.append(x)
+                us.append(u)
+            total = total + final(x)
+            # (H+1, nx, n, A) -> (n, A, H+1, nx); a component that did not depend on the
+            # inputs may be a smaller (broadcastable) array
+            states = _stack_steps(xs, (n, n_alpha)).transpose(2, 3, 0, 1)
+            controls = _stack_steps(us, (n, n_alpha)).transpose(2, 3, 0, 1)
+            finite = np.isfinite(total) & np.isfinite(states).all(axis=(2, 3))
+        costs = np.where(finite, total, np.inf)
+        return Rollouts(costs=costs, states=states, controls=controls)
+
+
+def _stack_steps(steps: list[tuple[Any, ...]], shape: tuple[int, ...]) -> np.ndarray:
+    """``steps[t][i]`` (arrays broadcastable to ``shape``) as one array ``(T, C) + shape``."""
+    out = np.empty((len(steps), len(steps[0]), *shape))
+    try:
+        out[...] = steps
+    except ValueError:  # ragged (a broadcast component): element by element
+        for t, comps in enumerate(steps):
+            for i, c in enumerate(comps):
+                out[t, i] = c
+    return out
+
+
+__all__ = ["FloatRun", "ForwardPass", "LineSearch", "Limits"]
