@@ -102,6 +102,9 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
             horizon=robot.horizon if task["horizon"] is None else task["horizon"],
             start=_start_tuple(start, robot),
             cost=cost,
+            state_bounds=tuple((i, lo, hi) for i, (lo, hi) in sorted(task["state_limits"].items())),
+            bound_weight=robot.state_limit_weight,
+            bound_margin=robot.state_limit_margin,
         )
         self.robot = robot
         #: the preset the env was made with (robots with presets), else None
@@ -110,8 +113,6 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
         self._state: tuple[float, ...] = self.system.start
         self._t = 0
         self._set_limits(task["limits"])
-        #: documented bounds of state components (index -> (low, high)), e.g. the cart's track
-        self.state_limits: dict[int, tuple[float, float]] = task["state_limits"]
         self.reset_noise = _check_noise(task["reset_noise"], "reset_noise")
         render_mode = task["render_mode"]
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -221,6 +222,12 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
     @max_torque.setter
     def max_torque(self, value: Any) -> None:
         self._assign_limits(self.robot.limit_keyword, value)
+
+    @property
+    def state_limits(self) -> dict[int, tuple[float, float]]:
+        """Bounds of state components, index -> (low, high) (the cart's track): part of the task
+        (see :attr:`~pendular_envs.robot.Robot.state_limits`)."""
+        return {i: (lo, hi) for i, lo, hi in self.system.state_bounds}
 
     def within_state_limits(self, state: Any = None) -> bool:
         """Whether ``state`` (default: the current one) lies inside :attr:`state_limits`."""

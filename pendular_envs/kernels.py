@@ -38,9 +38,10 @@ NumPy arrays and torch tensors alike (the namespace of ``sin``/``cos`` is chosen
 per kernel: ``math``, ``numpy`` or ``torch``).  The physics stays written once; a
 kernel is a faster way to run it.
 
-A system whose functions use anything but ``+ - * /``, unary minus, ``sin`` and
-``cos`` of their inputs (a branch on a state value, say) cannot be traced:
-:func:`kernels` then warns once (:class:`UntraceableWarning`, with the reason) and
+A system whose functions use anything but ``+ - * /``, unary minus, ``sin``, ``cos``
+and ``ramp`` (the positive part, :func:`pendular_envs.physics.ramp`, which the state
+bounds' penalty uses) of their inputs (a branch on a state value, say) cannot be
+traced: :func:`kernels` then warns once (:class:`UntraceableWarning`, with the reason) and
 returns ``None``, and callers keep the generic functions (the same results, slower).
 """
 
@@ -152,6 +153,10 @@ class _Var:
     def cos(self) -> _Var:
         return self.tape.op("cos", (self,))
 
+    # physics.ramp() (the positive part) falls back to ``type(value).relu`` like torch's
+    def relu(self) -> _Var:
+        return self.tape.op("ramp", (self,))
+
     def __bool__(self) -> bool:
         raise TraceError("a branch on a traced value (the physics must be straight-line arithmetic)")
 
@@ -185,7 +190,7 @@ class _Line:
 
     def __init__(self, name: str, kind: str, args: tuple[str, ...], level: int, operands: tuple[str, ...]) -> None:
         self.name = name
-        self.kind = kind  # "+", "-", "*", "/", "neg", "sin", "cos"
+        self.kind = kind  # "+", "-", "*", "/", "neg", "sin", "cos", "ramp"
         self.args = args
         self.level = level
         self.operands = operands  # the args that are traced values
@@ -195,7 +200,7 @@ class _Line:
 def _expression(kind: str, args: tuple[str, ...]) -> str:
     if kind == "neg":
         return f"-{args[0]}"
-    if kind in ("sin", "cos"):
+    if kind in ("sin", "cos", "ramp"):
         return f"{kind}({args[0]})"
     return f"{args[0]} {kind} {args[1]}"
 
@@ -280,7 +285,7 @@ def _tangent_lines(lines: list[_Line], tangents: dict[str, str], tape: _Tape) ->
     updated.  Tangents carry every direction at once (a leading axis), so each line
     costs a few array operations whatever the number of directions.  Plain chain rule:
     ``d(a b) = da b + a db``, ``d(a / b) = (da - (a / b) db) / b``, ``d sin a = cos a da``,
-    ``d cos a = -(sin a) da``.
+    ``d cos a = -(sin a) da``, ``d ramp(a) = [a > 0] da``.
     """
     out: list[str] = []
     done = set(tangents)
@@ -307,6 +312,9 @@ def _tangent_lines(lines: list[_Line], tangents: dict[str, str], tape: _Tape) ->
                 expr = f"{da} / {b}" if da else f"-({ln.name} * {db}) / {b}"
         elif k == "neg":
             expr = f"-{da}"
+        elif k == "ramp":
+            out.append(f"pos_{ln.name} = ramp_slope({a})")
+            expr = f"pos_{ln.name} * {da}"
         else:  # sin, cos: reuse the other function's value where the trace computed it already
             other = "cos" if k == "sin" else "sin"
             hit = tape.memo.get(f"{other}({a})")
@@ -560,7 +568,7 @@ def constant_cost_hessians(system: Any) -> tuple[np.ndarray, np.ndarray] | None:
             out = (v, g, (ha - v * hb - cross - cross.T) / vb, da if db == 0 else math.inf)
         elif ln.kind == "neg":
             out = (-va, -ga, -ha, da)
-        else:  # sin, cos of the state or control: not a polynomial
+        else:  # sin, cos, ramp of the state or control: not a polynomial
             return None
         values[ln.name] = out
     hessians = []
@@ -575,7 +583,7 @@ def constant_cost_hessians(system: Any) -> tuple[np.ndarray, np.ndarray] | None:
     return hessians[0], hessians[1]
 
 
-_TEMPORARY = re.compile(r"(?:v|dv|cos_v|sin_v)\d+")
+_TEMPORARY = re.compile(r"(?:v|dv|cos_v|sin_v|pos_v)\d+")
 _IDENTIFIER = re.compile(r"[A-Za-z_]\w*")
 
 
@@ -713,14 +721,34 @@ _TRACES: dict[Any, _Traced | None] = {}
 _KERNELS: dict[tuple[Any, str], Kernels] = {}
 
 
+def _ramp_float(a: float) -> float:
+    return max(a, 0.0)  # what physics.ramp does for a float: the same bits
+
+
+def _slope_float(a: float) -> float:
+    return 1.0 if a > 0.0 else 0.0
+
+
+def _slope_numpy(a: Any) -> Any:
+    return np.greater(a, 0.0).astype(np.float64)
+
+
+def _ramp_numpy(a: Any) -> Any:
+    return np.maximum(a, 0.0)
+
+
 def _namespace(name: str) -> dict[str, Any]:
+    # ramp_slope: the derivative of ramp, 0 at 0 (where ramp's two one-sided slopes meet)
     if name == "math":
-        return {"sin": math.sin, "cos": math.cos}
+        return {"sin": math.sin, "cos": math.cos, "ramp": _ramp_float, "ramp_slope": _slope_float}
     if name == "numpy":
-        return {"sin": np.sin, "cos": np.cos}
+        return {"sin": np.sin, "cos": np.cos, "ramp": _ramp_numpy, "ramp_slope": _slope_numpy}
     import torch
 
-    return {"sin": torch.sin, "cos": torch.cos}
+    def slope_torch(a: Any) -> Any:
+        return (a > 0.0).to(a.dtype)
+
+    return {"sin": torch.sin, "cos": torch.cos, "ramp": torch.relu, "ramp_slope": slope_torch}
 
 
 def kernels(system: Any, namespace: str = "math") -> Kernels | None:

@@ -58,6 +58,31 @@ def rk4(xdot: XDot, dt: float) -> Step:
     return step
 
 
+def ramp(value: Any) -> Any:
+    """``max(value, 0)``, the positive part, for floats, NumPy arrays and torch tensors (NaN stays
+    NaN).  The one non-arithmetic operation the kernels trace besides ``sin`` and ``cos``."""
+    if isinstance(value, (float, int)):
+        return max(value, 0.0)
+    if isinstance(value, (np.ndarray, np.generic)):
+        return np.maximum(value, 0.0)
+    return type(value).relu(value)  # torch tensors and traced values
+
+
+def bound_penalty(x: Sequence[Any], bounds: Sequence[tuple[int, float, float]], weight: float) -> Any:
+    """``weight * sum_i (max(x_i - hi_i, 0)^2 + max(lo_i - x_i, 0)^2)`` over ``bounds``
+    (``(i, lo_i, hi_i)`` triples; infinite ends skipped): exactly zero inside the bounds,
+    continuously differentiable, quadratic outside."""
+    total: Any = 0.0
+    for i, lo, hi in bounds:
+        if math.isfinite(hi):
+            above = ramp(x[i] - hi)
+            total = total + weight * (above * above)
+        if math.isfinite(lo):
+            below = ramp(lo - x[i])
+            total = total + weight * (below * below)
+    return total
+
+
 INTEGRATORS: dict[str, Callable[[XDot, float], Step]] = {"euler": euler, "rk4": rk4}
 
 

@@ -188,8 +188,16 @@ class Robot:
     """The env keyword of the control limits (``max_torque`` or ``max_force``)."""
     state_limits: Mapping[int, tuple[float, float]] = field(default_factory=dict)
     """Documented bounds of state components (index -> (low, high)), part of the task: the
-    cart's track.  Not a force in the dynamics; the evaluation's success test needs the whole
-    trajectory inside, RL training ends an episode that leaves them."""
+    cart's track.  Not a force in the dynamics: the task's cost penalizes approaching them
+    (:attr:`state_limit_weight`, :attr:`state_limit_margin`; every planner sees the penalty
+    through the system's cost), the evaluation's success test needs the whole trajectory
+    inside, RL training ends an episode that leaves them."""
+    state_limit_weight: float = 1e5
+    """Weight of the state limits' penalty per unit^2 (see
+    :attr:`~pendular_envs.systems.System.state_bounds`)."""
+    state_limit_margin: float = 0.0
+    """Where the penalty starts, this far inside each limit (in the component's unit): a
+    quadratic penalty's optimum ends slightly past its start, and the plan must stay inside."""
     state_limit_keyword: str | None = None
     """Env keyword that sets a symmetric bound on the (single) limited component, if any."""
     presets: Mapping[str, Mapping[str, float]] = field(default_factory=dict)

@@ -111,7 +111,17 @@ class System:
     horizon: int = 50
     start: tuple[float, ...] = ()
     cost: QuadraticCost | None = None
+    state_bounds: tuple[tuple[int, float, float], ...] = ()
+    """Bounds of state components, ``(index, low, high)`` triples (the cart's track), part of
+    the task: every stage and the final cost add ``bound_weight * d^2``, ``d`` the distance of
+    the state beyond ``bound_margin`` inside a bound (zero further in), so planners keep
+    their solutions inside (:func:`~pendular_envs.physics.bound_penalty`)."""
+    bound_weight: float = 0.0
+    """Weight of the state-bound penalty [cost per unit^2]."""
+    bound_margin: float = 0.0
+    """Where the penalty starts, inside each bound [the component's unit]."""
     _step: physics.Step = field(init=False, repr=False, compare=False)
+    _penalty_bounds: tuple[tuple[int, float, float], ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.constants, self.robot.constants_cls):
@@ -134,10 +144,32 @@ class System:
         if self.cost is None:
             object.__setattr__(self, "cost", self.robot.cost)
         object.__setattr__(self, "_step", physics.INTEGRATORS[integrator](self.robot.xdot, self.dt))
+        bounds = []
+        for bound in self.state_bounds:
+            i, lo, hi = int(bound[0]), float(bound[1]), float(bound[2])
+            if not (0 <= i < self.robot.nx and lo < hi):
+                raise ValueError(
+                    f"state_bounds entries must be (index in [0, {self.robot.nx}), low, high) "
+                    f"with low < high, got {bound!r}"
+                )
+            bounds.append((i, lo, hi))
+        object.__setattr__(self, "state_bounds", tuple(bounds))
+        for name in ("bound_weight", "bound_margin"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a finite number in [0, inf), got {v!r}")
+            object.__setattr__(self, name, float(v))
+        # the penalty's own bounds: the margin inside each (never past the middle)
+        inner = tuple(
+            (i, lo + min(self.bound_margin, 0.5 * (hi - lo)), hi - min(self.bound_margin, 0.5 * (hi - lo)))
+            for i, lo, hi in self.state_bounds
+        )
+        object.__setattr__(self, "_penalty_bounds", inner)
 
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
         # pickle the fields only; the integrator closure is rebuilt by __post_init__
-        return (type(self), (self.robot, self.constants, self.dt, self.integrator, self.horizon, self.start, self.cost))
+        fields = (self.robot, self.constants, self.dt, self.integrator, self.horizon, self.start, self.cost)
+        return (type(self), (*fields, self.state_bounds, self.bound_weight, self.bound_margin))
 
     @property
     def nx(self) -> int:
@@ -162,15 +194,19 @@ class System:
 
     def stage_cost(self, x: physics.Components, u: physics.Components) -> Any:
         assert self.cost is not None
+        if self.state_bounds:
+            return self.cost.stage(x, u) + physics.bound_penalty(x, self._penalty_bounds, self.bound_weight)
         return self.cost.stage(x, u)
 
     def final_cost(self, x: physics.Components) -> Any:
         assert self.cost is not None
+        if self.state_bounds:
+            return self.cost.final(x) + physics.bound_penalty(x, self._penalty_bounds, self.bound_weight)
         return self.cost.final(x)
 
     def to_dict(self) -> dict[str, Any]:
         assert self.cost is not None
-        return {
+        out = {
             "robot": self.robot.name,
             "constants": self.constants.to_dict(),
             "dt": self.dt,
@@ -179,6 +215,11 @@ class System:
             "start": list(self.start),
             "cost": self.cost.to_dict() if hasattr(self.cost, "to_dict") else {"custom": repr(self.cost)},
         }
+        if self.state_bounds:
+            out["state_bounds"] = [list(b) for b in self.state_bounds]
+            out["bound_weight"] = self.bound_weight
+            out["bound_margin"] = self.bound_margin
+        return out
 
 
 def __getattr__(name: str) -> Any:

@@ -50,12 +50,20 @@ def test_sum_of_rewards_is_minus_paper_cost_including_clipped_controls(env_id, h
         system.cost.final_weights,
         system.target,
     )
+    # the task's state limits (the cart's track): weight * (distance beyond margin inside)^2
+    margin, weight = robot.state_limit_margin, robot.state_limit_weight
+
+    def bounds(x):
+        beyond = [max(x[i] - (hi - margin), (lo + margin) - x[i], 0.0) for i, (lo, hi) in robot.state_limits.items()]
+        return sum(weight * d * d for d in beyond)
+
     x = system.start
     j_loop = 0.0
     for u in clipped:
         j_loop += sum(wi * (xi - ti) ** 2 for wi, xi, ti in zip(w, x, target)) + r * sum(float(v) ** 2 for v in u)
+        j_loop += bounds(x)
         x = system.step(x, tuple(float(v) for v in u), env.unwrapped.design)
-    j_loop += sum(wi * (xi - ti) ** 2 for wi, xi, ti in zip(wf, x, target))
+    j_loop += sum(wi * (xi - ti) ** 2 for wi, xi, ti in zip(wf, x, target)) + bounds(x)
     assert total == pytest.approx(-j_loop, rel=1e-13)
 
 
@@ -385,7 +393,7 @@ def _episode_return(env, controls):
     return total
 
 
-@pytest.mark.parametrize("env_id", ["pendular/Pendulum-v0", "pendular/Acrobot-v0"])
+@pytest.mark.parametrize("env_id", ENV_IDS)
 def test_cost_keyword_changes_rewards_twin_and_planners_alike(env_id):
     from pendular.agents import ILQR
 
@@ -398,7 +406,7 @@ def test_cost_keyword_changes_rewards_twin_and_planners_alike(env_id):
     cost = heavy.unwrapped.system.cost
     assert isinstance(cost, QuadraticCost) and cost.control_weight == 1.0
     assert cost.target == default.unwrapped.system.cost.target  # unchanged fields kept
-    controls = np.random.default_rng(0).uniform(-5.0, 5.0, (20, 1))
+    controls = np.random.default_rng(0).uniform(-5.0, 5.0, (20, default.unwrapped.robot.nu))
     twin = heavy.unwrapped.twin
     j = twin.trajectory_cost(twin.x0, torch.as_tensor(controls)).item()
     assert _episode_return(heavy, controls) == pytest.approx(-j, rel=1e-12)

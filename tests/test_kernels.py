@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import torch
 
-from pendular_envs import ACROBOT, PENDULUM, AcrobotConstants, PendulumConstants
+from pendular_envs import ACROBOT, PENDULUM, ROBOTS, AcrobotConstants, PendulumConstants
 from pendular_envs import kernels as kmod
 from pendular_envs.kernels import TraceError, UntraceableWarning, kernels, trace_source
 from pendular_envs.systems import System, physics
@@ -25,7 +25,18 @@ SYSTEMS = {
     "pendulum": System(PENDULUM, PendulumConstants()),
     "acrobot": System(ACROBOT, AcrobotConstants()),
     "acrobot-euler-kappa1": System(ACROBOT, AcrobotConstants(inertia_coeff=1.0), integrator="euler", dt=0.05),
+    # a state bound's penalty (ramp) in the costs: at the tests' random states (normal, sd 3)
+    # most stages are beyond one end or the other
+    "cartpole-track": System(
+        ROBOTS["cartpole"],
+        ROBOTS["cartpole"].constants_cls(),
+        state_bounds=((0, -0.5, 1.0), (3, -2.0, math.inf)),
+        bound_weight=7.0,
+        bound_margin=0.1,
+    ),
 }
+#: the systems whose costs are quadratic (constant Hessians)
+QUADRATIC = sorted(name for name, system in SYSTEMS.items() if not system.state_bounds)
 
 
 def random_design(system: System, rng: np.random.Generator, shape: tuple[int, ...] = ()) -> SimpleNamespace:
@@ -208,7 +219,7 @@ def test_a_custom_integrator_is_traced_too() -> None:
         del physics.INTEGRATORS["semi-implicit-test"]
 
 
-@pytest.mark.parametrize("name", sorted(SYSTEMS))
+@pytest.mark.parametrize("name", QUADRATIC)
 def test_constant_cost_hessians_equal_torch_double_backward(name: str) -> None:
     system = SYSTEMS[name]
     nx, nu = system.nx, system.nu
@@ -224,6 +235,8 @@ def test_constant_cost_hessians_equal_torch_double_backward(name: str) -> None:
 
 
 def test_non_quadratic_costs_have_no_constant_hessian() -> None:
+    assert kmod.constant_cost_hessians(SYSTEMS["cartpole-track"]) is None  # a bound's penalty
+
     class CosineCost:
         robot = PENDULUM
 

@@ -191,13 +191,15 @@ def test_cartpole_track_limit_is_a_task_bound():
         env.step(np.array([30.0]))
     assert base.state[0] > 0.5
     # the evaluation's success needs the whole trajectory inside it
-    # (coasting upright at 0.2 m/s for 0.3 s ends 0.06 m off centre: a success on a 0.5 m track,
-    # a failure on a 0.05 m one)
+    # (coasting upright at 0.2 m/s for 0.3 s passes x = 0.02, 0.04 and ends 0.06 m off centre: a
+    # success on a 0.5 m track, a failure on a 0.05 m one)
     coast = {"start": [0.0, math.pi, 0.2, 0.0], "horizon": 3}
     inside = evaluate(ZeroTorque(), "pendular/CartPole-v0", env_kwargs={**coast, "track_limit": 0.5})
     assert inside.success == [True] and abs(inside.final_states[0][0] - 0.06) < 1e-6
     outside = evaluate(ZeroTorque(), "pendular/CartPole-v0", env_kwargs={**coast, "track_limit": 0.05})
-    assert outside.success == [False] and outside.J == inside.J
+    # the task's cost pays 1e5 d^2 beyond 1 cm short of the end (0.04 m): the final state only,
+    # 0.02 m beyond it
+    assert outside.success == [False] and outside.J[0] == pytest.approx(inside.J[0] + 1e5 * 0.02**2, rel=1e-9)
     # RL training ends an episode that leaves the track, with a penalty
     train = wrap(gym.make("pendular/CartPole-v0", track_limit=0.5), WrapperConfig(), training=True)
     train.reset(seed=0)
@@ -206,6 +208,61 @@ def test_cartpole_track_limit_is_a_task_bound():
         if terminated:
             break
     assert terminated and info["left_state_limits"]
+
+
+def _without_track(env):
+    """The same env with its track bound dropped from the task (what the planners saw before)."""
+    import dataclasses
+
+    env.unwrapped.system = dataclasses.replace(env.unwrapped.system, state_bounds=())
+    return env
+
+
+def test_the_track_bound_keeps_ilqr_plans_on_the_track():
+    from pendular.agents import ILQR
+
+    # on a 1 m track the unbounded default swing-up runs out to x = -1.64 m
+    env = gym.make("pendular/CartPole-v0", track_limit=1.0)
+    plan = ILQR(env, starts=("zero",)).plan()
+    assert all(env.unwrapped.within_state_limits(x) for x in plan.states)
+    assert np.min(np.asarray(plan.states)[:, 0]) < -0.98  # it uses the track, up to the margin
+    # the env pays the plan's cost (the penalty is the task's): the return is -J
+    env.reset()
+    paid = sum(env.step(u)[1] for u in np.asarray(plan.controls))
+    assert paid == pytest.approx(-float(plan.cost), rel=1e-12)
+    free = ILQR(_without_track(gym.make("pendular/CartPole-v0", track_limit=1.0)), starts=("zero",)).plan()
+    assert np.min(np.asarray(free.states)[:, 0]) == pytest.approx(-1.6432, abs=1e-3)
+
+
+def test_the_track_bound_keeps_mppi_on_the_track():
+    from pendular.agents import MPPI
+
+    # moving towards the end of a 1 m track: receding MPPI without the bound runs off it (-2.0 m)
+    kwargs = {"track_limit": 1.0, "horizon": 20, "start": [-0.7, 0.0, -1.0, 0.0]}
+    plan = MPPI(gym.make("pendular/CartPole-v0", **kwargs), num_samples=100, mode="receding").plan()
+    assert np.min(np.asarray(plan.states)[:, 0]) >= -1.0
+    free = MPPI(_without_track(gym.make("pendular/CartPole-v0", **kwargs)), num_samples=100, mode="receding").plan()
+    assert np.min(np.asarray(free.states)[:, 0]) < -1.5
+
+
+def test_an_inactive_track_bound_changes_nothing():
+    from pendular.agents import ILQR
+
+    env = gym.make("pendular/CartPole-v0")
+    system = env.unwrapped.system
+    assert system.state_bounds == ((0, -2.0, 2.0),) and system.bound_weight == 1e5
+    plan = ILQR(env, starts=("zero",)).plan()
+    free = ILQR(_without_track(gym.make("pendular/CartPole-v0")), starts=("zero",)).plan()
+    # the default swing-up stays 0.35 m short of the penalty: the same plan, bit for bit
+    assert np.min(np.asarray(plan.states)[:, 0]) == pytest.approx(-1.6433, abs=1e-3)
+    assert float(plan.cost) == float(free.cost)
+    np.testing.assert_array_equal(plan.controls, free.controls)
+    # the penalty is exactly zero inside, quadratic beyond the margin (1 cm short of each end)
+    for x, penalty in ((1.99, 0.0), (-1.99, 0.0), (0.0, 0.0), (1.995, 1e5 * 0.005**2), (-2.1, 1e5 * 0.11**2)):
+        state = (x, 1.0, 0.5, -0.5)
+        extra = system.stage_cost(state, (3.0,)) - system.cost.stage(state, (3.0,))
+        assert extra == pytest.approx(penalty, rel=1e-9, abs=0.0)
+        assert system.final_cost(state) - system.cost.final(state) == pytest.approx(penalty, rel=1e-9, abs=0.0)
 
 
 @pytest.mark.parametrize(

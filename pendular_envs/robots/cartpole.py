@@ -9,9 +9,14 @@ with ``a = l / 2`` the pole's centre of mass and ``I_p = kappa m_p l^2`` its piv
     B = [1, 0]^T (the force on the cart),   D = diag(cart_damping, pole_damping)
 
 The track limit is part of the task, not a force in the dynamics: ``|x| <= track_limit``
-is a documented state bound (:attr:`~pendular_envs.Robot.state_limits`); the evaluation's
-success test requires the whole trajectory inside it and RL training ends an episode that
-leaves it.
+is a documented state bound (:attr:`~pendular_envs.Robot.state_limits`).  The task's cost
+(the env's reward, the planners' objective) adds ``1e5 d^2`` per stage and at the end, ``d``
+the cart's distance beyond 1 cm short of either end (zero further in, so a swing-up that
+stays on the track costs what the paper's cost says).  A quadratic penalty's optimum ends
+slightly past where the penalty starts, by about (the bound's multiplier) / (2 weight): for
+iLQR plans from starts that the unbounded plan takes 0.1-0.8 m off the 2 m track, 0.4-1.6 mm
+past that point, well inside the track.  The evaluation's success test requires the whole
+trajectory inside the track and RL training ends an episode that leaves it.
 """
 
 from __future__ import annotations
@@ -131,6 +136,8 @@ CARTPOLE = Robot(
     damping=lambda c: (c.cart_damping, c.pole_damping),
     limit_keyword="max_force",
     state_limits={0: (-TRACK_LIMIT, TRACK_LIMIT)},
+    state_limit_weight=1e5,
+    state_limit_margin=0.01,
     state_limit_keyword="track_limit",
     start=(0.0, 0.0, 0.0, 0.0),
     # paper-style weights on the pole (10 on the angle, 1 on velocities, 0.1 on the force) and
