@@ -8,12 +8,12 @@ import torch
 import pendular_envs
 
 
-@pytest.mark.parametrize("env_id", ["pendular/Pendulum-v0", "pendular/Acrobot-v0"])
+@pytest.mark.parametrize("env_id", [robot.env_id for robot in pendular_envs.ROBOTS.values()])
 def test_sum_of_rewards_is_minus_twin_cost(env_id):
     env = gym.make(env_id)
     twin = env.unwrapped.twin
     rng = np.random.default_rng(0)
-    controls = rng.uniform(-5, 5, size=(env.unwrapped.horizon, 1))
+    controls = rng.uniform(-5, 5, size=(env.unwrapped.horizon, env.unwrapped.robot.nu))
     obs, _ = env.reset(seed=1)
     total, steps, truncated = 0.0, 0, False
     while not truncated:

@@ -134,28 +134,33 @@ def test_save_gif_roundtrip(tmp_path):
 class ConstantPolicy:
     """Anything with SB3's predict(obs, deterministic=...) -> (action, state)."""
 
+    def __init__(self, nu=1):
+        self.nu = nu
+
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        return np.array([7.0]), state
+        return np.full(self.nu, 7.0), state
 
 
-@pytest.mark.parametrize("env_id", ["pendular/Pendulum-v0", "pendular/Acrobot-v0"])
+@pytest.mark.parametrize("env_id", [robot.env_id for robot in pendular_envs.ROBOTS.values()])
 def test_record_episode_with_controls_and_policy(env_id, tmp_path):
     env = gym.make(env_id, horizon=12)  # no render_mode needed
-    controls = torch.linspace(-60, 60, 12).reshape(12, 1)  # some beyond max_torque
+    base = env.unwrapped
+    nu, limit = base.robot.nu, base.control_limit
+    controls = torch.linspace(-60, 60, 12).reshape(12, 1).repeat(1, nu)  # some beyond the limits
     rec = record_episode(env, controls, tmp_path / "controls.gif")
     assert rec.truncated and rec.frames == 13 and rec.states.shape == (13, env.unwrapped.system.nx)
-    np.testing.assert_array_equal(rec.actions, np.clip(controls.numpy(), -50, 50))
+    np.testing.assert_array_equal(rec.actions, np.clip(controls.numpy(), -limit, limit))
     twin = env.unwrapped.twin
     assert rec.cost == pytest.approx(twin.trajectory_cost(twin.x0, rec.actions).item(), rel=1e-12)
     with Image.open(rec.path) as gif:
         assert gif_duration_ms(gif) == 13 * 100
-    rec2 = record_episode(env, ConstantPolicy(), tmp_path / "policy.gif", seed=0)
-    np.testing.assert_array_equal(rec2.actions, np.full((12, 1), 7.0))
+    rec2 = record_episode(env, ConstantPolicy(nu), tmp_path / "policy.gif", seed=0)
+    np.testing.assert_array_equal(rec2.actions, np.full((12, nu), 7.0))
     # fewer controls than the horizon: a partial episode
-    rec3 = record_episode(env, np.ones((4, 1)), tmp_path / "short.gif")
+    rec3 = record_episode(env, np.ones((4, nu)), tmp_path / "short.gif")
     assert rec3.frames == 5 and not rec3.truncated
-    with pytest.raises(ValueError, match=r"controls must have shape \(H, 1\)"):
-        record_episode(env, np.ones((4, 2)), tmp_path / "bad.gif")
+    with pytest.raises(ValueError, match=rf"controls must have shape \(H, {nu}\)"):
+        record_episode(env, np.ones((4, nu + 1)), tmp_path / "bad.gif")
 
 
 def test_draw_poses_overlays_initial_and_final(tmp_path):

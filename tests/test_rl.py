@@ -15,6 +15,8 @@ from pendular.train.constraints import make_design_space
 from pendular.train.rl import RLConfig, choose_design, load_agent, train_rl
 from pendular.train.rl_wrappers import WrapperConfig, normalized_design, wrap
 
+from pendular_envs import ROBOTS
+
 TINY = {
     "sac": {"learning_starts": 50, "batch_size": 32, "policy_kwargs": {"net_arch": [16, 16]}},
     "td3": {"learning_starts": 50, "batch_size": 32, "policy_kwargs": {"net_arch": [16, 16]}},
@@ -70,8 +72,9 @@ def result_model_predict(result, obs):
     return model.predict(obs, deterministic=True)
 
 
-@pytest.mark.parametrize(("env_id", "preset"), [("pendular/Pendulum-v0", "paper"), ("pendular/Acrobot-v0", "paper")])
-def test_design_conditioned_wrapper(env_id, preset):
+@pytest.mark.parametrize("name", list(ROBOTS))
+def test_design_conditioned_wrapper(name):
+    env_id, preset = ROBOTS[name].env_id, ROBOTS[name].codesign.constraint
     config = WrapperConfig(design_conditioning=preset, time_feature=True)
     recorder = EpisodeRecorder(gym.make(env_id))
     env = wrap(recorder, config, training=True, rng=np.random.default_rng(0))
@@ -92,18 +95,19 @@ def test_design_conditioned_wrapper(env_id, preset):
         # the physics follows the sampled design: compare one step with the twin at that design
         twin = gym.make(env_id).unwrapped.twin
         x = torch.as_tensor(base.state)
+        nu = base.robot.nu
         for _ in range(5):
-            a = rng.uniform(-1, 1, size=(1,)).astype(np.float32)
+            a = rng.uniform(-1, 1, size=(nu,)).astype(np.float32)
             env.step(a)
-            torque = a.astype(np.float64) * base.max_torque
+            torque = a.astype(np.float64) * base.control_limit
             np.testing.assert_array_equal(recorder.controls[-1], torque)
             expected = twin.step(x, torch.as_tensor(torque), design)
             np.testing.assert_allclose(base.state, expected.numpy(), rtol=1e-12, atol=1e-12)
             x = expected
         # a different design would not match: the check can tell designs apart
         first = design.names()[0]
-        other = twin.step(x, torch.zeros(1), design.replace(**{first: 0.5 * getattr(design, first)}))
-        assert not np.allclose(other.numpy(), twin.step(x, torch.zeros(1), design).numpy())
+        other = twin.step(x, torch.zeros(nu), design.replace(**{first: 0.5 * getattr(design, first)}))
+        assert not np.allclose(other.numpy(), twin.step(x, torch.zeros(nu), design).numpy())
     assert len({tuple(d.to_dict().values()) for d in seen}) == 4  # a new design every episode
 
 
