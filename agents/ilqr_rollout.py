@@ -17,13 +17,14 @@ return the same bits.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from pendular_envs.kernels import Kernels, StepCode, reuse_names
+from pendular_envs.kernels import Kernels, StepCode, bind, kernels, reuse_names
 
 
 @dataclass
@@ -108,3 +109,43 @@ def generic_rollout(step_cost, final, x0, ff, k_rows, xb, h, lo, hi) -> tuple[fl
         us.append(u)
     total += final(x)
     return total, xs, us
+
+
+@dataclass
+class PolicyRollout:
+    """One closed-loop rollout of a feedback policy (see :func:`policy_rollout`)."""
+
+    #: total cost (``inf`` where the rollout diverged)
+    cost: float
+    #: visited states ``(H+1, nx)`` and applied controls ``(H, nu)``
+    states: np.ndarray
+    controls: np.ndarray
+
+
+def policy_rollout(
+    system: Any, design: Any, controls: np.ndarray, states: np.ndarray, gains: np.ndarray, x0: Any = None
+) -> PolicyRollout:
+    """Roll the policy ``u_t = controls_t + gains_t (x_t - states_t)`` out on ``system`` at ``design``.
+
+    ``design``: an object with the design's fields as floats; ``controls (H, nu)``, ``states
+    (H+1, nx)``, ``gains (H, nu, nx)``: an iLQR solution and its feedback gains, typically at a
+    neighbouring design or start state; ``x0``: the start (default ``system.start``).  The
+    visited controls warm-start a solve at the new design from the old solution's *basin*: where
+    the open-loop controls replayed at another design drift away (a swing-up is chaotic), the
+    feedback keeps the motion near the old trajectory.  No control bounds are applied (a planner
+    clips its initial guess itself).  The iLQR's forward pass with step size 0, on Python floats.
+    """
+    b = bind(system, kernels(system, "math"), design)
+    rollout = traced_rollout(b.kernels) if b.kernels is not None else None
+    start = tuple(np.asarray(system.start if x0 is None else x0, dtype=np.float64).tolist())
+    args = (start, np.asarray(controls).tolist(), np.asarray(gains).tolist(), np.asarray(states).tolist(), b.h)
+    try:
+        if rollout is not None:
+            total, xs, us = rollout(*args, None, None)
+        else:
+            total, xs, us = generic_rollout(b.step_cost, b.final, *args, None, None)
+    except (OverflowError, ValueError, ZeroDivisionError):
+        return PolicyRollout(math.inf, np.full(np.shape(states), np.nan), np.full(np.shape(controls), np.nan))
+    xs_a, us_a = np.asarray(xs, dtype=np.float64), np.asarray(us, dtype=np.float64)
+    finite = math.isfinite(total) and bool(np.all(np.isfinite(xs_a)))
+    return PolicyRollout(float(total) if finite else math.inf, xs_a, us_a)

@@ -147,9 +147,11 @@ class CodesignDefaults:
     constraint: str = "paper"
     """Constraint preset."""
     warm_start: bool = True
-    """Warm-start each solve from the previous one's controls (the paper's).  ``False`` for
-    swing-ups: their open-loop controls replayed at the next design leave the solution's basin
-    (the motion is chaotic), so each solve starts from the controller's own starts."""
+    """``--method paper``: warm-start each solve from the previous one's controls, open loop (the
+    paper's).  ``False`` for swing-ups: their open-loop controls replayed at the next design leave
+    the solution's basin (the motion is chaotic), so each solve starts from the controller's own
+    starts.  The default ``newton`` method warm-starts every robot in closed loop (the previous
+    solution's feedback policy rolled out at the new design), which keeps the basin."""
 
 
 @dataclass(frozen=True, eq=False)

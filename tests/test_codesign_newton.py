@@ -3,6 +3,7 @@
 import json
 import math
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from pendular.train import newton
@@ -103,8 +104,7 @@ def test_all_parameters_free_never_ends_worse_and_certifies(setting):
     assert r.stop_reason == "converged"
     cert = r.best["certificate"]
     assert cert["relative_projected_gradient"] <= 1e-6
-    # the light, short pendulum is stiff: the envelope gradient misleads there, differences do not
-    assert cert["gradient_source"] == "J* differences"
+    assert cert["gradient_source"] in ("envelope", "J* differences")
     # every parameter strictly inside its box has a vanishing gradient; the others point outwards
     lower, upper = r.space.free_lower, r.space.free_upper
     for name, phi, g in zip(cert["free"], cert["final_free"], cert["gradient"]):
@@ -123,6 +123,19 @@ def test_all_parameters_free_never_ends_worse_and_certifies(setting):
             free[i] = np.clip(free[i] * f, lower[i], upper[i])
             j, _ = resolved_cost(cd, free, r.final_controls)
             assert j >= r.final_cost * (1 - 1e-9)
+    # oracle for the certificate's gradient, whichever its source (the light, short pendulum is
+    # stiff: its envelope gradient can mislead): central differences of re-solved J*, in the
+    # certificate's units (relative to J*, per log unit), for each parameter strictly inside
+    for i, name in enumerate(cert["free"]):
+        free = np.array(cert["final_free"])
+        h = 1e-4 * free[i]
+        if not (lower[i] < free[i] - h and free[i] + h < upper[i]):
+            continue
+        up, down = free.copy(), free.copy()
+        up[i] += h
+        down[i] -= h
+        slope = (resolved_cost(cd, up, r.final_controls)[0] - resolved_cost(cd, down, r.final_controls)[0]) / (2 * h)
+        assert abs(slope) * free[i] / r.final_cost <= 1e-5, name
 
 
 def test_continuing_a_converged_run_does_not_move_the_design():
@@ -226,3 +239,80 @@ def test_global_runs_newton_from_the_best_screened_designs():
     assert r.final_cost == pytest.approx(1032.588925, rel=1e-8)
     assert d["control_solves"] == 8 + sum(s["control_solves"] for s in r.starts)
     assert d["screen"]["best_cost"] >= r.final_cost and d["warnings"] == []
+
+
+def test_sr1_update_satisfies_the_secant_equation_on_the_known_coordinates():
+    rng = np.random.default_rng(3)
+    h = np.diag([2.0, 5.0, 7.0])
+    s, y = rng.standard_normal(3), rng.standard_normal(3)
+    known = np.array([True, False, True])
+    out = newton.sr1_update(h, s, y, known)
+    idx = [0, 2]
+    assert out[np.ix_(idx, idx)] @ s[idx] == pytest.approx(y[idx], rel=1e-12)
+    assert np.array_equal(out[1], h[1]) and np.array_equal(out[:, 1], h[:, 1])  # not computed: untouched
+    assert np.array_equal(out, out.T)
+    # one dimension: the secant slope
+    assert newton.sr1_update(np.array([[3.0]]), np.array([0.5]), np.array([2.0]), np.array([True]))[0, 0] == 4.0
+    # a step along which h already holds (r = 0): skipped, not a division by zero
+    assert np.array_equal(newton.sr1_update(h, s, h @ s, np.ones(3, bool)), h)
+
+
+def test_modified_secant_gives_the_curvature_at_the_new_point_of_a_cubic():
+    # J(z) = c.z + z'Az/2 + (b.z)^3: the cubic's curvature along s at z1 is exact in s.y~
+    a = np.array([[3.0, 1.0], [1.0, 2.0]])
+    b, c = np.array([0.7, 0.4]), np.array([1.0, -2.0])
+
+    def j(z):
+        return float(c @ z + 0.5 * z @ a @ z + (b @ z) ** 3)
+
+    def g(z):
+        return c + a @ z + 3 * (b @ z) ** 2 * b
+
+    def hess(z):
+        return a + 6 * (b @ z) * np.outer(b, b)
+
+    z0, z1 = np.array([0.3, -1.1]), np.array([1.4, 0.2])
+    s = z1 - z0
+    y = newton.modified_secant(s, g(z1) - g(z0), j(z0), j(z1), g(z0), g(z1))
+    assert s @ y == pytest.approx(s @ hess(z1) @ s, rel=1e-12)
+    assert s @ (g(z1) - g(z0)) != pytest.approx(s @ hess(z1) @ s, rel=1e-2)  # the plain secant is not
+    # values that agree to their accuracy: the plain secant
+    assert np.array_equal(newton.modified_secant(s, y, 1.0, 1.0 + 1e-12, g(z0), g(z1)), y)
+
+
+def test_pendulum_run_uses_secant_models_and_few_solves():
+    r = CoDesign(CodesignConfig(**PEND)).run(progress=False)
+    sources = [h.get("hessian_source") for h in r.history]
+    # one model from differences of the envelope gradient, then quasi-Newton updates (no solves)
+    assert sources[0] == "envelope differences" and "secant" in sources[1:]
+    assert r.stop_reason == "converged" and r.final_cost == pytest.approx(1034.1241, abs=2e-4)
+    # initial cold solve, one difference solve, the trial steps, the basin check (10 before secants)
+    assert r.control_solves <= 8
+
+
+def test_policy_rollout_is_the_closed_loop_of_the_solution():
+    from pendular.agents import ILQR
+    from pendular.agents.ilqr_rollout import policy_rollout
+
+    from pendular_envs import ROBOTS
+    from pendular_envs.kernels import DesignValues
+
+    env = gym.make("pendular/Pendubot-v0", horizon=20)
+    base = env.unwrapped
+    plan = ILQR(env).plan()
+    system = base.twin.system
+    same = DesignValues(base.design.to_dict())
+    roll = policy_rollout(system, same, plan.controls, plan.states, plan.gains)
+    # at the solution's own design the feedback terms vanish: its controls, states and cost
+    assert np.array_equal(roll.controls, plan.controls) and np.array_equal(roll.states, plan.states)
+    assert roll.cost == pytest.approx(float(plan.cost), rel=1e-12)
+    # at another design: u_t = u*_t + K_t (x_t - x*_t) stepped with the system's generic step
+    other = ROBOTS["pendubot"].design_cls(**{**base.design.to_dict(), "m2": base.design.m2 * 1.05})
+    roll = policy_rollout(system, DesignValues(other.to_dict()), plan.controls, plan.states, plan.gains)
+    x = np.array(system.start, dtype=float)
+    for t in range(plan.controls.shape[0]):
+        u = plan.controls[t] + plan.gains[t] @ (x - plan.states[t])
+        assert roll.controls[t] == pytest.approx(u, rel=1e-9, abs=1e-9)
+        x = np.array(system.step(tuple(x), tuple(u), other), dtype=float)
+    assert roll.states[-1] == pytest.approx(x, rel=1e-9, abs=1e-9)
+    assert not np.allclose(roll.controls, plan.controls)  # the feedback acted

@@ -37,25 +37,27 @@ def test_default_ilqr_swings_up_and_the_env_pays_the_plans_cost(name):
     assert zero.success == [False] and zero.J[0] > 1.5 * result.J[0]
 
 
-#: robots whose co-design lowers J* within a few iterations.  Not the pendubot and the cart-pole:
-#: their default iLQR lands in different local minima at nearby designs (pendubot 1078.7 at the
-#: default design, 2058.8 one Adam step away; cart-pole 987.6 -> 2536.6), so the trust-region
-#: default accepts no step and Algorithm 3 goes up (an open problem, see the README)
-CODESIGN_LOWERS = ["double_pendulum", "furuta"]
-
-
-@pytest.mark.parametrize("name", CODESIGN_LOWERS)
+@pytest.mark.parametrize("name", list(ROBOTS))
 def test_default_codesign_lowers_the_optimal_cost(name):
     from pendular.train.codesign import CoDesign, CodesignConfig
 
-    # the paper's Algorithm 3 (Adam at the robot's default learning rate): the chaotic swing-ups'
-    # J* is too rough for the trust-region default to accept a step within a few iterations
+    # the default (trust-region Newton, closed-loop warm starts) with a cap of 4 iterations: the
+    # swing-ups' J* has other local minima one design step away (the pendubot's 1078.7 -> 2058.8
+    # after one Adam step of the paper's loop); a step is accepted only where its re-solve is lower
     robot = ROBOTS[name]
-    cd = CoDesign(CodesignConfig(env=name, iterations=3, method="paper"))
-    assert cd.config.lr == robot.codesign.lr and cd.space.preset == robot.codesign.constraint == "paper"
+    cd = CoDesign(CodesignConfig(env=name, iterations=4))
+    assert cd.config.method == "newton" and cd.space.preset == robot.codesign.constraint == "paper"
     result = cd.run(progress=False)
-    costs = [h["cost"] for h in result.history]
-    assert min(costs[1:]) < costs[0]
+    costs = result.costs()
+    assert all(b <= a for a, b in zip(costs, costs[1:]))  # never worse, at every iteration
+    assert result.final_cost < 0.99 * result.initial_cost  # a real decrease (at least 1 %)
+    # J* re-scored: the final controls rolled out at the final design cost what the run reports
+    phi = cd.space.from_design(robot.design_cls(**result.final_design))
+    final = cd.solve(phi[None], result.final_controls[None], 0)
+    assert float(final.cost[0]) == pytest.approx(result.final_cost, rel=1e-9)
+    assert result.stop_reason == "converged" or result.stop_reason.startswith("iterations (cap 4 reached")
+    if result.stop_reason == "converged":
+        assert result.best["certificate"]["relative_projected_gradient"] <= 1e-6
     assert cd.space.max_violation(robot.design_cls(**result.final_design)) < 1e-9
 
 

@@ -47,9 +47,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
+from pendular.agents.ilqr_rollout import policy_rollout
 
 import pendular_envs
 from pendular_envs import Design
+from pendular_envs.kernels import DesignValues
 
 from . import gradients, newton
 from .constraints import DesignSpace, check_preset, make_design_space
@@ -303,11 +305,22 @@ class LocalSearch:
     grad: list[float]
     """Envelope gradient dJ*/dphi there."""
     controls: np.ndarray
-    """Optimal controls there (H, nu): the warm start of every solve near it."""
+    """Optimal controls there (H, nu)."""
+    states: np.ndarray | None = None
+    """Their states (H+1, nx) and the iLQR's feedback gains (H, nu, nx): every solve near
+    ``phi`` is warm-started from this policy rolled out at its design (closed loop)."""
+    gains: np.ndarray | None = None
     radius: float = newton.RADIUS_INIT
     """Trust radius in scaled coordinates."""
     hessian: list[list[float]] | None = None
-    """d^2 J*/dz^2 at ``phi`` once computed (kept across rejected steps)."""
+    """The model's d^2 J*/dz^2 at ``phi`` (kept across rejected steps of a fresh model)."""
+    hessian_source: str | None = None
+    """How ``hessian`` was obtained: ``"envelope differences"`` (forward differences of the
+    envelope gradient, one solve per free coordinate), ``"secant"`` (an SR1 update from the
+    gradients at the last two accepted designs: no solve) or ``"J* differences"``."""
+    hessian_known: list[bool] | None = None
+    """The coordinates whose rows and columns of ``hessian`` were computed (the others were
+    held at a bound then)."""
     solves: int = 0
     """Control solves spent by this search."""
     basin_checked: bool = False
@@ -325,7 +338,15 @@ class LocalSearch:
 
     @classmethod
     def at(cls, phi: np.ndarray, s: Solve, row: int, solves: int) -> LocalSearch:
-        return cls(phi.tolist(), float(s.cost[row]), s.grad[row].tolist(), s.controls[row].copy(), solves=solves)
+        return cls(
+            phi.tolist(),
+            float(s.cost[row]),
+            s.grad[row].tolist(),
+            s.controls[row].copy(),
+            states=s.states[row].copy(),
+            gains=None if s.gains is None else s.gains[row].copy(),
+            solves=solves,
+        )
 
     def adopt(self, phi: np.ndarray, s: Solve, radius: float) -> None:
         """Move to ``phi`` with the solve's J*, gradient and controls (a new model is needed)."""
@@ -333,21 +354,27 @@ class LocalSearch:
         self.cost = float(s.cost[0])
         self.grad = s.grad[0].tolist()
         self.controls = s.controls[0].copy()
+        self.states = s.states[0].copy()
+        self.gains = None if s.gains is None else s.gains[0].copy()
         self.radius = radius
-        self.hessian = None
+        self.hessian = self.hessian_source = self.hessian_known = None
         self.basin_checked = False
         self.rejections = 0
 
     def to_state(self) -> dict[str, Any]:
         """Plain values only (JSON in the checkpoint; floats round-trip exactly)."""
         state = dataclasses.asdict(self)
-        state["controls"] = self.controls.tolist()
+        for name in ("controls", "states", "gains"):
+            value = getattr(self, name)
+            state[name] = None if value is None else value.tolist()
         return state
 
     @classmethod
     def from_state(cls, state: dict[str, Any]) -> LocalSearch:
         values = dict(state)
-        values["controls"] = np.asarray(values["controls"], dtype=np.float64)
+        for name in ("controls", "states", "gains"):
+            if values.get(name) is not None:
+                values[name] = np.asarray(values[name], dtype=np.float64)
         return cls(**values)
 
 
@@ -396,26 +423,28 @@ class CoDesign:
         """Float designs of each row of ``phi (N, k)``."""
         return self.space.designs(phi)
 
-    def solve(self, phi: np.ndarray, warm: np.ndarray | None, iteration: int) -> Solve:
+    def solve(self, phi: np.ndarray, warm: np.ndarray | None, iteration: int, *, warm_as_start: bool = False) -> Solve:
         """Solve the control problem at every design of ``phi (N, k)``; gradient of J.
 
-        ``warm`` is ignored for a robot that declares ``codesign.warm_start = False`` (swing-ups)."""
+        ``warm (N, H, nu)``: initial controls replacing the controller's own starts, or, with
+        ``warm_as_start`` (iLQR), solved as one more start beside them (the best wins)."""
         c = self.config
-        if not self.base.robot.codesign.warm_start:
-            warm = None
         n = phi.shape[0]
+        starts: dict[str, Any] = {}
+        if warm is not None:
+            starts = {"warm_start" if warm_as_start else "init": warm}
         designs = self.designs(phi)
         controller = self._controller_for(iteration)
         t0 = time.perf_counter()
         if c.controller == "ilqr" and n > 1:
-            res = controller.plan(design=self.space.numpy_design(phi), init=warm)
+            res = controller.plan(design=self.space.numpy_design(phi), **starts)
             controls = np.asarray(res.controls).reshape(n, -1, self.twin.nu)
             states = np.asarray(res.states).reshape(n, -1, self.twin.nx)
             gains = np.asarray(res.gains) if getattr(res, "gains", None) is not None else None
             iters = [int(v) for v in np.broadcast_to(res.iterations, (n,))]
             conv = [bool(v) for v in np.broadcast_to(res.converged, (n,))]
         else:
-            parts = [controller.plan(design=designs[i], init=None if warm is None else warm[i]) for i in range(n)]
+            parts = [controller.plan(design=designs[i], **{k: v[i] for k, v in starts.items()}) for i in range(n)]
             controls = np.stack([np.asarray(p.controls) for p in parts])
             states = np.stack([np.asarray(p.states) for p in parts])
             gains = (
@@ -516,7 +545,8 @@ class CoDesign:
         for it in range(start_iteration, c.iterations):
             phi_np = phi.detach().numpy().copy()
             t0 = time.perf_counter()
-            s = self.solve(phi_np, warm, it)
+            # the paper's warm start: the previous design's controls, open loop
+            s = self.solve(phi_np, warm if self.base.robot.codesign.warm_start else None, it)
             finite = np.isfinite(s.cost) & np.all(np.isfinite(s.grad), axis=-1)
             designs = s.designs
             pg = self.projected_gradient(phi_np, np.where(np.isfinite(s.grad), s.grad, 0.0))
@@ -691,9 +721,29 @@ class CoDesign:
                 out.append(LocalSearch.at(free[row], again, row, solves=1))
         return out
 
-    def _warm_solve(self, phi: np.ndarray, controls: np.ndarray, iteration: int) -> Solve:
-        """Control solve at ``phi (k,)`` warm-started from ``controls (H, nu)`` (no random starts)."""
-        return self.solve(phi[None, :], controls[None], iteration)
+    def _warm_solve(self, phi: np.ndarray, search: LocalSearch, iteration: int) -> Solve:
+        """Control solve at ``phi (k,)`` warm-started from ``search``'s policy (no other starts)."""
+        return self.solve(phi[None, :], self._policy_warm(phi[None, :], search), iteration)
+
+    def _policy_warm(self, phi: np.ndarray, search: LocalSearch) -> np.ndarray:
+        """Initial controls ``(N, H, nu)`` at each design of ``phi (N, k)``: ``search``'s
+        solution rolled out there in closed loop, ``u_t = u*_t + K_t (x_t - x*_t)``.
+
+        Replayed open loop at another design, a swing-up's controls drift off the old motion
+        within a few steps (its dynamics are chaotic), and the solve from there can land in
+        another local minimum (the pendubot: 1078.7 -> 2058.8 one step away); the feedback keeps
+        the motion near the old trajectory, in the old solution's basin.  Open loop where the
+        solve gave no gains or the closed-loop rollout diverges."""
+        n = phi.shape[0]
+        out = np.broadcast_to(search.controls, (n, *search.controls.shape)).copy()
+        if search.gains is None or search.states is None:
+            return out
+        for i, design in enumerate(self.designs(phi)):
+            row = DesignValues({f: float(getattr(design, f)) for f in design.names()})
+            roll = policy_rollout(self.twin.system, row, search.controls, search.states, search.gains)
+            if math.isfinite(roll.cost):
+                out[i] = roll.controls
+        return out
 
     def _newton_iteration(self, search: LocalSearch, k: int, it: int, coords: newton.Coordinates, t0: float) -> dict:
         """One trust-region iteration of ``search`` (updated in place); returns its history line."""
@@ -703,6 +753,7 @@ class CoDesign:
         if search.differences and search.hessian is None and math.isfinite(search.cost):
             grad, hessian = self._difference_model(phi, search, coords, it)
             search.grad, search.hessian = grad.tolist(), hessian.tolist()
+            search.hessian_source, search.hessian_known = "J* differences", [True] * phi.shape[0]
         grad_z = np.array(search.grad) * coords.dphi_dz(phi)
         cert = newton.certificate(phi, grad_z, search.cost, coords)
         design = self.designs(phi[None])[0]
@@ -728,7 +779,9 @@ class CoDesign:
             return self._finish_line(line, search, t0)
         if cert <= c.tol:
             if c.basin_check and not search.basin_checked:
-                cold = self.solve(phi[None], None, it)
+                # the controller's own starts beside the incumbent: the incumbent converges at
+                # once and the starts that cannot beat it are pruned early
+                cold = self.solve(phi[None], search.controls[None], it, warm_as_start=True)
                 search.solves += 1
                 search.basin_checked = True
                 if np.isfinite(cold.cost[0]) and cold.cost[0] < search.cost - 1e-9 * abs(search.cost):
@@ -739,11 +792,15 @@ class CoDesign:
             search.stop_reason = "converged"
             line["event"] = "converged"
             return self._finish_line(line, search, t0)
-        if search.hessian is None:
+        at_lo, at_hi = newton.active_bounds(phi, grad_z, coords)
+        free = ~(at_lo | at_hi)
+        if search.hessian is None or not np.all(np.array(search.hessian_known)[free]):
             search.hessian = self._hessian(phi, grad_z, search, coords, it).tolist()
+            search.hessian_source, search.hessian_known = "envelope differences", free.tolist()
+        line["hessian_source"] = search.hessian_source
         step = newton.trust_region_step(phi, grad_z, np.array(search.hessian), search.radius, coords)
         trial = coords.to_phi(step.z)
-        sol = self._warm_solve(trial, search.controls, it)
+        sol = self._warm_solve(trial, search, it)
         search.solves += 1
         cost = float(sol.cost[0])
         finite = bool(np.isfinite(cost) and np.all(np.isfinite(sol.grad)))
@@ -754,8 +811,31 @@ class CoDesign:
         line["accepted"] = accepted
         radius = newton.update_radius(search.radius, float(ratio), size)
         if accepted:
+            model = (np.array(search.hessian), search.hessian_known)
+            old_cost = search.cost
             search.adopt(trial, sol, radius)
             line["event"] = "step accepted"
+            if not search.differences:
+                # the next model from this step's change of gradient (quasi-Newton, no solve)
+                new_z = coords.to_z(trial)
+                new_g = np.array(search.grad) * coords.dphi_dz(trial)
+                known = np.array(model[1])
+                dz = np.where(known, new_z - coords.to_z(phi), 0.0)
+                y = newton.modified_secant(
+                    dz, np.where(known, new_g - grad_z, 0.0), old_cost, search.cost, grad_z * known, new_g * known
+                )
+                search.hessian = newton.sr1_update(model[0], dz, y, known).tolist()
+                search.hessian_source, search.hessian_known = "secant", model[1]
+        elif search.hessian_source == "secant":
+            # the quasi-Newton model failed: a fresh one from differences, at the shrunk radius
+            search.radius = radius
+            search.hessian = None
+            line["event"] = "step rejected; fresh model"
+            if radius < newton.RADIUS_MIN or size == 0.0:
+                search.done = True
+                search.stop_reason = (
+                    f"stalled (no step lowers J*; trust radius {radius:.3g}, certificate {cert:.3g} > tol {c.tol:g})"
+                )
         else:
             search.radius = radius
             search.rejections += 1
@@ -801,9 +881,8 @@ class CoDesign:
         plus = [add(sign[i] * eye[i]) for i in range(k)]
         other = [add(-eye[i]) if central[i] else add(2 * sign[i] * eye[i]) for i in range(k)]
         corner = {(i, j): add(sign[i] * eye[i] + sign[j] * eye[j]) for i in range(k) for j in range(i + 1, k)}
-        sol = self.solve(
-            np.array(points), np.broadcast_to(search.controls, (len(points), *search.controls.shape)), iteration
-        )
+        stencil = np.array(points)
+        sol = self.solve(stencil, self._policy_warm(stencil, search), iteration)
         search.solves += len(points)
         j0, j = search.cost, sol.cost
         g = np.empty(k)
@@ -839,7 +918,7 @@ class CoDesign:
             zi = z.copy()
             zi[i] += step
             phi_i = coords.to_phi(zi)
-            sol = self._warm_solve(phi_i, search.controls, iteration)
+            sol = self._warm_solve(phi_i, search, iteration)
             search.solves += 1
             h[:, i] = (sol.grad[0] * coords.dphi_dz(phi_i) - grad_z) / step
         if not np.all(np.isfinite(h)):

@@ -13,13 +13,16 @@ resolution; ``phi`` otherwise):
    ``d log J* / d log phi_i`` of a free parameter);
 3. the Hessian ``d^2 J*/dz^2`` of the *re-solved* cost (controls follow the design) is the forward
    difference of the envelope gradient along each free coordinate, one warm-started control solve
-   per free coordinate;
+   per free coordinate, at the first iteration and after a failed quasi-Newton model; after an
+   accepted step it is the SR1 secant update from the change of gradient along the step (no
+   solve);
 4. the step ``s`` minimizes the quadratic model ``g.s + s.H s / 2`` (``H`` made positive definite)
    over the box intersected with the trust region ``|s|_inf <= radius``;
-5. the trial design is accepted only if its re-solved ``J*`` (warm-started from the current
-   controls) is below the current one by at least ``ACCEPT`` times the model's predicted decrease,
-   so an accepted step never raises ``J*``; otherwise the radius shrinks and the step is recomputed
-   from the same model (no new solves).
+5. the trial design is accepted only if its re-solved ``J*`` (warm-started in closed loop: the
+   current solution's feedback policy ``u*_t + K_t (x_t - x*_t)`` rolled out at the trial design)
+   is below the current one by at least ``ACCEPT`` times the model's predicted decrease, so an
+   accepted step never raises ``J*``; otherwise the radius shrinks and the step is recomputed
+   from the same model (no new solves), or from a fresh one where a quasi-Newton model failed.
 
 Everything here is pure NumPy on small arrays (``k`` free parameters, ``k <= 4`` for the robots of
 this package); the control solves live in :mod:`train.codesign`.
@@ -182,6 +185,45 @@ def trust_region_step(
     z_new = np.where(np.abs(z_new - coords.z_upper) <= tiny, coords.z_upper, z_new)
     predicted = -float(grad_z[free] @ s[free] + 0.5 * s[free] @ h @ s[free]) if free.any() else 0.0
     return Step(z_new, s, predicted)
+
+
+def sr1_update(h: np.ndarray, s: np.ndarray, y: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """The symmetric rank-one (SR1) secant update of ``h`` on the ``known`` coordinates.
+
+    ``s``: the step, ``y``: the change of gradient along it; the update makes ``h s = y`` on
+    ``known`` (in one dimension: the secant slope ``y / s``).  SR1 rather than BFGS because
+    ``J*``'s curvature need not be positive (the model is made positive definite where it is
+    used).  Skipped (``h`` returned) where ``|r.s| < 1e-8 |r| |s|`` with ``r = y - h s``, the
+    standard safeguard against a near-zero denominator.
+    """
+    out = np.array(h, dtype=np.float64)
+    idx = np.flatnonzero(known)
+    sk, yk = s[idx], y[idx]
+    r = yk - out[np.ix_(idx, idx)] @ sk
+    denom = float(r @ sk)
+    if not np.all(np.isfinite(r)) or abs(denom) < 1e-8 * float(np.linalg.norm(r) * np.linalg.norm(sk)) or denom == 0:
+        return out
+    out[np.ix_(idx, idx)] += np.outer(r, r) / denom
+    return out
+
+
+def modified_secant(s: np.ndarray, y: np.ndarray, j0: float, j1: float, g0: np.ndarray, g1: np.ndarray) -> np.ndarray:
+    """``y~ = y + theta s / (s.s)`` with ``theta = 6 (J0 - J1) + 3 (g0 + g1).s`` (Zhang, Deng and
+    Chen, JOTA 102, 1999): the secant equation ``h s = y~`` also uses the two values of ``J*``.
+
+    ``s.y~`` is the curvature along ``s`` *at the new point* of the cubic through both points'
+    values and slopes, where ``s.y`` is its average over the step: where the curvature changes
+    along the step (``J*`` flattening towards a bound in log coordinates) the next step is sized by
+    the local one.  Plain ``y`` when the values differ by less than their accuracy allows
+    (``1e-10`` relative, ``J*`` being accurate to about ``1e-13``).
+    """
+    if not (np.isfinite(j0) and np.isfinite(j1)) or abs(j0 - j1) < 1e-10 * max(abs(j0), abs(j1)):
+        return y
+    ss = float(s @ s)
+    if ss == 0.0:
+        return y
+    theta = 6.0 * (j0 - j1) + 3.0 * float((g0 + g1) @ s)
+    return y + (theta / ss) * s
 
 
 def update_radius(radius: float, ratio: float, step_size: float) -> float:
