@@ -318,7 +318,9 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
     def _divergence(self, x: tuple[float, ...], u: tuple[float, ...], what: str) -> DivergenceError:
         return DivergenceError(
             f"the {self.robot.name} simulation diverged at step {self._t} ({what}; from x={x}, u={u}, "
-            f"design={self._design}); the {self.system.integrator} integrator at dt={self.system.dt}: "
+            f"design={self._design}); the {self.system.integrator} integrator at dt={self.system.dt}"
+            + (f" in {self.system.substeps} substeps" if self.system.substeps > 1 else "")
+            + ": "
             "use a smaller dt"
             + (" or integrator='rk4'" if self.system.integrator != "rk4" else "")
             + ", smaller torques or a less extreme design; reset() to go on"

@@ -7,7 +7,7 @@ every registered robot exports without code of its own:
   about the centre of mass; joints in the state's order (MuJoCo's ``qpos`` and
   ``qvel`` are the state's two halves); one ``motor`` of gear 1 per control, in
   the action's order, limited to the action space; viscous damping as joint
-  damping; the env's gravity, time step and integrator.  Geoms are for viewing
+  damping; the env's gravity, integrator and its step (dt / substeps).  Geoms are for viewing
   only: they have no mass and collide with nothing.  MuJoCo's ``mj_forward`` then
   computes the same accelerations as the twin (tests/test_export.py: to 1e-9).
 - URDF (:func:`to_urdf`, for Drake and pinocchio): the same links and joints
@@ -79,7 +79,7 @@ def to_mjcf(env: Any, design: Any = None) -> str:
         body_tree(base, design),
         name="pendular-" + base.robot.name,
         controls=tuple(zip(base.robot.control_names, low.tolist(), high.tolist())),
-        timestep=base.dt,
+        timestep=base.dt / base.system.substeps,  # the integrator's step (the control's: dt)
         integrator=base.system.integrator,
         comment=_describe(base, design),
     )

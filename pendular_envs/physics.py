@@ -83,6 +83,20 @@ def bound_penalty(x: Sequence[Any], bounds: Sequence[tuple[int, float, float]], 
     return total
 
 
+def substeps(step: Step, n: int) -> Step:
+    """``step`` applied ``n`` times per call with the control held (``step`` itself for ``n = 1``):
+    an integrator of step ``dt / n`` for controls that change every ``dt``."""
+    if n == 1:
+        return step
+
+    def stepped(x: Components, u: Components, design: Any, consts: Any) -> Components:
+        for _ in range(n):
+            x = step(x, u, design, consts)
+        return x
+
+    return stepped
+
+
 INTEGRATORS: dict[str, Callable[[XDot, float], Step]] = {"euler": euler, "rk4": rk4}
 
 

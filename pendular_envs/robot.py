@@ -182,6 +182,10 @@ class Robot:
     integrator: str
     dt: float = 0.1
     horizon: int = 50
+    substeps: int = 1
+    """Integrator steps per control step (each of ``dt / substeps``, the control held): for a
+    robot whose random full-range controls spin it faster than one integrator step of ``dt``
+    can follow."""
     manipulator: Manipulator | None = None
     """The manipulator form ``xdot`` is built from, where the robot declares one."""
     damping: Callable[[Any], tuple[float, ...]] = field(default=lambda c: ())

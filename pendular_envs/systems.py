@@ -120,6 +120,8 @@ class System:
     """Weight of the state-bound penalty [cost per unit^2]."""
     bound_margin: float = 0.0
     """Where the penalty starts, inside each bound [the component's unit]."""
+    substeps: int = 0
+    """Integrator steps of ``dt / substeps`` per control step (0: the robot's default)."""
     _step: physics.Step = field(init=False, repr=False, compare=False)
     _penalty_bounds: tuple[tuple[int, float, float], ...] = field(init=False, repr=False, compare=False)
 
@@ -143,7 +145,11 @@ class System:
         object.__setattr__(self, "start", tuple(float(s) for s in start))
         if self.cost is None:
             object.__setattr__(self, "cost", self.robot.cost)
-        object.__setattr__(self, "_step", physics.INTEGRATORS[integrator](self.robot.xdot, self.dt))
+        given = self.substeps
+        n = self.robot.substeps if type(given) is int and given == 0 else given
+        object.__setattr__(self, "substeps", check_positive_int("substeps", n))
+        step = physics.INTEGRATORS[integrator](self.robot.xdot, self.dt / self.substeps)  # dt / 1 == dt exactly
+        object.__setattr__(self, "_step", physics.substeps(step, self.substeps))
         bounds = []
         for bound in self.state_bounds:
             i, lo, hi = int(bound[0]), float(bound[1]), float(bound[2])
@@ -169,7 +175,7 @@ class System:
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
         # pickle the fields only; the integrator closure is rebuilt by __post_init__
         fields = (self.robot, self.constants, self.dt, self.integrator, self.horizon, self.start, self.cost)
-        return (type(self), (*fields, self.state_bounds, self.bound_weight, self.bound_margin))
+        return (type(self), (*fields, self.state_bounds, self.bound_weight, self.bound_margin, self.substeps))
 
     @property
     def nx(self) -> int:
@@ -215,6 +221,8 @@ class System:
             "start": list(self.start),
             "cost": self.cost.to_dict() if hasattr(self.cost, "to_dict") else {"custom": repr(self.cost)},
         }
+        if self.substeps != 1:
+            out["substeps"] = self.substeps
         if self.state_bounds:
             out["state_bounds"] = [list(b) for b in self.state_bounds]
             out["bound_weight"] = self.bound_weight

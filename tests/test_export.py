@@ -66,19 +66,21 @@ def test_mujoco_accelerations_equal_the_twin(env_id, kwargs):
 
 @pytest.mark.parametrize("env_id", REGISTERED)
 def test_mujoco_rk4_step_equals_the_twin_step(env_id):
-    # MuJoCo's RK4 is the classical one with the control held: one step of each agrees
+    # MuJoCo's RK4 is the classical one with the control held: one step of each agrees (a robot
+    # with substeps: its model's timestep is the integrator's, dt / substeps, stepped as often)
     env = pendular_envs.unwrap(gym.make(env_id, integrator="rk4", dt=0.05))
     rng = np.random.default_rng(3)
     (design,) = random_designs(env, rng, 1)
     model, data = load(env, design)
-    assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4 and model.opt.timestep == 0.05
+    substeps = env.system.substeps
+    assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4 and model.opt.timestep == 0.05 / substeps
     x, u = random_states_controls(env, rng, 6)
     expected = env.twin.step(torch.as_tensor(x), torch.as_tensor(u), design).numpy()
     nq = model.nq
     for xi, ui, want in zip(x, u, expected):
         mujoco.mj_resetData(model, data)
         data.qpos[:], data.qvel[:], data.ctrl[:] = xi[:nq], xi[nq:], ui
-        mujoco.mj_step(model, data)
+        mujoco.mj_step(model, data, nstep=substeps)
         got = np.concatenate([data.qpos, data.qvel])
         assert np.linalg.norm(got - want) <= 1e-9 * np.linalg.norm(want)
 

@@ -34,6 +34,8 @@ SYSTEMS = {
         bound_weight=7.0,
         bound_margin=0.1,
     ),
+    # four RK4 substeps per control step, unrolled into the trace
+    "double-pendulum-substeps": System(ROBOTS["double_pendulum"], ROBOTS["double_pendulum"].constants_cls()),
 }
 #: the systems whose costs are quadratic (constant Hessians)
 QUADRATIC = sorted(name for name, system in SYSTEMS.items() if not system.state_bounds)

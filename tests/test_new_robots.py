@@ -299,6 +299,47 @@ def test_unknown_keyword_names_the_known_ones():
         gym.make("pendular/CartPole-v0", max_torque=10.0)
 
 
+def test_random_full_torques_do_not_diverge_the_double_pendulum():
+    # what RL exploration does: uniform random actions over the action box, whole episodes.  At
+    # one RK4 step per 0.1 s control step and 50 / 25 N m, 246 of 300 such episodes overflowed
+    from pendular_envs.errors import DivergenceError
+
+    env = gym.make("pendular/DoublePendulum-v0")
+    assert env.unwrapped.system.substeps == 4
+    peak = 0.0
+    for episode in range(60):
+        env.reset(seed=episode)
+        env.action_space.seed(episode)
+        truncated = False
+        while not truncated:
+            try:
+                obs, _, _, truncated, _ = env.step(env.action_space.sample())
+            except DivergenceError:  # pragma: no cover - the failure this test is about
+                pytest.fail(f"random episode {episode} diverged")
+            peak = max(peak, float(np.max(np.abs(obs[2:]))))
+    assert 30.0 < peak < 150.0  # fast (tens of rad/s), and resolved
+
+
+def test_substeps_are_integrator_steps_of_dt_over_n_with_the_control_held():
+    from pendular_envs import physics
+
+    env = gym.make("pendular/DoublePendulum-v0")
+    system, design = env.unwrapped.system, env.unwrapped.design
+    x, u = (0.3, -1.2, 4.0, -7.0), (12.0, -5.0)
+    # oracle: the generic RK4 written out, four steps of 0.025 s
+    step = physics.rk4(system.robot.xdot, 0.025)
+    expected = x
+    for _ in range(4):
+        expected = step(expected, u, design, system.constants)
+    assert system.step(x, u, design) == expected
+    env.reset(options={"state": list(x)})
+    assert tuple(env.step(np.array(u))[0]) == expected
+    one = physics.rk4(system.robot.xdot, 0.1)(x, u, design, system.constants)
+    assert max(abs(a - b) for a, b in zip(one, expected)) > 1e-3  # not the single step
+    with pytest.raises(ValueError, match=r"substeps must be a positive integer \(>= 1\), got -1"):
+        type(system)(system.robot, system.constants, substeps=-1)
+
+
 def test_double_pendulum_has_a_limit_per_joint():
     env = gym.make("pendular/DoublePendulum-v0", max_torque=[30.0, 5.0])
     base = env.unwrapped

@@ -45,14 +45,21 @@ DOUBLE_PENDULUM = Robot(
     design_cls=DoublePendulumDesign,
     constants_cls=DoublePendulumConstants,
     bodies=two_link_bodies(),
+    # limits: 2x / 3x the torques that hold the default arm out horizontally (19.6 / 4.9 N m), above
+    # the default swing-up's peaks (27.1 / 6.1 N m).  Random full-range torques (what RL exploration
+    # applies) spin the light arm to 40-80 rad/s within an episode (at 50 / 25 N m: up to 130 rad/s),
+    # about a turn per control step: one RK4 step of 0.1 s cannot follow that and overflowed in 246
+    # of 300 random 50-step episodes.  Four RK4 steps of 25 ms per control step do (0 of 300 at
+    # these limits), and move the swing-up's J by 0.04 %
     controls=(
-        Control("shoulder_torque", "N m", joint=0, limit=50.0),
-        Control("elbow_torque", "N m", joint=1, limit=25.0),
+        Control("shoulder_torque", "N m", joint=0, limit=40.0),
+        Control("elbow_torque", "N m", joint=1, limit=15.0),
     ),
     xdot=double_pendulum_xdot,
     start=(0.0, 0.0, 0.0, 0.0),
     cost=UPRIGHT_COST,
     integrator="rk4",
+    substeps=4,
     constraints={"paper": PAPER_CONSTRAINT},
     codesign=CodesignDefaults(iterations=30, lr=0.01, warm_start=False),
 )
