@@ -283,11 +283,11 @@ def test_modified_secant_gives_the_curvature_at_the_new_point_of_a_cubic():
 def test_pendulum_run_uses_secant_models_and_few_solves():
     r = CoDesign(CodesignConfig(**PEND)).run(progress=False)
     sources = [h.get("hessian_source") for h in r.history]
-    # one model from differences of the envelope gradient, then quasi-Newton updates (no solves)
-    assert sources[0] == "envelope differences" and "secant" in sources[1:]
+    # one free parameter: a unit step down the gradient first, then quasi-Newton updates (no solves)
+    assert sources[0] == "scaled identity" and set(sources[1:-1]) == {"secant"}
     assert r.stop_reason == "converged" and r.final_cost == pytest.approx(1034.1241, abs=2e-4)
-    # initial cold solve, one difference solve, the trial steps, the basin check (10 before secants)
-    assert r.control_solves <= 8
+    # the initial cold solve, one per trial step, the basin check (10 with differences each step)
+    assert r.control_solves == len(r.history) + 1 <= 7
 
 
 def test_policy_rollout_is_the_closed_loop_of_the_solution():

@@ -357,7 +357,8 @@ class LocalSearch:
         self.states = s.states[0].copy()
         self.gains = None if s.gains is None else s.gains[0].copy()
         self.radius = radius
-        self.hessian = self.hessian_source = self.hessian_known = None
+        self.hessian = self.hessian_known = None
+        self.hessian_source = "adopted"  # not None: the next model comes from differences
         self.basin_checked = False
         self.rejections = 0
 
@@ -423,11 +424,21 @@ class CoDesign:
         """Float designs of each row of ``phi (N, k)``."""
         return self.space.designs(phi)
 
-    def solve(self, phi: np.ndarray, warm: np.ndarray | None, iteration: int, *, warm_as_start: bool = False) -> Solve:
+    def solve(
+        self,
+        phi: np.ndarray,
+        warm: np.ndarray | None,
+        iteration: int,
+        *,
+        warm_as_start: bool = False,
+        gradient: bool = True,
+    ) -> Solve:
         """Solve the control problem at every design of ``phi (N, k)``; gradient of J.
 
         ``warm (N, H, nu)``: initial controls replacing the controller's own starts, or, with
-        ``warm_as_start`` (iLQR), solved as one more start beside them (the best wins)."""
+        ``warm_as_start`` (iLQR), solved as one more start beside them (the best wins).
+        ``gradient=False``: J from the planner's own rollout and a NaN gradient (see
+        :meth:`with_gradient`)."""
         c = self.config
         n = phi.shape[0]
         starts: dict[str, Any] = {}
@@ -443,6 +454,7 @@ class CoDesign:
             gains = np.asarray(res.gains) if getattr(res, "gains", None) is not None else None
             iters = [int(v) for v in np.broadcast_to(res.iterations, (n,))]
             conv = [bool(v) for v in np.broadcast_to(res.converged, (n,))]
+            plan_cost = np.asarray(res.cost, dtype=np.float64).reshape(n)
         else:
             parts = [controller.plan(design=designs[i], **{k: v[i] for k, v in starts.items()}) for i in range(n)]
             controls = np.stack([np.asarray(p.controls) for p in parts])
@@ -452,11 +464,17 @@ class CoDesign:
             )
             iters = [int(p.iterations) for p in parts]
             conv = [bool(p.converged) for p in parts]
+            plan_cost = np.array([float(p.cost) for p in parts])
         solve_time = time.perf_counter() - t0
+        nan = np.full(phi.shape, np.nan)
+        out = Solve(plan_cost, nan, controls, states, iters, conv, solve_time, 0.0, designs, gains)
+        return self.with_gradient(phi, out) if gradient else out
+
+    def with_gradient(self, phi: np.ndarray, s: Solve) -> Solve:
+        """``s`` with J and dJ/dphi from the twin's rollout of its controls (:meth:`design_gradient`)."""
         t1 = time.perf_counter()
-        cost, grad = self.design_gradient(phi, states, controls, gains)
-        grad_time = time.perf_counter() - t1
-        return Solve(cost, grad, controls, states, iters, conv, solve_time, grad_time, designs, gains)
+        cost, grad = self.design_gradient(phi, s.states, s.controls, s.gains)
+        return dataclasses.replace(s, cost=cost, grad=grad, grad_time=time.perf_counter() - t1)
 
     def design_gradient(
         self, phi: np.ndarray, states: np.ndarray, controls: np.ndarray, gains: np.ndarray | None
@@ -781,10 +799,11 @@ class CoDesign:
             if c.basin_check and not search.basin_checked:
                 # the controller's own starts beside the incumbent: the incumbent converges at
                 # once and the starts that cannot beat it are pruned early
-                cold = self.solve(phi[None], search.controls[None], it, warm_as_start=True)
+                cold = self.solve(phi[None], search.controls[None], it, warm_as_start=True, gradient=False)
                 search.solves += 1
                 search.basin_checked = True
                 if np.isfinite(cold.cost[0]) and cold.cost[0] < search.cost - 1e-9 * abs(search.cost):
+                    cold = self.with_gradient(phi[None], cold)
                     line["event"] = f"basin check: a cold solve found J* {cold.cost[0]:.6f}, search goes on"
                     search.adopt(phi, cold, newton.RADIUS_INIT)
                     return self._finish_line(line, search, t0)
@@ -794,7 +813,16 @@ class CoDesign:
             return self._finish_line(line, search, t0)
         at_lo, at_hi = newton.active_bounds(phi, grad_z, coords)
         free = ~(at_lo | at_hi)
-        if search.hessian is None or not np.all(np.array(search.hessian_known)[free]):
+        if search.hessian is None and search.hessian_source is None and int(free.sum()) == 1:
+            # one free parameter: the first model costs no solve, a unit step down the gradient
+            # (the trust radius) whose modified secant then gives the curvature exactly for a
+            # cubic; differences only if that step fails.  With several, a secant learns one
+            # direction per step, and the differences' k solves pay (all-free pendulum 15 vs 39
+            # solves, acrobot 115 vs 96 solves but 3.0 vs 8.1 s)
+            scale = float(np.max(np.abs(grad_z[free]), initial=0.0))
+            search.hessian = (np.eye(phi.shape[0]) * max(scale, 1e-300)).tolist()
+            search.hessian_source, search.hessian_known = "scaled identity", free.tolist()
+        elif search.hessian is None or not np.all(np.array(search.hessian_known)[free]):
             search.hessian = self._hessian(phi, grad_z, search, coords, it).tolist()
             search.hessian_source, search.hessian_known = "envelope differences", free.tolist()
         line["hessian_source"] = search.hessian_source
@@ -826,10 +854,11 @@ class CoDesign:
                 )
                 search.hessian = newton.sr1_update(model[0], dz, y, known).tolist()
                 search.hessian_source, search.hessian_known = "secant", model[1]
-        elif search.hessian_source == "secant":
+        elif search.hessian_source in ("secant", "scaled identity"):
             # the quasi-Newton model failed: a fresh one from differences, at the shrunk radius
             search.radius = radius
             search.hessian = None
+            search.hessian_source = "failed"
             line["event"] = "step rejected; fresh model"
             if radius < newton.RADIUS_MIN or size == 0.0:
                 search.done = True
@@ -863,39 +892,45 @@ class CoDesign:
     ) -> tuple[np.ndarray, np.ndarray]:
         """``dJ*/dphi`` and ``d^2 J*/dz^2`` from re-solved J* on a stencil of step ``DIFF_STEP``.
 
-        Central differences inside the box, second-order one-sided ones at a bound; the mixed
-        terms from one corner point per pair. All stencil designs in one batched warm-started solve.
+        Central differences inside the box, second-order one-sided ones at a bound (two batched
+        warm-started solves, J only); then the mixed terms from one corner point per pair of the
+        coordinates that this gradient leaves free (the step holds the others at their bounds;
+        their mixed terms are zero in the model).
         """
         k, h = phi.shape[0], newton.DIFF_STEP
         z = coords.to_z(phi)
         zl, zu = coords.z_lower, coords.z_upper
         central = (z - h >= zl) & (z + h <= zu)
         sign = np.where(central | (z + 2 * h <= zu), 1.0, -1.0)
-        points: list[np.ndarray] = []
-
-        def add(dz: np.ndarray) -> int:
-            points.append(coords.to_phi(z + dz))
-            return len(points) - 1
-
         eye = np.eye(k) * h
-        plus = [add(sign[i] * eye[i]) for i in range(k)]
-        other = [add(-eye[i]) if central[i] else add(2 * sign[i] * eye[i]) for i in range(k)]
-        corner = {(i, j): add(sign[i] * eye[i] + sign[j] * eye[j]) for i in range(k) for j in range(i + 1, k)}
-        stencil = np.array(points)
-        sol = self.solve(stencil, self._policy_warm(stencil, search), iteration)
-        search.solves += len(points)
-        j0, j = search.cost, sol.cost
+
+        def resolved(dzs: list[np.ndarray]) -> np.ndarray:
+            if not dzs:
+                return np.zeros(0)
+            stencil = np.array([coords.to_phi(z + dz) for dz in dzs])
+            search.solves += len(dzs)
+            return self.solve(stencil, self._policy_warm(stencil, search), iteration, gradient=False).cost
+
+        j = resolved(
+            [sign[i] * eye[i] for i in range(k)] + [-eye[i] if central[i] else 2 * sign[i] * eye[i] for i in range(k)]
+        )
+        plus, other = j[:k], j[k:]
+        j0 = search.cost
         g = np.empty(k)
-        hess = np.empty((k, k))
+        hess = np.zeros((k, k))
         for i in range(k):
             if central[i]:
-                g[i] = (j[plus[i]] - j[other[i]]) / (2 * h)
-                hess[i, i] = (j[plus[i]] - 2 * j0 + j[other[i]]) / h**2
+                g[i] = (plus[i] - other[i]) / (2 * h)
+                hess[i, i] = (plus[i] - 2 * j0 + other[i]) / h**2
             else:
-                g[i] = sign[i] * (-3 * j0 + 4 * j[plus[i]] - j[other[i]]) / (2 * h)
-                hess[i, i] = (j0 - 2 * j[plus[i]] + j[other[i]]) / h**2
-        for (i, jj), c in corner.items():
-            hess[i, jj] = hess[jj, i] = (j[c] - j[plus[i]] - j[plus[jj]] + j0) / (sign[i] * sign[jj] * h**2)
+                g[i] = sign[i] * (-3 * j0 + 4 * plus[i] - other[i]) / (2 * h)
+                hess[i, i] = (j0 - 2 * plus[i] + other[i]) / h**2
+        at_lo, at_hi = newton.active_bounds(phi, g, coords)
+        free = np.flatnonzero(~(at_lo | at_hi))
+        pairs = [(a, b) for n, a in enumerate(free) for b in free[n + 1 :]]
+        corners = resolved([sign[a] * eye[a] + sign[b] * eye[b] for a, b in pairs])
+        for (a, b), jc in zip(pairs, corners):
+            hess[a, b] = hess[b, a] = (jc - plus[a] - plus[b] + j0) / (sign[a] * sign[b] * h**2)
         if not (np.all(np.isfinite(g)) and np.all(np.isfinite(hess))):
             grad_z = np.array(search.grad) * coords.dphi_dz(phi)
             return np.array(search.grad), np.diag(np.maximum(np.abs(grad_z), 1e-12 * abs(j0)))

@@ -13,9 +13,10 @@ resolution; ``phi`` otherwise):
    ``d log J* / d log phi_i`` of a free parameter);
 3. the Hessian ``d^2 J*/dz^2`` of the *re-solved* cost (controls follow the design) is the forward
    difference of the envelope gradient along each free coordinate, one warm-started control solve
-   per free coordinate, at the first iteration and after a failed quasi-Newton model; after an
-   accepted step it is the SR1 secant update from the change of gradient along the step (no
-   solve);
+   per free coordinate, at the first iteration (with one free coordinate: a unit step down the
+   gradient instead, no solve) and after a failed quasi-Newton model; after an accepted step it is
+   the SR1 secant update (:func:`sr1_update`, :func:`modified_secant`) from the change of gradient
+   and of ``J*`` along the step (no solve);
 4. the step ``s`` minimizes the quadratic model ``g.s + s.H s / 2`` (``H`` made positive definite)
    over the box intersected with the trust region ``|s|_inf <= radius``;
 5. the trial design is accepted only if its re-solved ``J*`` (warm-started in closed loop: the
