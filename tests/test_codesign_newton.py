@@ -286,8 +286,30 @@ def test_pendulum_run_uses_secant_models_and_few_solves():
     # one free parameter: a unit step down the gradient first, then quasi-Newton updates (no solves)
     assert sources[0] == "scaled identity" and set(sources[1:-1]) == {"secant"}
     assert r.stop_reason == "converged" and r.final_cost == pytest.approx(1034.1241, abs=2e-4)
-    # the initial cold solve, one per trial step, the basin check (10 with differences each step)
-    assert r.control_solves == len(r.history) + 1 <= 7
+    # the last step lands on the bound: its trial solve ran the controller's starts too, which
+    # was the converged design's basin check (no extra solve)
+    assert "checked the basin" in r.history[-2]["event"] and r.history[-1]["event"] == "converged"
+    # the initial cold solve and one per trial step (10 with differences each step and a basin check)
+    assert r.control_solves == len(r.history) <= 6
+
+
+def test_basin_check_adopts_a_lower_control_basin_at_a_converged_design():
+    import time
+
+    from pendular.train.codesign import LocalSearch
+
+    # the acrobot as printed: from zero controls iLQR ends in the local minimum 4780.06, its
+    # multi-start (the LQR start) finds 1470.97 (FACTS); a loose tol makes the start "converged"
+    cd = CoDesign(CodesignConfig(env="acrobot", tol=10.0))
+    coords = newton.Coordinates.of_box(cd.space.free_lower, cd.space.free_upper)
+    bad = cd.solve(cd.phi0, np.zeros((1, cd.base.horizon, 1)), 0)
+    assert float(bad.cost[0]) == pytest.approx(4780.06, abs=0.01)
+    search = LocalSearch.at(cd.phi0[0], bad, 0, solves=1)
+    line = cd._newton_iteration(search, 0, 0, coords, time.perf_counter())
+    assert line["event"].startswith("basin check") and not search.done
+    assert search.cost == pytest.approx(1470.9672, abs=1e-3) and search.phi == cd.phi0[0].tolist()
+    line = cd._newton_iteration(search, 0, 1, coords, time.perf_counter())
+    assert line["event"] == "converged" and search.stop_reason == "converged" and search.solves == 2
 
 
 def test_policy_rollout_is_the_closed_loop_of_the_solution():

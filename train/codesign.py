@@ -806,6 +806,7 @@ class CoDesign:
                     cold = self.with_gradient(phi[None], cold)
                     line["event"] = f"basin check: a cold solve found J* {cold.cost[0]:.6f}, search goes on"
                     search.adopt(phi, cold, newton.RADIUS_INIT)
+                    search.basin_checked = True  # the best of all starts here: checking again repeats it
                     return self._finish_line(line, search, t0)
             search.done = True
             search.stop_reason = "converged"
@@ -828,7 +829,18 @@ class CoDesign:
         line["hessian_source"] = search.hessian_source
         step = newton.trust_region_step(phi, grad_z, np.array(search.hessian), search.radius, coords)
         trial = coords.to_phi(step.z)
-        sol = self._warm_solve(trial, search, it)
+        # a step that puts every free parameter on a bound where the model's gradient still
+        # pushes outwards is expected to end the search (its certificate is then 0): its trial
+        # solve also runs the controller's own starts beside the warm start, and so doubles as
+        # the converged design's basin check (the incumbent's start wins unless a lower basin exists)
+        model_grad = grad_z + np.array(search.hessian) @ step.s
+        ends = bool(free.any()) and c.basin_check
+        for i in np.flatnonzero(free):
+            ends &= (step.z[i] <= coords.z_lower[i] and model_grad[i] > 0) or (
+                step.z[i] >= coords.z_upper[i] and model_grad[i] < 0
+            )
+        warm = self._policy_warm(trial[None], search)
+        sol = self.solve(trial[None], warm, it, warm_as_start=ends)
         search.solves += 1
         cost = float(sol.cost[0])
         finite = bool(np.isfinite(cost) and np.all(np.isfinite(sol.grad)))
@@ -842,7 +854,8 @@ class CoDesign:
             model = (np.array(search.hessian), search.hessian_known)
             old_cost = search.cost
             search.adopt(trial, sol, radius)
-            line["event"] = "step accepted"
+            search.basin_checked = ends
+            line["event"] = "step accepted" + (" (the trial solve's starts checked the basin)" if ends else "")
             if not search.differences:
                 # the next model from this step's change of gradient (quasi-Newton, no solve)
                 new_z = coords.to_z(trial)
