@@ -289,8 +289,27 @@ def test_pendulum_run_uses_secant_models_and_few_solves():
     # the last step lands on the bound: its trial solve ran the controller's starts too, which
     # was the converged design's basin check (no extra solve)
     assert "checked the basin" in r.history[-2]["event"] and r.history[-1]["event"] == "converged"
-    # the initial cold solve and one per trial step (10 with differences each step and a basin check)
-    assert r.control_solves == len(r.history) <= 6
+    # the initial cold solve, one per trial step and one confirming the bound by re-solved J*
+    # (10 with differences each step and a separate basin check)
+    assert r.control_solves == len(r.history) + 1 <= 6
+
+
+def test_a_bound_held_by_a_wrong_envelope_gradient_is_not_certified():
+    # the double pendulum: the first step reaches l1's bound (m1 = 20), where the envelope gradient
+    # of the trial solve says "held" (+16878) while re-solved J* falls inwards (another converged
+    # solve there gives -7554); the check switches to differences and finds the interior optimum
+    r = CoDesign(CodesignConfig(env="double_pendulum")).run(progress=False)
+    events = [h.get("event", "") for h in r.history]
+    assert any(e.startswith("certificate not confirmed") for e in events)
+    assert r.stop_reason == "converged" and r.best["active_bounds"] == []
+    assert r.best["certificate"]["gradient_source"] == "J* differences"
+    cd = CoDesign(CodesignConfig(env="double_pendulum"))
+    (l1,) = r.best["certificate"]["final_free"]
+    lower = float(cd.space.free_lower[0])
+    assert lower * 1.5 < l1
+    # oracle: re-solved J* at the bound and at +-0.1 % of the optimum is not below the result
+    for free in (lower, l1 * 0.999, l1 * 1.001):
+        assert resolved_cost(cd, [free], r.final_controls)[0] >= r.final_cost * (1 - 1e-9)
 
 
 def test_basin_check_adopts_a_lower_control_basin_at_a_converged_design():

@@ -333,6 +333,8 @@ class LocalSearch:
     and +0.09), and only the differences then point downhill."""
     rejections: int = 0
     """Rejected steps in a row."""
+    bounds_verified: bool = False
+    """Whether re-solved J* has confirmed the bounds that the envelope gradient holds at ``phi``."""
     done: bool = False
     stop_reason: str | None = None
 
@@ -360,6 +362,7 @@ class LocalSearch:
         self.hessian = self.hessian_known = None
         self.hessian_source = "adopted"  # not None: the next model comes from differences
         self.basin_checked = False
+        self.bounds_verified = False
         self.rejections = 0
 
     def to_state(self) -> dict[str, Any]:
@@ -795,6 +798,22 @@ class CoDesign:
             search.stop_reason = "solver failure (non-finite J* or gradient at the start)"
             line.update(failed=True, cost=None, grad=None, event="solver failure")
             return self._finish_line(line, search, t0)
+        if cert <= c.tol and not search.differences and not search.bounds_verified:
+            # a parameter held at a bound is certified by the sign of the envelope gradient, which
+            # where the control problem is stiff can be wrong (the double pendulum at m1 = 20:
+            # +16878 from one converged solve, -7554 from another with the same J* to 1e-12;
+            # re-solved J* falls inwards): re-solved J* one stencil step inwards must not be lower
+            search.bounds_verified = True
+            inward = self._held_slopes(phi, grad_z, search, coords, it)
+            if np.any(inward < -c.tol * abs(search.cost)):
+                search.differences = True
+                search.hessian = None
+                search.radius = newton.RADIUS_INIT
+                line["event"] = (
+                    "certificate not confirmed: re-solved J* falls inwards from a bound the envelope gradient "
+                    "holds; model from differences of re-solved J* from now on"
+                )
+                return self._finish_line(line, search, t0)
         if cert <= c.tol:
             if c.basin_check and not search.basin_checked:
                 # the controller's own starts beside the incumbent: the incumbent converges at
@@ -948,6 +967,27 @@ class CoDesign:
             grad_z = np.array(search.grad) * coords.dphi_dz(phi)
             return np.array(search.grad), np.diag(np.maximum(np.abs(grad_z), 1e-12 * abs(j0)))
         return g / coords.dphi_dz(phi), hess
+
+    def _held_slopes(
+        self, phi: np.ndarray, grad_z: np.ndarray, search: LocalSearch, coords: newton.Coordinates, iteration: int
+    ) -> np.ndarray:
+        """For each parameter that ``grad_z`` holds at a bound: the slope of re-solved J* going
+        inwards, ``(J*(z + h inwards) - J*) / h`` (``DIFF_STEP``, one batched warm solve, J only);
+        positive where the bound is held.  Empty when none is held."""
+        at_lo, at_hi = newton.active_bounds(phi, grad_z, coords)
+        held = np.flatnonzero(at_lo | at_hi)
+        if held.size == 0:
+            return np.zeros(0)
+        z, h = coords.to_z(phi), newton.DIFF_STEP
+        points = []
+        for i in held:
+            dz = np.zeros_like(z)
+            dz[i] = h if at_lo[i] else -h
+            points.append(coords.to_phi(z + dz))
+        stencil = np.array(points)
+        search.solves += len(points)
+        cost = self.solve(stencil, self._policy_warm(stencil, search), iteration, gradient=False).cost
+        return (cost - search.cost) / h
 
     def _hessian(
         self, phi: np.ndarray, grad_z: np.ndarray, search: LocalSearch, coords: newton.Coordinates, iteration: int
