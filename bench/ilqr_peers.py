@@ -1,0 +1,223 @@
+"""Single iLQR solves against Crocoddyl's DDP on the same problems, in one run (issue 12).
+
+Usage::
+
+    .venv/bin/python bench/ilqr_peers.py                 # 15 warm repeats per solver, writes bench/ilqr_peers.json
+    .venv/bin/python bench/ilqr_peers.py --repeats 5 --no-json
+
+Problems: the paper's pendulum (49 controls) and the acrobot in the authors' setting (49
+controls), as bench/agents.py times them.  Ours: the default ``ILQR(env).plan()`` (zero, LQR and
+random starts in one batch) and, for the same work as a single-start peer, ``starts=("zero",)``.
+
+Crocoddyl (``pip install crocoddyl "pin==4.0.0"``; pin 4.1.0 drops gravity in its forward
+dynamics): ``SolverDDP`` from zero controls on Python action models of **this** discrete problem,
+so that both solvers optimize the same J: the node's step and stage cost are this package's traced
+kernels on Python floats (the same bits as the twin), the derivatives its forward-mode kernels, the
+cost Hessians the constant ones.  Crocoddyl's own integrated models are not this problem (its
+Euler step is semi-implicit, its pinocchio states wrap angles), so they would solve another one.
+Every answer is re-scored on bench/codesign_peers.py's independent NumPy model, and Crocoddyl's
+J must equal ours before its time is reported.
+
+"Warm": the median over repeats of the solve alone (our ``plan()`` includes its problem set-up and
+starts; Crocoddyl's ``solve()`` excludes building its shooting problem, reported separately).
+Times are ratios against ours in the same run; machine load moves both.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import pendular_envs  # noqa: F401  (registers the envs)
+from pendular.agents import ILQR
+from pendular_envs.kernels import bind, constant_cost_hessians, kernels
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+import codesign_peers  # noqa: E402  (the independent re-scoring model)
+
+PROBLEMS = {
+    "pendulum": ("pendular/Pendulum-v0", {"horizon": 49}),
+    "acrobot": ("pendular/Acrobot-v0", {"preset": "authors-code", "horizon": 49}),
+}
+
+
+def median_ms(fn: Any, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return 1e3 * statistics.median(times)
+
+
+def crocoddyl_problem(env: gym.Env) -> Any:
+    """A ``crocoddyl.ShootingProblem`` of ``env``'s planning problem (exact: see the module docstring)."""
+    try:
+        import crocoddyl
+    except ImportError as exc:
+        raise SystemExit('bench/ilqr_peers.py needs crocoddyl: pip install crocoddyl "pin==4.0.0"') from exc
+    base = env.unwrapped
+    system = base.twin.system
+    kern = kernels(system, "math")
+    if kern is None:
+        raise SystemExit(f"{base.robot.name}: no traced kernels, no exact Crocoddyl model")
+    bound = bind(system, kern, base.design)
+    hessians = constant_cost_hessians(system)
+    if hessians is None:
+        raise SystemExit(f"{base.robot.name}: cost Hessians not constant")
+    lzz, lfxx = hessians
+    nx, nu = system.nx, system.nu
+    # one direction at a time on Python floats: n calls of the float kernel cost less than one
+    # call with array tangents (NumPy's per-operation overhead on 3-5 element arrays)
+    n = nx + nu
+    directions = [tuple(1.0 if i == k else 0.0 for i in range(n)) for k in range(n)]
+    step_cost, final, h = bound.step_cost, bound.final, bound.h
+
+    class Running(crocoddyl.ActionModelAbstract):  # type: ignore[misc,name-defined]
+        def __init__(self) -> None:
+            crocoddyl.ActionModelAbstract.__init__(self, crocoddyl.StateVector(nx), nu, 0)
+
+        def calc(self, data: Any, x: np.ndarray, u: np.ndarray | None = None) -> None:
+            if u is None:  # Crocoddyl asks a running node for its cost at x alone: zero controls
+                u = np.zeros(nu)
+            nxt, cost = step_cost(tuple(x.tolist()), tuple(u.tolist()), h)
+            data.xnext = np.array(nxt)
+            data.cost = cost
+
+        def calcDiff(self, data: Any, x: np.ndarray, u: np.ndarray | None = None) -> None:  # noqa: N802
+            if u is None:
+                u = np.zeros(nu)
+            xs, us = tuple(x.tolist()), tuple(u.tolist())
+            cols = [kern.step_cost_jvp(xs, us, h, d)[2:] for d in directions]
+            jac = np.array([dnext for dnext, _ in cols]).T  # (nx, n)
+            grad = np.array([dstage for _, dstage in cols], dtype=np.float64)
+            data.Fx = jac[:, :nx]
+            data.Fu = jac[:, nx:]
+            data.Lx = grad[:nx]
+            data.Lu = grad[nx:]
+            data.Lxx = lzz[:nx, :nx]
+            data.Luu = lzz[nx:, nx:]
+            data.Lxu = lzz[:nx, nx:]
+
+    class Terminal(crocoddyl.ActionModelAbstract):  # type: ignore[misc,name-defined]
+        def __init__(self) -> None:
+            crocoddyl.ActionModelAbstract.__init__(self, crocoddyl.StateVector(nx), nu, 0)
+
+        def calc(self, data: Any, x: np.ndarray, u: np.ndarray | None = None) -> None:
+            data.xnext = x
+            data.cost = final(tuple(x.tolist()))
+
+        def calcDiff(self, data: Any, x: np.ndarray, u: np.ndarray | None = None) -> None:  # noqa: N802
+            xs = tuple(x.tolist())
+            data.Lx = np.array([kern.final_jvp(xs, d)[1] for d in directions[:nx]], dtype=np.float64)
+            data.Lxx = lfxx
+
+    running = Running()
+    x0 = np.asarray(system.start, dtype=np.float64)
+    return crocoddyl.ShootingProblem(x0, [running] * base.horizon, Terminal())
+
+
+def crocoddyl_solve(problem: Any, max_iterations: int) -> Any:
+    import crocoddyl
+
+    solver = crocoddyl.SolverDDP(problem)
+    us = [np.zeros(problem.runningModels[0].nu)] * problem.T
+    xs = problem.rollout(us)
+    solver.solve(xs, us, max_iterations, True)
+    return solver
+
+
+def bench_problem(name: str, repeats: int) -> dict[str, Any]:
+    env_id, kwargs = PROBLEMS[name]
+    env = gym.make(env_id, **kwargs)
+    peer = codesign_peers.PROBLEMS[name]
+    design = env.unwrapped.design.to_dict()
+    ours = ILQR(env)
+    single = ILQR(env, starts=("zero",))
+    res, res_zero = ours.plan(), single.plan()
+    t = time.perf_counter()
+    problem = crocoddyl_problem(env)
+    build_ms = 1e3 * (time.perf_counter() - t)
+    solver = crocoddyl_solve(problem, 200)
+    croc_controls = np.array(solver.us)
+    j_ours = codesign_peers.rescore(peer, design, res.controls).J
+    j_zero = codesign_peers.rescore(peer, design, res_zero.controls).J
+    j_croc = codesign_peers.rescore(peer, design, croc_controls).J
+    if not abs(j_croc - j_ours) <= 1e-6 * abs(j_ours):
+        print(f"{name}: Crocoddyl's J {j_croc:.6f} is not ours {j_ours:.6f}: its time is not comparable", file=sys.stderr)
+    # alternated, so that load changes hit every solver alike
+    times: dict[str, list[float]] = {"ours": [], "ours_zero_start": [], "crocoddyl_ddp": []}
+    for _ in range(repeats):
+        times["ours"].append(median_ms(ours.plan, 1))
+        times["ours_zero_start"].append(median_ms(single.plan, 1))
+        times["crocoddyl_ddp"].append(median_ms(lambda: crocoddyl_solve(problem, 200), 1))
+    med = {k: statistics.median(v) for k, v in times.items()}
+    return {
+        "problem": name,
+        "env": [env_id, kwargs],
+        "J": {"ours": j_ours, "ours_zero_start": j_zero, "crocoddyl_ddp": j_croc},
+        "J_ours_reported": float(res.cost),
+        "iterations": {
+            "ours": int(res.iterations),
+            "ours_zero_start": int(res_zero.iterations),
+            "crocoddyl_ddp": int(solver.iter),
+        },
+        "warm_ms": med,
+        "crocoddyl_problem_build_ms": build_ms,
+        "ratio_ours_to_crocoddyl": med["ours"] / med["crocoddyl_ddp"],
+        "ratio_zero_start_to_crocoddyl": med["ours_zero_start"] / med["crocoddyl_ddp"],
+        "repeats": repeats,
+    }
+
+
+def versions() -> dict[str, str]:
+    import importlib.metadata as md
+    import platform
+
+    out = {"python": platform.python_version()}
+    for pkg in ("crocoddyl", "pin", "numpy", "torch", "pendular-codesign"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=15, help="warm repeats per solver (median)")
+    parser.add_argument("--problems", nargs="+", default=list(PROBLEMS), choices=list(PROBLEMS))
+    parser.add_argument("--no-json", action="store_true", help="do not write bench/ilqr_peers.json")
+    args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error(f"--repeats must be >= 1, got {args.repeats}")
+    import torch
+
+    torch.set_num_threads(1)
+    rows = [bench_problem(name, args.repeats) for name in args.problems]
+    print("| problem | J ours / zero start / Crocoddyl | iterations | ours | ours, zero start | Crocoddyl DDP | ours / Crocoddyl |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        j, it, ms = r["J"], r["iterations"], r["warm_ms"]
+        print(
+            f"| {r['problem']} | {j['ours']:.4f} / {j['ours_zero_start']:.4f} / {j['crocoddyl_ddp']:.4f} "
+            f"| {it['ours']} / {it['ours_zero_start']} / {it['crocoddyl_ddp']} "
+            f"| {ms['ours']:.2f} ms | {ms['ours_zero_start']:.2f} ms | {ms['crocoddyl_ddp']:.2f} ms "
+            f"| {r['ratio_ours_to_crocoddyl']:.2f}x |"
+        )
+    if not args.no_json:
+        out = {"versions": versions(), "results": rows}
+        (HERE / "ilqr_peers.json").write_text(json.dumps(out, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
