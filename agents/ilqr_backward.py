@@ -24,27 +24,99 @@ class BackwardPass:
     ok: np.ndarray
 
 
-def augment(d: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+class Workspace:
+    """Buffers of the LQ subproblem and the Riccati pass for one shape, reused by every pass of
+    that shape (a solve's iterations, as long as its number of active members stays), with their
+    per-step views made once: at 1-3 members, allocating the arrays and making the views cost
+    a quarter of a pass.  Holds no result: :func:`backward` returns copies."""
+
+    def __init__(
+        self, horizon: int, m: int, nx: int, nu: int, fa: np.ndarray | None = None, la: np.ndarray | None = None
+    ) -> None:
+        a = nx + 1
+        big_n = a + nu
+        self.shape = (horizon, m, nx, nu)
+        #: ``fa``, ``la`` of :func:`augment` (given: another's, used as they are); ``fa``'s
+        #: constant entries are set here once
+        if fa is None:
+            fa = np.zeros((horizon, m, a, big_n))
+            fa[..., nx, nx] = 1.0
+        self.fa = fa
+        self.la = np.zeros((horizon, m, big_n, big_n)) if la is None else la
+        #: the constant stage-cost Hessian ``la`` holds (``None``: none yet, or per step)
+        self.hessian: np.ndarray | None = None
+        self.qall = np.empty((horizon, m, big_n, big_n))
+        self.mm = np.zeros((horizon, m, big_n, a))
+        self.mm[:, :, :a, :a] = np.eye(a)
+        self.am = np.empty((horizon, m, big_n, big_n))
+        self.amq = np.empty((horizon, m, big_n, big_n))
+        self.den = np.empty((horizon, m, nu, nu))
+        # per-step views
+        self.q_t = list(self.qall)
+        self.g_t = list(self.mm[:, :, a:, :])
+        self.m_t = list(self.mm)
+        self.fa_t = list(self.fa)
+        self.la_t = list(self.la)
+        self.qua_t = list(self.qall[:, :, a:, :a])
+        self.quu_t = list(self.qall[:, :, a:, a:])
+        self.am_t = list(self.am)
+        self.amT_t = list(self.am.transpose(0, 1, 3, 2))
+        self.amq_t = list(self.amq)
+        self.den_t = list(self.den)
+
+
+class Workspaces:
+    """The :class:`Workspace` of each shape a solver has met (a few: its members get pruned)."""
+
+    def __init__(self, keep: int = 4) -> None:
+        self._by_shape: dict[tuple[int, int, int, int], Workspace] = {}
+        self._keep = keep
+
+    def get(self, horizon: int, m: int, nx: int, nu: int) -> Workspace:
+        key = (horizon, m, nx, nu)
+        ws = self._by_shape.get(key)
+        if ws is None:
+            if len(self._by_shape) >= self._keep:
+                self._by_shape.pop(next(iter(self._by_shape)))
+            ws = self._by_shape[key] = Workspace(horizon, m, nx, nu)
+        return ws
+
+
+def augment(
+    d: dict[str, np.ndarray], workspaces: Workspaces | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Homogeneous matrices of the LQ subproblem in the variable order ``z = [dx, 1, du]``.
 
     Time-major: ``fa (T, m, nx+1, N)`` maps ``z`` to ``[dx', 1]``; ``la (T, m, N, N)``
     holds the stage cost's expansion ``z' la z / 2``; ``p (m, nx+1, nx+1)`` the final cost's.
+    With ``workspaces``, ``fa`` and ``la`` are the buffers of that shape's :class:`Workspace`
+    (overwritten by the next call of the same shape).
     """
     fz = np.swapaxes(d["fz"], 0, 1)
     lz = np.swapaxes(d["lz"], 0, 1)
     lzz = np.swapaxes(d["lzz"], 0, 1)
     horizon, m, nx, n = fz.shape
+    nu = n - nx
     a = nx + 1
     big_n = n + 1
-    fa = np.zeros((horizon, m, a, big_n))
+    constant = lzz.ndim == 4 and lzz.strides[:2] == (0, 0)
+    ws = None if workspaces is None else workspaces.get(horizon, m, nx, nu)
+    if ws is None:
+        fa = np.zeros((horizon, m, a, big_n))
+        fa[..., nx, nx] = 1.0
+        la = np.empty((horizon, m, big_n, big_n))
+        fill_hessian = True
+    else:
+        fa, la = ws.fa, ws.la
+        # one Hessian for every step and member, the one the buffer holds: nothing to fill
+        fill_hessian = not (constant and ws.hessian is not None and np.array_equal(ws.hessian, lzz[0, 0]))
+        ws.hessian = lzz[0, 0].copy() if constant else None
     fa[..., :nx, :nx] = fz[..., :nx]
     fa[..., :nx, a:] = fz[..., nx:]
-    fa[..., nx, nx] = 1.0
-    la = np.empty((horizon, m, big_n, big_n))
-    if lzz.ndim == 4 and lzz.strides[:2] == (0, 0):
+    if fill_hessian and constant:
         # one Hessian for every step and member (the paper's costs): fill by broadcasting
         la[...] = augment_hessian(lzz[0, 0], nx, a)
-    else:
+    elif fill_hessian:
         la[...] = 0.0
         la[..., :nx, :nx] = lzz[..., :nx, :nx]
         la[..., :nx, a:] = lzz[..., :nx, nx:]
@@ -81,6 +153,7 @@ def backward(
     nu: int,
     lo: np.ndarray | None,
     hi: np.ndarray | None,
+    workspaces: Workspaces | None = None,
 ) -> BackwardPass:
     """Backward Riccati pass of Algorithm 1, batched over members, homogeneous form.
 
@@ -93,15 +166,16 @@ def backward(
     ``P_t`` is never formed: ``Q_{t-1} = A' Q_t A + la_{t-1}`` with ``A = M fa_{t-1}``
     (three small matmuls per step instead of four).
     Returns ``gains (m, T, nu, nx+1)``, ``d1 = sum Q_u' k``, ``d2 = sum k' Q_uu k`` and
-    ``ok`` (all finite and ``Q_uu + mu I`` positive definite).
+    ``ok`` (all finite and ``Q_uu + mu I`` positive definite).  ``workspaces``: the buffers
+    to compute in (those :func:`augment` filled, if it was given them).
     """
     horizon, m = fa.shape[:2]
+    ws = None if workspaces is None else workspaces.get(horizon, m, nx, nu)
+    if ws is None or ws.fa is not fa or ws.la is not la:
+        ws = Workspace(horizon, m, nx, nu, fa, la)  # for this pass alone
     a = nx + 1
-    big_n = a + nu
-    qall = np.empty((horizon, m, big_n, big_n))
-    mm = np.zeros((horizon, m, big_n, a))
-    mm[:, :, :a, :a] = np.eye(a)
-    gains = mm[:, :, a:, :]  # a view: writing the gains fills M = [[I], [G]]
+    qall = ws.qall
+    gains = ws.mm[:, :, a:, :]  # a view: writing the gains fills M = [[I], [G]]
     mu3 = mu.reshape(m, 1, 1)
     neg_mu = -mu3
     eye_u = np.eye(nu)
@@ -114,13 +188,13 @@ def backward(
         np.matmul(np.matmul(fa[last].transpose(0, 2, 1), p), fa[last], out=qall[last])
         qall[last] += la[last]
         # per-step views made once (indexing in the loop costs as much as the arithmetic)
-        q_t, g_t, m_t, fa_t, la_t = list(qall), list(gains), list(mm), list(fa), list(la)
-        qua_t, quu_t = list(qall[:, :, a:, :a]), list(qall[:, :, a:, a:])
+        q_t, g_t, m_t, fa_t, la_t = ws.q_t, ws.g_t, ws.m_t, ws.fa_t, ws.la_t
+        qua_t, quu_t, am_t, amT_t, amq_t, den_t = ws.qua_t, ws.quu_t, ws.am_t, ws.amT_t, ws.amq_t, ws.den_t
         for t in range(last, -1, -1):
             q = q_t[t]
             g = g_t[t]
             if nu == 1:
-                np.divide(qua_t[t], neg_mu - quu_t[t], out=g)
+                np.divide(qua_t[t], np.subtract(neg_mu, quu_t[t], out=den_t[t]), out=g)
             else:
                 try:
                     g[...] = -np.linalg.solve(q[:, a:, a:] + mu3 * eye_u, q[:, a:, :a])
@@ -132,9 +206,9 @@ def backward(
                 g[:, :, :nx] *= (kc == k)[:, :, None]
                 g[:, :, nx] = kc
             if t:
-                am = np.matmul(m_t[t], fa_t[t - 1])
+                am = np.matmul(m_t[t], fa_t[t - 1], out=am_t[t])
                 out = q_t[t - 1]
-                np.matmul(np.matmul(am.transpose(0, 2, 1), q), am, out=out)
+                np.matmul(np.matmul(amT_t[t], q, out=amq_t[t]), am, out=out)
                 out += la_t[t - 1]
         k = gains[..., nx]  # (T, m, nu)
         qu = qall[:, :, a:, nx]
@@ -169,6 +243,8 @@ def decrease_regularization(mu: np.ndarray, delta: np.ndarray, idx: np.ndarray, 
 
 __all__ = [
     "BackwardPass",
+    "Workspace",
+    "Workspaces",
     "augment",
     "augment_hessian",
     "backward",

@@ -28,7 +28,8 @@ from .ilqr_settings import ILQRSettings
 
 #: control box ``(lo (nu,), hi (nu,))``, or ``None`` (unconstrained)
 Limits = tuple[np.ndarray, np.ndarray] | None
-#: ``run(alpha) -> (J, states, controls)``, or ``None`` where the rollout diverged
+#: ``run(alpha) -> (J, states, controls)`` (flat lists, step after step), or ``None`` where the
+#: rollout diverged
 FloatRun = Callable[[float], tuple[float, list[Any], list[Any]] | None]
 
 
@@ -78,6 +79,7 @@ class ForwardPass:
         out_states = np.zeros((n, horizon + 1, nx))
         out_controls = np.zeros((n, horizon, nu))
         accepted = np.zeros(n, dtype=bool)
+        flat_states, flat_controls = out_states.reshape(n, -1), out_controls.reshape(n, -1)  # views
         sub = members.subset(cand)
 
         def acceptable(j: np.ndarray, alpha: np.ndarray, new_cost: np.ndarray) -> np.ndarray:
@@ -98,7 +100,7 @@ class ForwardPass:
                 actual = c0 - r[0]
                 if actual > 0 and actual >= s.accept_ratio * exp_red:
                     accepted[j] = True
-                    out_cost[j], out_states[j], out_controls[j] = r
+                    out_cost[j], flat_states[j], flat_controls[j] = r
                     return
 
         # few candidates: backtrack on floats (usually one rollout each); many: the full
@@ -165,28 +167,34 @@ class ForwardPass:
         costs = np.full((n, n_alpha), np.inf)
         states = np.zeros((n, n_alpha, horizon + 1, nx))
         controls = np.zeros((n, n_alpha, horizon, nu))
+        flat_states, flat_controls = states.reshape(n, n_alpha, -1), controls.reshape(n, n_alpha, -1)  # views
         for i in range(n):
             run = self.float_rollout(members, i, xbar[i], ubar[i], gains[i], limits)
             for a in range(n_alpha):
                 r = run(float(alphas[i, a]))
                 if r is not None:
-                    costs[i, a], states[i, a], controls[i, a] = r
+                    costs[i, a], flat_states[i, a], flat_controls[i, a] = r
         return Rollouts(costs=costs, states=states, controls=controls)
 
     def float_rollout(
         self, members: Members, i: int, xbar: np.ndarray, ubar: np.ndarray, gains: np.ndarray, limits: Limits
     ) -> FloatRun:
-        """``run(alpha) -> (J, states, controls)`` or ``None`` (diverged): member ``i``'s
+        """``run(alpha) -> (J, states, controls)`` (states and controls flat, step after step)
+        or ``None`` (diverged): member ``i``'s
         closed-loop rollout on Python floats, ``u_t = (u_bar_t + alpha k_t) + sum_i
         K_ti (x_ti - x_bar_ti)`` term by term in the order of the NumPy rollouts, so that
         both give the same bits."""
         nx = xbar.shape[-1]
-        b = bind(self.system, self.math_kernels, member_design(members, i))
-        h = b.h
-        if b.kernels is not None:
-            rollout = traced_rollout(b.kernels)  # the traced rollout: one straight-line loop
-        else:
-            rollout = functools.partial(generic_rollout, b.step_cost, b.final)
+        key = (int(members.index[i]), "float rollout")
+        hit = members.per_row.get(key)
+        if hit is None or hit[0] is not self.system:
+            b = bind(self.system, self.math_kernels, member_design(members, i))
+            if b.kernels is not None:
+                rollout = traced_rollout(b.kernels)  # the traced rollout: one straight-line loop
+            else:
+                rollout = functools.partial(generic_rollout, b.step_cost, b.final)
+            hit = members.per_row[key] = (self.system, rollout, b.h)
+        _, rollout, h = hit
         lo: Any = None
         hi: Any = None
         if limits is not None:

@@ -3,7 +3,7 @@ members (problem x start) that the solver iterates, with their designs per backe
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -44,6 +44,10 @@ class Members:
     raw_design: Any
     #: the members' rows in the solver's full batch
     index: np.ndarray
+    #: per-row values derived from a row's design alone (the forward passes keep each row's
+    #: design bound to the float kernels here: a design does not change during a solve),
+    #: keyed by (row in the full batch, purpose); shared with every subset
+    per_row: dict[tuple[int, str], Any] = field(default_factory=dict, repr=False, compare=False)
 
     def subset(self, rows: np.ndarray) -> Members:
         """The members ``rows`` of these."""
@@ -52,6 +56,7 @@ class Members:
             fields=None if self.fields is None else {k: v[rows] for k, v in self.fields.items()},
             raw_design=self.raw_design,
             index=self.index[rows],
+            per_row=self.per_row,
         )
 
     @classmethod

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from .base import PlanResult
-from .ilqr_backward import augment, backward, decrease_regularization, increase_regularization
+from .ilqr_backward import Workspaces, augment, backward, decrease_regularization, increase_regularization
 from .ilqr_linesearch import ForwardPass, Limits
 from .ilqr_problem import Members, Problem
 from .ilqr_settings import ILQRSettings
@@ -91,6 +91,7 @@ def solve(
     active = np.isfinite(cost)
     gains = np.zeros((n_members, horizon, nu, nx + 1))
     steps = np.asarray(s.step_sizes, dtype=np.float64)
+    workspaces = Workspaces()  # the LQ buffers of each number of active members
 
     while True:
         active &= iterations < max_iterations
@@ -100,12 +101,12 @@ def solve(
         iterations[idx] += 1
         previous = cost.copy()
         deriv = model.derivatives(states[idx], controls[idx], members.fields, members.raw_design, idx)
-        fa, la, p_final = augment(deriv)
+        fa, la, p_final = augment(deriv, workspaces)
         lo_t = hi_t = None
         if limits is not None:
             lo_t = limits[0] - controls[idx]
             hi_t = limits[1] - controls[idx]
-        bw = backward(fa, la, p_final, mu[idx], nx, nu, lo_t, hi_t)
+        bw = backward(fa, la, p_final, mu[idx], nx, nu, lo_t, hi_t, workspaces)
         ok = bw.ok
         # failed backward pass (Q_uu not positive definite, or overflow): raise mu
         bad = idx[~ok]
