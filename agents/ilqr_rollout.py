@@ -58,7 +58,9 @@ def rollout_source(code: StepCode) -> str:
     nx, nu = code.nx, code.nu
     xs = _tup([f"x{i}" for i in range(nx)])
     us = _tup([f"u{j}" for j in range(nu)])
-    lines = ["def closed_loop_rollout(x, ff, gains, xbar, h, lo, hi):", f"    {xs} = x"]
+    # sin/cos bound as defaults: local names in the loop (a global lookup per call cost 6 % of
+    # an acrobot rollout, 16 calls per RK4 step)
+    lines = ["def closed_loop_rollout(x, ff, gains, xbar, h, lo, hi, sin=sin, cos=cos):", f"    {xs} = x"]
     if code.carried:
         lines.append(f"    {_tup(list(code.carried))} = h")
     lines += ["    states = list(x)", "    controls = []", "    total = 0.0", "    for t in range(len(ff)):"]

@@ -684,11 +684,13 @@ def _trace(system: Any) -> tuple[tuple[str, ...], str, str, StepCode]:
     src = [f"# traced from {robot.name}: {system.integrator} step, dt = {system.dt!r}"]
     src += [f"def hoist({', '.join(p.name for p in params)}):"]
     src += [f"    {ln.name} = {ln.expr}" for ln in hoisted] + [f"    return {hs}", ""]
-    src += ["def step(x, u, h):", *head]
+    # sin/cos bound as defaults: local names (a global lookup per call cost about 6 % of a float
+    # acrobot step); the namespace's own functions, bound when the source runs in it
+    src += ["def step(x, u, h, sin=sin, cos=cos):", *head]
     src += _reuse_names(code([ln for ln in body if ln.name in step_body]), f"return {x_next}") + [""]
-    src += ["def step_cost(x, u, h):", *head]
+    src += ["def step_cost(x, u, h, sin=sin, cos=cos):", *head]
     src += _reuse_names(code(body), f"return {x_next}, {_out(stage)}") + [""]
-    src += ["def final(x):", f"    {xs} = x"]
+    src += ["def final(x, sin=sin, cos=cos):", f"    {xs} = x"]
     src += _reuse_names(code(final_body), f"return {_out(final)}") + [""]
 
     tangents = {f"x{i}": f"dx{i}" for i in range(nx)} | {f"u{j}": f"du{j}" for j in range(nu)}
