@@ -12,9 +12,12 @@ random starts in one batch) and, for the same work as a single-start peer, ``sta
 Crocoddyl (``pip install crocoddyl "pin==4.0.0"``; pin 4.1.0 drops gravity in its forward
 dynamics): ``SolverDDP`` from zero controls on Python action models of **this** discrete problem,
 so that both solvers optimize the same J: the node's step and stage cost are this package's traced
-kernels on Python floats (the same bits as the twin), the derivatives its forward-mode kernels, the
-cost Hessians the constant ones.  Crocoddyl's own integrated models are not this problem (its
-Euler step is semi-implicit, its pinocchio states wrap angles), so they would solve another one.
+kernels on Python floats (the same bits as the twin), the derivatives its forward-mode kernels (one
+direction at a time on floats), the cost Hessians the constant ones.  For context, the pendulum
+also with Crocoddyl's own C++ models (pinocchio on our URDF export,
+``DifferentialActionModelFreeFwdDynamics`` + ``IntegratedActionModelEuler``): that is another
+discretization (semi-implicit Euler where ours is explicit), so its optimum is another J and its
+controls, re-scored on our model, are not a solution of ours.
 Every answer is re-scored on bench/codesign_peers.py's independent NumPy model, and Crocoddyl's
 J must equal ours before its time is reported.
 
@@ -35,9 +38,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-
-import pendular_envs  # noqa: F401  (registers the envs)
 from pendular.agents import ILQR
+
+import pendular_envs
 from pendular_envs.kernels import bind, constant_cost_hessians, kernels
 
 HERE = Path(__file__).resolve().parent
@@ -126,6 +129,50 @@ def crocoddyl_problem(env: gym.Env) -> Any:
     return crocoddyl.ShootingProblem(x0, [running] * base.horizon, Terminal())
 
 
+def crocoddyl_native_problem(env: gym.Env) -> Any:
+    """Crocoddyl's own C++ models of the pendulum (context, not the same problem): pinocchio's
+    dynamics of our URDF export (a revolute joint: one angle coordinate, as ours, where a
+    continuous joint's state would wrap the angle), ``DifferentialActionModelFreeFwdDynamics`` and
+    ``IntegratedActionModelEuler`` (semi-implicit Euler, where ours is explicit), our weights
+    rescaled for Crocoddyl's conventions (cost ``w r^2 / 2``, running cost integrated over ``dt``)."""
+    import crocoddyl
+    import pinocchio as pin
+
+    base = env.unwrapped
+    system = base.twin.system
+    if system.nu != system.nx // 2:
+        raise ValueError("the native models here are for fully actuated robots (the pendulum)")
+    tree = pendular_envs.body_tree(env)
+    urdf = pendular_envs.to_urdf(env).replace('type="continuous"', 'type="revolute"')
+    urdf = urdf.replace("    <axis", '    <limit effort="1e6" velocity="1e6" lower="-1e6" upper="1e6"/>\n    <axis')
+    model = pin.buildModelFromXML(urdf)
+    model.gravity.linear = np.asarray(tree.gravity)
+    state = crocoddyl.StateMultibody(model)
+    actuation = crocoddyl.ActuationModelFull(state)
+    lzz, lfxx = constant_cost_hessians(system)  # Hessians = 2 x our weights
+    nx, dt = system.nx, system.dt
+    target = np.asarray(system.target, dtype=np.float64)
+
+    def costs(weights: np.ndarray, control: float | None) -> Any:
+        m = crocoddyl.CostModelSum(state, actuation.nu)
+        x_res = crocoddyl.ResidualModelState(state, target, actuation.nu)
+        m.addCost("x", crocoddyl.CostModelResidual(state, crocoddyl.ActivationModelWeightedQuad(weights), x_res), 1.0)
+        if control is not None:
+            u_res = crocoddyl.ResidualModelControl(state, actuation.nu)
+            act = crocoddyl.ActivationModelWeightedQuad(np.full(actuation.nu, control))
+            m.addCost("u", crocoddyl.CostModelResidual(state, act, u_res), 1.0)
+        return m
+
+    running_costs = costs(np.diag(lzz)[:nx] / dt, float(lzz[nx, nx]) / dt)
+    terminal_costs = costs(np.diag(lfxx).copy(), None)
+    dam = crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation, running_costs)
+    dam_t = crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation, terminal_costs)
+    running = crocoddyl.IntegratedActionModelEuler(dam, dt)
+    terminal = crocoddyl.IntegratedActionModelEuler(dam_t, 0.0)
+    x0 = np.asarray(system.start, dtype=np.float64)
+    return crocoddyl.ShootingProblem(x0, [running] * base.horizon, terminal)
+
+
 def crocoddyl_solve(problem: Any, max_iterations: int) -> Any:
     import crocoddyl
 
@@ -153,24 +200,41 @@ def bench_problem(name: str, repeats: int) -> dict[str, Any]:
     j_zero = codesign_peers.rescore(peer, design, res_zero.controls).J
     j_croc = codesign_peers.rescore(peer, design, croc_controls).J
     if not abs(j_croc - j_ours) <= 1e-6 * abs(j_ours):
-        print(f"{name}: Crocoddyl's J {j_croc:.6f} is not ours {j_ours:.6f}: its time is not comparable", file=sys.stderr)
+        print(
+            f"{name}: Crocoddyl's J {j_croc:.6f} is not ours {j_ours:.6f}: its time is not comparable", file=sys.stderr
+        )
+    solvers: dict[str, Any] = {
+        "ours": ours.plan,
+        "ours_zero_start": single.plan,
+        "crocoddyl_ddp": lambda: crocoddyl_solve(problem, 200),
+    }
+    j = {"ours": j_ours, "ours_zero_start": j_zero, "crocoddyl_ddp": j_croc}
+    iterations = {
+        "ours": int(res.iterations),
+        "ours_zero_start": int(res_zero.iterations),
+        "crocoddyl_ddp": int(solver.iter),
+    }
+    own_native = None
+    if env.unwrapped.twin.system.nu == env.unwrapped.twin.system.nx // 2:
+        native = crocoddyl_native_problem(env)
+        native_solver = crocoddyl_solve(native, 200)
+        j["crocoddyl_native_semi_implicit"] = codesign_peers.rescore(peer, design, np.array(native_solver.us)).J
+        iterations["crocoddyl_native_semi_implicit"] = int(native_solver.iter)
+        own_native = float(native_solver.cost)  # its own (semi-implicit) problem's optimum
+        solvers["crocoddyl_native_semi_implicit"] = lambda: crocoddyl_solve(native, 200)
     # alternated, so that load changes hit every solver alike
-    times: dict[str, list[float]] = {"ours": [], "ours_zero_start": [], "crocoddyl_ddp": []}
+    times: dict[str, list[float]] = {k: [] for k in solvers}
     for _ in range(repeats):
-        times["ours"].append(median_ms(ours.plan, 1))
-        times["ours_zero_start"].append(median_ms(single.plan, 1))
-        times["crocoddyl_ddp"].append(median_ms(lambda: crocoddyl_solve(problem, 200), 1))
+        for k, fn in solvers.items():
+            times[k].append(median_ms(fn, 1))
     med = {k: statistics.median(v) for k, v in times.items()}
     return {
         "problem": name,
         "env": [env_id, kwargs],
-        "J": {"ours": j_ours, "ours_zero_start": j_zero, "crocoddyl_ddp": j_croc},
+        "J": j,
         "J_ours_reported": float(res.cost),
-        "iterations": {
-            "ours": int(res.iterations),
-            "ours_zero_start": int(res_zero.iterations),
-            "crocoddyl_ddp": int(solver.iter),
-        },
+        "J_crocoddyl_native_own_problem": own_native,
+        "iterations": iterations,
         "warm_ms": med,
         "crocoddyl_problem_build_ms": build_ms,
         "ratio_ours_to_crocoddyl": med["ours"] / med["crocoddyl_ddp"],
@@ -204,16 +268,16 @@ def main(argv: list[str] | None = None) -> None:
 
     torch.set_num_threads(1)
     rows = [bench_problem(name, args.repeats) for name in args.problems]
-    print("| problem | J ours / zero start / Crocoddyl | iterations | ours | ours, zero start | Crocoddyl DDP | ours / Crocoddyl |")
-    print("|---|---|---|---|---|---|---|")
+    print("| problem | solver | J (re-scored) | iterations | warm solve | / Crocoddyl DDP (same problem) |")
+    print("|---|---|---|---|---|---|")
     for r in rows:
-        j, it, ms = r["J"], r["iterations"], r["warm_ms"]
-        print(
-            f"| {r['problem']} | {j['ours']:.4f} / {j['ours_zero_start']:.4f} / {j['crocoddyl_ddp']:.4f} "
-            f"| {it['ours']} / {it['ours_zero_start']} / {it['crocoddyl_ddp']} "
-            f"| {ms['ours']:.2f} ms | {ms['ours_zero_start']:.2f} ms | {ms['crocoddyl_ddp']:.2f} ms "
-            f"| {r['ratio_ours_to_crocoddyl']:.2f}x |"
-        )
+        for k, ms in r["warm_ms"].items():
+            own = r["J_crocoddyl_native_own_problem"] if k.startswith("crocoddyl_native") else None
+            note = f" (its own problem: {own:.4f})" if own is not None else ""
+            print(
+                f"| {r['problem']} | {k} | {r['J'][k]:.4f}{note} | {r['iterations'][k]} | {ms:.2f} ms "
+                f"| {ms / r['warm_ms']['crocoddyl_ddp']:.2f} |"
+            )
     if not args.no_json:
         out = {"versions": versions(), "results": rows}
         (HERE / "ilqr_peers.json").write_text(json.dumps(out, indent=1) + "\n")
