@@ -4,6 +4,7 @@ Usage::
 
     .venv/bin/python bench/ilqr_peers.py                 # 15 warm repeats per solver, writes bench/ilqr_peers.json
     .venv/bin/python bench/ilqr_peers.py --repeats 5 --no-json
+    git worktree add /tmp/before COMMIT && .venv/bin/python bench/ilqr_peers.py --baseline /tmp/before
 
 Problems: the paper's pendulum (49 controls) and the acrobot in the authors' setting (49
 controls), as bench/agents.py times them.  Ours: the default ``ILQR(env).plan()`` (zero, LQR and
@@ -183,7 +184,26 @@ def crocoddyl_solve(problem: Any, max_iterations: int) -> Any:
     return solver
 
 
-def bench_problem(name: str, repeats: int) -> dict[str, Any]:
+def load_baseline(root: Path) -> Any:
+    """The ``ILQR`` class of another checkout's ``agents/`` (e.g. ``git worktree add DIR COMMIT``),
+    imported beside this one as the package ``baseline_agents``; it runs on this checkout's
+    ``pendular_envs`` (kernels), so a change there speeds both up alike."""
+    import importlib.util
+
+    init = root / "agents" / "__init__.py"
+    if not init.is_file():
+        raise SystemExit(f"--baseline {root}: no agents/__init__.py there")
+    spec = importlib.util.spec_from_file_location(
+        "baseline_agents", init, submodule_search_locations=[str(init.parent)]
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["baseline_agents"] = module
+    spec.loader.exec_module(module)
+    return module.ILQR
+
+
+def bench_problem(name: str, repeats: int, baseline: Any = None) -> dict[str, Any]:
     env_id, kwargs = PROBLEMS[name]
     env = gym.make(env_id, **kwargs)
     peer = codesign_peers.PROBLEMS[name]
@@ -215,6 +235,14 @@ def bench_problem(name: str, repeats: int) -> dict[str, Any]:
         "crocoddyl_ddp": int(solver.iter),
     }
     own_native = None
+    if baseline is not None:
+        before = baseline(env)
+        res_before = before.plan()
+        if not np.array_equal(res_before.controls, res.controls):
+            print(f"{name}: the baseline's controls differ from ours", file=sys.stderr)
+        j["ours_baseline"] = codesign_peers.rescore(peer, design, res_before.controls).J
+        iterations["ours_baseline"] = int(res_before.iterations)
+        solvers["ours_baseline"] = before.plan
     if env.unwrapped.twin.system.nu == env.unwrapped.twin.system.nx // 2:
         native = crocoddyl_native_problem(env)
         native_solver = crocoddyl_solve(native, 200)
@@ -261,13 +289,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=15, help="warm repeats per solver (median)")
     parser.add_argument("--problems", nargs="+", default=list(PROBLEMS), choices=list(PROBLEMS))
     parser.add_argument("--no-json", action="store_true", help="do not write bench/ilqr_peers.json")
+    parser.add_argument(
+        "--baseline", type=Path, default=None, help="a checkout (git worktree) whose ILQR is timed alongside"
+    )
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error(f"--repeats must be >= 1, got {args.repeats}")
     import torch
 
     torch.set_num_threads(1)
-    rows = [bench_problem(name, args.repeats) for name in args.problems]
+    baseline = load_baseline(args.baseline) if args.baseline is not None else None
+    rows = [bench_problem(name, args.repeats, baseline) for name in args.problems]
     print("| problem | solver | J (re-scored) | iterations | warm solve | / Crocoddyl DDP (same problem) |")
     print("|---|---|---|---|---|---|")
     for r in rows:
@@ -279,7 +311,11 @@ def main(argv: list[str] | None = None) -> None:
                 f"| {ms / r['warm_ms']['crocoddyl_ddp']:.2f} |"
             )
     if not args.no_json:
-        out = {"versions": versions(), "results": rows}
+        out = {
+            "versions": versions(),
+            "baseline": None if args.baseline is None else str(args.baseline),
+            "results": rows,
+        }
         (HERE / "ilqr_peers.json").write_text(json.dumps(out, indent=1) + "\n")
 
 
