@@ -83,7 +83,7 @@ from pendular_envs.designs import Design
 from pendular_envs.kernels import Kernels, constant_cost_hessians, kernels
 
 from .base import Planner, unwrap, vector_envs
-from .ilqr_backward import augment, backward
+from .ilqr_backward import Workspaces, augment, backward
 from .ilqr_linesearch import ForwardPass, Limits
 from .ilqr_problem import (
     Members,
@@ -136,6 +136,7 @@ class ILQR(Planner):
         self._own_hessians: dict[int, dict[str, Any]] = {}
         self._kernel_cache: dict[str, tuple[Any, Kernels | None]] = {}
         self._forward_pass: ForwardPass | None = None
+        self._workspaces = Workspaces()  # LQ buffers, reused by consecutive solves of one shape
         self._episode: dict[str, Any] = {}
         self._prepare()
 
@@ -210,6 +211,7 @@ class ILQR(Planner):
         state = self.__dict__.copy()
         state["_kernel_cache"] = {}
         state["_forward_pass"] = None
+        state["_workspaces"] = Workspaces()
         return state
 
     def _settings_as_dict(self) -> dict[str, Any]:
@@ -391,6 +393,7 @@ class ILQR(Planner):
         new = super().bind(env)
         assert isinstance(new, ILQR)
         new._kernel_cache = dict(self._kernel_cache)  # the copy looks kernels up on its own
+        new._workspaces = Workspaces()  # and computes in its own buffers
         return new
 
     def _new_episode(self) -> None:
@@ -525,9 +528,9 @@ class ILQR(Planner):
             k: v if k.startswith("lf_") else np.broadcast_to(v, (batch, horizon) + v.shape[2:])
             for k, v in deriv.items()
         }
-        fa, la, p_final = augment(expand)
+        fa, la, p_final = augment(expand, self._workspaces)
         mu = np.zeros(batch)
-        bw = backward(fa, la, p_final, mu, nx, nu, None, None)
+        bw = backward(fa, la, p_final, mu, nx, nu, None, None, self._workspaces)
         xbar = np.broadcast_to(target, (batch, horizon + 1, nx))
         ubar = np.zeros((batch, horizon, nu))
         members = Members(x0=problem.x0, fields=problem.fields, raw_design=problem.raw_design, index=np.arange(batch))
@@ -544,6 +547,7 @@ class ILQR(Planner):
             derivatives=self._derivatives,
             forward=self._forward(),
             settings_info=self._settings_as_dict(),
+            workspaces=self._workspaces,
         )
         return solve(model, problem, starts, max_iterations)
 

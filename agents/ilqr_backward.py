@@ -66,17 +66,23 @@ class Workspace:
 
 
 class Workspaces:
-    """The :class:`Workspace` of each shape a solver has met (a few: its members get pruned)."""
+    """The :class:`Workspace` of each shape met lately (a planner's solves meet a few: 1-3
+    members of one horizon), the oldest dropped beyond ``keep`` shapes; a workspace of more
+    than ``retain_elements`` elements per buffer is held only until another shape is asked for
+    (a big batch's buffers are not kept alive between solves)."""
 
-    def __init__(self, keep: int = 4) -> None:
+    def __init__(self, keep: int = 4, retain_elements: int = 100_000) -> None:
         self._by_shape: dict[tuple[int, int, int, int], Workspace] = {}
         self._keep = keep
+        self._retain = retain_elements
 
     def get(self, horizon: int, m: int, nx: int, nu: int) -> Workspace:
         key = (horizon, m, nx, nu)
         ws = self._by_shape.get(key)
         if ws is None:
-            if len(self._by_shape) >= self._keep:
+            for k in [k for k, w in self._by_shape.items() if w.qall.size > self._retain]:
+                del self._by_shape[k]
+            while len(self._by_shape) >= self._keep:
                 self._by_shape.pop(next(iter(self._by_shape)))
             ws = self._by_shape[key] = Workspace(horizon, m, nx, nu)
         return ws

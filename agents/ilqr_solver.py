@@ -52,6 +52,8 @@ class SolverModel:
     forward: ForwardPass
     #: the settings as a dict, reported in ``info["settings"]`` (copied per result)
     settings_info: dict[str, Any] = field(default_factory=dict)
+    #: buffers of the LQ subproblem and the Riccati pass (the planner's, kept between solves)
+    workspaces: Workspaces = field(default_factory=Workspaces)
 
 
 def solve(
@@ -91,7 +93,7 @@ def solve(
     active = np.isfinite(cost)
     gains = np.zeros((n_members, horizon, nu, nx + 1))
     steps = np.asarray(s.step_sizes, dtype=np.float64)
-    workspaces = Workspaces()  # the LQ buffers of each number of active members
+    workspaces = model.workspaces
 
     while True:
         active &= iterations < max_iterations
