@@ -150,6 +150,8 @@ def policy_rollout(
             total, xs, us = generic_rollout(b.step_cost, b.final, *args, None, None)
     except (OverflowError, ValueError, ZeroDivisionError):
         return PolicyRollout(math.inf, np.full(np.shape(states), np.nan), np.full(np.shape(controls), np.nan))
-    xs_a, us_a = np.asarray(xs, dtype=np.float64), np.asarray(us, dtype=np.float64)
+    # the rollouts return flat lists, step after step
+    xs_a = np.asarray(xs, dtype=np.float64).reshape(np.shape(states))
+    us_a = np.asarray(us, dtype=np.float64).reshape(np.shape(controls))
     finite = math.isfinite(total) and bool(np.all(np.isfinite(xs_a)))
     return PolicyRollout(float(total) if finite else math.inf, xs_a, us_a)
