@@ -71,7 +71,7 @@ class Workspaces:
     than ``retain_elements`` elements per buffer is held only until another shape is asked for
     (a big batch's buffers are not kept alive between solves)."""
 
-    def __init__(self, keep: int = 4, retain_elements: int = 100_000) -> None:
+    def __init__(self, keep: int = 4, retain_elements: int = 20_000) -> None:
         self._by_shape: dict[tuple[int, int, int, int], Workspace] = {}
         self._keep = keep
         self._retain = retain_elements

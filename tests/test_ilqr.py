@@ -256,6 +256,28 @@ def test_batched_equals_individual_and_deterministic():
     np.testing.assert_allclose(res.states[:, 0], x0)
 
 
+def test_buffers_reused_across_solves_give_the_bits_of_a_fresh_planner():
+    # the planner keeps its LQ/Riccati buffers between solves (per shape): solving other designs,
+    # another batch size and a box-constrained problem in between must not leak into a solve
+    env = gym.make("pendular/Acrobot-v0", preset="authors-code", horizon=20)
+    agent = ILQR(env)
+    first = agent.plan()
+    agent.plan(design={"m1": np.array([3.0, 5.0]), "l1": np.array([0.8, 1.2])})
+    agent.plan(design={"m1": 2.0}, x0=np.array([3.0, 0.1, 0.0, 0.0]))
+    again = agent.plan()
+    fresh = ILQR(env).plan()
+    for res in (again, fresh):
+        assert res.cost == first.cost
+        np.testing.assert_array_equal(res.controls, first.controls)
+        np.testing.assert_array_equal(res.gains, first.gains)
+    bounded = ILQR(env, control_limits=(-2.0, 2.0))
+    b1 = bounded.plan()
+    bounded.plan(design={"m1": 2.0})
+    b2 = bounded.plan()
+    assert b2.cost == b1.cost and np.all(np.abs(b2.controls) <= 2.0)
+    np.testing.assert_array_equal(b2.gains, b1.gains)
+
+
 def test_batched_acrobot_solves_are_bit_identical_to_individual_ones():
     # A batch this size runs its line search on NumPy arrays, individual solves on Python
     # floats; both evaluate the same traced operations in the same order, so every
