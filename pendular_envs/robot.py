@@ -229,6 +229,11 @@ class Robot:
             raise ValueError(f"{self.name}: start must have {2 * n} entries")
         if self.default_preset is not None and self.default_preset not in self.presets:
             raise ValueError(f"{self.name}: default_preset {self.default_preset!r} is not a preset")
+        if self.codesign.constraint not in self.constraint_names():
+            raise ValueError(
+                f"{self.name}: codesign.constraint {self.codesign.constraint!r} is not one of its constraint presets "
+                f"{list(self.constraint_names())}: declare it in constraints= or name another in CodesignDefaults"
+            )
 
     @property
     def nx(self) -> int:

@@ -16,7 +16,9 @@ import torch
 
 from pendular_envs import ROBOTS
 
-NEW = ["pendubot", "double_pendulum", "cartpole", "furuta"]
+#: every robot after the paper's two (whose tasks are the paper's, tests/test_reproduce.py): a robot
+#: added later goes through the swing-up, MPPI, RL and GIF tests below at once
+NEW = [name for name in ROBOTS if name not in ("pendulum", "acrobot")]
 
 
 @pytest.mark.parametrize("name", NEW)

@@ -104,10 +104,11 @@ def test_design_conditioned_wrapper(name):
             expected = twin.step(x, torch.as_tensor(torque), design)
             np.testing.assert_allclose(base.state, expected.numpy(), rtol=1e-12, atol=1e-12)
             x = expected
-        # a different design would not match: the check can tell designs apart
-        first = design.names()[0]
-        other = twin.step(x, torch.zeros(nu), design.replace(**{first: 0.5 * getattr(design, first)}))
-        assert not np.allclose(other.numpy(), twin.step(x, torch.zeros(nu), design).numpy())
+        # a different design would not match: the check can tell designs apart (under a torque: a
+        # uniform rod's unforced motion does not depend on its mass)
+        first, push = design.names()[0], torch.ones(nu)
+        other = twin.step(x, push, design.replace(**{first: 0.5 * getattr(design, first)}))
+        assert not np.allclose(other.numpy(), twin.step(x, push, design).numpy())
     assert len({tuple(d.to_dict().values()) for d in seen}) == 4  # a new design every episode
 
 

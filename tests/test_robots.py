@@ -129,3 +129,12 @@ def test_pickled_robot_is_the_registered_one():
         assert pickle.loads(pickle.dumps(robot)) is robot
         system = System(robot, robot.constants_cls())
         assert pickle.loads(pickle.dumps(system)) == system
+
+
+def test_a_declaration_whose_codesign_default_names_no_preset_is_refused():
+    # (a new robot copied from one with a "paper" preset, its constraints not copied along)
+    robot = ROBOTS["cartpole"]
+    with pytest.raises(ValueError, match=r"cartpole: codesign.constraint 'paper' is not one of its constraint presets"):
+        dataclasses.replace(robot, constraints={})
+    none = dataclasses.replace(robot, constraints={}, codesign=pendular_envs.CodesignDefaults(1, 0.1, "none"))
+    assert none.constraint_names() == ("none",)
