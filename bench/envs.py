@@ -42,7 +42,10 @@ def time_steps(env: gym.Env, actions: list) -> float:
     env.reset(seed=0)
     start = time.perf_counter()
     for a in actions:
-        _, _, terminated, truncated, _ = env.step(a)
+        try:
+            _, _, terminated, truncated, _ = env.step(a)
+        except FloatingPointError:  # pendular_envs.DivergenceError: full-torque random actions
+            terminated = True  # overflow the acrobot in 3 of 300 episodes; a new episode, as at its end
         if terminated or truncated:
             env.reset()
     return len(actions) / (time.perf_counter() - start)

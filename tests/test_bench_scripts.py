@@ -58,3 +58,15 @@ def test_peers_rescorer_is_an_independent_oracle_of_the_planning_problem(name: s
     assert peers.rescore(problem, problem.initial, res.controls).constraint_residual == 0.0
     moved = dict(problem.initial, **{next(iter(problem.initial)): 0.5 * next(iter(problem.initial.values()))})
     assert peers.rescore(problem, moved, res.controls).constraint_residual > 0.1
+
+
+def test_env_step_rates_go_on_past_a_diverged_episode() -> None:
+    # full-torque random actions overflow the acrobot now and then (a DivergenceError): the timing
+    # loop starts a new episode, as at an episode's end, instead of stopping the benchmark
+    import gymnasium as gym
+    import numpy as np
+
+    envs = _load("envs")
+    env = gym.make("pendular/Acrobot-v0", m1=0.05, m2=0.05, l1=0.1, l2=0.1)  # a tiny arm: diverges at once
+    actions = [np.array([50.0 if t % 2 else -50.0]) for t in range(200)]
+    assert envs.time_steps(env, actions) > 0
