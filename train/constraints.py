@@ -86,6 +86,10 @@ class DesignSpace:
     free_lower: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     free_upper: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     _invariant_fns: Any = field(repr=False, default_factory=dict)
+    #: recent ``numpy_design``/``designs`` results by ``phi``'s bytes: a co-design iteration maps
+    #: the same rows several times (warm start, solve, gradient), each through torch and two
+    #: validations; the cached designs' arrays are read-only
+    _cache: dict[Any, Any] = field(repr=False, compare=False, default_factory=dict)
 
     @property
     def dim(self) -> int:
@@ -103,15 +107,39 @@ class DesignSpace:
         return self.design_cls(**clamped)
 
     def numpy_design(self, phi: np.ndarray) -> Design:
-        """Design with NumPy fields of shape ``(N,)`` for the rows of ``phi (N, k)`` (no gradient)."""
-        with torch.no_grad():
-            d = self.to_design(torch.as_tensor(phi, dtype=torch.float64))
-        return self.design_cls(**{n: getattr(d, n).numpy().copy() for n in d.names()})
+        """Design with NumPy fields of shape ``(N,)`` for the rows of ``phi (N, k)`` (no gradient;
+        the arrays are read-only)."""
+        key = ("numpy", *self._key(phi))
+        hit = self._cache.get(key)
+        if hit is None:
+            with torch.no_grad():
+                d = self.to_design(torch.as_tensor(phi, dtype=torch.float64))
+            fields = {n: getattr(d, n).numpy().copy() for n in d.names()}
+            for v in fields.values():
+                v.setflags(write=False)
+            hit = self._remember(key, self.design_cls(**fields))
+        return hit
 
     def designs(self, phi: np.ndarray) -> list[Design]:
         """Float designs, one per row of ``phi (N, k)``."""
-        batch = self.numpy_design(phi)
-        return [self.design_cls(**{n: float(getattr(batch, n)[i]) for n in batch.names()}) for i in range(len(phi))]
+        key = ("floats", *self._key(phi))
+        hit = self._cache.get(key)
+        if hit is None:
+            batch = self.numpy_design(phi)
+            rows = [self.design_cls(**{n: float(getattr(batch, n)[i]) for n in batch.names()}) for i in range(len(phi))]
+            hit = self._remember(key, tuple(rows))
+        return list(hit)
+
+    @staticmethod
+    def _key(phi: Any) -> tuple[Any, ...]:
+        a = np.ascontiguousarray(phi, dtype=np.float64)
+        return a.shape, a.tobytes()
+
+    def _remember(self, key: Any, value: Any) -> Any:
+        if len(self._cache) >= 64:
+            self._cache.clear()
+        self._cache[key] = value
+        return value
 
     def from_design(self, design: Design) -> np.ndarray:
         """Free parameters of a (float) design, shape ``(k,)``."""
