@@ -327,7 +327,8 @@ class LocalSearch:
     """Whether a cold solve has checked the current design's control basin."""
     differences: bool = False
     """Whether the model (gradient and Hessian) comes from central differences of re-solved J*
-    instead of the envelope gradient: switched on after two rejected steps in a row. Where the
+    instead of the envelope gradient: switched on after two rejected steps in a row of a fresh
+    model, or when re-solved J* does not confirm a bound the envelope gradient holds. Where the
     control problem is stiff (a light, short pendulum) J* is accurate to rounding while the
     envelope gradient is not (controls 5e-9 apart that agree in J* to 1e-15 gave dJ*/dl = -0.91
     and +0.09), and only the differences then point downhill."""
@@ -838,7 +839,7 @@ class CoDesign:
             # (the trust radius) whose modified secant then gives the curvature exactly for a
             # cubic; differences only if that step fails.  With several, a secant learns one
             # direction per step, and the differences' k solves pay (all-free pendulum 15 vs 39
-            # solves, acrobot 115 vs 96 solves but 3.0 vs 8.1 s)
+            # solves, acrobot 115 vs 96 solves but 3.0 vs 8.1 s, measured side by side)
             scale = float(np.max(np.abs(grad_z[free]), initial=0.0))
             search.hessian = (np.eye(phi.shape[0]) * max(scale, 1e-300)).tolist()
             search.hessian_source, search.hessian_known = "scaled identity", free.tolist()
