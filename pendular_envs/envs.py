@@ -368,7 +368,12 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
         from .rendering import Renderer
 
         if self._renderer is None:
-            self._renderer = Renderer(self.robot, human=self.render_mode == "human", fps=self.metadata["render_fps"])
+            self._renderer = Renderer(
+                self.robot,
+                human=self.render_mode == "human",
+                fps=self.metadata["render_fps"],
+                state_limits=self.state_limits,
+            )
         image = self._renderer.draw(self._state, self._design, self.system.target, self.system.constants)
         # Gymnasium's convention: "human" shows the frame in a window and returns None
         return None if self.render_mode == "human" else image

@@ -146,12 +146,21 @@ class Renderer:
 
     ``draw(state, design, target) -> (H, W, 3) uint8``: the robot in ``state``
     with ``design`` (a design dataclass of floats) over a faint ghost of the
-    ``target`` state (``None``: no ghost).
+    ``target`` state (``None``: no ghost).  ``state_limits``: the slides' travel drawn (the
+    cart's track; default: the robot's declared limits, an env passes its own).
     """
 
-    def __init__(self, robot: Any, human: bool = False, fps: float = 10, size: Any = FRAME_SIZE):
+    def __init__(
+        self,
+        robot: Any,
+        human: bool = False,
+        fps: float = 10,
+        size: Any = FRAME_SIZE,
+        state_limits: dict[int, tuple[float, float]] | None = None,
+    ):
         self.robot = _robot(robot)
         self.robot_name = self.robot.name
+        self.state_limits = dict(self.robot.state_limits if state_limits is None else state_limits)
         if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
             raise ValueError(f"fps must be a finite number in (0, inf), got {fps!r}")
         w, h = size
@@ -222,7 +231,7 @@ class Renderer:
         y = h // 2
         self._pygame.draw.line(surface, (225, 225, 225), (0, y), (w, y), 1)
         # a slide's documented travel (the cart's track), drawn as a darker line with end stops
-        for i, (lo, hi) in self.robot.state_limits.items():
+        for i, (lo, hi) in self.state_limits.items():
             body = self.robot.bodies[i] if i < self.robot.nq else None
             if body is None or body.joint != "slide":
                 continue
@@ -418,7 +427,7 @@ def record_episode(
         if controls.ndim != 2 or controls.shape[1] != nu or controls.shape[0] < 1:
             raise ValueError(f"controls must have shape (H, {nu}) with H >= 1, got {np.shape(policy_or_controls)}")
     fps = base.metadata.get("render_fps", 10) if fps is None else fps
-    renderer = Renderer(base.system.robot, human=False, fps=fps)
+    renderer = Renderer(base.system.robot, human=False, fps=fps, state_limits=base.state_limits)
     target = base.system.target
     obs, _ = env.reset(seed=seed, options=options)
     states, actions, rewards = [np.array(obs)], [], []

@@ -176,3 +176,21 @@ def test_draw_poses_overlays_initial_and_final(tmp_path):
         draw_poses("pendulum", [[0, 0], [1, 0]], [initial])
     with pytest.raises(ValueError, match=r"robot must be one of \[.*'acrobot'.*\] or a Robot, got 'unicycle'"):
         draw_poses("unicycle", [[0, 0]], initial)
+
+
+def test_the_drawn_track_is_the_envs_track_limit():
+    # (the frame's scale follows the declared 2 m track, so the drawn ends move with the keyword)
+    def track_ends(**kwargs):
+        env = gym.make("pendular/CartPole-v0", render_mode="rgb_array", **kwargs)
+        env.reset(seed=0)
+        image = env.render()
+        h, w = image.shape[:2]
+        gray = np.all(image[h // 2 - 6 : h // 2 + 7] == 150, axis=-1)  # the track's line and end stops
+        columns = np.flatnonzero(gray.any(axis=0))
+        return columns.min(), columns.max(), w // 2
+
+    lo, hi, centre = track_ends()
+    lo_half, hi_half, _ = track_ends(track_limit=0.5)
+    assert hi - centre == pytest.approx(centre - lo, abs=2)
+    assert hi_half - centre == pytest.approx(0.25 * (hi - centre), abs=2)
+    assert centre - lo_half == pytest.approx(0.25 * (centre - lo), abs=2)
