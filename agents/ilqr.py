@@ -89,6 +89,7 @@ from .ilqr_problem import (
     Members,
     Problem,
     controls_arg,
+    member_design,
     numpy_design,
     to_numpy,
 )
@@ -96,6 +97,7 @@ from .ilqr_rollout import Rollouts
 from .ilqr_settings import ILQRSettings, check_settings
 from .ilqr_solver import ILQRResult, SolverModel, solve
 from .linearize import linearize, tsum
+from .pumping import pumping_controls, supports_pumping
 
 DTYPE = torch.float64
 
@@ -510,10 +512,27 @@ class ILQR(Planner):
                 if clip is not None:
                     u = np.clip(u, clip[0], clip[1])
                 u = np.broadcast_to(u, (batch, horizon, nu)).copy()
+            elif kind in ("pump+", "pump-"):
+                if not supports_pumping(self.system):
+                    continue  # a model without a robot's bodies has no energy to pump
+                u = self._pump_start(problem, horizon, clip, 1.0 if kind == "pump+" else -1.0)
             else:
                 u = self._lqr_start(problem, horizon, clip)
             out.append((kind, u))
         return out
+
+    def _pump_start(self, problem: Problem, horizon: int, clip: Any, direction: float) -> np.ndarray:
+        """Energy-pumping controls (:func:`.pumping.pumping_controls`) pushing with the control
+        box's (or the env's torque limit's, else the robot's declared limit's) magnitude."""
+        system = self.system
+        if clip is not None:
+            push = np.minimum(np.abs(clip[0]), np.abs(clip[1]))
+        else:
+            push = np.array([c.limit for c in system.robot.controls], dtype=np.float64)
+        members = Members.at(problem.fields, problem.raw_design, np.arange(problem.batch))
+        designs = [member_design(members, i) for i in range(problem.batch)]
+        arrays = numpy_design(members, (problem.batch,))
+        return pumping_controls(system, problem.x0, designs, push, direction, horizon, design_arrays=arrays)
 
     def _lqr_start(self, problem: Problem, horizon: int, clip: Any) -> np.ndarray:
         """Controls of a time-varying LQR stabilizer about ``(target, u = 0)``, from ``x_0``."""

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-START_KINDS = ("zero", "lqr", "random")
+START_KINDS = ("zero", "lqr", "random", "pump+", "pump-")
 MODES = ("closed-loop", "mpc")
 DERIVATIVES = ("forward", "autograd")
 
@@ -26,8 +26,10 @@ class ILQRSettings:
     tolerance: float = 1e-7
     #: ``None`` (unconstrained, as the paper), ``"env"`` (the env's action box) or ``(lo, hi)``
     control_limits: Any = None
-    #: initial control sequences solved side by side (``"zero"``, ``"lqr"``, ``"random"``)
-    starts: tuple[str, ...] = ("zero", "lqr", "random")
+    #: initial control sequences solved side by side (``"zero"``, ``"lqr"``, ``"random"``, and
+    #: ``"pump+"``/``"pump-"``: energy pumping after a kick of that sign, :mod:`agents.pumping`;
+    #: skipped for a model that declares no robot bodies)
+    starts: tuple[str, ...] = ("zero", "lqr", "random", "pump+", "pump-")
     #: standard deviation [N m] of the ``"random"`` starts: one number, or one per ``"random"``
     #: start (cycled when there are more random starts than numbers)
     init_scale: float | tuple[float, ...] = 5.0

@@ -167,9 +167,16 @@ def solve(
     # best start per problem
     cost_ps = cost.reshape(batch, n_starts)
     safe = np.where(np.isfinite(cost_ps), cost_ps, np.inf)
-    # lowest cost; on equal costs a converged start, then the earlier one (a start pruned
-    # at exactly the cost of a converged one reached that minimum: report the converged)
-    win = np.lexsort((~converged.reshape(batch, n_starts), safe), axis=1)[:, 0]
+    # lowest cost; costs within the convergence tolerance of the lowest count as equal (two
+    # starts that converged to one minimum differ by about that much), and among equal costs
+    # a converged start wins, then the earlier one (a start pruned at the cost of a converged
+    # one reached that minimum: report the converged).  So a start added to the list changes
+    # a result only where it finds a lower minimum, not where it reaches the same one.
+    lowest = safe.min(axis=1, keepdims=True)
+    with np.errstate(invalid="ignore"):  # inf - inf where every start failed
+        equal = safe - lowest <= s.tolerance * np.maximum(np.abs(lowest), 1e-12)
+    equal |= safe == lowest
+    win = np.lexsort((~converged.reshape(batch, n_starts), ~equal), axis=1)[:, 0]
     winners = np.arange(batch) * n_starts + win
     n_hist = max(len(history[m]) for m in winners)
     hist = np.array([[history[m][min(i, len(history[m]) - 1)] for i in range(n_hist)] for m in winners])

@@ -257,8 +257,32 @@ bounds as variable bounds. ``reduced``: the one free parameter of the preset an 
 others substituted (:func:`reduced_design`), their bounds as inequality constraints."""
 
 
-def ipopt_codesign(problem: Problem, formulation: str = "full") -> Run:
+def rollout_states(problem: Problem, design: dict[str, float], controls: np.ndarray) -> np.ndarray:
+    """States ``(H+1, nx)`` of ``controls`` from the start at ``design`` on the independent model."""
+    step = step_fn(problem, np, solve=np.linalg.solve)
+    xs = [[float(v) for v in problem.start]]
+    for u in np.asarray(controls, dtype=np.float64).reshape(problem.horizon, -1):
+        xs.append([float(v) for v in step(xs[-1], [float(v) for v in u], design)])
+    return np.array(xs)
+
+
+def ipopt_codesign(
+    problem: Problem,
+    formulation: str = "full",
+    constraint: str = "paper",
+    design_guess: dict[str, float] | None = None,
+    controls_guess: np.ndarray | None = None,
+) -> Run:
+    """IPOPT's simultaneous co-design of ``problem``.
+
+    ``constraint``: ``"paper"`` (the preset's invariants held) or ``"none"`` (every design parameter
+    free in its box; ``formulation`` must be ``"full"``). Initial guess: ``design_guess`` (default the
+    initial design) and ``controls_guess`` with the states of its rollout (default: zero controls and
+    states on the straight line from the start to the target)."""
     import casadi as ca
+
+    if constraint not in ("paper", "none") or (constraint == "none" and formulation != "full"):
+        raise ValueError(f"constraint must be 'paper' or 'none' (with formulation 'full'), got {constraint!r}")
 
     t0 = time.perf_counter()
     names = list(problem.initial)
@@ -277,9 +301,10 @@ def ipopt_codesign(problem: Problem, formulation: str = "full") -> Run:
         theta = ca.MX.sym("theta", len(names))
         design = {n: theta[i] for i, n in enumerate(names)}
         ref = invariants(problem, problem.initial)
-        constraints += [(a - b, 0.0, 0.0) for a, b in zip(invariants(problem, design), ref)]
+        if constraint == "paper":
+            constraints += [(a - b, 0.0, 0.0) for a, b in zip(invariants(problem, design), ref)]
         decision, lbw, ubw = theta, [problem.bounds[n][0] for n in names], [problem.bounds[n][1] for n in names]
-        w0 = [problem.initial[n] for n in names]
+        w0 = [(design_guess or problem.initial)[n] for n in names]
     else:
         free_name = "m" if problem.robot == "pendulum" else "l1"
         decision = ca.MX.sym(free_name)
@@ -287,7 +312,7 @@ def ipopt_codesign(problem: Problem, formulation: str = "full") -> Run:
         theta = ca.vertcat(*[design[n] for n in names])
         constraints += [(design[n], *problem.bounds[n]) for n in names if n != free_name]
         lbw, ubw = [problem.bounds[free_name][0]], [problem.bounds[free_name][1]]
-        w0 = [problem.initial[free_name]]
+        w0 = [(design_guess or problem.initial)[free_name]]
     n_design = len(w0)
     defects = xs[:, 1:] - f.map(h)(xs[:, :-1], us, ca.repmat(theta, 1, h))
     cost = ca.sum2(stage.map(h)(xs[:, :-1], us)) + state_cost(problem, [xs[i, h] for i in range(nx)])
@@ -299,13 +324,18 @@ def ipopt_codesign(problem: Problem, formulation: str = "full") -> Run:
     # bound_relax_factor 0: IPOPT otherwise may end 1e-8 (relative) outside a design bound
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.bound_relax_factor": 0.0}
     solver = ca.nlpsol("codesign", "ipopt", {"x": w, "f": cost, "g": g}, opts)
-    guess = np.linspace(problem.start, problem.target, h + 1)  # (h+1, nx), straight line
+    guess = None if controls_guess is None else rollout_states(problem, design_guess or problem.initial, controls_guess)
+    if guess is None or not np.all(np.isfinite(guess)):
+        guess = np.linspace(problem.start, problem.target, h + 1)  # (h+1, nx), straight line
+        u_guess = np.zeros(nu * h)
+    else:
+        u_guess = np.asarray(controls_guess, dtype=np.float64).reshape(-1)
     lo, hi = np.full((h + 1, nx), -np.inf), np.full((h + 1, nx), np.inf)
     lo[0] = hi[0] = problem.start  # x_0 fixed by its bounds
     # ca.vec stacks columns: x_0 (all components), x_1, ... = the rows of these (h+1, nx) arrays
     lbw += lo.reshape(-1).tolist() + [-np.inf] * (nu * h)
     ubw += hi.reshape(-1).tolist() + [np.inf] * (nu * h)
-    w0 += guess.reshape(-1).tolist() + [0.0] * (nu * h)
+    w0 += guess.reshape(-1).tolist() + u_guess.tolist()
     t1 = time.perf_counter()
     sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
     t2 = time.perf_counter()

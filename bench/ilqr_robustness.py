@@ -5,6 +5,7 @@ Usage::
     .venv/bin/python bench/ilqr_robustness.py                 # the full problem set
     .venv/bin/python bench/ilqr_robustness.py --quick         # 6 problems per family
     .venv/bin/python bench/ilqr_robustness.py --json bench/ilqr_robustness.json
+    .venv/bin/python bench/ilqr_robustness.py --reuse FILE --baseline starts='["zero","lqr","random"]'
 
 A problem is a robot, a horizon, a design and a start state.  The families below cover
 designs across the co-design bounds (log-uniform, on the paper's constraint surfaces and
@@ -15,6 +16,10 @@ seeded Gaussian controls of several scales, every start solved without pruning a
 a high iteration cap.  A **miss** is a default solve more than ``--rtol`` (relative) above
 the best known cost.  Problems are drawn from a seeded generator (``--seed``), so a run
 is reproducible; another seed gives a fresh, held-back set.
+
+``--baseline NAME=VALUE`` also solves every family with a second planner (the default's
+settings with these changed) in the same run: its misses against the same best known costs,
+and the time ratio default / baseline, from ``--repeats`` alternating timed calls (medians).
 """
 
 from __future__ import annotations
@@ -88,7 +93,11 @@ class FamilyResult:
     default: list[float] = field(default_factory=list)
     #: which start found the best known cost (``"default"``: the default planner)
     found_by: list[str] = field(default_factory=list)
-    #: wall time of the default's batched call and of the reference
+    #: the baseline planner's costs, misses and the time ratio default / baseline (``--baseline``)
+    baseline: list[float] = field(default_factory=list)
+    baseline_misses: int = 0
+    time_ratio: float = math.nan
+    #: wall time of the default's batched call (median of ``--repeats``) and of the reference
     default_seconds: float = 0.0
     reference_seconds: float = 0.0
     #: ILQR.plan_path over the family's designs in order along their constraint curve
@@ -189,10 +198,20 @@ def run_family(fam: Family, n: int, rng: np.random.Generator, args: argparse.Nam
 
     env, design, x0 = draw_problems(fam, n, rng)
     planner = ILQR(env, **args.settings)
-    planner.plan(x0=x0[:2], design={k: v[:2] for k, v in design.items()})  # warm-up
-    t = time.perf_counter()
-    default = np.asarray(planner.plan(x0=x0, design=design).cost, dtype=np.float64)
-    t_default = time.perf_counter() - t
+    planners = {"default": planner}
+    if args.baseline_settings:
+        planners["baseline"] = ILQR(env, **{**args.settings, **args.baseline_settings})
+    times: dict[str, list[float]] = {k: [] for k in planners}
+    costs: dict[str, np.ndarray] = {}
+    for p in planners.values():
+        p.plan(x0=x0[:2], design={k: v[:2] for k, v in design.items()})  # warm-up
+    for _ in range(args.repeats):
+        for name, p in planners.items():  # alternating: load drifts hit both alike
+            t = time.perf_counter()
+            costs[name] = np.asarray(p.plan(x0=x0, design=design).cost, dtype=np.float64)
+            times[name].append(time.perf_counter() - t)
+    default = costs["default"]
+    t_default = statistics.median(times["default"])
     path: np.ndarray | None = None
     t_path = 0.0
     if fam.designs == "constraint" and fam.starts == "task":
@@ -212,6 +231,9 @@ def run_family(fam: Family, n: int, rng: np.random.Generator, args: argparse.Nam
         ref, found = reference(env, x0, design, args)
     t_ref = time.perf_counter() - t
     best = np.minimum(ref, np.where(np.isfinite(default), default, np.inf))
+    baseline = costs.get("baseline")
+    if baseline is not None:
+        best = np.minimum(best, np.where(np.isfinite(baseline), baseline, np.inf))
     if path is not None:
         best = np.minimum(best, np.where(np.isfinite(path), path, np.inf))
     gaps = default / best - 1.0
@@ -228,6 +250,9 @@ def run_family(fam: Family, n: int, rng: np.random.Generator, args: argparse.Nam
         path_gaps=path_gaps,
         path_misses=sum(g > args.rtol for g in path_gaps),
         path_seconds=t_path,
+        baseline=[] if baseline is None else baseline.tolist(),
+        baseline_misses=0 if baseline is None else int(np.sum(baseline / best - 1.0 > args.rtol)),
+        time_ratio=math.nan if baseline is None else t_default / statistics.median(times["baseline"]),
         default_seconds=t_default,
         reference_seconds=t_ref,
     )
@@ -244,6 +269,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--reference-seeds", type=int, default=4, help="random starts per scale")
     parser.add_argument("--reference-iterations", type=int, default=400)
     parser.add_argument("--setting", action="append", default=[], metavar="NAME=VALUE", help="ILQR setting")
+    parser.add_argument(
+        "--baseline", action="append", default=[], metavar="NAME=VALUE", help="ILQR setting of a baseline planner"
+    )
+    parser.add_argument("--repeats", type=int, default=1, help="timed calls per planner and family (medians)")
     parser.add_argument("--json", type=Path, default=None, help="write the numbers to this file")
     parser.add_argument(
         "--reuse", type=Path, default=None, help="take the best known costs from an earlier --json of the same set"
@@ -257,10 +286,11 @@ def main(argv: list[str] | None = None) -> None:
         args.previous = {f["name"]: f for f in old["families"]}
     if args.quick:
         args.problems, args.reference_seeds = 6, 2
-    args.settings = {}
-    for item in args.setting:
-        name, _, value = item.partition("=")
-        args.settings[name] = json.loads(value)
+    args.settings, args.baseline_settings = {}, {}
+    for items, out in ((args.setting, args.settings), (args.baseline, args.baseline_settings)):
+        for item in items:
+            name, _, value = item.partition("=")
+            out[name] = json.loads(value)
 
     import torch
 
@@ -268,7 +298,8 @@ def main(argv: list[str] | None = None) -> None:
     rng = np.random.default_rng(args.seed)
     chosen = range(len(FAMILIES)) if args.families is None else args.families
     results = []
-    print(f"{'family':44s} {'misses':>7s} {'max gap':>9s} {'mean gap':>9s} {'default':>8s} {'ref':>7s}")
+    head = f"{'family':44s} {'misses':>7s} {'max gap':>9s} {'mean gap':>9s} {'default':>8s} {'ref':>7s}"
+    print(head + ("  baseline misses, time ratio" if args.baseline_settings else ""))
     for index, fam in enumerate(FAMILIES):
         if index not in chosen:
             # draw its problems anyway: every family gets the same problems whichever run
@@ -278,7 +309,8 @@ def main(argv: list[str] | None = None) -> None:
         results.append(r)
         print(
             f"{r.name:44s} {r.misses:3d}/{r.problems:<3d} {max(r.gaps):9.2e} {statistics.fmean(r.gaps):9.2e} "
-            f"{r.default_seconds:7.2f}s {r.reference_seconds:6.1f}s",
+            f"{r.default_seconds:7.2f}s {r.reference_seconds:6.1f}s"
+            + (f"  {r.baseline_misses:3d}/{r.problems:<3d} {r.time_ratio:6.2f}x" if r.baseline else ""),
             flush=True,
         )
         if r.path_gaps:
@@ -298,6 +330,10 @@ def main(argv: list[str] | None = None) -> None:
         f"default {sum(r.default_seconds for r in results):.2f} s in all",
         file=sys.stdout,
     )
+    if args.baseline_settings:
+        ratio = sum(r.default_seconds for r in results) / sum(r.default_seconds / r.time_ratio for r in results)
+        base_misses = sum(r.baseline_misses for r in results)
+        print(f"baseline: {base_misses}/{total} misses; time default / baseline {ratio:.2f}x")
 
 
 if __name__ == "__main__":

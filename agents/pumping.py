@@ -1,0 +1,147 @@
+"""Energy-pumping initial controls: swing-up guesses for any robot of this package.
+
+A swing-up's cost landscape has one local minimum per swing strategy (how many swings, which
+way round), and a multi-start iLQR finds a good one only from a start that already swings.
+Zero controls, an LQR stabilizer's or random ones often do not: on bench/ilqr_robustness.py's
+192 problems most of the default's misses were designs where none of those starts pumped
+enough energy in the right rhythm.  This module rolls out the classic energy-pumping law
+
+    u_j = L sat(gain (E* - E) / |E* - E_0|) sign(qdot_j)       (after a kick of +-L)
+
+on the model: each actuated joint pushes along its own velocity while the mechanical energy
+``E`` (:func:`pendular_envs.kinematics.energy` of the body tree, every ``ENERGY_STRIDE`` steps) is below the
+target state's ``E*`` and brakes above it, so the swing grows to the target's energy level and
+stays there.  (Tracking ``E`` by the controls' work instead is cheaper but wrong for the
+paper's explicit-Euler pendulum, whose integrator adds energy every step.)  The rollout runs on
+Python floats, the step on the traced straight-line kernel.  The initial kick's sign picks the
+direction of the first swing; both signs are separate starts.  Where the push is far above the
+robot's gravity torque (a light, short pendulum against 50 N m) the kick alone overshoots the
+target energy and the law does not settle; the start is still a swing for the iLQR to refine.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from pendular_envs import kinematics
+from pendular_envs.kernels import bind, kernels
+
+#: steps of the initial full push that picks the swing direction
+KICK_STEPS = 3
+#: the push is full until the energy is within 1 / GAIN of its initial deficit from the target,
+#: proportional to the deficit inside that band (a saturation: plain arithmetic, so the float
+#: and the array rollouts give the same bits, and batched solves equal individual ones)
+GAIN = 5.0
+#: the energy (the costly part: the body tree's kinematics) is evaluated every this many steps
+#: and the push's size held in between; its direction follows the joint velocity every step
+ENERGY_STRIDE = 3
+
+
+def supports_pumping(system: Any) -> bool:
+    """Whether ``system`` declares what the law needs: a robot with bodies (for the energy)
+    and controls on named joints."""
+    robot = getattr(system, "robot", None)
+    return bool(getattr(robot, "bodies", None)) and bool(getattr(robot, "controls", None))
+
+
+def pumping_controls(
+    system: Any,
+    x0: np.ndarray,
+    designs: list[Any],
+    limit: np.ndarray,
+    direction: float,
+    horizon: int,
+    design_arrays: Any = None,
+) -> np.ndarray:
+    """Controls ``(B, horizon, nu)`` of the energy-pumping law from each ``x0[b]`` at ``designs[b]``.
+
+    ``limit (nu,)``: the push ``L`` of each control (positive); ``direction``: the sign of the
+    initial kick.  ``design_arrays``: the same designs as one object of ``(B,)`` arrays; given
+    and ``B > FLOAT_MAX``, all problems are rolled out at once on NumPy arrays (the same
+    operations in the same order as the float path: the same bits).  A rollout that leaves the finite numbers keeps
+    zero controls from there on.
+    """
+    push = np.broadcast_to(np.asarray(limit, dtype=np.float64), (len(system.robot.controls),))
+    if design_arrays is not None and x0.shape[0] > FLOAT_MAX:
+        return _pump_arrays(system, x0, design_arrays, push, direction, horizon)
+    return np.stack([_pump_floats(system, x0[b], d, push, direction, horizon) for b, d in enumerate(designs)])
+
+
+#: batches up to this size are rolled out problem by problem on Python floats
+FLOAT_MAX = 4
+
+
+def _pump_floats(system: Any, x0: np.ndarray, design: Any, push: np.ndarray, direction: float, horizon: int) -> Any:
+    robot = system.robot
+    nq = x0.shape[-1] // 2
+    joints = [nq + c.joint for c in robot.controls]
+    pushes = [float(p) for p in push]
+    out = np.zeros((horizon, len(joints)))
+    x = tuple(float(v) for v in x0)
+    e_target = _total(kinematics.energy(robot, tuple(float(v) for v in system.target), design, system.constants))
+    scale = max(abs(e_target - _total(kinematics.energy(robot, x, design, system.constants))), 1e-9)
+    bound = bind(system, kernels(system, "math"), design)
+    for t in range(horizon):
+        if t < KICK_STEPS:
+            u = tuple(direction * p for p in pushes)
+        else:
+            if (t - KICK_STEPS) % ENERGY_STRIDE == 0:
+                e = _total(kinematics.energy(robot, x, design, system.constants))
+                drive = min(max(GAIN * (e_target - e) / scale, -1.0), 1.0)
+            u = tuple(p * drive * _sign(x[j]) for p, j in zip(pushes, joints))
+        try:
+            xn = tuple(bound.step(x, u, bound.h))
+        except (OverflowError, ValueError, ZeroDivisionError):
+            break
+        if not all(math.isfinite(v) for v in xn):
+            break
+        out[t] = u
+        x = xn
+    return out
+
+
+def _pump_arrays(system: Any, x0: np.ndarray, design: Any, push: np.ndarray, direction: float, horizon: int) -> Any:
+    robot = system.robot
+    n, nx = x0.shape
+    nq = nx // 2
+    joints = [nq + c.joint for c in robot.controls]
+    out = np.zeros((n, horizon, len(joints)))
+    x = tuple(x0[:, i].copy() for i in range(nx))
+    target = tuple(np.full(n, float(v)) for v in system.target)
+    e_target = _total_array(kinematics.energy(robot, target, design, system.constants), n)
+    scale = np.maximum(np.abs(e_target - _total_array(kinematics.energy(robot, x, design, system.constants), n)), 1e-9)
+    bound = bind(system, kernels(system, "numpy"), design)
+    alive = np.ones(n, dtype=bool)
+    with np.errstate(all="ignore"):
+        for t in range(horizon):
+            if t < KICK_STEPS:
+                u = tuple(np.full(n, direction * p) for p in push)
+            else:
+                if (t - KICK_STEPS) % ENERGY_STRIDE == 0:
+                    e = _total_array(kinematics.energy(robot, x, design, system.constants), n)
+                    drive = np.minimum(np.maximum(GAIN * (e_target - e) / scale, -1.0), 1.0)
+                u = tuple(p * drive * np.sign(x[j]) for p, j in zip(push, joints))
+            xn = tuple(np.broadcast_to(v, (n,)) for v in bound.step(x, u, bound.h))
+            alive &= np.all(np.isfinite(np.stack(xn)), axis=0) & np.all(np.isfinite(np.stack(u)), axis=0)
+            out[:, t] = np.where(alive[:, None], np.stack(u, axis=-1), 0.0)
+            # a diverged problem keeps a finite state (its controls are zero from here on)
+            x = tuple(np.where(alive, v, 0.0) for v in xn)
+    return out
+
+
+def _total(e: Any) -> float:
+    return float(e.kinetic + e.potential)
+
+
+def _total_array(e: Any, n: int) -> np.ndarray:
+    return np.broadcast_to(np.asarray(e.kinetic + e.potential, dtype=np.float64), (n,))
+
+
+def _sign(v: float) -> float:
+    return 1.0 if v > 0 else -1.0 if v < 0 else 0.0
+
+
+__all__ = ["ENERGY_STRIDE", "FLOAT_MAX", "GAIN", "KICK_STEPS", "pumping_controls", "supports_pumping"]

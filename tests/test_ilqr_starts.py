@@ -1,0 +1,66 @@
+"""The iLQR's energy-pumping starts (agents/pumping.py) and the multi-start's tie rule."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from pendular.agents import ILQR
+from pendular.agents.pumping import KICK_STEPS, pumping_controls
+
+import pendular_envs  # noqa: F401  (registers the envs)
+from pendular_envs import kinematics
+
+OLD_STARTS = ("zero", "lqr", "random")
+
+
+def total_energy(system, x, design) -> float:
+    e = kinematics.energy(system.robot, tuple(float(v) for v in x), design, system.constants)
+    return float(e.kinetic + e.potential)
+
+
+# designs whose gravity torque m g l (19.6, 29.4 and 118 N m) is of the order of the push (50 N m)
+# or above it (then only pumping swings it up); far below it the kick alone overshoots the
+# target energy and the law does not settle (the start is still a swing for the iLQR to refine)
+@pytest.mark.parametrize("design", [{"m": 1.0, "l": 2.0}, {"m": 2.0, "l": 1.5}, {"m": 8.0, "l": 1.5}])
+def test_pumping_controls_swing_the_pendulum_up_to_the_target_energy(design):
+    env = gym.make("pendular/Pendulum-v0", **design)
+    base = env.unwrapped
+    system = base.system
+    push = np.asarray(base.action_space.high, dtype=np.float64)
+    e_target = total_energy(system, system.target, base.design)
+    e_start = total_energy(system, system.start, base.design)
+    controls = {}
+    for direction in (1.0, -1.0):
+        u = pumping_controls(system, np.array([system.start]), [base.design], push, direction, system.horizon)[0]
+        controls[direction] = u
+        np.testing.assert_array_equal(u[:KICK_STEPS], np.broadcast_to(direction * push, (KICK_STEPS, push.size)))
+        assert np.all(np.abs(u) <= push)
+        # oracle: the env's own rollout of these controls, energy from the body tree
+        env.reset()
+        energies = [e_start]
+        for ut in u:
+            env.step(ut)
+            energies.append(total_energy(system, base.state, base.design))
+        # from hanging at rest to the upright state's energy level, and held near it (the
+        # median over the second half of the horizon)
+        assert e_start < e_target
+        held = float(np.median(energies[len(energies) // 2 :]))
+        assert abs(held - e_target) <= 0.05 * (e_target - e_start)
+    # from rest at the bottom the two directions mirror
+    np.testing.assert_allclose(controls[-1.0], -controls[1.0], rtol=0, atol=1e-9)
+
+
+def test_added_starts_keep_the_results_where_they_reach_the_same_minimum():
+    # the paper problems: the pump starts reach the same minima as the LQR start (pendulum:
+    # 1207.17296053 from pump+, 2e-9 below LQR's 1207.17296263, within the convergence
+    # tolerance); the earlier start's result is kept bit for bit
+    for env in (
+        gym.make("pendular/Pendulum-v0", horizon=49),
+        gym.make("pendular/Acrobot-v0", preset="authors-code", horizon=49),
+        gym.make("pendular/Acrobot-v0"),
+    ):
+        new, old = ILQR(env).plan(), ILQR(env, starts=OLD_STARTS).plan()
+        assert new.info["start_costs"].shape == (5,)
+        assert new.cost == old.cost and new.info["start"] == old.info["start"] == "lqr"
+        np.testing.assert_array_equal(new.controls, old.controls)
