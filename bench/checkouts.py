@@ -3,6 +3,7 @@
     git worktree add /tmp/old <commit>
     .venv/bin/python bench/checkouts.py /tmp/old .            # env steps, iLQR, MPPI
     .venv/bin/python bench/checkouts.py /tmp/old . --rounds 5 --part planners
+    .venv/bin/python bench/checkouts.py /tmp/old . --rounds 5 --part codesign
 
 On a shared machine absolute times drift with the load by more than the 10 % a regression check
 looks for, so each checkout is timed in its own fresh process, the checkouts in turn, for
@@ -17,6 +18,13 @@ planners
     process CPU time, the minimum of 30 calls (one process's least disturbed call; medians over
     rounds printed): a warm ``ILQR(env).plan()`` on bench/agents.py's three problems, one MPPI
     iteration and one NumPy rollout + J of K = 1000 samples x 50 steps (bench/mppi.py's).
+codesign (not in ``both``)
+    wall time (process CPU time ticks too coarsely for the small parts), the median of 5 default
+    co-design runs (``CoDesign(CodesignConfig(...)).run()``, the constructor included) of the pendulum
+    and of the acrobot in the authors' setting, their final J, and the median of 200 calls of the
+    parts around the control solve: the design gradient
+    (``CoDesign.with_gradient``) and the design map (``designs`` + ``numpy_design``) at the initial
+    design.
 
 Every checkout runs on this checkout's virtual environment: its editable install is pointed at
 the other checkout's folders by a ``sitecustomize`` module made for the run (checkouts from before
@@ -104,6 +112,39 @@ for robot, env_id, kw in [("pendulum", "pendular/Pendulum-v0", {{"horizon": T}})
 print(json.dumps(out))
 """
 
+CODESIGN = """
+import json, time
+import numpy as np, torch
+torch.set_num_threads(1)
+import pendular_envs
+assert pendular_envs.__file__.startswith({root!r}), pendular_envs.__file__
+from pendular.train.codesign import CoDesign, CodesignConfig
+
+def median_ms(fn, n):
+    fn()
+    times = []
+    for _ in range(n):
+        t = time.perf_counter(); fn(); times.append(time.perf_counter() - t)
+    return 1e3 * float(np.median(times))
+
+out = {{}}
+for label, cfg in [("pendulum", {{"env": "pendulum"}}),
+                   ("acrobot authors'", {{"env": "acrobot", "env_kwargs": {{"preset": "authors-code", "horizon": 49}},
+                                          "initial_design": {{"m1": 4.0, "m2": 1.0, "l1": 1.0, "l2": 2.0}}}})]:
+    run = lambda: CoDesign(CodesignConfig(**cfg)).run(progress=False)  # noqa: E731
+    result = run()
+    out["J " + label] = float(result.final_cost)
+    out["co-design run ms " + label] = median_ms(run, 5)
+    cd = CoDesign(CodesignConfig(**cfg))
+    s = cd.solve(cd.phi0, None, 0, gradient=False)
+    out["design gradient ms " + label] = median_ms(lambda: cd.with_gradient(cd.phi0, s), 200)
+    cache = getattr(cd.space, "_cache", {{}})  # checkouts that cache the map by phi: time the map
+    out["designs ms " + label] = median_ms(
+        lambda: (cache.clear(), cd.designs(cd.phi0), cd.space.numpy_design(cd.phi0)), 200
+    )
+print(json.dumps(out))
+"""
+
 
 def run(root: Path, code: str, site: Path) -> dict[str, float]:
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
@@ -121,7 +162,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("checkouts", nargs="+", type=Path, help="checkout folders (e.g. git worktrees)")
     parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--part", choices=["envs", "planners", "both"], default="both")
+    parser.add_argument("--part", choices=["envs", "planners", "codesign", "both"], default="both")
     parser.add_argument("--steps", type=int, default=20000, help="env steps per repeat")
     args = parser.parse_args()
     roots = [c.resolve() for c in args.checkouts]
@@ -137,7 +178,8 @@ def main() -> None:
             for rnd in range(args.rounds):
                 for r in roots:
                     fmt = {"root": str(r), "envs": str(HERE / "envs.py"), "steps": args.steps}
-                    results[r].append(run(r, (ENVS if part == "envs" else PLANNERS).format(**fmt), site))
+                    code = {"envs": ENVS, "planners": PLANNERS, "codesign": CODESIGN}[part]
+                    results[r].append(run(r, code.format(**fmt), site))
                     print(f"[{part} round {rnd + 1}/{args.rounds}] {r}", file=sys.stderr, flush=True)
             keys = list(results[roots[0]][0])
             print(f"\n| {part}: median over {args.rounds} rounds | " + " | ".join(str(r) for r in roots) + " |")

@@ -54,18 +54,27 @@ def check_value(
     Works for floats, NumPy arrays and torch tensors (every element is checked).
     """
     lo, hi = valid
-    rng = describe_range(valid, closed)
+    if type(value) is float:  # the common case, without NumPy's per-call overhead (NaN fails both tests)
+        if (value >= lo if closed[0] else value > lo) and (value <= hi if closed[1] else value < hi):
+            if math.isfinite(value):
+                return
+        raise ValueError(f"{owner}.{name} must be finite and in {describe_range(valid, closed)}, got {value!r}")
     if hasattr(value, "detach"):  # torch tensor: check without touching autograd
         arr = value.detach().cpu().numpy()
     else:
         try:
             arr = np.asarray(value, dtype=np.float64)
         except (TypeError, ValueError):
+            rng = describe_range(valid, closed)
             raise ValueError(f"{owner}.{name} must be a real number in {rng}, got {value!r}") from None
     above = arr >= lo if closed[0] else arr > lo
     below = arr <= hi if closed[1] else arr < hi
     if arr.size == 0 or not np.all(np.isfinite(arr)) or not np.all(above & below):
-        raise ValueError(f"{owner}.{name} must be finite and in {rng}, got {value!r}")
+        raise ValueError(f"{owner}.{name} must be finite and in {describe_range(valid, closed)}, got {value!r}")
+
+
+#: field names of each design class (:meth:`Design.names`)
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
 
 
 @dataclass(frozen=True)
@@ -92,8 +101,24 @@ class Design:
             )
 
     @classmethod
+    def from_valid(cls: type[D], values: dict[str, Any]) -> D:
+        """A design of ``values`` (every field: a float or a float64 array) known to be valid, unchecked.
+
+        For internal constructions whose values are valid by construction, such as a co-design
+        space's designs (clamped into the co-design box, which lies inside each field's valid
+        range): they skip the per-field checks of ``__post_init__``.  Never for user input.
+        """
+        design = object.__new__(cls)
+        for name in cls.names():
+            object.__setattr__(design, name, values[name])
+        return design
+
+    @classmethod
     def names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in dataclasses.fields(cls))
+        names = _FIELD_NAMES.get(cls)
+        if names is None:  # dataclasses.fields() walks the class on every call: once per class
+            names = _FIELD_NAMES[cls] = tuple(f.name for f in dataclasses.fields(cls))
+        return names
 
     @classmethod
     def field_info(cls, name: str) -> dict[str, Any]:

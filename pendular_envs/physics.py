@@ -33,6 +33,22 @@ def trig(value: Any) -> tuple[Callable[[Any], Any], Callable[[Any], Any]]:
     return type(value).sin, type(value).cos
 
 
+def sqrt(value: Any) -> Any:
+    """Square root in the namespace of ``value`` (a float, a NumPy array, real or complex, or a tensor)."""
+    if isinstance(value, (float, int)):
+        return math.sqrt(value)
+    if isinstance(value, (np.ndarray, np.generic)):
+        return np.sqrt(value)
+    return type(value).sqrt(value)
+
+
+def full_like(value: Any, fill: float) -> Any:
+    """An array of ``fill`` with the shape, type and dtype of ``value`` (NumPy or torch)."""
+    if isinstance(value, (np.ndarray, np.generic)):
+        return np.full_like(value, fill)
+    return value.new_full(value.shape, fill)
+
+
 def euler(xdot: XDot, dt: float) -> Step:
     """Forward Euler: ``x' = x + dt f(x, u)``."""
 

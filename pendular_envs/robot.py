@@ -128,7 +128,10 @@ class ConstraintPreset:
     invariants: Mapping[str, Callable[[Mapping[str, float]], float]]
     """``name -> f(design as a dict of floats)``: quantities held at their initial value."""
     to_fields: Callable[[Any, Mapping[str, float]], dict[str, Any]]
-    """``to_fields(phi, invariants) -> {field: tensor}`` for ``phi (..., k)`` (differentiable)."""
+    """``to_fields(phi, invariants) -> {field: array}`` for ``phi (..., k)``, written once for NumPy
+    arrays (real, or complex: co-design takes the map's Jacobian as a complex-step derivative) and
+    torch tensors (differentiable): arithmetic, and :func:`pendular_envs.physics.sqrt` /
+    :func:`~pendular_envs.physics.full_like` where a function is needed."""
     free_box: Callable[[Mapping[str, tuple[float, float]], Mapping[str, float]], list[tuple[float, float]]]
     """``free_box(bounds, invariants)``: per free parameter, the interval whose image keeps every
     design field inside its bounds."""

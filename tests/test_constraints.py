@@ -7,7 +7,9 @@ import pytest
 import torch
 from pendular.train.constraints import make_design_space
 
-from pendular_envs import AcrobotDesign, PendulumDesign
+from pendular_envs import ROBOTS, AcrobotDesign, PendulumDesign
+
+PRESETS = [(robot, preset) for robot in ROBOTS.values() for preset in robot.constraint_names()]
 
 
 def test_pendulum_paper_preset_keeps_inertia_and_bounds():
@@ -75,3 +77,36 @@ def test_infeasible_bounds_rejected():
         make_design_space(
             AcrobotDesign, AcrobotDesign(4.0, 1.0, 1.0, 2.0), "paper", {"l1": [0.99, 1.01], "l2": [2.02, 3.0]}
         )
+
+
+@pytest.mark.parametrize(("robot", "preset"), PRESETS, ids=[f"{r.name}-{p}" for r, p in PRESETS])
+def test_numpy_map_has_torch_bits_and_its_jacobian_equals_reverse_mode(robot, preset):
+    space = make_design_space(robot.design_cls, robot.design_cls(), preset)
+    names = robot.design_cls.names()
+    phi = np.vstack([space.sample(4, np.random.default_rng(3)), space.free_lower, space.free_upper])
+    p = torch.tensor(phi, dtype=torch.float64, requires_grad=True)
+    ref = space.to_design(p)
+    fast = space.numpy_design(phi)
+    for name in names:
+        assert np.array_equal(getattr(fast, name), getattr(ref, name).detach().numpy()), name
+    rows = [[getattr(d, n) for n in names] for d in space.designs(phi)]
+    assert rows == np.stack([getattr(fast, n) for n in names], -1).tolist()
+    assert all(isinstance(v, float) for row in rows for v in row)
+
+    # rows are independent: the gradient of a field's sum is each row's derivative (a field
+    # held constant, such as the cart-pole's cart mass, has none)
+    def row_gradients(value: torch.Tensor) -> np.ndarray:
+        if not value.requires_grad:
+            return np.zeros_like(phi)
+        return torch.autograd.grad(value.sum(), p, retain_graph=True)[0].numpy()
+
+    jac = np.stack([row_gradients(getattr(ref, n)) for n in names], 1)
+    assert space.jacobian(phi).shape == (len(phi), len(names), space.dim)
+    np.testing.assert_allclose(space.jacobian(phi), jac, rtol=1e-13, atol=1e-14 * np.abs(jac).max())
+
+
+@pytest.mark.parametrize("phi", [[[math.nan]], [[-1.0]]])
+def test_undefined_design_is_refused_naming_the_field(phi):
+    space = make_design_space(PendulumDesign, PendulumDesign(1.0, 2.0), "paper")
+    with pytest.raises(ValueError, match=r"PendulumDesign\.(m|l) is undefined \(NaN\) at the free parameters"):
+        space.designs(np.array(phi))

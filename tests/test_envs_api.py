@@ -299,6 +299,30 @@ def test_bad_design_values_name_the_parameter_and_range(env_id, field, value):
     assert getattr(env.unwrapped, field) > 0  # the env kept its valid design
 
 
+@pytest.mark.parametrize(
+    ("value", "valid", "closed", "ok"),
+    [
+        (0.5, (0.0, 1.0), (False, False), True),
+        (0.0, (0.0, 1.0), (True, False), True),
+        (0.0, (0.0, 1.0), (False, False), False),
+        (1.0, (0.0, 1.0), (False, True), True),
+        (1.0, (0.0, 1.0), (False, False), False),
+        (float("nan"), (0.0, 1.0), (True, True), False),
+        (float("inf"), (0.0, float("inf")), (False, True), False),
+        (-float("inf"), (-float("inf"), 0.0), (True, False), False),
+    ],
+)
+def test_check_value_floats_and_arrays_agree(value, valid, closed, ok):
+    from pendular_envs.designs import check_value
+
+    for v in (value, np.array([value, 0.5 * (valid[0] + valid[1]) if ok else value])):
+        if ok:
+            check_value("x", v, valid, "T", closed)
+        else:
+            with pytest.raises(ValueError, match=r"T\.x must be finite and in [\(\[]"):
+                check_value("x", v, valid, "T", closed)
+
+
 @pytest.mark.parametrize("kappa", [0.0, -0.5, 1.0000001, 2.0, float("nan"), float("inf")])
 def test_bad_inertia_coefficient(kappa):
     with pytest.raises(ValueError, match=r"inertia_coeff must be finite and in \(0, 1\]"):

@@ -33,6 +33,8 @@ import torch
 from pendular_envs import Design, Robot, robot_for_design
 
 Bounds = dict[str, tuple[float, float]]
+#: the imaginary step of :meth:`DesignSpace.jacobian` (its truncation error is O(step^2))
+COMPLEX_STEP = 1e-20
 #: the presets of the paper's robots (every robot declares its own: :func:`preset_names`)
 PRESETS = ("paper", "none")
 
@@ -82,7 +84,7 @@ class DesignSpace:
     free_names: tuple[str, ...]
     bounds: Bounds
     invariants: dict[str, float]
-    _to_fields: Callable[[torch.Tensor, dict[str, float]], dict[str, torch.Tensor]] = field(repr=False)
+    _to_fields: Callable[[Any, dict[str, float]], dict[str, Any]] = field(repr=False)
     free_lower: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     free_upper: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     _invariant_fns: Any = field(repr=False, default_factory=dict)
@@ -112,12 +114,10 @@ class DesignSpace:
         key = ("numpy", *self._key(phi))
         hit = self._cache.get(key)
         if hit is None:
-            with torch.no_grad():
-                d = self.to_design(torch.as_tensor(phi, dtype=torch.float64))
-            fields = {n: getattr(d, n).numpy().copy() for n in d.names()}
+            fields = self._numpy_fields(phi)
             for v in fields.values():
                 v.setflags(write=False)
-            hit = self._remember(key, self.design_cls(**fields))
+            hit = self._remember(key, self.design_cls.from_valid(fields))
         return hit
 
     def designs(self, phi: np.ndarray) -> list[Design]:
@@ -125,9 +125,10 @@ class DesignSpace:
         key = ("floats", *self._key(phi))
         hit = self._cache.get(key)
         if hit is None:
-            batch = self.numpy_design(phi)
-            rows = [self.design_cls(**{n: float(getattr(batch, n)[i]) for n in batch.names()}) for i in range(len(phi))]
-            hit = self._remember(key, tuple(rows))
+            fields = self._numpy_fields(phi)
+            names = self.design_cls.names()
+            rows = np.stack([fields[n] for n in names], axis=-1).tolist()
+            hit = self._remember(key, tuple(self.design_cls.from_valid(dict(zip(names, row))) for row in rows))
         return list(hit)
 
     @staticmethod
@@ -140,6 +141,47 @@ class DesignSpace:
             self._cache.clear()
         self._cache[key] = value
         return value
+
+    def _numpy_fields(self, phi: np.ndarray) -> dict[str, np.ndarray]:
+        """``theta(phi)`` in NumPy: the same operations as :meth:`to_design` (and its bits), clamped.
+
+        Clamped into the bounds, which lie inside each field's valid range, every field is valid
+        unless undefined (NaN, e.g. from a ``phi`` far outside the free box): that is the one check.
+        """
+        phi = np.asarray(phi, dtype=np.float64)
+        with np.errstate(invalid="ignore", divide="ignore"):  # a NaN is refused below, an inf clamped
+            fields = self._to_fields(phi, self.invariants)
+        out = {}
+        for name in self.design_cls.names():
+            lo, hi = self.bounds[name]
+            value = np.minimum(np.maximum(fields[name], lo), hi)
+            if np.isnan(value).any():
+                raise ValueError(
+                    f"{self.design_cls.__name__}.{name} is undefined (NaN) at the free parameters "
+                    f"{phi.tolist()} of constraint {self.preset!r} (free box {self.free_box_text()})"
+                )
+            out[name] = value
+        return out
+
+    def jacobian(self, phi: np.ndarray) -> np.ndarray:
+        """``d theta / d phi`` at the rows of ``phi (N, k)``: ``(N, p, k)``, fields in ``design_cls`` order.
+
+        The derivative of the unclamped map (the clamp absorbs rounding only; :meth:`to_design`'s
+        straight-through gradient is the same), as a complex-step derivative: ``Im f(phi + i h e_j) / h``
+        has no subtractive cancellation, so it is exact to rounding for the presets' analytic maps
+        (one vectorized NumPy call instead of a torch graph and a backward pass).
+        """
+        phi = np.asarray(phi, dtype=np.float64)
+        n, k = phi.shape
+        z = phi[:, None, :] + (1j * COMPLEX_STEP) * np.eye(k)  # (N, k, k): row j moves phi_j
+        fields = self._to_fields(z, self.invariants)
+        columns = [np.imag(np.broadcast_to(fields[f], (n, k))) for f in self.design_cls.names()]
+        return np.stack(columns, axis=1) / COMPLEX_STEP
+
+    def free_box_text(self) -> str:
+        """``"m in [0.05, 20]"``: the free box, for messages."""
+        box = zip(self.free_names, self.free_lower, self.free_upper)
+        return ", ".join(f"{f} in [{lo:g}, {hi:g}]" for f, lo, hi in box)
 
     def from_design(self, design: Design) -> np.ndarray:
         """Free parameters of a (float) design, shape ``(k,)``."""

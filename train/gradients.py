@@ -77,12 +77,6 @@ def rollout_states(twin: Twin, controls: np.ndarray, design: Design) -> np.ndarr
 FLOAT_ROWS_MAX = 16
 
 
-def _design_rows(space: DesignSpace, phi: torch.Tensor) -> tuple[Design, torch.Tensor]:
-    design = space.to_design(phi)
-    theta = torch.stack([getattr(design, n) for n in design.names()], dim=-1)  # (N, p)
-    return design, theta
-
-
 def autograd(
     twin: Twin, space: DesignSpace, phi: np.ndarray, controls: np.ndarray, gains: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -121,13 +115,13 @@ def adjoint(
     fdesign = space.numpy_design(phi)
     states = rollout_states(twin, controls, fdesign)
     lin = linearize(system, states, controls, fdesign, with_design=True)
-    p_dim = len(fdesign.names())
     fx, fu, fth = lin.fz[..., :nx], lin.fz[..., nx : nx + nu], lin.fz[..., nx + nu :]
     lx, lu = lin.lz[..., :nx], lin.lz[..., nx : nx + nu]
-    lam = lin.lf_x
     cost = lin.final + lin.stage.sum(-1)
-
-    grad_theta = np.zeros((n, p_dim))
+    lam = lin.lf_x
+    grad_theta = np.zeros((n, fth.shape[-1]))
+    # per step with these einsums: a batched form sums in another order, and co-design's path
+    # (a trust region on J*) can tell the last bit of the gradient apart
     for t in range(h - 1, -1, -1):
         grad_theta += np.einsum("ni,nip->np", lam, fth[:, t])
         a = fx[:, t]
@@ -137,11 +131,5 @@ def adjoint(
             a = a + fu[:, t] @ k_t
             gx = gx + np.einsum("nj,nji->ni", lu[:, t], k_t)
         lam = gx + np.einsum("nij,ni->nj", a, lam)
-
     # chain rule through the design space: dJ/dphi = (dtheta/dphi)^T dJ/dtheta
-    p = torch.tensor(phi, dtype=DTYPE, requires_grad=True)
-    _, theta = _design_rows(space, p)
-    # a scalar output: torch.autograd.grad with a tensor ``grad_outputs`` imports sympy on first use
-    # (0.36 s, three times a whole pendulum co-design run)
-    (grad_phi,) = torch.autograd.grad((theta * torch.as_tensor(grad_theta, dtype=DTYPE)).sum(), p)
-    return cost, grad_phi.numpy()
+    return cost, np.einsum("np,npk->nk", grad_theta, space.jacobian(phi))

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..designs import Constants, Design, param
-from ..physics import Components, manipulator_xdot, trig
+from ..physics import Components, full_like, manipulator_xdot, sqrt, trig
 from ..robot import Body, CodesignDefaults, ConstraintPreset, Control, Manipulator, Robot
 from ..systems import QuadraticCost
 from .common import PLANAR_AXIS, ZERO3, interval, kappa_param, point_inertia, rod_inertia
@@ -81,10 +81,8 @@ def cartpole_xdot(x: Components, u: Components, design: Any, consts: Any) -> Com
 
 
 def _fields_paper(phi: Any, inv: Any) -> dict[str, Any]:
-    import torch
-
     mp = phi[..., 0]
-    return {"mc": torch.full_like(mp, inv["mc"]), "mp": mp, "l": torch.sqrt(inv["mp*l^2"] / mp)}
+    return {"mc": full_like(mp, inv["mc"]), "mp": mp, "l": sqrt(inv["mp*l^2"] / mp)}
 
 
 PAPER_CONSTRAINT = ConstraintPreset(

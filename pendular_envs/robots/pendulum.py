@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..designs import Constants, Design, param
-from ..physics import Components, trig
+from ..physics import Components, sqrt, trig
 from ..robot import Body, CodesignDefaults, ConstraintPreset, Control, Robot
 from ..systems import QuadraticCost
 from .common import ZERO3, interval, point_inertia
@@ -43,10 +43,8 @@ def pendulum_xdot(x: Components, u: Components, design: Any, consts: Any) -> Com
 
 
 def _fields_paper(phi: Any, inv: Any) -> dict[str, Any]:
-    import torch
-
     m = phi[..., 0]
-    return {"m": m, "l": torch.sqrt(inv["m*l^2"] / m)}
+    return {"m": m, "l": sqrt(inv["m*l^2"] / m)}
 
 
 PAPER_CONSTRAINT = ConstraintPreset(
