@@ -1,10 +1,11 @@
 """Energy-pumping initial controls: swing-up guesses for any robot of this package.
 
 A swing-up's cost landscape has one local minimum per swing strategy (how many swings, which
-way round), and a multi-start iLQR finds a good one only from a start that already swings.
-Zero controls, an LQR stabilizer's or random ones often do not: on bench/ilqr_robustness.py's
-192 problems most of the default's misses were designs where none of those starts pumped
-enough energy in the right rhythm.  This module rolls out the classic energy-pumping law
+way round), and a multi-start iLQR finds the best one only from a start near it.  Zero
+controls, an LQR stabilizer's and one random sequence missed the best known cost on 34 of
+bench/ilqr_robustness.py's 192 problems; with the two pumping starts of this module beside
+them, 27 (on a fresh set, 13 and 6 of 96; bench/RESULTS.md).  The module rolls out the classic
+energy-pumping law
 
     u_j = L sat(gain (E* - E) / |E* - E_0|) sign(qdot_j)       (after a kick of +-L)
 
