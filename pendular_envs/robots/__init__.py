@@ -1,10 +1,14 @@
 """The registry of robot declarations: one module per robot (see :mod:`pendular_envs.robot`).
 
-Importing this package declares the built-in robots; :func:`register_robot` adds another
+Importing this package declares the robots that its modules define (one module per robot,
+found by :func:`declare_package`); :func:`register_robot` adds another
 (``pendular_envs.register_env`` then makes it a Gymnasium env).
 """
 
 from __future__ import annotations
+
+import importlib
+import pkgutil
 
 from ..robot import Robot
 
@@ -39,16 +43,26 @@ def robot_for_design(design_cls: type) -> Robot:
     raise ValueError(f"no registered robot has the design class {getattr(design_cls, '__name__', design_cls)!r}")
 
 
-def _declare() -> None:
-    from .acrobot import ACROBOT
-    from .cartpole import CARTPOLE
-    from .double_pendulum import DOUBLE_PENDULUM
-    from .furuta import FURUTA
-    from .pendubot import PENDUBOT
-    from .pendulum import PENDULUM
-
-    for robot in (PENDULUM, ACROBOT, PENDUBOT, DOUBLE_PENDULUM, CARTPOLE, FURUTA):
-        register_robot(robot)
+#: registered first, in this order (the paper's robots); the other modules follow by name
+FIRST = ("pendulum", "acrobot")
 
 
-_declare()
+def declare_package(package: str) -> list[Robot]:
+    """Register every :class:`Robot` that a module of ``package`` defines (returned in order).
+
+    This package's own robots are declared so on import: a new robot is a new file here.
+    """
+    path = importlib.import_module(package).__path__
+    names = [m.name for m in pkgutil.iter_modules(path) if not m.name.startswith("_")]
+    names.sort(key=lambda n: (FIRST.index(n) if n in FIRST else len(FIRST), n))
+    found: list[Robot] = []
+    for name in names:
+        module = importlib.import_module(f"{package}.{name}")
+        for value in vars(module).values():
+            # a robot registered already (e.g. imported from another module to derive from) is skipped
+            if isinstance(value, Robot) and all(value is not other for other in [*found, *ROBOTS.values()]):
+                found.append(register_robot(value))
+    return found
+
+
+declare_package(__name__)
