@@ -10,6 +10,12 @@ from typing import Any
 import numpy as np
 
 START_KINDS = ("zero", "lqr", "random", "pump+", "pump-")
+#: the planner's default starts: the paper problems' times of bench/RESULTS.md
+DEFAULT_STARTS = ("zero", "lqr", "random")
+#: the default starts and the two energy-pumping swings: fewer missed optima across designs
+#: (bench/ilqr_robustness.py: 27 instead of 34 of 192 misses; 6 instead of 13 of 96 held out) at
+#: 0.9-1.2x the batch time but 1.4-2.1x a single paper solve's; co-design's default (train.codesign)
+ROBUST_STARTS = (*DEFAULT_STARTS, "pump+", "pump-")
 MODES = ("closed-loop", "mpc")
 DERIVATIVES = ("forward", "autograd")
 
@@ -28,8 +34,8 @@ class ILQRSettings:
     control_limits: Any = None
     #: initial control sequences solved side by side (``"zero"``, ``"lqr"``, ``"random"``, and
     #: ``"pump+"``/``"pump-"``: energy pumping after a kick of that sign, :mod:`agents.pumping`;
-    #: skipped for a model that declares no robot bodies)
-    starts: tuple[str, ...] = ("zero", "lqr", "random", "pump+", "pump-")
+    #: skipped for a model that declares no robot bodies; :data:`ROBUST_STARTS` adds them to the default)
+    starts: tuple[str, ...] = DEFAULT_STARTS
     #: standard deviation [N m] of the ``"random"`` starts: one number, or one per ``"random"``
     #: start (cycled when there are more random starts than numbers)
     init_scale: float | tuple[float, ...] = 5.0

@@ -5,13 +5,24 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-from pendular.agents import ILQR
+from pendular.agents import DEFAULT_STARTS, ILQR, ROBUST_STARTS
 from pendular.agents.pumping import KICK_STEPS, pumping_controls
 
 import pendular_envs  # noqa: F401  (registers the envs)
 from pendular_envs import kinematics
 
 OLD_STARTS = ("zero", "lqr", "random")
+
+
+def test_default_starts_are_the_fast_set_and_codesign_takes_the_robust_one():
+    from pendular.train.codesign import CoDesign, CodesignConfig
+
+    env = gym.make("pendular/Pendulum-v0")
+    assert ILQR(env).settings.starts == DEFAULT_STARTS == OLD_STARTS
+    assert ROBUST_STARTS == (*OLD_STARTS, "pump+", "pump-")
+    assert CoDesign(CodesignConfig(env="pendulum"))._controller_for(0).settings.starts == ROBUST_STARTS
+    paper = CoDesign(CodesignConfig(env="pendulum", method="paper"))._controller_for(0)
+    assert paper.settings.starts == DEFAULT_STARTS
 
 
 def total_energy(system, x, design) -> float:
@@ -60,7 +71,7 @@ def test_added_starts_keep_the_results_where_they_reach_the_same_minimum():
         gym.make("pendular/Acrobot-v0", preset="authors-code", horizon=49),
         gym.make("pendular/Acrobot-v0"),
     ):
-        new, old = ILQR(env).plan(), ILQR(env, starts=OLD_STARTS).plan()
+        new, old = ILQR(env, starts=ROBUST_STARTS).plan(), ILQR(env, starts=OLD_STARTS).plan()
         assert new.info["start_costs"].shape == (5,)
         assert new.cost == old.cost and new.info["start"] == old.info["start"] == "lqr"
         np.testing.assert_array_equal(new.controls, old.controls)

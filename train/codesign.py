@@ -48,6 +48,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 from pendular.agents.ilqr_rollout import policy_rollout
+from pendular.agents.ilqr_settings import ROBUST_STARTS
 
 import pendular_envs
 from pendular_envs import Design
@@ -422,6 +423,9 @@ class CoDesign:
         kwargs = dict(self.config.controller_kwargs)
         if self.config.controller == "ilqr":
             kwargs.setdefault("tolerance", ILQR_CODESIGN_TOLERANCE)
+            if self.config.method != "paper":
+                # a missed control optimum misleads the design search: the robust start set
+                kwargs.setdefault("starts", ROBUST_STARTS)
         return make_controller(self.config.controller, self.env, kwargs, seed=seed)
 
     def designs(self, phi: np.ndarray) -> list[Design]:
