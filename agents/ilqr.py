@@ -80,7 +80,7 @@ import torch
 
 from pendular_envs import PendularEnv
 from pendular_envs.designs import Design
-from pendular_envs.kernels import Kernels, constant_cost_hessians, kernels
+from pendular_envs.kernels import BoundedCostHessians, Kernels, bounded_cost_hessians, constant_cost_hessians, kernels
 
 from .base import Planner, unwrap, vector_envs
 from .ilqr_backward import Workspaces, augment, backward
@@ -197,6 +197,8 @@ class ILQR(Planner):
             cache["const"] = hessians is not None
             if hessians is not None:
                 cache["lzz"], cache["lfxx"] = hessians
+            else:  # a quadratic plus the state bounds' penalty: assembled per state, no autograd
+                cache["bounded"] = bounded_cost_hessians(system)
             return
         try:
             nx, nu = system.nx, system.nu
@@ -642,6 +644,10 @@ class ILQR(Planner):
         n = nx + nu
         cache = self._hessian_cache
         const = cache.get("const")
+        bounded = cache.get("bounded")
+        if bounded is not None:
+            out["lzz"], out["lf_xx"] = _bounded_hessians(bounded, states, m, horizon, n)
+            return
         if const is None or not const:
             zt = torch.from_numpy(np.concatenate([states[:, :-1], controls], axis=-1))
             xt = torch.from_numpy(np.ascontiguousarray(states[:, -1]))
@@ -693,6 +699,26 @@ class ILQR(Planner):
 
 
 # ---- small helpers ----------------------------------------------------------------------------------
+def _bounded_hessians(
+    hessians: BoundedCostHessians, states: np.ndarray, m: int, horizon: int, n: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``lzz (m, T, n, n)`` and ``lf_xx (m, nx, nx)`` of a quadratic cost plus the state bounds'
+    penalty along ``states (m, T+1, nx)``: the constant Hessians, plus the penalty's diagonal
+    where a state is past its bound.  Broadcast (read-only, what the backward pass fills
+    fastest) where no state is: the constant Hessians' bits exactly."""
+    nx = states.shape[-1]
+    diagonal = hessians.diagonal(states)
+    lzz = np.broadcast_to(hessians.lzz, (m, horizon, n, n))
+    lfxx = np.broadcast_to(hessians.lfxx, (m, nx, nx))
+    if not diagonal.any():
+        return lzz, lfxx
+    lzz, lfxx = lzz.copy(), lfxx.copy()
+    i = np.arange(nx)
+    lzz[..., i, i] += diagonal[:, :-1]
+    lfxx[..., i, i] += diagonal[:, -1]
+    return lzz, lfxx
+
+
 _HESSIANS: dict[Any, dict[str, Any]] = {}
 
 

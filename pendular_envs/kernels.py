@@ -24,7 +24,9 @@ inputs, and emits Python source for them:
 
 :func:`constant_cost_hessians` reads the traced costs once more: when they are
 polynomials of degree at most 2 in the state and control (the paper's), their
-constant Hessians by second-order forward-mode AD.
+constant Hessians by second-order forward-mode AD; :func:`bounded_cost_hessians` does the
+same for such a cost plus the state bounds' penalty (a constant part and a diagonal that
+depends on which components are past their bounds).
 
 Nothing is rewritten algebraically: the emitted code performs the traced
 operations in the traced order, with the traced constants (``repr`` round-trips
@@ -47,6 +49,7 @@ returns ``None``, and callers keep the generic functions (the same results, slow
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import warnings
@@ -55,6 +58,8 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
+
+from .physics import bound_penalty_curvature
 
 #: dependency levels of a traced value: the design only, or the state/control too
 _DESIGN, _STATE = 1, 2
@@ -583,6 +588,45 @@ def constant_cost_hessians(system: Any) -> tuple[np.ndarray, np.ndarray] | None:
     return hessians[0], hessians[1]
 
 
+@dataclass(frozen=True)
+class BoundedCostHessians:
+    """The cost Hessians of a system whose cost is a quadratic (constant Hessians) plus its
+    state bounds' penalty (:attr:`~pendular_envs.systems.System.state_bounds`): the constant
+    part, plus at each state the penalty's diagonal (:meth:`diagonal`), separable, so no
+    cross terms."""
+
+    lzz: np.ndarray
+    """The quadratic part's stage-cost Hessian ``(nx+nu, nx+nu)``, order ``x`` then ``u``."""
+    lfxx: np.ndarray
+    """The quadratic part's final-cost Hessian ``(nx, nx)``."""
+    bounds: tuple[tuple[int, float, float], ...]
+    """The penalty's own bounds, ``(index, low, high)``: the margin inside the state bounds."""
+    weight: float
+    """The penalty's weight (:attr:`~pendular_envs.systems.System.bound_weight`)."""
+
+    def diagonal(self, states: np.ndarray) -> np.ndarray:
+        """The penalty's Hessian diagonal ``(..., nx)`` at ``states (..., nx)``, the same for
+        the stage and the final cost (:func:`~pendular_envs.physics.bound_penalty_curvature`)."""
+        return bound_penalty_curvature(states, self.bounds, self.weight)
+
+
+def bounded_cost_hessians(system: Any) -> BoundedCostHessians | None:
+    """The Hessians of a :class:`~pendular_envs.systems.System` with state bounds whose cost
+    without their penalty has constant Hessians (:func:`constant_cost_hessians`), else ``None``
+    (no bounds, another cost, or a subclass with costs of its own)."""
+    from .systems import System
+
+    cls = type(system)
+    if not (isinstance(system, System) and system.state_bounds):
+        return None
+    if cls.stage_cost is not System.stage_cost or cls.final_cost is not System.final_cost:
+        return None  # not known to be ``cost + bound_penalty``
+    hessians = constant_cost_hessians(dataclasses.replace(system, state_bounds=()))
+    if hessians is None:
+        return None
+    return BoundedCostHessians(hessians[0], hessians[1], system.penalty_bounds, system.bound_weight)
+
+
 _TEMPORARY = re.compile(r"(?:v|dv|cos_v|sin_v|pos_v)\d+")
 _IDENTIFIER = re.compile(r"[A-Za-z_]\w*")
 
@@ -793,12 +837,14 @@ def kernels(system: Any, namespace: str = "math") -> Kernels | None:
 
 __all__ = [
     "Bound",
+    "BoundedCostHessians",
     "DesignValues",
     "Kernels",
     "StepCode",
     "TraceError",
     "UntraceableWarning",
     "bind",
+    "bounded_cost_hessians",
     "constant_cost_hessians",
     "kernels",
     "reuse_names",

@@ -99,6 +99,22 @@ def bound_penalty(x: Sequence[Any], bounds: Sequence[tuple[int, float, float]], 
     return total
 
 
+def bound_penalty_curvature(
+    states: np.ndarray, bounds: Sequence[tuple[int, float, float]], weight: float
+) -> np.ndarray:
+    """The Hessian's diagonal ``(..., nx)`` of :func:`bound_penalty` at ``states (..., nx)``,
+    its only nonzero entries (a sum of one-component terms): ``2 weight`` per end that the
+    component is strictly beyond, zero elsewhere (at an end too: ramp's slope is 0 there, as
+    torch's relu has it)."""
+    out = np.zeros(states.shape)
+    for i, lo, hi in bounds:
+        if math.isfinite(hi):
+            out[..., i] += np.where(states[..., i] - hi > 0.0, 2.0 * weight, 0.0)
+        if math.isfinite(lo):
+            out[..., i] += np.where(lo - states[..., i] > 0.0, 2.0 * weight, 0.0)
+    return out
+
+
 def substeps(step: Step, n: int) -> Step:
     """``step`` applied ``n`` times per call with the control held (``step`` itself for ``n = 1``):
     an integrator of step ``dt / n`` for controls that change every ``dt``."""

@@ -186,6 +186,12 @@ class System:
         return self.robot.nu
 
     @property
+    def penalty_bounds(self) -> tuple[tuple[int, float, float], ...]:
+        """The bounds where the state bounds' penalty starts, ``bound_margin`` inside each
+        (never past its middle): what :func:`~pendular_envs.physics.bound_penalty` is given."""
+        return self._penalty_bounds
+
+    @property
     def target(self) -> tuple[float, ...]:
         assert self.cost is not None
         return self.cost.target

@@ -1,5 +1,6 @@
 """iLQR: oracle tests (Riccati LQR, autograd gradient), batching, the paper's costs, predict, errors."""
 
+import dataclasses
 import math
 from types import SimpleNamespace
 
@@ -485,3 +486,61 @@ def test_forward_mode_derivatives_in_blocks_of_members_equal_one_call(monkeypatc
             states[i : i + 1], controls[i : i + 1], {k: v[i : i + 1] for k, v in prob.fields.items()}, None, idx[:1]
         )
         np.testing.assert_array_equal(blocks["fz"][i], one["fz"][0])
+
+
+#: systems with state bounds: the CartPole's own track, two ends and a one-sided bound, and
+#: bounds given to the pendulum and acrobot (whose tasks have none)
+BOUNDED = {
+    "cartpole": ("pendular/CartPole-v0", {}),
+    "cartpole-two": (
+        "pendular/CartPole-v0",
+        {"state_bounds": ((0, -0.5, 1.0), (3, -2.0, math.inf)), "bound_weight": 7.0, "bound_margin": 0.1},
+    ),
+    "pendulum": (
+        "pendular/Pendulum-v0",
+        {"state_bounds": ((1, -2.0, 3.0),), "bound_weight": 40.0, "bound_margin": 0.25},
+    ),
+    "acrobot": (
+        "pendular/Acrobot-v0",
+        {"state_bounds": ((0, -1.0, 1.0), (2, -math.inf, 4.0)), "bound_weight": 1e3, "bound_margin": 0.05},
+    ),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BOUNDED))
+def test_bounded_cost_hessians_are_autograds(name: str) -> None:
+    # oracle: the Hessians assembled from the constant part and the penalty's diagonal equal
+    # torch autograd's (the fallback for general costs) inside, at, near and beyond the margin
+    env_id, bounds = BOUNDED[name]
+    env = gym.make(env_id, horizon=5)
+    if bounds:
+        env.unwrapped.system = dataclasses.replace(env.unwrapped.system, **bounds)
+    agent = ILQR(env)
+    system = agent.system
+    assert agent._hessian_cache["bounded"] is not None
+    nx, nu, m, horizon = system.nx, system.nu, 6, 5
+    rng = np.random.default_rng(3)
+    states = rng.normal(0.0, 0.5, (m, horizon + 1, nx))
+    for i, lo, hi in system.penalty_bounds:
+        # the penalty's start exactly, 1e-9 either side, within the margin, 3 beyond, and 0
+        # (inside every bound here)
+        state_lo, state_hi = next((b[1], b[2]) for b in system.state_bounds if b[0] == i)
+        values = [0.0]
+        for end, state_end, out in ((lo, state_lo, -1.0), (hi, state_hi, 1.0)):
+            if math.isfinite(end):
+                values += [end, end - 1e-9, end + 1e-9, 0.5 * (end + state_end), end + 3.0 * out]
+        states[..., i] = rng.choice(values, states.shape[:2])
+    controls = rng.normal(0.0, 1.0, (m, horizon, nu))
+    out: dict = {}
+    agent._cost_expansions(out, states, controls)
+    zt = torch.from_numpy(np.concatenate([states[:, :-1], controls], axis=-1))
+    lzz, lfxx = agent._cost_hessian_values(zt, torch.from_numpy(np.ascontiguousarray(states[:, -1])))
+    np.testing.assert_allclose(out["lzz"], lzz, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(out["lf_xx"], lfxx, rtol=1e-12, atol=1e-12)
+    base = agent._hessian_cache["bounded"].lzz
+    assert np.any(out["lzz"] != base) and np.any(np.all(out["lzz"] == base, axis=(-2, -1)))  # both cases met
+    # every state inside: the constant Hessians, broadcast (the backward pass's fast fill)
+    out = {}
+    agent._cost_expansions(out, np.zeros(states.shape), controls)
+    assert out["lzz"].strides[:2] == (0, 0)
+    np.testing.assert_array_equal(out["lzz"][0, 0], base)

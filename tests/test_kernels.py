@@ -266,3 +266,35 @@ def test_non_quadratic_costs_have_no_constant_hessian() -> None:
     # l = (3 x0 - x1)(x0 + 2 u) / 4: d2l/dx0^2 = 6/4, d2l/dx0 dx1 = -1/4, d2l/dx0 du = 6/4, d2l/dx1 du = -2/4
     np.testing.assert_allclose(lzz, [[1.5, -0.25, 1.5], [-0.25, 0.0, -0.5], [1.5, -0.5, 0.0]], rtol=0, atol=1e-15)
     np.testing.assert_array_equal(lfxx, [[0.0, 0.0], [0.0, 2.0]])
+
+
+@pytest.mark.parametrize("name", sorted(SYSTEMS))
+def test_bounded_cost_hessians_equal_torch_double_backward(name: str) -> None:
+    system = SYSTEMS[name]
+    parts = kmod.bounded_cost_hessians(system)
+    if not system.state_bounds:
+        assert parts is None  # a quadratic cost alone: constant_cost_hessians' case
+        return
+    assert parts is not None
+    nx, nu = system.nx, system.nu
+    rng = np.random.default_rng(5)
+    active = 0
+    for z0 in rng.normal(0.0, 3.0, (8, nx + nu)):  # most past one end or the other (see SYSTEMS)
+        zt = torch.from_numpy(z0)
+        h = torch.autograd.functional.hessian(lambda z: system.stage_cost(tuple(z[:nx]), tuple(z[nx:])), zt)
+        hf = torch.autograd.functional.hessian(lambda x: system.final_cost(tuple(x)), zt[:nx])
+        diagonal = parts.diagonal(z0[:nx])
+        active += int(np.count_nonzero(diagonal))
+        np.testing.assert_allclose(parts.lzz + np.diag(np.concatenate([diagonal, np.zeros(nu)])), h, rtol=1e-12)
+        np.testing.assert_allclose(parts.lfxx + np.diag(diagonal), hf, rtol=1e-12)
+    assert active > 0
+
+
+def test_bounded_cost_hessians_need_the_systems_own_costs() -> None:
+    class Shifted(System):  # a cost of its own: not known to be a quadratic plus the penalty
+        def stage_cost(self, x, u):  # noqa: ANN001, ANN201
+            return super().stage_cost(x, u) * 2.0
+
+    track = SYSTEMS["cartpole-track"]
+    shifted = Shifted(track.robot, track.constants, state_bounds=track.state_bounds, bound_weight=7.0)
+    assert kmod.bounded_cost_hessians(shifted) is None
