@@ -84,7 +84,7 @@ from pendular_envs.kernels import BoundedCostHessians, Kernels, bounded_cost_hes
 
 from .base import Planner, unwrap, vector_envs
 from .ilqr_backward import Workspaces, augment, backward
-from .ilqr_linesearch import ForwardPass, Limits
+from .ilqr_linesearch import ForwardPass
 from .ilqr_problem import (
     Members,
     Problem,
@@ -93,7 +93,6 @@ from .ilqr_problem import (
     numpy_design,
     to_numpy,
 )
-from .ilqr_rollout import Rollouts
 from .ilqr_settings import ILQRSettings, check_settings
 from .ilqr_solver import ILQRResult, SolverModel, solve
 from .linearize import linearize, tsum
@@ -555,7 +554,7 @@ class ILQR(Planner):
         xbar = np.broadcast_to(target, (batch, horizon + 1, nx))
         ubar = np.zeros((batch, horizon, nu))
         members = Members(x0=problem.x0, fields=problem.fields, raw_design=problem.raw_design, index=np.arange(batch))
-        roll = self._rollouts(members, xbar, ubar, bw.gains, np.ones((batch, 1)), clip)
+        roll = self._forward().rollouts(members, xbar, ubar, bw.gains, np.ones((batch, 1)), clip)
         return roll.controls[:, 0]
 
     # ---- the solver and the forward passes ------------------------------------------------------
@@ -584,40 +583,6 @@ class ILQR(Planner):
                 settings=self.settings,
             )
         return fp
-
-    def _rollouts(
-        self,
-        members: Members,
-        xbar: np.ndarray,
-        ubar: np.ndarray,
-        gains: np.ndarray,
-        alphas: np.ndarray,
-        limits: Limits,
-    ) -> Rollouts:
-        """:meth:`.ForwardPass.rollouts` of the current system."""
-        return self._forward().rollouts(members, xbar, ubar, gains, alphas, limits)
-
-    def _rollouts_float(
-        self,
-        members: Members,
-        xbar: np.ndarray,
-        ubar: np.ndarray,
-        gains: np.ndarray,
-        alphas: np.ndarray,
-        limits: Limits,
-    ) -> Rollouts:
-        return self._forward().rollouts_float(members, xbar, ubar, gains, alphas, limits)
-
-    def _rollouts_numpy(
-        self,
-        members: Members,
-        xbar: np.ndarray,
-        ubar: np.ndarray,
-        gains: np.ndarray,
-        alphas: np.ndarray,
-        limits: Limits,
-    ) -> Rollouts:
-        return self._forward().rollouts_numpy(members, xbar, ubar, gains, alphas, limits)
 
     # ---- derivatives (torch autograd, one vectorized call) ------------------------------------
     def _derivatives(

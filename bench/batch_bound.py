@@ -115,8 +115,9 @@ def width_costs(
     alphas = np.ones((w, 1))
     args = (mem, states, controls, gains, alphas, limits)
     t_iteration = median_time(iteration, reps) / w if iterations else None
-    t_numpy = median_time(functools.partial(agent._rollouts_numpy, *args), reps) / w
-    t_float = median_time(functools.partial(agent._rollouts_float, *args), reps) / w if w <= 8 else None
+    forward = agent._forward()
+    t_numpy = median_time(functools.partial(forward.rollouts_numpy, *args), reps) / w
+    t_float = median_time(functools.partial(forward.rollouts_float, *args), reps) / w if w <= 8 else None
     return t_iteration, t_numpy, t_float
 
 
