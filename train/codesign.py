@@ -537,6 +537,15 @@ class CoDesign:
             return self._run_paper(store, resume=resume, progress=progress, writer=writer)
         return self._run_newton(store, resume=resume, progress=progress, writer=writer)
 
+    def _checkpoint_to_resume(self, store: RunStore | None) -> tuple[RunStore, Checkpoint | None]:
+        """The run directory's checkpoint (``None`` before the first iteration), checked against the config."""
+        if store is None:
+            raise ValueError("resume needs a run directory")
+        ckpt = store.load_checkpoint()
+        if ckpt is not None:
+            ckpt.check_config(self.config, store.path)
+        return store, ckpt
+
     def _run_paper(self, store: RunStore | None, *, resume: bool, progress: bool, writer: Any = None) -> CodesignResult:
         c = self.config
         phi = torch.tensor(self.phi0, dtype=torch.float64, requires_grad=True)
@@ -546,11 +555,8 @@ class CoDesign:
         history: list[dict[str, Any]] = []
         failures = 0
         if resume:
-            if store is None:
-                raise ValueError("resume needs a run directory")
-            ckpt = store.load_checkpoint()
+            store, ckpt = self._checkpoint_to_resume(store)
             if ckpt is not None:
-                ckpt.check_config(c, store.path)
                 with torch.no_grad():
                     phi.copy_(ckpt.phi)
                 optimizer.load_state_dict(ckpt.optimizer)
@@ -654,11 +660,8 @@ class CoDesign:
         start_iteration = 0
         wall0 = time.perf_counter()
         if resume:
-            if store is None:
-                raise ValueError("resume needs a run directory")
-            ckpt = store.load_checkpoint()
+            store, ckpt = self._checkpoint_to_resume(store)
             if ckpt is not None:
-                ckpt.check_config(c, store.path)
                 if ckpt.search is None:
                     raise ValueError(f"{store.path}: the checkpoint is not one of a {c.method!r} run")
                 searches = [LocalSearch.from_state(x) for x in ckpt.search["searches"]]
