@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pendular.train.codesign as cdmod
 import pytest
+from interrupt import interrupted_run
 from pendular.agents import ILQR
 from pendular.train.cli import main as cli
 from pendular.train.codesign import CoDesign, CodesignConfig, RunStore, resume
@@ -72,17 +73,7 @@ def test_resume_after_interruption_gives_the_same_result(tmp_path, monkeypatch):
 
     out = tmp_path / "cut"
     RunStore.prepare(out, force=False)
-    real_solve = CoDesign.solve
-
-    def dying_solve(self, phi, warm, iteration):
-        if iteration == 5:
-            raise KeyboardInterrupt
-        return real_solve(self, phi, warm, iteration)
-
-    monkeypatch.setattr(CoDesign, "solve", dying_solve)
-    with pytest.raises(KeyboardInterrupt):
-        CoDesign(config).run(out, progress=False)
-    monkeypatch.setattr(CoDesign, "solve", real_solve)
+    interrupted_run(monkeypatch, config, out, iteration=5)
     lines = (out / "history.jsonl").read_text().splitlines()
     assert len(lines) == 5  # iterations 0-4 survived; the one in progress was lost
     _, resumed = resume(out, progress=False)

@@ -5,6 +5,7 @@ import pickle
 
 import pytest
 import torch
+from interrupt import interrupted_run
 from pendular.train.cli import main as cli
 from pendular.train.codesign import CoDesign, CodesignConfig, resume
 
@@ -246,17 +247,7 @@ def test_interrupted_run_resumes_to_the_identical_result_json(tmp_path, monkeypa
     full = tmp_path / "full"
     CoDesign(config).run(full, progress=False)
     out = tmp_path / "cut"
-    real_solve = CoDesign.solve
-
-    def dying_solve(self, phi, warm, iteration):  # noqa: ANN001, ANN202
-        if iteration == cut:
-            raise KeyboardInterrupt
-        return real_solve(self, phi, warm, iteration)
-
-    monkeypatch.setattr(CoDesign, "solve", dying_solve)
-    with pytest.raises(KeyboardInterrupt):
-        CoDesign(config).run(out, progress=False)
-    monkeypatch.setattr(CoDesign, "solve", real_solve)
+    interrupted_run(monkeypatch, config, out, iteration=cut)
     resume(out, progress=False)
     assert _result(out) == _result(full)
     timing = ("solve_time", "grad_time", "wall_time")
