@@ -59,8 +59,8 @@ def declare_package(package: str) -> list[Robot]:
     for name in names:
         module = importlib.import_module(f"{package}.{name}")
         for value in vars(module).values():
-            # a robot registered already (e.g. imported from another module to derive from) is skipped
-            if isinstance(value, Robot) and all(value is not other for other in [*found, *ROBOTS.values()]):
+            # a robot registered already (this package's earlier modules, or one imported to derive from) is skipped
+            if isinstance(value, Robot) and all(value is not other for other in ROBOTS.values()):
                 found.append(register_robot(value))
     return found
 
