@@ -407,6 +407,7 @@ class CoDesign:
             phi0 = np.concatenate([phi0, self.space.space_filling(c.starts - 1, rng)], axis=0)
         #: initial free parameters of the starts (``global``: the first; the others come from the screen)
         self.phi0 = phi0
+        self._ilqr: Any = None
         # Validates controller kwargs now, before anything is written.
         self._controller_for(0)
         if c.method == "paper":
@@ -419,6 +420,13 @@ class CoDesign:
 
     # ---- pieces ----------------------------------------------------------------------------
     def _controller_for(self, iteration: int) -> Any:
+        """The planner of ``iteration``: MPPI seeded per iteration; one iLQR for the whole run.
+
+        iLQR takes no seed here (its random starts are a setting), so every iteration's planner
+        would be the same; reusing it keeps its solver buffers between solves (same bits,
+        about 8 % of a pendulum run)."""
+        if self.config.controller == "ilqr" and self._ilqr is not None:
+            return self._ilqr
         seed = int(np.random.SeedSequence([self.config.seed, iteration]).generate_state(1)[0])
         kwargs = dict(self.config.controller_kwargs)
         if self.config.controller == "ilqr":
@@ -426,6 +434,8 @@ class CoDesign:
             if self.config.method != "paper":
                 # a missed control optimum misleads the design search: the robust start set
                 kwargs.setdefault("starts", ROBUST_STARTS)
+            self._ilqr = make_controller(self.config.controller, self.env, kwargs)
+            return self._ilqr
         return make_controller(self.config.controller, self.env, kwargs, seed=seed)
 
     def designs(self, phi: np.ndarray) -> list[Design]:
