@@ -25,7 +25,8 @@ to the target, zero controls. Timed separately: *setup* (building the expression
 solver) and *solve*.
 
 *Ours*: ``pendular.train.codesign.CoDesign(CodesignConfig(...)).run()`` with the project's default
-method and nothing tuned; timed from the constructor to the result.
+method and nothing tuned; timed from the constructor to the result.  *ours-no-sweep*: the same with
+``sweep_points=0``, so that the cost of the default's axis sweep (its cheap global check) shows.
 
 Every answer is **re-scored here**: its controls rolled out from the start, at its design, on this
 file's own NumPy model (written independently of ``pendular_envs.physics``: the acrobot in Drake's
@@ -360,7 +361,8 @@ def ipopt_codesign(
     )
 
 
-def ours_codesign(problem: Problem) -> Run:
+def ours_codesign(problem: Problem, **options: Any) -> Run:
+    """Our default co-design on ``problem`` (``options``: further config fields, e.g. ``sweep_points=0``)."""
     from pendular.train.codesign import CoDesign, CodesignConfig
 
     t0 = time.perf_counter()
@@ -371,6 +373,7 @@ def ours_codesign(problem: Problem) -> Run:
             constraint="paper",
             bounds={k: list(v) for k, v in problem.bounds.items()},
             initial_design=dict(problem.initial),
+            **options,
         )
     )
     t1 = time.perf_counter()
@@ -379,7 +382,7 @@ def ours_codesign(problem: Problem) -> Run:
     summary = result.to_dict()
     info = {
         k: summary[k]
-        for k in ("stop_reason", "best_iteration", "active_bounds", "certificate", "control_solves", "method")
+        for k in ("stop_reason", "best_iteration", "active_bounds", "certificate", "control_solves", "method", "sweep")
         if k in summary
     }
     info["logged_iterations"] = len(result.history)
@@ -399,6 +402,8 @@ SOLVERS: dict[str, Callable[[Problem], Run]] = {
     "ipopt-full": lambda p: ipopt_codesign(p, "full"),
     "ipopt-reduced": lambda p: ipopt_codesign(p, "reduced"),
     "ours": ours_codesign,
+    # the same without the axis sweep (the default's cheap global check): its cost, side by side
+    "ours-no-sweep": lambda p: ours_codesign(p, sweep_points=0),
 }
 
 
@@ -464,6 +469,10 @@ def table(results: dict[str, Any]) -> list[str]:
                     parts.append(f"{info['control_solves']} control solves")
                 else:
                     parts.append(f"{info['logged_iterations']} iterations")
+                if info.get("sweep"):
+                    parts.append(
+                        f"axis sweep {info['sweep']['designs_tried']} designs, {info['sweep']['restarts']} restarts"
+                    )
                 cert = info.get("certificate") or {}
                 if "relative_projected_gradient" in cert:
                     parts.append(f"relative projected gradient {cert['relative_projected_gradient']:.1e}")

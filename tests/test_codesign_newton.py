@@ -31,7 +31,10 @@ def test_pendulum_paper_problem_converges_to_the_bound_with_certificate():
     assert r.final_design["m"] == 0.05
     assert d["active_bounds"] == ["m>=0.05"] and d["certificate"]["held_at_lower"] == ["m"]
     assert d["certificate"]["relative_projected_gradient"] <= 1e-6
-    assert d["control_solves"] == sum(s["control_solves"] for s in r.starts) > 0
+    # the local run's solves and the axis sweep's (one batch: the free coordinate's 8 points, the
+    # bound's own point left out: its basin was checked by the last trial solve)
+    assert d["sweep"]["designs_tried"] == d["sweep"]["control_solves"] == 7 and d["sweep"]["restarts"] == 0
+    assert d["control_solves"] == sum(s["control_solves"] for s in r.starts) + 7
     costs = r.costs()
     assert all(b <= a for a, b in zip(costs, costs[1:]))  # accepted steps never raise J*
     # oracle: re-solved J* rises going inwards from the active bound (the gradient points outwards)
@@ -237,7 +240,7 @@ def test_global_runs_newton_from_the_best_screened_designs():
     assert all(s["stop_reason"] == "converged" for s in r.starts)
     assert r.final_cost == min(s["final_cost"] for s in r.starts)
     assert r.final_cost == pytest.approx(1032.588925, rel=1e-8)
-    assert d["control_solves"] == 8 + sum(s["control_solves"] for s in r.starts)
+    assert d["control_solves"] == 8 + sum(s["control_solves"] for s in r.starts) + d["sweep"]["control_solves"]
     assert d["screen"]["best_cost"] >= r.final_cost and d["warnings"] == []
 
 
@@ -290,8 +293,8 @@ def test_pendulum_run_uses_secant_models_and_few_solves():
     # was the converged design's basin check (no extra solve)
     assert "checked the basin" in r.history[-2]["event"] and r.history[-1]["event"] == "converged"
     # the initial cold solve, one per trial step and one confirming the bound by re-solved J*
-    # (10 with differences each step and a separate basin check)
-    assert r.control_solves == len(r.history) + 1 <= 6
+    # (10 with differences each step and a separate basin check), then the axis sweep's batch
+    assert r.control_solves - r.sweep["control_solves"] == len(r.history) + 1 <= 6
 
 
 def test_a_bound_held_by_a_wrong_envelope_gradient_is_not_certified():

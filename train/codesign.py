@@ -73,6 +73,11 @@ NEWTON_TOL = 1e-6
 NEWTON_ITERATIONS = 100
 GLOBAL_STARTS = 4
 GLOBAL_SCREEN = 32
+#: default points per free coordinate of the axis sweep (``sweep_points``); measured on
+#: bench/codesign_suite.py (see bench/RESULTS.md)
+SWEEP_POINTS = 8
+#: at most this many restarts of the local method from a better point of the sweep
+SWEEP_RESTARTS = 8
 
 
 @dataclass
@@ -142,7 +147,16 @@ class CodesignConfig:
     basin_check: bool = True
     """``newton``/``global``: at a converged design, solve the control problem again cold (the
     controller's multi-start); a lower ``J*`` (another control basin) is adopted and the search
-    goes on from it."""
+    goes on from it (with ``sweep_points`` and one start: as a row of the sweep's batch)."""
+    sweep_points: int | None = None
+    """``newton``/``global``: the axis sweep, a cheap global check after the local method has
+    stopped: along each free coordinate (the others at the result's values) this many points
+    spread over its box (log-spaced where the search is), solved in one batched call from the
+    controller's starts and the result's policy; each local minimum of a sweep away from the
+    result is refined once (the vertex of the parabola through it and its neighbours, warm from
+    its solution). A point below the result's ``J*`` by more than ``tol`` (relative) restarts
+    the local method from it, warm-started from its solution, and the sweep runs again at the
+    new result (at most 8 restarts; each lowers ``J*``). ``0``: off. Default 8."""
     check_global: bool = False
     """Evaluate J* on a grid of the feasible set (1 or 2 free parameters) at the end."""
     grid_points: int = 41
@@ -179,6 +193,8 @@ class CodesignConfig:
             c.starts = GLOBAL_STARTS if c.method == "global" else 1
         if c.screen is None:
             c.screen = GLOBAL_SCREEN if c.method == "global" else 0
+        if c.sweep_points is None and c.method != "paper":
+            c.sweep_points = SWEEP_POINTS
         if c.iterations is None:
             c.iterations = int(robot.codesign.iterations) if c.method == "paper" else NEWTON_ITERATIONS
         if c.lr is None and c.method == "paper":
@@ -208,6 +224,14 @@ class CodesignConfig:
             raise ValueError(f"screen must be an integer >= 0, got {c.screen!r}")
         if c.method == "global" and c.screen < c.starts - 1:
             raise ValueError(f"method 'global' needs screen >= starts - 1 = {c.starts - 1}, got screen={c.screen}")
+        if c.sweep_points is not None and (
+            isinstance(c.sweep_points, bool)
+            or not isinstance(c.sweep_points, int)
+            or not (c.sweep_points == 0 or c.sweep_points >= 3)
+        ):
+            raise ValueError(f"sweep_points must be 0 (off) or an integer >= 3, got {c.sweep_points!r}")
+        if c.method == "paper" and c.sweep_points:
+            raise ValueError(f"sweep_points applies to methods 'newton' and 'global' only, got {c.sweep_points!r}")
         if not isinstance(c.basin_check, bool):
             raise ValueError(f"basin_check must be true or false, got {c.basin_check!r}")
         if not (isinstance(c.grad_tol, (int, float)) and c.grad_tol >= 0):
@@ -408,6 +432,8 @@ class CoDesign:
         #: initial free parameters of the starts (``global``: the first; the others come from the screen)
         self.phi0 = phi0
         self._ilqr: Any = None
+        #: whether the converged design's basin check is left to the axis sweep's batch (set by a run)
+        self._basin_in_sweep = False
         # Validates controller kwargs now, before anything is written.
         self._controller_for(0)
         if c.method == "paper":
@@ -667,6 +693,8 @@ class CoDesign:
         history: list[dict[str, Any]] = []
         searches: list[LocalSearch] = []
         screen: dict[str, Any] | None = None
+        # the axis sweep's rounds and restarts; ``limit``: the iteration cap of the current local run
+        sweep: dict[str, Any] = {"rounds": [], "restarts": 0, "limit": c.iterations, "finished": not c.sweep_points}
         start_iteration = 0
         wall0 = time.perf_counter()
         if resume:
@@ -676,6 +704,7 @@ class CoDesign:
                     raise ValueError(f"{store.path}: the checkpoint is not one of a {c.method!r} run")
                 searches = [LocalSearch.from_state(x) for x in ckpt.search["searches"]]
                 screen = ckpt.search["screen"]
+                sweep = ckpt.search.get("sweep", sweep)
                 start_iteration = ckpt.next_iteration
                 wall0 -= float(ckpt.search["wall_time"])
             history = store.restore_history(ckpt)
@@ -685,48 +714,191 @@ class CoDesign:
             if c.screen > 0:
                 screen = self._screen(c.screen)
             searches = self._initial_searches(screen)
-        bar = _progress(c.iterations, start_iteration, progress, self.env_id)
+        # with one start the sweep's batch also holds the converged design's basin check
+        self._basin_in_sweep = bool(c.sweep_points) and len(searches) == 1
+        bar = _progress(sweep["limit"], start_iteration, progress, self.env_id)
         it = start_iteration
-        while it < c.iterations and not all(x.done for x in searches):
-            t0 = time.perf_counter()
-            lines = []
-            for k, search in enumerate(searches):
-                if not search.done:
-                    lines.append(self._newton_iteration(search, k, it, coords, t0))
-            history.extend(lines)
-            if writer is not None:
-                _log_iteration(writer, lines)
-            it += 1
-            if store is not None:
-                store.append_history(lines)
-                store.save_checkpoint(
-                    Checkpoint(
-                        next_iteration=it,
-                        phi=torch.tensor([x.phi for x in searches], dtype=torch.float64),
-                        optimizer={},
-                        warm=np.stack([x.controls for x in searches]),
-                        failures=0,
-                        config=json.loads(json.dumps(c.to_dict(), default=json_default)),
-                        history=history,
-                        search={
-                            "searches": [x.to_state() for x in searches],
-                            "screen": screen,
-                            "wall_time": time.perf_counter() - wall0,
-                        },
-                    )
+
+        def save() -> None:
+            if store is None:
+                return
+            store.save_checkpoint(
+                Checkpoint(
+                    next_iteration=it,
+                    phi=torch.tensor([x.phi for x in searches], dtype=torch.float64),
+                    optimizer={},
+                    warm=np.stack([x.controls for x in searches]),
+                    failures=0,
+                    config=json.loads(json.dumps(c.to_dict(), default=json_default)),
+                    history=history,
+                    search={
+                        "searches": [x.to_state() for x in searches],
+                        "screen": screen,
+                        "sweep": sweep,
+                        "wall_time": time.perf_counter() - wall0,
+                    },
                 )
+            )
+
+        while True:
+            while it < sweep["limit"] and not all(x.done for x in searches):
+                t0 = time.perf_counter()
+                lines = []
+                for k, search in enumerate(searches):
+                    if not search.done:
+                        lines.append(self._newton_iteration(search, k, it, coords, t0))
+                history.extend(lines)
+                if writer is not None:
+                    _log_iteration(writer, lines)
+                it += 1
+                if store is not None:
+                    store.append_history(lines)
+                save()
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix_str(_postfix_newton(lines[0]))
+            for search in searches:
+                if not search.done:
+                    search.done = True
+                    search.stop_reason = f"iterations (cap {c.iterations} reached; certificate above tol {c.tol:g})"
+            if sweep["finished"]:
+                break
+            best = int(np.argmin([x.cost if math.isfinite(x.cost) else np.inf for x in searches]))
+            record, restart = self._sweep(searches[best], coords, it)
+            record["round"] = len(sweep["rounds"])
+            sweep["rounds"].append(record)
+            if restart is not None and sweep["restarts"] < SWEEP_RESTARTS:
+                sweep["restarts"] += 1
+                record["restarted"] = True
+                searches[best] = restart
+                sweep["limit"] = it + c.iterations
+                if bar is not None:
+                    bar.total = sweep["limit"]
+            else:
+                sweep["finished"] = True
+            save()
             if bar is not None:
-                bar.update(1)
-                bar.set_postfix_str(_postfix_newton(lines[0]))
+                bar.set_postfix_str(_postfix_sweep(record, sweep["restarts"]))
+                bar.refresh()
         if bar is not None:
             bar.close()
-        for search in searches:
-            if not search.done:
-                search.stop_reason = f"iterations (cap {c.iterations} reached; certificate above tol {c.tol:g})"
-        result = self._result_newton(history, searches, screen, time.perf_counter() - wall0, coords)
+        result = self._result_newton(history, searches, screen, time.perf_counter() - wall0, coords, sweep)
         if store is not None:
             store.write_result(result)
         return result
+
+    def _sweep(
+        self, search: LocalSearch, coords: newton.Coordinates, iteration: int
+    ) -> tuple[dict[str, Any], LocalSearch | None]:
+        """The axis sweep at ``search``'s design: its record and, where a point beats ``J*`` by
+        more than ``tol``, the local search to restart from the best such point.
+
+        Along each free coordinate ``sweep_points`` values spread uniformly over its box in the
+        search's scaled coordinates (the others held at the search's values), all solved in one
+        batched call from the controller's starts and the search's policy rolled out at each
+        point (pruned against it; a point the search's design repeats is left out once its basin
+        is checked, and the design itself is a row while it is not: its basin check).  A local
+        minimum of a sweep's ``J*`` that lies away from the search's design may belong to a basin
+        whose minimum falls between two points: one more batched call solves each such minimum's
+        parabola vertex (through it and its two neighbours), warm from its solution."""
+        c = self.config
+        assert c.sweep_points is not None and c.tol is not None
+        t0 = time.perf_counter()
+        n, phi = c.sweep_points, np.array(search.phi)
+        z, k = coords.to_z(phi), phi.shape[0]
+        grids = [np.linspace(coords.z_lower[i], coords.z_upper[i], n) for i in range(k)]
+        points, where = [], []
+        for i in range(k):
+            for j, value in enumerate(grids[i]):
+                zz = z.copy()
+                zz[i] = value
+                point = coords.to_phi(zz)
+                if np.array_equal(point, phi) and search.basin_checked:
+                    continue  # its J* is the search's own: basin already checked
+                points.append(point)
+                where.append((i, j))
+        if c.basin_check and not search.basin_checked and not any(np.array_equal(p, phi) for p in points):
+            points.append(phi)
+            where.append((-1, -1))
+        design_row = any(np.array_equal(p, phi) for p in points)
+        batch = np.array(points)
+        sol = self.solve(batch, self._policy_warm(batch, search), iteration, warm_as_start=True, gradient=False)
+        cost = np.where(np.isfinite(sol.cost), sol.cost, np.inf)
+        # local minima of each sweep away from the search's design: their parabola vertices
+        profile = np.full((k, n), np.nan)
+        row_of: dict[tuple[int, int], int] = {}
+        for row, (i, j) in enumerate(where):
+            if i >= 0:
+                profile[i, j], row_of[(i, j)] = cost[row], row
+        for i in range(k):
+            for j in range(n):
+                if np.isnan(profile[i, j]):
+                    profile[i, j] = search.cost  # the search's own design
+        vertices, parents = [], []
+        for i in range(k):
+            spacing = (grids[i][-1] - grids[i][0]) / (n - 1)
+            for j in newton.sweep_minima(profile[i], grids[i], float(z[i]), spacing):
+                v = newton.parabola_vertex(grids[i], profile[i], j)
+                if v is None or (i, j) not in row_of:
+                    continue
+                zz = z.copy()
+                zz[i] = v
+                vertices.append(coords.to_phi(zz))
+                parents.append(row_of[(i, j)])
+        refined = None
+        if vertices:
+            vbatch = np.array(vertices)
+            warm = np.stack(
+                [
+                    self._policy_warm(vbatch[r : r + 1], LocalSearch.at(batch[p], sol, p, 0))[0]
+                    for r, p in enumerate(parents)
+                ]
+            )
+            refined = self.solve(vbatch, warm, iteration, gradient=False)
+        all_phi = batch if refined is None else np.concatenate([batch, np.array(vertices)])
+        all_cost = (
+            cost
+            if refined is None
+            else np.concatenate([cost, np.where(np.isfinite(refined.cost), refined.cost, np.inf)])
+        )
+        all_controls = sol.controls if refined is None else np.concatenate([sol.controls, refined.controls])
+        b = int(np.argmin(all_cost))
+        names = self.space.free_names
+        record: dict[str, Any] = {
+            "iteration": iteration,
+            "design": self.designs(phi[None])[0].to_dict(),
+            "cost": search.cost,
+            "points_per_axis": n,
+            "designs_tried": int(all_phi.shape[0]),
+            "refined": len(vertices),
+            "basin_check": design_row,
+            "axes": {
+                names[i]: {
+                    "free": [float(coords.to_phi(np.where(np.arange(k) == i, g, z))[i]) for g in grids[i]],
+                    "cost": [float(v) if np.isfinite(v) else None for v in profile[i]],
+                }
+                for i in range(k)
+            },
+            "best_design": self.designs(all_phi[b : b + 1])[0].to_dict(),
+            "best_cost": float(all_cost[b]) if np.isfinite(all_cost[b]) else None,
+            "better": False,
+            "restarted": False,
+            "solve_time": time.perf_counter() - t0,
+        }
+        threshold = search.cost - c.tol * abs(search.cost)
+        record["control_solves"] = int(all_phi.shape[0])
+        if not (math.isfinite(search.cost) and all_cost[b] < threshold):
+            search.basin_checked |= design_row
+            return record, None
+        record["better"] = True
+        # warm from that point's solution (a re-solve: the gradient and feedback gains there)
+        again = self.solve(all_phi[b : b + 1], all_controls[b : b + 1], iteration)
+        record["control_solves"] += 1
+        if not (np.isfinite(again.cost[0]) and again.cost[0] < threshold and np.all(np.isfinite(again.grad))):
+            return record, None
+        restart = LocalSearch.at(all_phi[b], again, 0, solves=search.solves + 1)
+        restart.basin_checked = b < batch.shape[0]  # solved from the controller's starts
+        return record, restart
 
     def _screen(self, n: int) -> dict[str, Any]:
         """J* at ``n`` space-filling designs, one batched cold solve (the controller's multi-start)."""
@@ -833,7 +1005,7 @@ class CoDesign:
                 )
                 return self._finish_line(line, search, t0)
         if cert <= c.tol:
-            if c.basin_check and not search.basin_checked:
+            if c.basin_check and not search.basin_checked and not self._basin_in_sweep:
                 # the controller's own starts beside the incumbent: the incumbent converges at
                 # once and the starts that cannot beat it are pruned early
                 cold = self.solve(phi[None], search.controls[None], it, warm_as_start=True, gradient=False)
@@ -1039,6 +1211,7 @@ class CoDesign:
         screen: dict[str, Any] | None,
         wall: float,
         coords: newton.Coordinates,
+        sweep: dict[str, Any] | None = None,
     ) -> CodesignResult:
         per_start = []
         for k, search in enumerate(searches):
@@ -1082,6 +1255,8 @@ class CoDesign:
         phi = np.array(search.phi)
         states = gradients.rollout_states(self.twin, search.controls[None], self.space.numpy_design(phi[None]))[0]
         solves = sum(x.solves for x in searches) + (len(screen["cost"]) if screen is not None else 0)
+        rounds = [] if sweep is None else sweep["rounds"]
+        solves += sum(r["control_solves"] - (1 if r["restarted"] else 0) for r in rounds)
         result = CodesignResult(
             config=self.config,
             env_id=self.env_id,
@@ -1095,6 +1270,25 @@ class CoDesign:
             space=self.space,
             control_solves=solves,
         )
+        if rounds:
+            assert sweep is not None
+            found = min(rounds, key=lambda r: np.inf if r["best_cost"] is None else r["best_cost"])
+            result.sweep = {
+                "points_per_axis": self.config.sweep_points,
+                "rounds": len(rounds),
+                "designs_tried": sum(r["designs_tried"] for r in rounds),
+                "restarts": sweep["restarts"],
+                "best_cost": found["best_cost"],
+                "best_design": found["best_design"],
+                "control_solves": sum(r["control_solves"] for r in rounds),
+                "solve_time": sum(r["solve_time"] for r in rounds),
+                "history": rounds,
+            }
+            if rounds[-1]["better"] and not rounds[-1]["restarted"]:
+                result.warnings.append(
+                    f"the axis sweep found J* {rounds[-1]['best_cost']:.6f} < the result's {search.cost:.6f} "
+                    f"after {sweep['restarts']} restarts (the cap {SWEEP_RESTARTS}); try --method global"
+                )
         if screen is not None:
             cost = np.array([np.inf if v is None else v for v in screen["cost"]])
             i = int(np.argmin(cost))
@@ -1172,6 +1366,8 @@ class CodesignResult:
     """Control solves of the run (every start, the screen's designs included)."""
     screen: dict[str, Any] | None = None
     """The space-filling screen's best design and whether it beats the result."""
+    sweep: dict[str, Any] | None = None
+    """The axis sweep (``sweep_points``): designs tried, the best found, restarts, per round."""
     warnings: list[str] = field(default_factory=list)
 
     @property
@@ -1226,6 +1422,8 @@ class CodesignResult:
             out["control_solves"] = self.control_solves
         if self.screen is not None:
             out["screen"] = self.screen
+        if self.sweep is not None:
+            out["sweep"] = self.sweep
         out["warnings"] = list(self.warnings)
         return out
 
@@ -1568,6 +1766,21 @@ def _postfix_newton(line: dict[str, Any]) -> str:
     return (
         f"J*={line['cost']:.6f} {d} kkt={line['certificate']:.2e} active={active} "
         f"solves={line['control_solves']} {line.get('event', '')}"
+    )
+
+
+def _postfix_sweep(record: dict[str, Any], restarts: int) -> str:
+    best = "nan" if record["best_cost"] is None else f"{record['best_cost']:.6f}"
+    outcome = (
+        "restart from it"
+        if record["restarted"]
+        else "better, restart cap reached"
+        if record["better"]
+        else "none better"
+    )
+    return (
+        f"sweep {record['round']}: J*={record['cost']:.6f}, {record['designs_tried']} designs, best {best}: "
+        f"{outcome} (restarts {restarts})"
     )
 
 

@@ -234,3 +234,41 @@ def update_radius(radius: float, ratio: float, step_size: float) -> float:
     if ratio > 0.75 and step_size >= 0.99 * radius:
         return min(2.0 * radius, RADIUS_MAX)
     return radius
+
+
+def sweep_minima(cost: np.ndarray, z: np.ndarray, z_here: float, spacing: float) -> list[int]:
+    """Indices of the local minima of a sweep's ``cost`` at points ``z`` (ends included) that
+    lie more than one ``spacing`` from ``z_here``, the design the sweep runs through (its own
+    basin's points are next to it)."""
+    n = cost.shape[0]
+    out = []
+    for j in range(n):
+        if not np.isfinite(cost[j]) or abs(z[j] - z_here) <= spacing * (1 + 1e-9):
+            continue
+        if (j == 0 or cost[j] <= cost[j - 1]) and (j == n - 1 or cost[j] <= cost[j + 1]):
+            out.append(j)
+    return out
+
+
+def parabola_vertex(z: np.ndarray, cost: np.ndarray, j: int) -> float | None:
+    """The minimizer of the parabola through sweep point ``j`` and its two neighbours (an end
+    point: its two inward ones), within ``j``'s neighbours; ``None`` where it has no interior
+    minimum there (not convex, or at ``z[j]`` itself) or a value is not finite."""
+    n = cost.shape[0]
+    if n < 3:
+        return None
+    a = min(max(j - 1, 0), n - 3)
+    zs, cs = z[a : a + 3], cost[a : a + 3]
+    if not np.all(np.isfinite(cs)):
+        return None
+    # divided differences: c(z) = c0 + d1 (z - z0) + d2 (z - z0)(z - z1)
+    d01 = (cs[1] - cs[0]) / (zs[1] - zs[0])
+    d12 = (cs[2] - cs[1]) / (zs[2] - zs[1])
+    d2 = (d12 - d01) / (zs[2] - zs[0])
+    if not d2 > 0:
+        return None
+    v = 0.5 * (zs[0] + zs[1]) - d01 / (2 * d2)
+    v = float(np.clip(v, z[max(j - 1, 0)], z[min(j + 1, n - 1)]))
+    if abs(v - z[j]) <= 1e-9 * (1 + abs(z[j])):
+        return None
+    return v

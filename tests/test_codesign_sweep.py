@@ -1,0 +1,130 @@
+"""The default co-design's axis sweep: a cheap global check that restarts the local method from a
+better design basin (oracle: a dense grid of re-solved J*), and changes nothing where none exists."""
+
+import json
+
+import numpy as np
+import pytest
+from pendular.train import newton
+from pendular.train.cli import main as cli
+from pendular.train.codesign import CoDesign, CodesignConfig, RunStore, resume
+
+#: the pendulum, every parameter free, swung up from (0.5, -1): the local method alone stops in the
+#: corner m = 0.05, l = 0.1 (J* 360.699, a true local minimum); the best basin is at l = 0.863
+#: (J* 360.2755: bench/codesign_suite.json's best known, from --method global and IPOPT)
+TWO_BASINS = {"env": "pendulum", "env_kwargs": {"horizon": 49, "start": [0.5, -1.0]}, "constraint": "none"}
+PEND_OPEN = {"env": "pendulum", "env_kwargs": {"horizon": 49}, "bounds": {"m": [0.005, 20.0], "l": [0.1, 40.0]}}
+
+
+@pytest.fixture(scope="module")
+def two_basins():
+    local = CoDesign(CodesignConfig(**TWO_BASINS, sweep_points=0)).run(progress=False)
+    default = CoDesign(CodesignConfig(**TWO_BASINS)).run(progress=False)
+    return local, default
+
+
+def test_sweep_restarts_the_local_method_into_the_better_basin(two_basins):
+    local, default = two_basins
+    assert local.stop_reason == default.stop_reason == "converged"
+    assert local.final_design == {"m": 0.05, "l": 0.1}  # the corner: the worse basin
+    d = default.to_dict()
+    assert d["sweep"]["restarts"] == 1 and d["sweep"]["rounds"] == 2
+    first, last = d["sweep"]["history"]
+    assert first["better"] and first["restarted"] and first["cost"] == local.final_cost
+    assert not last["better"] and last["cost"] == default.final_cost
+    assert default.final_cost < first["best_cost"] < local.final_cost  # the restart improved on the point
+    assert default.final_cost == pytest.approx(360.2755437, rel=1e-8)
+    assert default.final_design["l"] == pytest.approx(0.8634, abs=1e-3) and default.final_design["m"] == 0.05
+    # the certificate is the final local run's
+    assert d["certificate"]["relative_projected_gradient"] <= 1e-6 and d["certificate"]["held_at_lower"] == ["m"]
+    # J* never rises along the run (the restart too)
+    costs = default.costs()
+    assert all(b <= a for a, b in zip(costs, costs[1:]))
+    assert d["control_solves"] == sum(s["control_solves"] for s in default.starts) + d["sweep"]["control_solves"] - 1
+
+
+def test_sweep_result_matches_a_dense_grid_of_resolved_cost(two_basins):
+    local, default = two_basins
+    cd = CoDesign(CodesignConfig(**TWO_BASINS))
+    # oracle: re-solved J* (cold, the controller's starts) on a dense log grid of the whole box
+    lo, hi = cd.space.free_lower, cd.space.free_upper
+    m = np.geomspace(lo[0], hi[0], 12)
+    ls = np.geomspace(lo[1], hi[1], 25)
+    grid = np.array([[a, b] for a in m for b in ls])
+    best = float(np.min(cd.solve(grid, None, 0, gradient=False).cost))
+    assert local.final_cost > best * (1 + 1e-4)  # the local method alone misses the better basin
+    assert default.final_cost <= best  # the swept result is at least as good as every grid point
+    assert default.final_cost == pytest.approx(best, rel=2e-3)
+
+
+def test_a_sweep_that_finds_nothing_changes_nothing():
+    # an interior optimum whose basin check leaves it in place: the sweep's batch holds that check
+    off = CoDesign(CodesignConfig(**PEND_OPEN, sweep_points=0)).run(progress=False)
+    on = CoDesign(CodesignConfig(**PEND_OPEN)).run(progress=False)
+    assert on.final_cost == off.final_cost and on.final_design == off.final_design
+    assert on.stop_reason == off.stop_reason == "converged"
+    assert on.best["certificate"] == off.best["certificate"]
+    assert [h["cost"] for h in on.history] == [h["cost"] for h in off.history]
+    s = on.to_dict()["sweep"]
+    assert s["restarts"] == 0 and s["rounds"] == 1 and not s["history"][0]["better"]
+    assert s["history"][0]["basin_check"]  # the converged design is a row of the batch
+    assert s["designs_tried"] == 8 + 1 + s["history"][0]["refined"]
+    assert s["best_cost"] >= on.final_cost * (1 - 1e-6)
+    # the separate basin check solve moved into the sweep's batch
+    assert on.best["control_solves"] == off.best["control_solves"] - 1
+    assert "sweep" not in off.to_dict()
+
+
+def test_resume_after_interruption_in_the_restarted_run_gives_the_same_result(tmp_path, monkeypatch, two_basins):
+    _, full = two_basins
+    restart_at = full.sweep["history"][0]["iteration"]
+    real = CoDesign._newton_iteration
+
+    def dying(self, search, k, it, coords, t0):  # noqa: ANN001, ANN202
+        if it == restart_at + 2:
+            raise KeyboardInterrupt
+        return real(self, search, k, it, coords, t0)
+
+    out = tmp_path / "cut"
+    monkeypatch.setattr(CoDesign, "_newton_iteration", dying)
+    with pytest.raises(KeyboardInterrupt):
+        CoDesign(CodesignConfig(**TWO_BASINS)).run(out, progress=False)
+    monkeypatch.setattr(CoDesign, "_newton_iteration", real)
+    assert len(RunStore(out).read_history()) == restart_at + 2
+    _, resumed = resume(out, progress=False)
+    assert resumed.final_cost == full.final_cost and resumed.final_design == full.final_design
+    assert [h["cost"] for h in resumed.history] == [h["cost"] for h in full.history]
+    saved = json.loads((out / "result.json").read_text())["sweep"]
+    assert saved["restarts"] == 1 and saved["best_cost"] == full.sweep["best_cost"]
+
+
+def test_parabola_vertex_and_sweep_minima():
+    z = np.linspace(-1.0, 2.0, 7)
+    cost = 3.0 * (z - 0.37) ** 2 + 1.0
+    j = int(np.argmin(cost))
+    assert newton.parabola_vertex(z, cost, j) == pytest.approx(0.37, abs=1e-12)
+    assert newton.parabola_vertex(z, -cost, j) is None  # concave: no minimum
+    # two minima; the one next to the sweep's own design is its basin and is left out
+    two = np.array([5.0, 3.0, 4.0, 6.0, 2.0, 2.5, 7.0])
+    spacing = z[1] - z[0]
+    assert newton.sweep_minima(two, z, float(z[4]), spacing) == [1]
+    assert newton.sweep_minima(two, z, float(z[1]), spacing) == [4]
+    assert newton.sweep_minima(np.array([1.0, 2.0, 3.0]), z[:3], 5.0, spacing) == [0]  # an end point
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--sweep-points", "2"], "sweep_points must be 0 (off) or an integer >= 3, got 2"),
+        (["--sweep-points=-1"], "sweep_points must be 0 (off) or an integer >= 3, got -1"),
+        (["--method", "paper", "--sweep-points", "8"], "sweep_points applies to methods 'newton' and 'global'"),
+    ],
+)
+def test_bad_sweep_points_exit_2_before_writing(tmp_path, capsys, args, message):
+    out = tmp_path / "run"
+    assert cli(["codesign", *args, "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+    with pytest.raises(ValueError, match="sweep_points must be"):
+        CodesignConfig(env="pendulum", sweep_points=1.5).resolved()  # type: ignore[arg-type]
