@@ -44,7 +44,7 @@ def test_default_codesign_lowers_the_optimal_cost(name):
     from pendular.train.codesign import CoDesign, CodesignConfig
 
     # the default (trust-region Newton, closed-loop warm starts) with a cap of 4 iterations: the
-    # swing-ups' J* has other local minima one design step away (the pendubot's 1078.7 -> 2058.8
+    # swing-ups' J* has other local minima one design step away (the pendubot's 1080.1 -> 2059.9
     # after one Adam step of the paper's loop); a step is accepted only where its re-solve is lower
     robot = ROBOTS[name]
     cd = CoDesign(CodesignConfig(env=name, iterations=4))
@@ -301,12 +301,14 @@ def test_unknown_keyword_names_the_known_ones():
         gym.make("pendular/CartPole-v0", max_torque=10.0)
 
 
-def test_random_full_torques_do_not_diverge_the_double_pendulum():
+@pytest.mark.parametrize("name", ["double_pendulum", "pendubot", "furuta"])
+def test_random_full_torques_do_not_diverge_the_swing_ups(name):
     # what RL exploration does: uniform random actions over the action box, whole episodes.  At
-    # one RK4 step per 0.1 s control step and 50 / 25 N m, 246 of 300 such episodes overflowed
+    # one RK4 step per 0.1 s control step, 246 (the double pendulum at 50 / 25 N m), 103 (the
+    # pendubot) and 35 (the Furuta) of 300 such episodes overflowed (bench/random_actions.py)
     from pendular_envs.errors import DivergenceError
 
-    env = gym.make("pendular/DoublePendulum-v0")
+    env = gym.make(ROBOTS[name].env_id)
     assert env.unwrapped.system.substeps == 4
     peak = 0.0
     for episode in range(60):
@@ -319,7 +321,7 @@ def test_random_full_torques_do_not_diverge_the_double_pendulum():
             except DivergenceError:  # pragma: no cover - the failure this test is about
                 pytest.fail(f"random episode {episode} diverged")
             peak = max(peak, float(np.max(np.abs(obs[2:]))))
-    assert 30.0 < peak < 150.0  # fast (tens of rad/s), and resolved
+    assert 20.0 < peak < 150.0  # fast (tens of rad/s), and resolved
 
 
 def test_substeps_are_integrator_steps_of_dt_over_n_with_the_control_held():

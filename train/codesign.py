@@ -942,7 +942,7 @@ class CoDesign:
 
         Replayed open loop at another design, a swing-up's controls drift off the old motion
         within a few steps (its dynamics are chaotic), and the solve from there can land in
-        another local minimum (the pendubot: 1078.7 -> 2058.8 one step away); the feedback keeps
+        another local minimum (the pendubot: 1080.1 -> 2059.9 one step away); the feedback keeps
         the motion near the old trajectory, in the old solution's basin.  Open loop where the
         solve gave no gains or the closed-loop rollout diverges."""
         n = phi.shape[0]

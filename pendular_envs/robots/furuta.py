@@ -135,6 +135,14 @@ FURUTA = Robot(
             tip=lambda d: (0.0, 0.0, -d.l2),
         ),
     ),
+    # the limit: 50 N m, as the pendulum's and the acrobot's, above the default swing-up's peak
+    # (35.7 N m).  Random full-range torques (what RL exploration applies) spin it to 25 rad/s (median
+    # episode peak; up to 53), which one RK4 step of 0.1 s cannot follow: 35 of 300 random 50-step
+    # episodes overflowed, the same actions on 64 RK4 steps per control step none (numerical, not
+    # physical; bench/random_actions.py).  A lower limit alone does not do: 40 N m, just above what
+    # the swing-up uses, still overflows 10 of 300.  Four RK4 steps of 25 ms per control step, as the
+    # two-link swing-ups: 0 of 300, and the swing-up's J within 3.4e-5 of its converged value (one:
+    # 3.2e-3 off)
     controls=(Control("arm_torque", "N m", joint=0, limit=50.0),),
     xdot=furuta_xdot,
     manipulator=Manipulator(mass_matrix=mass_matrix, bias=bias, gravity=gravity),
@@ -147,6 +155,7 @@ FURUTA = Robot(
         final_weights=(10.0, 10.0, 1.0, 1.0),
     ),
     integrator="rk4",
+    substeps=4,
     constraints={"paper": PAPER_CONSTRAINT},
     codesign=CodesignDefaults(iterations=30, lr=0.01, warm_start=False),
     # an oblique view from above the arm's start direction: the arm turns in the horizontal plane

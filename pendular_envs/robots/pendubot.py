@@ -44,11 +44,20 @@ PENDUBOT = Robot(
     design_cls=PendubotDesign,
     constants_cls=PendubotConstants,
     bodies=two_link_bodies(),
+    # the limit: 50 N m, as the pendulum's and the acrobot's, above the default swing-up's peak
+    # (20.9 N m).  Random full-range torques (what RL exploration applies) spin the arm to 45 rad/s
+    # (median episode peak; up to 108), which one RK4 step of 0.1 s cannot follow: 103 of 300 random
+    # 50-step episodes overflowed, the same actions on 64 RK4 steps per control step none (numerical,
+    # not physical; bench/random_actions.py).  A lower limit alone does not do: 25 N m, just above
+    # what the swing-up uses, still overflows 18 of 300.  Four RK4 steps of 25 ms per control step:
+    # 0 of 300 (three: 0 too, but its step from one of the 64-step reference's states lands 2e6 rad/s
+    # off; four: at most 111), and the swing-up's J within 3e-6 of its converged value (one: 1.3e-3)
     controls=(Control("shoulder_torque", "N m", joint=0, limit=50.0),),
     xdot=pendubot_xdot,
     start=(0.0, 0.0, 0.0, 0.0),
     cost=UPRIGHT_COST,
     integrator="rk4",
+    substeps=4,
     constraints={"paper": PAPER_CONSTRAINT},
     codesign=CodesignDefaults(iterations=30, lr=0.01, warm_start=False),
 )
