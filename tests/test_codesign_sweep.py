@@ -128,3 +128,25 @@ def test_bad_sweep_points_exit_2_before_writing(tmp_path, capsys, args, message)
     assert not out.exists()
     with pytest.raises(ValueError, match="sweep_points must be"):
         CodesignConfig(env="pendulum", sweep_points=1.5).resolved()  # type: ignore[arg-type]
+
+
+def test_race_stops_only_designs_that_cannot_get_below_the_target():
+    from pendular.train.codesign import RACE_ITERATIONS
+
+    cd = CoDesign(CodesignConfig(env="acrobot", env_kwargs={"preset": "authors-code", "horizon": 49}))
+    phi = cd.phi0 * np.array([[1.0], [1.6], [2.4]])
+    warm = np.zeros((3, cd.base.horizon, cd.twin.nu))
+    # a target nothing reaches: every design is given up on after the first pass
+    low = cd._race(phi, warm, target=-np.inf)
+    assert max(low.solver_iterations) <= RACE_ITERATIONS
+    # a target every design is below: each goes on to convergence, as one full solve would
+    high = cd._race(phi, warm, target=np.inf)
+    assert all(high.converged) and max(high.solver_iterations) > RACE_ITERATIONS
+    full = cd.solve(phi, warm, 0, warm_as_start=True, gradient=False)
+    assert all(full.converged)
+    # every reported cost is that of its controls (a point "below the target" is below it)
+    for s in (low, high):
+        cost, _ = cd.design_gradient(phi, s.states, s.controls, None)
+        assert cost == pytest.approx(s.cost, rel=1e-10)
+    # the same first pass, then going on only lowers J
+    assert np.all(high.cost <= low.cost) and np.any(high.cost < low.cost)

@@ -78,6 +78,8 @@ GLOBAL_SCREEN = 32
 SWEEP_POINTS = 8
 #: at most this many restarts of the local method from a better point of the sweep
 SWEEP_RESTARTS = 8
+#: iLQR iterations between the sweep's race checks (:meth:`CoDesign._race`)
+RACE_ITERATIONS = 10
 
 
 @dataclass
@@ -434,6 +436,8 @@ class CoDesign:
         self._ilqr: Any = None
         #: whether the converged design's basin check is left to the axis sweep's batch (set by a run)
         self._basin_in_sweep = False
+        #: the sweep's planner: the run's, stopping every RACE_ITERATIONS iterations (see _race)
+        self._race_planner: Any = None
         # Validates controller kwargs now, before anything is written.
         self._controller_for(0)
         if c.method == "paper":
@@ -787,6 +791,73 @@ class CoDesign:
             store.write_result(result)
         return result
 
+    def _race(self, phi: np.ndarray, warm: np.ndarray, target: float) -> Solve:
+        """The sweep's batched solve at ``phi (N, k)`` from the controller's starts and ``warm``,
+        raced against ``target``: the sweep asks only whether some point gets below it.
+
+        The planner runs :data:`RACE_ITERATIONS` iterations at a time; between the passes a
+        design whose best start has not converged goes on from it only if that start could still
+        get below ``target``: if it is there already, or ``target`` is at most ``prune_catch_up``
+        steps like its last one away (the rule by which the planner itself stops a start against a
+        converged sibling, here against the incumbent).  Every cost is that of real controls, so a
+        point reported below ``target`` is below it; a design given up on is left at an upper
+        bound of its J*.  ``solver_iterations``: iLQR iterations per design, all passes."""
+        n = phi.shape[0]
+        full = self._controller_for(0)
+        if self._race_planner is None:
+            kwargs = dict(self.config.controller_kwargs)
+            kwargs.setdefault("tolerance", ILQR_CODESIGN_TOLERANCE)
+            kwargs.setdefault("starts", ROBUST_STARTS)
+            kwargs["max_iterations"] = min(RACE_ITERATIONS, full.settings.max_iterations)
+            self._race_planner = make_controller("ilqr", self.env, kwargs)
+        planner = self._race_planner
+        catch_up, cap = full.settings.prune_catch_up, full.settings.max_iterations
+        t0 = time.perf_counter()
+        horizon, nu, nx = self.base.horizon, self.twin.nu, self.twin.nx
+        cost = np.full(n, np.inf)
+        controls = np.array(warm, dtype=np.float64)
+        states = np.zeros((n, horizon + 1, nx))
+        gains = np.zeros((n, horizon, nu, nx))
+        iterations = np.zeros(n, dtype=np.int64)
+        converged = np.zeros(n, dtype=bool)
+        rows = np.arange(n)
+        first = True
+        while rows.size:
+            design = self.space.numpy_design(phi[rows])
+            if first:  # the controller's starts and the warm start
+                res = planner.plan(design=design, warm_start=warm[rows])
+            else:  # each design's best start goes on
+                res = planner.plan(design=design, init=controls[rows])
+            first = False
+            m = rows.size
+            new_cost = np.asarray(res.cost, dtype=np.float64).reshape(m)
+            lower = ~(new_cost > cost[rows])  # a start going on ends at or below where it began
+            upd = rows[lower]
+            cost[upd] = new_cost[lower]
+            controls[upd] = np.asarray(res.controls).reshape(m, horizon, nu)[lower]
+            states[upd] = np.asarray(res.states).reshape(m, horizon + 1, nx)[lower]
+            gains[upd] = np.asarray(res.gains).reshape(m, horizon, nu, -1)[lower][..., :nx]
+            iterations[rows] += np.asarray(res.iterations).reshape(m)
+            converged[rows] = np.asarray(res.converged).reshape(m)
+            hist = np.asarray(res.cost_history, dtype=np.float64).reshape(-1, m)
+            last = hist[-2] - hist[-1] if hist.shape[0] > 1 else np.zeros(m)
+            with np.errstate(invalid="ignore"):
+                hopeful = (cost[rows] < target) | (cost[rows] - target <= catch_up * last)
+            go_on = ~converged[rows] & np.isfinite(cost[rows]) & (iterations[rows] < cap) & hopeful
+            rows = rows[go_on]
+        return Solve(
+            cost,
+            np.full(phi.shape, np.nan),
+            controls,
+            states,
+            iterations.tolist(),
+            converged.tolist(),
+            time.perf_counter() - t0,
+            0.0,
+            self.designs(phi),
+            gains,
+        )
+
     def _sweep(
         self, search: LocalSearch, coords: newton.Coordinates, iteration: int
     ) -> tuple[dict[str, Any], LocalSearch | None]:
@@ -822,7 +893,8 @@ class CoDesign:
             where.append((-1, -1))
         design_row = any(np.array_equal(p, phi) for p in points)
         batch = np.array(points)
-        sol = self.solve(batch, self._policy_warm(batch, search), iteration, warm_as_start=True, gradient=False)
+        threshold = search.cost - c.tol * abs(search.cost)
+        sol = self._race(batch, self._policy_warm(batch, search), threshold)
         cost = np.where(np.isfinite(sol.cost), sol.cost, np.inf)
         # local minima of each sweep away from the search's design: their parabola vertices
         profile = np.full((k, n), np.nan)
@@ -885,8 +957,8 @@ class CoDesign:
             "restarted": False,
             "solve_time": time.perf_counter() - t0,
         }
-        threshold = search.cost - c.tol * abs(search.cost)
         record["control_solves"] = int(all_phi.shape[0])
+        record["solver_iterations_max"] = int(max(sol.solver_iterations, default=0))
         if not (math.isfinite(search.cost) and all_cost[b] < threshold):
             search.basin_checked |= design_row
             return record, None
