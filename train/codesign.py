@@ -878,20 +878,24 @@ class CoDesign:
         n, phi = c.sweep_points, np.array(search.phi)
         z, k = coords.to_z(phi), phi.shape[0]
         grids = [np.linspace(coords.z_lower[i], coords.z_upper[i], n) for i in range(k)]
+
+        def same(point: np.ndarray) -> bool:  # the search's design (a bound's value to rounding)
+            return bool(np.allclose(point, phi, rtol=1e-12, atol=0.0))
+
         points, where = [], []
         for i in range(k):
             for j, value in enumerate(grids[i]):
                 zz = z.copy()
                 zz[i] = value
                 point = coords.to_phi(zz)
-                if np.array_equal(point, phi) and search.basin_checked:
+                if same(point) and search.basin_checked:
                     continue  # its J* is the search's own: basin already checked
                 points.append(point)
                 where.append((i, j))
-        if c.basin_check and not search.basin_checked and not any(np.array_equal(p, phi) for p in points):
+        if c.basin_check and not search.basin_checked and not any(same(p) for p in points):
             points.append(phi)
             where.append((-1, -1))
-        design_row = any(np.array_equal(p, phi) for p in points)
+        design_row = any(same(p) for p in points)
         batch = np.array(points)
         threshold = search.cost - c.tol * abs(search.cost)
         sol = self._race(batch, self._policy_warm(batch, search), threshold)
