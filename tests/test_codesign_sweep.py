@@ -150,3 +150,13 @@ def test_race_stops_only_designs_that_cannot_get_below_the_target():
         assert cost == pytest.approx(s.cost, rel=1e-10)
     # the same first pass, then going on only lowers J
     assert np.all(high.cost <= low.cost) and np.any(high.cost < low.cost)
+
+
+def test_cli_reports_the_sweep(tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["codesign", "--env", "pendulum", "--env-kwargs", '{"horizon": 20}', "--out", str(out)]
+    assert cli([*argv, "--quiet", "--no-plots"]) == 0
+    printed = capsys.readouterr().out
+    saved = json.loads((out / "result.json").read_text())["sweep"]
+    assert f"axis sweep: {saved['designs_tried']} designs in 1 round(s)" in printed and "restarts: 0" in printed
+    assert saved["points_per_axis"] == 8 and saved["restarts"] == 0 and len(saved["history"]) == 1

@@ -101,6 +101,13 @@ def _summary(result: Any, out: Path) -> None:
             f"certificate: relative projected gradient {cert['relative_projected_gradient']:.3g} "
             f"(tol {cert['tol']:g}); control solves: {result.control_solves}"
         )
+    if result.sweep is not None:
+        sw = result.sweep
+        best = "nan" if sw["best_cost"] is None else f"{sw['best_cost']:.4f}"
+        print(
+            f"axis sweep: {sw['designs_tried']} designs in {sw['rounds']} round(s), best J* {best}; "
+            f"restarts: {sw['restarts']}"
+        )
     for warning in result.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     if len(result.starts) > 1:
