@@ -83,7 +83,7 @@ from pendular_envs.designs import Design
 from pendular_envs.kernels import BoundedCostHessians, Kernels, bounded_cost_hessians, constant_cost_hessians, kernels
 
 from .base import Planner, unwrap, vector_envs
-from .ilqr_backward import Workspaces, augment, backward
+from .ilqr_backward import Workspaces, riccati
 from .ilqr_linesearch import ForwardPass
 from .ilqr_problem import (
     Members,
@@ -548,9 +548,7 @@ class ILQR(Planner):
             k: v if k.startswith("lf_") else np.broadcast_to(v, (batch, horizon) + v.shape[2:])
             for k, v in deriv.items()
         }
-        fa, la, p_final = augment(expand, self._workspaces)
-        mu = np.zeros(batch)
-        bw = backward(fa, la, p_final, mu, nx, nu, None, None, self._workspaces)
+        bw = riccati(expand, np.zeros(batch), nx, nu, None, None, self._workspaces)
         xbar = np.broadcast_to(target, (batch, horizon + 1, nx))
         ubar = np.zeros((batch, horizon, nu))
         members = Members(x0=problem.x0, fields=problem.fields, raw_design=problem.raw_design, index=np.arange(batch))

@@ -12,6 +12,7 @@ individual solves pick the same step sizes.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Callable
@@ -23,7 +24,7 @@ import numpy as np
 from pendular_envs.kernels import Kernels, bind
 
 from .ilqr_problem import Members, member_design, numpy_design
-from .ilqr_rollout import Rollouts, generic_rollout, traced_rollout
+from .ilqr_rollout import CompiledRollouts, Rollouts, compiled_rollouts, generic_rollout, traced_rollout
 from .ilqr_settings import ILQRSettings
 
 #: control box ``(lo (nu,), hi (nu,))``, or ``None`` (unconstrained)
@@ -56,6 +57,31 @@ class ForwardPass:
     numpy_kernels: Kernels | None
     #: the planner's settings (``accept_ratio``, ``float_rollouts_max``)
     settings: ILQRSettings
+    #: the compiled rollouts and line search of the system (made on first use; ``None``: the
+    #: Python ones serve, where compiled kernels are off or the system cannot be traced)
+    compiled: CompiledRollouts | None = dataclasses.field(default=None, init=False, repr=False)
+    _compiled_checked: bool = dataclasses.field(default=False, init=False, repr=False)
+
+    def _compiled(self, members: Members) -> tuple[CompiledRollouts, np.ndarray] | None:
+        """The compiled rollouts and the members' hoisted designs ``(m, len(carried))`` as floats
+        (the float kernels' hoist, as the Python-float rollouts use), or ``None``."""
+        if not self._compiled_checked:
+            self._compiled_checked = True
+            if self.math_kernels is not None:
+                self.compiled = compiled_rollouts(self.math_kernels)
+        if self.compiled is None or members.x0 is None:
+            return None
+        rows = []
+        for i, row in enumerate(members.index.tolist()):
+            key = (row, "c hoisted")
+            hit = members.per_row.get(key)
+            if hit is None or hit[0] is not self.system:
+                b = bind(self.system, self.math_kernels, member_design(members, i))
+                hit = members.per_row[key] = (self.system, None if b.kernels is None else [float(v) for v in b.h])
+            if hit[1] is None:
+                return None  # a design without the traced fields: the generic functions serve
+            rows.append(hit[1])
+        return self.compiled, np.array(rows, dtype=np.float64).reshape(len(rows), -1)
 
     def line_search(
         self,
@@ -72,6 +98,15 @@ class ForwardPass:
     ) -> LineSearch:
         """First acceptable step size of ``steps`` for each candidate member."""
         s = self.settings
+        compiled = self._compiled(members)
+        if compiled is not None:
+            # one C call: each candidate's backtracking, the same rollouts and test as below
+            c, h = compiled
+            assert members.x0 is not None
+            acc, c_cost, c_states, c_controls = c.line_search(
+                cand, members.x0, controls, gains, states, h, limits, steps, cost, d1, d2, s.accept_ratio
+            )
+            return LineSearch(accepted=acc, cost=c_cost, states=c_states, controls=c_controls)
         n = cand.size
         horizon = controls.shape[1]
         nx, nu = states.shape[-1], controls.shape[-1]
@@ -147,6 +182,10 @@ class ForwardPass:
         ``controls (m, A, H, nu)``; a diverging rollout has cost ``inf``.
         """
         n, n_alpha = alphas.shape
+        compiled = self._compiled(members)
+        if compiled is not None:
+            assert members.x0 is not None
+            return compiled[0].rollouts(members.x0, ubar, gains, xbar, compiled[1], limits, alphas)
         if n * n_alpha <= self.settings.float_rollouts_max:
             return self.rollouts_float(members, xbar, ubar, gains, alphas, limits)
         return self.rollouts_numpy(members, xbar, ubar, gains, alphas, limits)

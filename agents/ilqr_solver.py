@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from .base import PlanResult
-from .ilqr_backward import Workspaces, augment, backward, decrease_regularization, increase_regularization
+from .ilqr_backward import Workspaces, decrease_regularization, increase_regularization, riccati
 from .ilqr_linesearch import ForwardPass, Limits
 from .ilqr_problem import Members, Problem
 from .ilqr_settings import ILQRSettings
@@ -103,12 +103,11 @@ def solve(
         iterations[idx] += 1
         previous = cost.copy()
         deriv = model.derivatives(states[idx], controls[idx], members.fields, members.raw_design, idx)
-        fa, la, p_final = augment(deriv, workspaces)
         lo_t = hi_t = None
         if limits is not None:
             lo_t = limits[0] - controls[idx]
             hi_t = limits[1] - controls[idx]
-        bw = backward(fa, la, p_final, mu[idx], nx, nu, lo_t, hi_t, workspaces)
+        bw = riccati(deriv, mu[idx], nx, nu, lo_t, hi_t, workspaces)
         ok = bw.ok
         # failed backward pass (Q_uu not positive definite, or overflow): raise mu
         bad = idx[~ok]

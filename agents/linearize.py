@@ -17,13 +17,15 @@ fields) is linearized by autograd whatever ``method`` says.
 
 from __future__ import annotations
 
+import ctypes
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
 
-from pendular_envs.kernels import DesignValues, Kernels, kernels
+from pendular_envs.ckernels import PRELUDE, c_expression, c_statements, pointers
+from pendular_envs.kernels import DesignValues, Kernels, StepCode, kernels
 
 DTYPE = torch.float64
 METHODS = ("forward", "autograd")
@@ -74,6 +76,9 @@ def linearize(
     if kern is not None and not with_design:
         h = kern.try_hoist(_as_rows(design, m))
         if h is not None:
+            fn = _c_linearize(kern)
+            if fn is not None:
+                return _forward_c(fn, h, states, controls)
             return _forward(kern, h, states, controls)
     if with_design:
         return _autograd_with_design(system, names, states, controls, _design_columns(design, names, m))
@@ -160,6 +165,91 @@ def _forward(kern: Kernels, h: tuple[Any, ...], states: np.ndarray, controls: np
         stage=stage,
         final=np.broadcast_to(final, (m,)),
     )
+
+
+def jvp_c_source(code: StepCode) -> str:
+    """C source of ``linearize(m, T, states, controls, h, h_stride, fz, lz, stage, lfx, final)``:
+    :meth:`~pendular_envs.kernels.Kernels.step_cost_jvp` at every step of every member and
+    ``final_jvp`` at each last state, the traced statements operation for operation (the bits of
+    the NumPy kernels, whose ``sin``/``cos`` agree with the C library's).
+
+    Arrays are C-contiguous float64: ``states (m, T+1, nx)``, ``controls (m, T, nu)``, ``h`` the
+    hoisted design (row ``i`` at ``h + i h_stride``: ``h_stride = 0`` for one design); out
+    ``fz (m, T, nx, nx+nu)``, ``lz (m, T, nx+nu)``, ``stage (m, T)``, ``lfx (m, nx)``, ``final (m,)``.
+    """
+    nx, nu = code.nx, code.nu
+    nd = nx + nu
+    tangents = code.tangents
+    out = [PRELUDE, f"#define ND {nd}", ""]
+    for i, name in enumerate([f"dx{i}" for i in range(nx)] + [f"du{j}" for j in range(nu)]):
+        out.append(f"static const double {name}[ND] = {{{', '.join('1.0' if k == i else '0.0' for k in range(nd))}}};")
+    out.append(
+        "void linearize(int m, int T, const double *states, const double *controls, const double *h, int h_stride, "
+        "double *fz, double *lz, double *stage, double *lfx, double *final) {"
+    )
+    out += ["    for (int i = 0; i < m; i++) {", "        const double *hi = h + (long)i * h_stride;"]
+    out += [f"        const double {name} = hi[{c}];" for c, name in enumerate(code.carried)]
+    out += ["        for (int t = 0; t < T; t++) {", "            const long p = (long)i * T + t;"]
+    out.append(f"            const double *s = states + ((long)i * (T + 1) + t) * {nx}, *c = controls + p * {nu};")
+    out += [f"            const double x{i} = s[{i}];" for i in range(nx)]
+    out += [f"            const double u{j} = c[{j}];" for j in range(nu)]
+    out += [f"            {st}" for st in c_statements(code.jvp_body, tangents)]
+    out.append("            for (int k = 0; k < ND; k++) {")
+    out += [
+        f"                fz[(p * {nx} + {r}) * ND + k] = {c_expression(e, tangents)};"
+        for r, e in enumerate(code.jvp_next_state)
+    ]
+    out += [f"                lz[p * ND + k] = {c_expression(code.jvp_stage, tangents)};", "            }"]
+    out += [f"            stage[p] = {c_expression(code.stage)};", "        }", "        {"]
+    out.append(f"            const double *s = states + ((long)i * (T + 1) + T) * {nx};")
+    out += [f"            const double x{i} = s[{i}];" for i in range(nx)]
+    out += [f"            {st}" for st in c_statements(code.final_jvp_body, tangents)]
+    out.append(f"            final[i] = {c_expression(code.final)};")
+    out.append(f"            for (int k = 0; k < {nx}; k++)")
+    out.append(f"                lfx[(long)i * {nx} + k] = {c_expression(code.final_jvp, tangents)};")
+    out += ["        }", "    }", "}", ""]
+    return "\n".join(out)
+
+
+_C_LINEARIZE: dict[int, Any] = {}
+
+
+def _c_linearize(kern: Kernels) -> Any:
+    """The compiled :func:`jvp_c_source` of ``kern``'s system (``None``: compiled kernels off)."""
+    lib = kern.library("linearize", jvp_c_source)
+    if lib is None:
+        return None
+    fn = _C_LINEARIZE.get(id(lib))
+    if fn is None:
+        p, i = ctypes.c_void_p, ctypes.c_int
+        fn = lib.linearize
+        fn.argtypes = [i, i, p, p, p, i, p, p, p, p, p]
+        fn.restype = None
+        _C_LINEARIZE[id(lib)] = fn
+    return fn
+
+
+def _forward_c(fn: Any, h: tuple[Any, ...], states: np.ndarray, controls: np.ndarray) -> Linearization:
+    """:func:`_forward` in one compiled call (``fn``: :func:`_c_linearize`'s)."""
+    m, horizon, nu = controls.shape
+    nx = states.shape[-1]
+    n = nx + nu
+    if all(not isinstance(v, np.ndarray) or v.size == 1 for v in h):
+        hm, stride = np.array([float(v) for v in h] or [0.0]), 0  # one design for every member
+    else:
+        hm = np.empty((m, max(len(h), 1)))
+        for c, v in enumerate(h):
+            hm[:, c] = np.reshape(v, -1) if isinstance(v, np.ndarray) else v
+        stride = hm.shape[1]
+    fz = np.empty((m, horizon, nx, n))
+    lz = np.empty((m, horizon, n))
+    stage = np.empty((m, horizon))
+    lfx = np.empty((m, nx))
+    final = np.empty(m)
+    keep: list[np.ndarray] = []
+    inputs = pointers((states, controls, hm), keep)
+    fn(m, horizon, *inputs, stride, *pointers((fz, lz, stage, lfx, final), keep))
+    return Linearization(fz=fz, lz=lz, lf_x=lfx, stage=stage, final=final)
 
 
 def _rows_with_design(states: np.ndarray, controls: np.ndarray, theta: np.ndarray) -> np.ndarray:

@@ -362,6 +362,16 @@ class StepCode:
     next_state: tuple[str, ...]
     stage: str
     final: str
+    #: statements of :meth:`Kernels.step_cost_jvp` (values and tangents interleaved; the seeds
+    #: ``dx0, ..., du0, ...`` are inputs) and the names of its next-state and stage-cost tangents
+    jvp_body: tuple[str, ...] = ()
+    jvp_next_state: tuple[str, ...] = ()
+    jvp_stage: str = ""
+    #: statements of :meth:`Kernels.final_jvp` (seeds ``dx0, ...``) and its tangent's name
+    final_jvp_body: tuple[str, ...] = ()
+    final_jvp: str = ""
+    #: the names that hold tangents (all directions at once) in the two JVP bodies, seeds included
+    tangents: frozenset[str] = frozenset()
 
 
 class Kernels:
@@ -428,6 +438,18 @@ class Kernels:
             fn = self._ns[name]
         return fn
 
+    def library(self, name: str, make_source: Callable[[StepCode], str]) -> Any:
+        """The compiled C library (a :class:`ctypes.CDLL`) of the C source that ``make_source(step_code)``
+        writes around this system's traced step, built once per machine and loaded once per process
+        (:func:`pendular_envs.ckernels.library`); ``None`` where compiled kernels are off or the
+        compilation failed (the Python kernels then serve)."""
+        return self._traced.library(name, make_source)
+
+    @property
+    def step_code(self) -> StepCode:
+        """This system's traced step as source pieces (see :class:`StepCode`)."""
+        return self._traced.step_code
+
     def hoist(self, design: Any) -> tuple[Any, ...]:
         """Design-only intermediates for ``design`` (any object with the design's fields)."""
         return self.hoist_fields(*(getattr(design, f) for f in self.fields))
@@ -485,6 +507,14 @@ class _Traced:
             self.sources[key] = make_source(self.step_code)
             self._codes[key] = compile(self.sources[key], f"<pendular kernels: {self.name} {name}>", "exec")
         return self._codes[key]
+
+    def library(self, name: str, make_source: Callable[[StepCode], str]) -> Any:
+        from . import ckernels
+
+        key = f"library:{name}"
+        if key not in self.sources:
+            self.sources[key] = make_source(self.step_code)
+        return ckernels.library(self.sources[key], f"{self.name} {name}")
 
     def code(self, group: str) -> Any:
         if group == "jvp_design" and group not in self.sources:
@@ -739,15 +769,18 @@ def _trace(system: Any) -> tuple[tuple[str, ...], str, str, StepCode]:
 
     tangents = {f"x{i}": f"dx{i}" for i in range(nx)} | {f"u{j}": f"du{j}" for j in range(nu)}
     lines = _tangent_lines(body, tangents, tape)
-    dx_next = _tup([_tangent_of(v, tangents) for v in nxt])
+    jvp_next = [_tangent_of(v, tangents) for v in nxt]
+    jvp_stage = _tangent_of(stage, tangents)
+    tangent_names = set(tangents.values())
     values = len(src)
     src += ["def step_cost_jvp(x, u, h, e):", *head, f"    {seeds} = e"]
-    src += _reuse_names(lines, f"return {x_next}, {_out(stage)}, {dx_next}, {_tangent_of(stage, tangents)}")
+    src += _reuse_names(lines, f"return {x_next}, {_out(stage)}, {_tup(jvp_next)}, {jvp_stage}")
     src.append("")
     tangents = {f"x{i}": f"dx{i}" for i in range(nx)}
-    lines = _tangent_lines(final_body, tangents, tape)
+    final_lines = _tangent_lines(final_body, tangents, tape)
+    tangent_names |= set(tangents.values())
     src += ["def final_jvp(x, e):", f"    {xs} = x", f"    {seeds} = e"]
-    src += _reuse_names(lines, f"return {_out(final)}, {_tangent_of(final, tangents)}")
+    src += _reuse_names(final_lines, f"return {_out(final)}, {_tangent_of(final, tangents)}")
     pieces = StepCode(
         nx=nx,
         nu=nu,
@@ -757,6 +790,12 @@ def _trace(system: Any) -> tuple[tuple[str, ...], str, str, StepCode]:
         next_state=tuple(_out(v) for v in nxt),
         stage=_out(stage),
         final=_out(final),
+        jvp_body=tuple(lines),
+        jvp_next_state=tuple(jvp_next),
+        jvp_stage=jvp_stage,
+        final_jvp_body=tuple(final_lines),
+        final_jvp=_tangent_of(final, tangents),
+        tangents=frozenset(tangent_names),
     )
     return fields, "\n".join(src[:values]) + "\n", "\n".join(src[values:]) + "\n", pieces
 

@@ -1,0 +1,218 @@
+"""Compiled (C) kernels: C source from the traced step of :mod:`pendular_envs.kernels`, built
+once per machine with the system's C compiler and loaded with :mod:`ctypes`.
+
+The traced kernels run the physics as straight-line Python; a planner's inner loops (a rollout
+of 49 steps, a Riccati pass of 49 steps of 5 x 5 matrices) still pay the interpreter per
+operation.  This module turns the same trace into C:
+
+* :func:`c_statements` translates the traced statements (:class:`~pendular_envs.kernels.StepCode`:
+  ``"name = expr"`` over ``+ - * /``, unary minus, ``sin``, ``cos``, ``ramp``) into C
+  declarations, operation for operation: C's precedence of these operators is Python's, and
+  no operation is rewritten;
+* :func:`library` compiles a C source (a caller's template around those statements, or a fixed
+  routine such as the iLQR's backward pass) into a shared library in the cache directory and
+  loads it; the library's file name is a hash of the source, the compiler and its flags, so a
+  machine compiles each kernel once (about a second) and every later process only loads it
+  (about a millisecond).
+
+IEEE semantics are kept: ``-O2 -ffp-contract=off`` (no fused multiply-adds, no ``-ffast-math``),
+and ``sin``/``cos`` are the C library's, the functions Python's :mod:`math` calls, so a C
+kernel returns the bits of the Python-float kernel it mirrors.
+
+The cache directory is ``$PENDULAR_CACHE_DIR``, else ``$XDG_CACHE_HOME/pendular``, else
+``~/.cache/pendular``.  The compiler is ``$CC``, else ``cc``.  Set ``PENDULAR_KERNELS=python``
+to use no compiled code (the NumPy/Python kernels, the same results); without a compiler, or
+where a compilation fails (warned once, with the reason), the same happens by itself.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+import threading
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+#: compiler flags: IEEE arithmetic as Python's (no contraction into fused multiply-adds)
+FLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off", "-std=c99")
+#: environment variable that selects the kernels: ``python`` turns the compiled ones off
+BACKEND_VARIABLE = "PENDULAR_KERNELS"
+BACKENDS = ("c", "python")
+
+#: the helpers every generated C source starts with: Python's ``max(a, 0.0)`` (the traced
+#: ``ramp``; it returns ``a`` unless ``0.0 > a``, so ``-0.0`` and NaN pass through) and its slope
+PRELUDE = """\
+#include <math.h>
+#include <fenv.h>
+#include <string.h>
+static inline double ramp(double a) { return 0.0 > a ? 0.0 : a; }
+static inline double ramp_slope(double a) { return a > 0.0 ? 1.0 : 0.0; }
+"""
+
+
+class CompileWarning(UserWarning):
+    """A compiled kernel could not be built: the Python kernels serve instead (same results)."""
+
+
+_LIBRARIES: dict[str, ctypes.CDLL | None] = {}
+_COMPILERS: dict[str, str | None] = {}
+_WARNED: set[str] = set()
+_LOCK = threading.Lock()
+
+
+def backend() -> str:
+    """The kernels in use: ``"c"`` (the default where a compiler exists) or ``"python"``."""
+    value = os.environ.get(BACKEND_VARIABLE, "c").strip().lower() or "c"
+    if value not in BACKENDS:
+        raise ValueError(f"{BACKEND_VARIABLE} must be one of {list(BACKENDS)}, got {value!r}")
+    if value == "c" and compiler() is None:
+        return "python"
+    return value
+
+
+def compiler() -> str | None:
+    """Path of the C compiler (``$CC``, else ``cc``), or ``None`` if there is none (looked up
+    once per process and value of ``$CC``)."""
+    name = os.environ.get("CC", "cc")
+    if name not in _COMPILERS:
+        _COMPILERS[name] = shutil.which(name)
+    return _COMPILERS[name]
+
+
+def cache_dir() -> Path:
+    """The directory of the compiled libraries (see the module docstring)."""
+    explicit = os.environ.get("PENDULAR_CACHE_DIR")
+    if explicit:
+        return Path(explicit)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "pendular"
+
+
+def library(source: str, name: str) -> ctypes.CDLL | None:
+    """The shared library of C ``source`` (``name``: a readable part of its file name), compiled
+    into :func:`cache_dir` unless it is there already, and loaded; ``None`` where the compiled
+    kernels are off (:func:`backend`) or the compilation failed (warned once per ``name``).
+    Cached per process and source."""
+    if backend() != "c":
+        return None
+    with _LOCK:
+        if source in _LIBRARIES:
+            return _LIBRARIES[source]
+        try:
+            lib: ctypes.CDLL | None = ctypes.CDLL(str(_build(source, name)))
+        except (OSError, subprocess.SubprocessError) as exc:
+            lib = None
+            if name not in _WARNED:
+                _WARNED.add(name)
+                warnings.warn(
+                    f"the compiled kernel {name!r} could not be built ({_reason(exc)}); the Python kernels "
+                    f"serve instead (the same results, slower; set {BACKEND_VARIABLE}=python to skip compiling)",
+                    CompileWarning,
+                    stacklevel=3,
+                )
+        _LIBRARIES[source] = lib
+        return lib
+
+
+def _reason(exc: BaseException) -> str:
+    if isinstance(exc, subprocess.CalledProcessError):
+        lines = (exc.stderr or b"").decode(errors="replace").strip().splitlines()
+        return f"{Path(str(exc.cmd[0])).name} exited with {exc.returncode}" + (f": {lines[0]}" if lines else "")
+    return str(exc) or type(exc).__name__
+
+
+def library_path(source: str, name: str) -> Path:
+    """Where :func:`library` keeps the compiled ``source``: a hash of the source, the compiler
+    and its flags in the file name (a changed source or compiler is a new file)."""
+    cc = compiler() or "cc"
+    key = hashlib.sha256("\0".join([source, cc, *FLAGS]).encode()).hexdigest()[:20]
+    safe = re.sub(r"[^A-Za-z0-9_]+", "_", name)[:40]
+    return cache_dir() / f"{safe}-{key}.so"
+
+
+def _build(source: str, name: str) -> Path:
+    path = library_path(source, name)
+    if path.exists():
+        return path
+    cc = compiler()
+    if cc is None:
+        raise OSError("no C compiler found")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # compile to a temporary file in the same directory and rename it into place: a process
+    # that loads the library meanwhile (a parallel worker) sees the whole file or none
+    with tempfile.TemporaryDirectory(dir=path.parent, prefix=".build-") as tmp:
+        c_file = Path(tmp) / "kernel.c"
+        c_file.write_text(source)
+        out = Path(tmp) / "kernel.so"
+        subprocess.run([cc, *FLAGS, "-o", str(out), str(c_file), "-lm"], check=True, capture_output=True, timeout=120)
+        os.replace(out, path)
+    return path
+
+
+_IDENTIFIER = re.compile(r"[A-Za-z_]\w*")
+_INTEGER = re.compile(r"\((-?\d+)\)")
+
+
+def c_statements(statements: tuple[str, ...] | list[str], arrays: frozenset[str] = frozenset()) -> list[str]:
+    """The traced ``"name = expr"`` statements as C declarations ``const double name = expr;``.
+
+    ``arrays``: names of tangents (:meth:`~pendular_envs.kernels.Kernels.step_cost_jvp`'s, all
+    directions at once): a statement assigning one becomes a loop over the directions ``k < ND``
+    (the C source defines ``ND``), and every tangent it reads is indexed ``[k]``.
+    """
+    out = []
+    for statement in statements:
+        target, expr = statement.split(" = ", 1)
+        if target in arrays:
+            indexed = c_expression(expr, arrays)
+            out.append(f"double {target}[ND]; for (int k = 0; k < ND; k++) {target}[k] = {indexed};")
+        else:
+            out.append(f"const double {target} = {c_expression(expr)};")
+    return out
+
+
+def c_expression(expr: str, arrays: frozenset[str] = frozenset(), index: str = "k") -> str:
+    """A traced expression in C: an integer constant as the double Python makes of it in mixed
+    arithmetic, tangents (``arrays``) indexed by ``index``."""
+    expr = _INTEGER.sub(r"(\1.0)", expr)
+    return _IDENTIFIER.sub(lambda mt: f"{mt.group(0)}[{index}]" if mt.group(0) in arrays else mt.group(0), expr)
+
+
+def pointers(arrays: tuple[np.ndarray | None, ...], keep: list[np.ndarray]) -> list[int | None]:
+    """The data addresses of ``arrays`` made C-contiguous (float arrays as float64), ``None`` for
+    ``None``; the arrays copied for this are appended to ``keep``, which the caller holds until
+    the C call returns.  Outputs must be C-contiguous float64 already (a copy is not written back)."""
+    out: list[int | None] = []
+    for a in arrays:
+        if a is None:
+            out.append(None)
+            continue
+        if not a.flags.c_contiguous or (a.dtype.kind == "f" and a.dtype != np.float64):
+            a = np.ascontiguousarray(a, dtype=np.float64 if a.dtype.kind == "f" else a.dtype)
+            keep.append(a)
+        out.append(a.ctypes.data)
+    return out
+
+
+__all__ = [
+    "BACKENDS",
+    "BACKEND_VARIABLE",
+    "FLAGS",
+    "PRELUDE",
+    "CompileWarning",
+    "backend",
+    "c_expression",
+    "c_statements",
+    "cache_dir",
+    "compiler",
+    "library",
+    "library_path",
+    "pointers",
+]

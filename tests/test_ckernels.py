@@ -1,0 +1,267 @@
+"""Compiled (C) kernels against their Python oracles: the rollouts and line search bit for bit,
+the linearization to rounding, the backward pass against the NumPy one (to 1e-12, ``ok`` equal),
+whole solves alike; the compile cache, the warning on a failed compilation and the opt-out."""
+
+import ctypes
+import math
+import os
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from pendular.agents import ILQR, linearize
+from pendular.agents.ilqr_backward import augment, backward, backward_c
+from pendular.agents.ilqr_problem import Members, numpy_design
+
+import pendular_envs  # noqa: F401  (registers the envs)
+from pendular_envs import ckernels
+from pendular_envs.kernels import kernels
+
+PROBLEMS = [
+    ("pendular/Pendulum-v0", {"horizon": 20}, ("m", "l")),
+    ("pendular/Acrobot-v0", {"horizon": 20}, ("l1", "l2")),
+    ("pendular/DoublePendulum-v0", {"horizon": 20}, ()),  # two controls
+]
+
+
+def _python_only(monkeypatch):
+    monkeypatch.setenv(ckernels.BACKEND_VARIABLE, "python")
+
+
+def _members_and_trajectories(agent, fields, n, horizon, seed):
+    system = agent.system
+    nx, nu = system.nx, system.nu
+    rng = np.random.default_rng(seed)
+    base = agent.env.unwrapped.design.to_dict()
+    designs = {f: base[f] * rng.uniform(0.8, 1.2, n) for f in fields} if fields else None
+    prob = agent._problem(rng.normal(0, 0.3, (n, nx)), designs, None, horizon)
+    members = Members(x0=prob.x0, fields=prob.fields, raw_design=prob.raw_design, index=np.arange(n))
+    xbar = rng.normal(0, 0.5, (n, horizon + 1, nx))
+    ubar = rng.normal(0, 2.0, (n, horizon, nu))
+    gains = rng.normal(0, 0.3, (n, horizon, nu, nx + 1))
+    return members, xbar, ubar, gains
+
+
+@pytest.mark.parametrize("limited", [False, True])
+@pytest.mark.parametrize("env_id, kwargs, fields", PROBLEMS)
+def test_c_rollouts_equal_the_python_float_rollouts_bit_for_bit(env_id, kwargs, fields, limited):
+    agent = ILQR(gym.make(env_id, **kwargs))
+    nu, horizon, n = agent.system.nu, 20, 4
+    limits = (np.full(nu, -3.0), np.full(nu, 2.5)) if limited else None
+    members, xbar, ubar, gains = _members_and_trajectories(agent, fields, n, horizon, seed=3)
+    alphas = np.broadcast_to(np.array([1.0, 0.5, 0.125]), (n, 3))
+    forward = agent._forward()
+    c = forward.rollouts(members, xbar, ubar, gains, alphas, limits)
+    assert forward.compiled is not None  # the C path ran
+    py = forward.rollouts_float(members, xbar, ubar, gains, alphas, limits)
+    assert np.isfinite(py.costs).all()
+    np.testing.assert_array_equal(c.costs, py.costs)
+    np.testing.assert_array_equal(c.states, py.states)
+    np.testing.assert_array_equal(c.controls, py.controls)
+    if limited:
+        assert (c.controls == 2.5).any() and (c.controls == -3.0).any()  # the limits were active
+
+
+def test_c_rollout_diverges_where_the_python_one_raises():
+    # a zero pendulum mass divides by zero in the step: Python raises ZeroDivisionError, the C
+    # rollout sees the division-by-zero flag; both report a diverged rollout (cost inf)
+    agent = ILQR(gym.make("pendular/Pendulum-v0", horizon=5))
+    members, xbar, ubar, gains = _members_and_trajectories(agent, ("m", "l"), 2, 5, seed=1)
+    members.fields["m"][1] = 0.0
+    alphas = np.ones((2, 1))
+    forward = agent._forward()
+    c = forward.rollouts(members, xbar, ubar, gains, alphas, None)
+    py = forward.rollouts_float(members, xbar, ubar, gains, alphas, None)
+    assert forward.compiled is not None
+    assert math.isfinite(c.costs[0, 0]) and c.costs[0, 0] == py.costs[0, 0]
+    assert c.costs[1, 0] == py.costs[1, 0] == math.inf
+
+
+@pytest.mark.parametrize("env_id, kwargs, fields", PROBLEMS[:2])
+def test_c_line_search_equals_the_python_line_search(env_id, kwargs, fields, monkeypatch):
+    agent = ILQR(gym.make(env_id, **kwargs))
+    nu, horizon, n = agent.system.nu, 20, 6
+    members, xbar, ubar, gains = _members_and_trajectories(agent, fields, n, horizon, seed=4)
+    limits = (np.full(nu, -3.0), np.full(nu, 2.5))
+    steps = np.asarray(agent.settings.step_sizes)
+    forward = agent._forward()
+    # costs 10 above each member's full-step rollout, and expected reductions that put the full
+    # step just inside (member 0) and just outside (member 1) the acceptance test, make the
+    # others accept smaller steps or none
+    full = forward.rollouts(members, xbar, ubar, gains, np.ones((n, 1)), limits).costs[:, 0]
+    cost = full + 10.0
+    ratio = agent.settings.accept_ratio
+    d1 = -10.0 / ratio * np.array([0.99, 1.01, 1e-3, 30.0, 1e6, 1.0])
+    d2 = np.array([0.0, 0.0, 5.0, 0.0, 0.0, -1.0])
+    cand = np.arange(n)
+    c = forward.line_search(members, cand, xbar, ubar, gains, cost, d1, d2, steps, limits)
+    assert forward.compiled is not None
+    _python_only(monkeypatch)
+    python_forward = ILQR(gym.make(env_id, **kwargs))._forward()
+    py = python_forward.line_search(members, cand, xbar, ubar, gains, cost, d1, d2, steps, limits)
+    assert python_forward.compiled is None
+    assert py.accepted[0] and py.cost[0] == full[0]  # the full step
+    assert py.accepted[1] and py.cost[1] != full[1]  # a smaller one
+    assert not py.accepted.all()
+    np.testing.assert_array_equal(c.accepted, py.accepted)
+    np.testing.assert_array_equal(c.cost, py.cost)
+    np.testing.assert_array_equal(c.states[c.accepted], py.states[py.accepted])
+    np.testing.assert_array_equal(c.controls[c.accepted], py.controls[py.accepted])
+
+
+@pytest.mark.parametrize("env_id, kwargs, fields", PROBLEMS)
+def test_c_linearization_equals_the_numpy_forward_mode(env_id, kwargs, fields):
+    agent = ILQR(gym.make(env_id, **kwargs))
+    members, xbar, ubar, _ = _members_and_trajectories(agent, fields, 3, 7, seed=5)
+    kern = kernels(agent.system, "numpy")
+    # one design for all members, and (where the design varies) one per member
+    designs = [agent.env.unwrapped.design, numpy_design(members, (3,))]
+    for design in designs:
+        c = linearize.linearize(agent.system, xbar, ubar, design)
+        py = linearize._forward(kern, kern.hoist(linearize._as_rows(design, 3)), xbar, ubar)
+        for name in ("fz", "lz", "lf_x", "stage", "final"):
+            expected = np.broadcast_to(getattr(py, name), getattr(c, name).shape)
+            np.testing.assert_allclose(getattr(c, name), expected, rtol=1e-13, atol=1e-13, err_msg=name)
+    assert linearize._c_linearize(kern) is not None  # the C path ran
+
+
+def _random_derivatives(rng, m, horizon, nx, nu, definite):
+    n = nx + nu
+    fz = rng.normal(size=(m, horizon, nx, n)) * 0.5 + np.concatenate([np.eye(nx), np.zeros((nx, nu))], 1)
+    a = rng.normal(size=(m, horizon, n, n))
+    lzz = a @ a.swapaxes(-1, -2) + 0.1 * np.eye(n)
+    if not definite:  # Q_uu indefinite for the smaller mu: those members must be rejected
+        lzz[..., nx:, nx:] -= 6.0 * np.eye(nu)
+    b = rng.normal(size=(m, nx, nx))
+    return {
+        "fz": fz,
+        "lz": rng.normal(size=(m, horizon, n)),
+        "lzz": lzz,
+        "lf_x": rng.normal(size=(m, nx)),
+        "lf_xx": b @ b.swapaxes(-1, -2),
+    }
+
+
+@pytest.mark.parametrize("limited", [False, True])
+@pytest.mark.parametrize("definite", [True, False])
+@pytest.mark.parametrize("nx, nu", [(2, 1), (4, 1), (4, 2)])
+def test_c_backward_equals_the_numpy_backward(nx, nu, definite, limited):
+    rng = np.random.default_rng(10 * nx + nu + 2 * definite + limited)
+    m, horizon = 6, 9
+    d = _random_derivatives(rng, m, horizon, nx, nu, definite)
+    mu = np.array([0.0, 1e-6, 1e-2, 1.0, 10.0, 100.0])
+    lo = hi = None
+    if limited:
+        lo, hi = -rng.uniform(0, 0.3, (m, horizon, nu)), rng.uniform(0, 0.3, (m, horizon, nu))
+    fa, la, p = augment(d)
+    ref = backward(fa, la, p, mu, nx, nu, lo, hi)
+    c = backward_c(d, mu, nx, nu, lo, hi)
+    assert c is not None
+    np.testing.assert_array_equal(c.ok, ref.ok)
+    assert ref.ok.any()
+    if not definite:
+        assert not ref.ok.all()
+    ok = ref.ok
+    scale = np.abs(ref.gains[ok]).max()
+    np.testing.assert_allclose(c.gains[ok], ref.gains[ok], rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(c.d1[ok], ref.d1[ok], rtol=1e-12)
+    np.testing.assert_allclose(c.d2[ok], ref.d2[ok], rtol=1e-12)
+    if limited:
+        k = c.gains[ok][..., nx]
+        assert ((k == lo[ok]) | (k == hi[ok])).any()  # the box was active
+
+
+def test_c_backward_rejects_non_finite_members():
+    rng = np.random.default_rng(0)
+    d = _random_derivatives(rng, 3, 5, 2, 1, True)
+    d["fz"][1, 2, 0, 0] = np.nan
+    d["lz"][2, 0, 2] = np.inf  # l_u at the first step: an infinite feedforward there
+    c = backward_c(d, np.zeros(3), 2, 1, None, None)
+    assert c is not None
+    assert c.ok.tolist() == [True, False, False]
+    np.testing.assert_array_equal(c.ok, backward(*augment(d), np.zeros(3), 2, 1, None, None).ok)
+
+
+@pytest.mark.parametrize(
+    "env_id, kwargs",
+    [("pendular/Pendulum-v0", {"horizon": 30}), ("pendular/DoublePendulum-v0", {"horizon": 30})],
+)
+def test_solves_agree_with_the_python_kernels(env_id, kwargs, monkeypatch):
+    c = ILQR(gym.make(env_id, **kwargs), max_iterations=8).plan()
+    _python_only(monkeypatch)
+    agent = ILQR(gym.make(env_id, **kwargs), max_iterations=8)
+    py = agent.plan()
+    assert agent._forward().compiled is None and backward_c({}, np.zeros(0), 2, 1, None, None) is None
+    assert c.cost == pytest.approx(py.cost, rel=1e-9)
+    assert c.iterations == py.iterations and c.info["start"] == py.info["start"]
+    np.testing.assert_allclose(c.controls, py.controls, rtol=0, atol=1e-6)
+
+
+def test_library_is_compiled_once_into_the_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("PENDULAR_CACHE_DIR", str(tmp_path))
+    source = "double twice(double x) { return 2.0 * x; }\n"
+    path = ckernels.library_path(source, "test twice")
+    assert path.parent == tmp_path and not path.exists()
+    monkeypatch.setattr(ckernels, "_LIBRARIES", {})
+    lib = ckernels.library(source, "test twice")
+    assert lib is not None and path.exists()
+    lib.twice.restype = ctypes.c_double
+    lib.twice.argtypes = [ctypes.c_double]
+    assert lib.twice(1.25) == 2.5
+    stamp = path.stat().st_mtime_ns
+    monkeypatch.setattr(ckernels, "_LIBRARIES", {})  # a new process: loads the file, no compile
+    assert ckernels.library(source, "test twice") is not None
+    assert path.stat().st_mtime_ns == stamp
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary left behind
+    # another source or compiler flag set is another file
+    assert ckernels.library_path(source + "\n", "test twice") != path
+
+
+def test_failed_compilation_warns_once_and_falls_back(tmp_path, monkeypatch):
+    monkeypatch.setenv("PENDULAR_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(ckernels, "_WARNED", set())
+    with pytest.warns(ckernels.CompileWarning, match="could not be built .*exited with"):
+        assert ckernels.library("this is not C;\n", "broken kernel") is None
+    assert ckernels.library("this is not C;\n", "broken kernel") is None  # cached: no second warning
+    assert list(tmp_path.glob("*.so")) == []
+
+
+def test_backend_selection(monkeypatch):
+    monkeypatch.setenv(ckernels.BACKEND_VARIABLE, "python")
+    assert ckernels.backend() == "python" and ckernels.library("int f(void) { return 1; }", "x") is None
+    monkeypatch.setenv(ckernels.BACKEND_VARIABLE, "fortran")
+    with pytest.raises(ValueError, match="PENDULAR_KERNELS must be one of"):
+        ckernels.backend()
+    monkeypatch.delenv(ckernels.BACKEND_VARIABLE)
+    monkeypatch.setenv("CC", "no-such-compiler-pendular")
+    assert ckernels.backend() == "python"
+    monkeypatch.delenv("CC")
+    assert ckernels.backend() == "c"
+
+
+def test_python_kernels_serve_in_a_fresh_process_when_opted_out(tmp_path):
+    # the opt-out runs the NumPy/Python path unchanged: same J as the compiled path to 1e-9
+    code = (
+        "import gymnasium as gym, pendular_envs\n"
+        "from pendular.agents import ILQR\n"
+        "a = ILQR(gym.make('pendular/Pendulum-v0', horizon=30), max_iterations=5)\n"
+        "r = a.plan()\n"
+        "print(repr(float(r.cost)), a._forward().compiled is not None)\n"
+    )
+    env = {"PENDULAR_CACHE_DIR": str(tmp_path)}
+    out = {}
+    for backend in ("c", "python"):
+        res = subprocess.run(
+            [sys.executable, "-c", code],
+            env={**os.environ, **env, ckernels.BACKEND_VARIABLE: backend},
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        cost, compiled = res.stdout.split()
+        out[backend] = (float(cost), compiled == "True")
+    assert out["c"][1] and not out["python"][1]
+    assert out["c"][0] == pytest.approx(out["python"][0], rel=1e-9)
+    assert list(tmp_path.glob("*.so"))  # the compiled run built its kernels into the cache
