@@ -18,16 +18,18 @@ quality distributions are bench/mppi_quality.py's.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
+sys.path.insert(0, str(HERE))
+from _timing import time_interleaved  # noqa: E402  (a sibling module, not a package)
 
 # the problems of issue 3: (label, env id, make kwargs)
 ILQR_PROBLEMS = [
@@ -67,6 +69,12 @@ def first_call_seconds(
         construct.append(row["construct"])
         first.append(row["seconds"])
     return construct, first
+
+
+def costs_one_by_one(agent: Any, design: dict[str, Any]) -> list[float]:
+    """``agent.plan`` once per design of the batch ``design`` (arrays per field): the costs."""
+    n = len(next(iter(design.values())))
+    return [agent.plan(design={f: float(v[i]) for f, v in design.items()}).cost for i in range(n)]
 
 
 def bench_ilqr(args: argparse.Namespace) -> dict[str, Any]:
@@ -135,16 +143,13 @@ def bench_ilqr(args: argparse.Namespace) -> dict[str, Any]:
         design = {f: base[f] * rng.uniform(0.7, 1.3, n_designs) for f in fields}
         agent.plan(design={f: v[:2] for f, v in design.items()})  # warm-up of the batched path
         reps = 1 if args.quick else 3
-        t_batch, t_single = [], []
-        costs: list[float] = []
-        for _ in range(reps):  # alternated, so that load changes hit both alike
-            t = time.perf_counter()
-            batch = agent.plan(design=design)
-            t_batch.append(time.perf_counter() - t)
-            t = time.perf_counter()
-            costs = [agent.plan(design={f: float(v[i]) for f, v in design.items()}).cost for i in range(n_designs)]
-            t_single.append(time.perf_counter() - t)
-        tb, ts = statistics.median(t_batch), statistics.median(t_single)
+        arms = {
+            "batch": functools.partial(agent.plan, design=design),
+            "single": functools.partial(costs_one_by_one, agent, design),
+        }
+        timings = time_interleaved(arms, reps)  # alternated, so that load changes hit both alike
+        batch, costs = timings["batch"].result, timings["single"].result
+        tb, ts = timings["batch"].median, timings["single"].median
         agree = float(np.max(np.abs(np.asarray(costs) - batch.cost) / np.asarray(costs)))
         # what the race between starts costs in quality: the same batch without pruning
         unpruned = ILQR(env, prune_starts=False).plan(design=design)

@@ -23,8 +23,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
-import statistics
-import time
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -39,20 +38,13 @@ from pendular.agents.ilqr_problem import Members
 import pendular_envs  # noqa: F401
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from _timing import time_calls  # noqa: E402  (a sibling module, not a package)
 
 PROBLEMS = (
     ("pendulum", "pendular/Pendulum-v0", {"horizon": 49}, ("m", "l")),
     ("acrobot authors'-code", "pendular/Acrobot-v0", {"preset": "authors-code", "horizon": 49}, ("l1", "l2")),
 )
-
-
-def median_time(fn: Any, reps: int) -> float:
-    times = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
 
 
 class Counter:
@@ -114,10 +106,10 @@ def width_costs(
     gains = iteration().gains
     alphas = np.ones((w, 1))
     args = (mem, states, controls, gains, alphas, limits)
-    t_iteration = median_time(iteration, reps) / w if iterations else None
+    t_iteration = time_calls(iteration, reps).median / w if iterations else None
     forward = agent._forward()
-    t_numpy = median_time(functools.partial(forward.rollouts_numpy, *args), reps) / w
-    t_float = median_time(functools.partial(forward.rollouts_float, *args), reps) / w if w <= 8 else None
+    t_numpy = time_calls(functools.partial(forward.rollouts_numpy, *args), reps).median / w
+    t_float = time_calls(functools.partial(forward.rollouts_float, *args), reps).median / w if w <= 8 else None
     return t_iteration, t_numpy, t_float
 
 
@@ -181,8 +173,8 @@ def main() -> None:
         rng = np.random.default_rng(0)  # the sample of bench/agents.py
         design = {f: base[f] * rng.uniform(0.7, 1.3, n_designs) for f in fields}
         batch = agent.plan(design=design)  # warm-up; its plans are the states the costs are measured at
-        t_batch = median_time(functools.partial(agent.plan, design=design), max(1, reps // 2))
-        t_separate = median_time(functools.partial(separate_solves, agent, design), max(1, reps // 2))
+        t_batch = time_calls(functools.partial(agent.plan, design=design), max(1, reps // 2)).median
+        t_separate = time_calls(functools.partial(separate_solves, agent, design), max(1, reps // 2)).median
         counter_agent = ILQR(env)
         counter = Counter(counter_agent)
         separate_solves(counter_agent, design)

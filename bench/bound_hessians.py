@@ -14,9 +14,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import statistics
 import sys
-import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import time_interleaved  # noqa: E402  (a sibling module, not a package)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -55,21 +57,19 @@ def main(argv: list[str] | None = None) -> int:
             cache["bounded"] = bounded
 
     arms = {"assembled": assembled, "autograd": autograd, "no bound": free.plan}
-    times: dict[str, list[float]] = {name: [] for name in arms}
-    results: dict[str, object] = {}
-    for k in range(args.repeats):
-        order = list(arms) if k % 2 == 0 else list(reversed(arms))
-        for name in order:
-            t = time.perf_counter()
-            results[name] = arms[name]()
-            times[name].append(time.perf_counter() - t)
-        print(f"repeat {k + 1}/{args.repeats}", file=sys.stderr)
+    timings = time_interleaved(
+        arms,
+        args.repeats,
+        alternate=True,
+        progress=lambda k: print(f"repeat {k}/{args.repeats}", file=sys.stderr),
+    )
+    results = {name: timing.result for name, timing in timings.items()}
     a, b = results["assembled"], results["autograd"]
-    same = np.array_equal(a.controls, b.controls) and a.cost == b.cost  # type: ignore[attr-defined]
-    med = {name: statistics.median(ts) for name, ts in times.items()}
+    same = np.array_equal(a.controls, b.controls) and a.cost == b.cost
+    med = {name: timing.median for name, timing in timings.items()}
     print(f"{args.env} default plan, median of {args.repeats}:")
     for name in arms:
-        print(f"  {name:10s} {med[name]:.3f} s  J {results[name].cost!r}")  # type: ignore[attr-defined]
+        print(f"  {name:10s} {med[name]:.3f} s  J {results[name].cost!r}")
     print(f"  assembled / autograd {med['assembled'] / med['autograd']:.3f}")
     print(f"  assembled / no bound {med['assembled'] / med['no bound']:.3f}")
     print(f"  assembled and autograd plans bit-identical: {same}")

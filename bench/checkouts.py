@@ -7,8 +7,9 @@
 
 On a shared machine absolute times drift with the load by more than the 10 % a regression check
 looks for, so each checkout is timed in its own fresh process, the checkouts in turn, for
-``--rounds`` rounds, with the same timing code for all (this file's): a drift in load hits every
-checkout alike and the per-checkout medians over rounds can be compared.
+``--rounds`` rounds, with the same timing code for all (this file's snippets and this checkout's
+``bench/_timing.py``): a drift in load hits every checkout alike and the per-checkout medians over
+rounds can be compared.
 
 envs
     ``bench/envs.py``'s ``step_rates`` (this checkout's timing loop: random actions through
@@ -70,7 +71,17 @@ r["acrobot vs Acrobot-v1 (x)"] = r["pendular/Acrobot-v0"] / r["Acrobot-v1"]
 print(json.dumps(r))
 """
 
-PLANNERS = """
+# this checkout's bench/_timing.py, loaded by path (bench/ first on the path would shadow the old
+# checkouts' top-level ``agents``)
+TIMING = """
+import importlib.util, sys
+spec = importlib.util.spec_from_file_location("bench_timing", {timing!r})
+timing = importlib.util.module_from_spec(spec); sys.modules["bench_timing"] = timing; spec.loader.exec_module(timing)
+"""
+
+PLANNERS = (
+    TIMING
+    + """
 import json, time
 import gymnasium as gym, numpy as np, torch
 torch.set_num_threads(1)
@@ -84,11 +95,7 @@ except ImportError:  # checkouts from before the pendular namespace
     from agents.mppi import rollout_costs
 
 def best_ms(fn, n=30):
-    fn()
-    times = []
-    for _ in range(n):
-        t = time.process_time(); fn(); times.append(time.process_time() - t)
-    return 1e3 * min(times)
+    return 1e3 * timing.time_calls(fn, n, warmup=1, clock=time.process_time).best
 
 out = {{}}
 for label, env_id, kw in [("pendulum, 49", "pendular/Pendulum-v0", {{"horizon": 49}}),
@@ -111,8 +118,11 @@ for robot, env_id, kw in [("pendulum", "pendular/Pendulum-v0", {{"horizon": T}})
     out["NumPy rollout ms " + robot] = best_ms(lambda: rollout_costs(system, design, x0, columns))
 print(json.dumps(out))
 """
+)
 
-CODESIGN = """
+CODESIGN = (
+    TIMING
+    + """
 import json, time
 import numpy as np, torch
 torch.set_num_threads(1)
@@ -121,11 +131,7 @@ assert pendular_envs.__file__.startswith({root!r}), pendular_envs.__file__
 from pendular.train.codesign import CoDesign, CodesignConfig
 
 def median_ms(fn, n):
-    fn()
-    times = []
-    for _ in range(n):
-        t = time.perf_counter(); fn(); times.append(time.perf_counter() - t)
-    return 1e3 * float(np.median(times))
+    return timing.time_calls(fn, n, warmup=1).median_ms
 
 out = {{}}
 for label, cfg in [("pendulum", {{"env": "pendulum"}}),
@@ -144,6 +150,7 @@ for label, cfg in [("pendulum", {{"env": "pendulum"}}),
     )
 print(json.dumps(out))
 """
+)
 
 
 def run(root: Path, code: str, site: Path) -> dict[str, float]:
@@ -177,7 +184,12 @@ def main() -> None:
             results: dict[Path, list[dict[str, float]]] = {r: [] for r in roots}
             for rnd in range(args.rounds):
                 for r in roots:
-                    fmt = {"root": str(r), "envs": str(HERE / "envs.py"), "steps": args.steps}
+                    fmt = {
+                        "root": str(r),
+                        "envs": str(HERE / "envs.py"),
+                        "timing": str(HERE / "_timing.py"),
+                        "steps": args.steps,
+                    }
                     code = {"envs": ENVS, "planners": PLANNERS, "codesign": CODESIGN}[part]
                     results[r].append(run(r, code.format(**fmt), site))
                     print(f"[{part} round {rnd + 1}/{args.rounds}] {r}", file=sys.stderr, flush=True)

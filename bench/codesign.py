@@ -12,11 +12,15 @@ run that absorbs torch's one-time initialization (reported separately).
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
+import functools
+import sys
+from pathlib import Path
 
 import torch
-from pendular.train.codesign import CoDesign, CodesignConfig
+from pendular.train.codesign import CoDesign, CodesignConfig, CodesignResult
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import time_calls  # noqa: E402  (a sibling module, not a package)
 
 PEND = {"env": "pendulum", "env_kwargs": {"horizon": 49}}
 ACRO = {"env": "acrobot", "env_kwargs": {"preset": "authors-code", "horizon": 49}}
@@ -34,24 +38,26 @@ RUNS = {
 }
 
 
+def fresh_run(config: CodesignConfig) -> CodesignResult:
+    """One end-to-end run, the constructor included."""
+    return CoDesign(config).run(progress=False)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     args = parser.parse_args()
+    if args.repeats < 1:
+        parser.error(f"--repeats must be >= 1, got {args.repeats}")
     torch.set_num_threads(args.threads)
     print("| run | first run (s) | median (s) | min-max (s) | solve / gradient (paper); solves (newton) | J | design |")
     print("|---|---|---|---|---|---|---|")
     for label, config in RUNS.items():
-        t = time.perf_counter()
-        CoDesign(config).run(progress=False)
-        first = time.perf_counter() - t
-        times, result = [], None
-        for _ in range(args.repeats):
-            t = time.perf_counter()
-            result = CoDesign(config).run(progress=False)
-            times.append(time.perf_counter() - t)
-        assert result is not None
+        run = functools.partial(fresh_run, config)
+        first = time_calls(run, 1).best  # the warm-up run: torch's one-time initialization
+        timing = time_calls(run, args.repeats)
+        result = timing.result
         if result.config.method == "paper":
             solve = sum(h["solve_time"] for h in result.history)
             grad = sum(h["grad_time"] for h in result.history)
@@ -60,7 +66,7 @@ def main() -> None:
             share = f"{result.control_solves} solves, {result.stop_reason}"
         design = ", ".join(f"{k}={v:.4g}" for k, v in result.final_design.items())
         print(
-            f"| {label} | {first:.2f} | {statistics.median(times):.3f} | {min(times):.3f}-{max(times):.3f} "
+            f"| {label} | {first:.2f} | {timing.median:.3f} | {timing.best:.3f}-{timing.worst:.3f} "
             f"| {share} | {result.initial_cost:.2f} -> {result.final_cost:.6f} | {design} |"
         )
 

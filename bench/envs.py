@@ -17,13 +17,18 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import gymnasium as gym
 import torch
 
 import pendular_envs
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import time_interleaved  # noqa: E402  (a sibling module, not a package)
 
 PAIRS = (
     ("pendulum", "pendular/Pendulum-v0", "Pendulum-v1"),
@@ -78,22 +83,21 @@ def rollout_rate(env_id: str, batch: int, horizon: int, repeats: int) -> Rollout
     gen = torch.Generator().manual_seed(0)
     x0 = twin.x0.expand(batch, twin.nx).clone()
     controls = torch.rand(batch, horizon, twin.nu, generator=gen, dtype=torch.float64) * 10 - 5
-    fwd, bwd = [], []
-    for _ in range(repeats):
-        with torch.no_grad():
-            start = time.perf_counter()
-            twin.trajectory_cost(x0, controls)
-            fwd.append(time.perf_counter() - start)
-        c = controls.clone().requires_grad_(True)
-        start = time.perf_counter()
-        twin.trajectory_cost(x0, c).sum().backward()
-        bwd.append(time.perf_counter() - start)
+
+    @torch.no_grad()
+    def forward() -> None:
+        twin.trajectory_cost(x0, controls)
+
+    def backward() -> None:
+        twin.trajectory_cost(x0, controls.clone().requires_grad_(True)).sum().backward()
+
+    timings = time_interleaved({"forward": forward, "backward": backward}, repeats)
     return RolloutRate(
         robot=twin.system.robot.name,
         batch=batch,
         horizon=horizon,
-        forward_ms=1e3 * statistics.median(fwd),
-        backward_ms=1e3 * statistics.median(bwd),
+        forward_ms=timings["forward"].median_ms,
+        backward_ms=timings["backward"].median_ms,
     )
 
 

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -47,20 +46,12 @@ from pendular_envs.kernels import bind, constant_cost_hessians, kernels
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 import codesign_peers  # noqa: E402  (the independent re-scoring model)
+from _timing import time_interleaved  # noqa: E402  (a sibling module, not a package)
 
 PROBLEMS = {
     "pendulum": ("pendular/Pendulum-v0", {"horizon": 49}),
     "acrobot": ("pendular/Acrobot-v0", {"preset": "authors-code", "horizon": 49}),
 }
-
-
-def median_ms(fn: Any, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return 1e3 * statistics.median(times)
 
 
 def crocoddyl_problem(env: gym.Env) -> Any:
@@ -251,11 +242,7 @@ def bench_problem(name: str, repeats: int, baseline: Any = None) -> dict[str, An
         own_native = float(native_solver.cost)  # its own (semi-implicit) problem's optimum
         solvers["crocoddyl_native_semi_implicit"] = lambda: crocoddyl_solve(native, 200)
     # alternated, so that load changes hit every solver alike
-    times: dict[str, list[float]] = {k: [] for k in solvers}
-    for _ in range(repeats):
-        for k, fn in solvers.items():
-            times[k].append(median_ms(fn, 1))
-    med = {k: statistics.median(v) for k, v in times.items()}
+    med = {k: timing.median_ms for k, timing in time_interleaved(solvers, repeats).items()}
     return {
         "problem": name,
         "env": [env_id, kwargs],

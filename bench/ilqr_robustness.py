@@ -25,6 +25,7 @@ and the time ratio default / baseline, from ``--repeats`` alternating timed call
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import statistics
@@ -35,6 +36,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import time_interleaved  # noqa: E402  (a sibling module, not a package)
 
 
 @dataclass(frozen=True)
@@ -201,17 +205,13 @@ def run_family(fam: Family, n: int, rng: np.random.Generator, args: argparse.Nam
     planners = {"default": planner}
     if args.baseline_settings:
         planners["baseline"] = ILQR(env, **{**args.settings, **args.baseline_settings})
-    times: dict[str, list[float]] = {k: [] for k in planners}
-    costs: dict[str, np.ndarray] = {}
     for p in planners.values():
         p.plan(x0=x0[:2], design={k: v[:2] for k, v in design.items()})  # warm-up
-    for _ in range(args.repeats):
-        for name, p in planners.items():  # alternating: load drifts hit both alike
-            t = time.perf_counter()
-            costs[name] = np.asarray(p.plan(x0=x0, design=design).cost, dtype=np.float64)
-            times[name].append(time.perf_counter() - t)
+    solves = {name: functools.partial(p.plan, x0=x0, design=design) for name, p in planners.items()}
+    timings = time_interleaved(solves, args.repeats)  # alternating: load drifts hit both alike
+    costs = {name: np.asarray(timing.result.cost, dtype=np.float64) for name, timing in timings.items()}
     default = costs["default"]
-    t_default = statistics.median(times["default"])
+    t_default = timings["default"].median
     path: np.ndarray | None = None
     t_path = 0.0
     if fam.designs == "constraint" and fam.starts == "task":
@@ -252,7 +252,7 @@ def run_family(fam: Family, n: int, rng: np.random.Generator, args: argparse.Nam
         path_seconds=t_path,
         baseline=[] if baseline is None else baseline.tolist(),
         baseline_misses=0 if baseline is None else int(np.sum(baseline / best - 1.0 > args.rtol)),
-        time_ratio=math.nan if baseline is None else t_default / statistics.median(times["baseline"]),
+        time_ratio=math.nan if baseline is None else t_default / timings["baseline"].median,
         default_seconds=t_default,
         reference_seconds=t_ref,
     )

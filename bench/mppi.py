@@ -20,7 +20,9 @@ Then quality side by side on the 49-control problems: pytorch_mppi open loop (50
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -30,6 +32,9 @@ from pendular.agents.mppi import rollout_costs
 
 import pendular_envs  # noqa: F401  (registers the envs)
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import time_interleaved  # noqa: E402  (a sibling module, not a package)
+
 K, T = 1000, 50
 
 
@@ -37,19 +42,6 @@ def make_env(robot: str, horizon: int) -> gym.Env:
     if robot == "pendulum":
         return gym.make("pendular/Pendulum-v0", horizon=horizon)
     return gym.make("pendular/Acrobot-v0", preset="authors-code", horizon=horizon)
-
-
-def median_ms(fns: dict, repeats: int) -> dict:
-    """Median milliseconds of each callable, run round-robin so that load hits all alike."""
-    for fn in fns.values():
-        fn()  # warm-up
-    times: dict = {name: [] for name in fns}
-    for _ in range(repeats):
-        for name, fn in fns.items():
-            t0 = time.perf_counter()
-            fn()
-            times[name].append(time.perf_counter() - t0)
-    return {name: 1e3 * float(np.median(ts)) for name, ts in times.items()}
 
 
 def exact_cost_terms(twin):
@@ -121,7 +113,8 @@ def speed(robot: str, repeats: int) -> dict:
         fns["pytorch_mppi_iteration_ms"] = lambda: tm.command(state, shift_nominal_trajectory=False)
     except ImportError:
         pass
-    out = median_ms(fns, repeats)
+    # round-robin after a warm-up call each, so that load hits all alike
+    out = {name: timing.median_ms for name, timing in time_interleaved(fns, repeats, warmup=1).items()}
     out.setdefault("pytorch_mppi_iteration_ms", float("nan"))
     return out
 

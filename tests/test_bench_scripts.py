@@ -70,3 +70,40 @@ def test_env_step_rates_go_on_past_a_diverged_episode() -> None:
     env = gym.make("pendular/Acrobot-v0", m1=0.05, m2=0.05, l1=0.1, l2=0.1)  # a tiny arm: diverges at once
     actions = [np.array([50.0 if t % 2 else -50.0]) for t in range(200)]
     assert envs.time_steps(env, actions) > 0
+
+
+def test_the_shared_timer_times_each_call_on_its_clock() -> None:
+    # a fake clock that each call advances by a known duration: the timings are exact
+    timing = _load("_timing")
+    now = [0.0]
+    calls: list[str] = []
+
+    def make(name: str, durations: list[float]):
+        def fn() -> str:
+            calls.append(name)
+            now[0] += durations[(len(calls) - 1) % len(durations)]
+            return f"{name}{len(calls)}"
+
+        return fn
+
+    t = timing.time_calls(make("a", [7.0, 7.0, 1.0, 5.0, 2.0]), 3, warmup=2, clock=lambda: now[0])
+    assert calls == ["a"] * 5 and t.seconds == (1.0, 5.0, 2.0) and t.result == "a5"
+    assert (t.median, t.best, t.worst, t.median_ms) == (2.0, 1.0, 5.0, 2000.0)
+    calls.clear()
+    rounds: list[int] = []
+    out = timing.time_interleaved(
+        {"x": make("x", [1.0]), "y": make("y", [3.0])},
+        3,
+        warmup=1,
+        alternate=True,
+        clock=lambda: now[0],
+        progress=rounds.append,
+    )
+    # the warm-ups, then one call each per round, every other round in reverse order
+    assert calls == ["x", "y", "x", "y", "y", "x", "x", "y"]
+    assert out["x"].seconds == (1.0, 1.0, 1.0) and out["y"].seconds == (3.0, 3.0, 3.0)
+    assert out["x"].result == "x7" and out["y"].result == "y8" and rounds == [1, 2, 3]
+    real = timing.time_calls(lambda: sum(range(1000)), 5)  # the default clock: wall time
+    assert len(real.seconds) == 5 and 0.0 <= real.best <= real.median <= real.worst
+    with pytest.raises(ValueError, match=r"repeats must be >= 1 and warmup >= 0, got repeats=0, warmup=0"):
+        timing.time_calls(lambda: None, 0)
