@@ -197,7 +197,10 @@ def pointers(arrays: tuple[np.ndarray | None, ...], keep: list[np.ndarray]) -> l
         if not a.flags.c_contiguous or (a.dtype.kind == "f" and a.dtype != np.float64):
             a = np.ascontiguousarray(a, dtype=np.float64 if a.dtype.kind == "f" else a.dtype)
             keep.append(a)
-        out.append(a.ctypes.data)
+        try:  # a third of the time of ``a.ctypes.data`` (called a few hundred times per solve)
+            out.append(ctypes.addressof(ctypes.c_char.from_buffer(a)))  # type: ignore[arg-type]
+        except (TypeError, ValueError):  # read-only or empty
+            out.append(a.ctypes.data)
     return out
 
 
