@@ -160,3 +160,17 @@ def test_cli_reports_the_sweep(tmp_path, capsys):
     saved = json.loads((out / "result.json").read_text())["sweep"]
     assert f"axis sweep: {saved['designs_tried']} designs in 1 round(s)" in printed and "restarts: 0" in printed
     assert saved["points_per_axis"] == 8 and saved["restarts"] == 0 and len(saved["history"]) == 1
+
+
+def test_no_sweep_after_a_failed_run(monkeypatch, tmp_path):
+    real = CoDesign.design_gradient
+
+    def nan_cost(self, phi, states, controls, gains):  # noqa: ANN001, ANN202
+        j, g = real(self, phi, states, controls, gains)
+        return j * np.nan, g
+
+    monkeypatch.setattr(CoDesign, "design_gradient", nan_cost)
+    r = CoDesign(CodesignConfig(env="pendulum", env_kwargs={"horizon": 20})).run(tmp_path / "run", progress=False)
+    assert r.stop_reason.startswith("solver failure") and r.sweep is None
+    saved = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert "sweep" not in saved

@@ -765,9 +765,9 @@ class CoDesign:
                 if not search.done:
                     search.done = True
                     search.stop_reason = f"iterations (cap {c.iterations} reached; certificate above tol {c.tol:g})"
-            if sweep["finished"]:
-                break
             best = int(np.argmin([x.cost if math.isfinite(x.cost) else np.inf for x in searches]))
+            if sweep["finished"] or not math.isfinite(searches[best].cost):
+                break  # (no finite J* to beat: nothing to sweep against)
             record, restart = self._sweep(searches[best], coords, it)
             record["round"] = len(sweep["rounds"])
             sweep["rounds"].append(record)
@@ -840,8 +840,8 @@ class CoDesign:
             iterations[rows] += np.asarray(res.iterations).reshape(m)
             converged[rows] = np.asarray(res.converged).reshape(m)
             hist = np.asarray(res.cost_history, dtype=np.float64).reshape(-1, m)
-            last = hist[-2] - hist[-1] if hist.shape[0] > 1 else np.zeros(m)
-            with np.errstate(invalid="ignore"):
+            with np.errstate(invalid="ignore"):  # inf - inf where a start diverged
+                last = hist[-2] - hist[-1] if hist.shape[0] > 1 else np.zeros(m)
                 hopeful = (cost[rows] < target) | (cost[rows] - target <= catch_up * last)
             go_on = ~converged[rows] & np.isfinite(cost[rows]) & (iterations[rows] < cap) & hopeful
             rows = rows[go_on]
