@@ -3,7 +3,7 @@
     .venv/bin/python -m pip install -c constraints.txt -e ".[bench]"    # casadi (IPOPT inside)
     .venv/bin/python bench/codesign_suite.py [--cases NAME ...] [--json bench/codesign_suite.json]
 
-Each case is a co-design problem of the kinds issue 12 holds back: other initial designs,
+Each case (18, and one added later) is a co-design problem of the kinds issue 12 holds back: other initial designs,
 horizons (30, 80), tighter and wider bounds, constraint ``none`` with every parameter free,
 start states other than the paper's, the pendulum and both acrobots.  For each:
 
@@ -144,6 +144,14 @@ CASES = [
         "none",
         40,
         start=(0.9 * math.pi, 0.1, 0.0, 0.0),
+    ),
+    # added with the axis sweep (session 6), a problem it was not developed on
+    Case(
+        "acrobot printed H40 none, start (0.5 pi, 0.2, 0, 0)",
+        "acrobot-printed",
+        "none",
+        40,
+        start=(0.5 * math.pi, 0.2, 0.0, 0.0),
     ),
 ]
 
