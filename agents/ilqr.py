@@ -617,8 +617,21 @@ class ILQR(Planner):
             if const is None:
                 const = self._cost_hessians(zt, xt)
         if const:
-            out["lzz"] = np.broadcast_to(cache["lzz"], (m, horizon, n, n))
-            out["lf_xx"] = np.broadcast_to(cache["lfxx"], (m, nx, nx))
+            # read-only views, made once per shape (a broadcast costs as much as a compiled pass's
+            # arithmetic at these sizes); a few shapes per planner, so the cache stays small
+            key = f"broadcast {m} {horizon}"
+            views = cache.get(key)
+            if views is None or views[0] is not cache["lzz"] or views[1] is not cache["lfxx"]:
+                if len(cache) > 64:
+                    for k in [k for k in cache if k.startswith("broadcast ")]:
+                        del cache[k]
+                views = cache[key] = (
+                    cache["lzz"],
+                    cache["lfxx"],
+                    np.broadcast_to(cache["lzz"], (m, horizon, n, n)),
+                    np.broadcast_to(cache["lfxx"], (m, nx, nx)),
+                )
+            out["lzz"], out["lf_xx"] = views[2], views[3]
         else:
             out["lzz"], out["lf_xx"] = self._cost_hessian_values(zt, xt)
 

@@ -106,7 +106,7 @@ def library(source: str, name: str) -> ctypes.CDLL | None:
         if source in _LIBRARIES:
             return _LIBRARIES[source]
         try:
-            lib: ctypes.CDLL | None = ctypes.CDLL(str(_build(source, name)))
+            lib: ctypes.CDLL | None = _load(source, name)
         except (OSError, subprocess.SubprocessError) as exc:
             lib = None
             if name not in _WARNED:
@@ -119,6 +119,16 @@ def library(source: str, name: str) -> ctypes.CDLL | None:
                 )
         _LIBRARIES[source] = lib
         return lib
+
+
+def _load(source: str, name: str) -> ctypes.CDLL:
+    path = _build(source, name)
+    try:
+        return ctypes.CDLL(str(path))
+    except OSError:
+        # a cached file that does not load (truncated by a full disk, say): build it once more
+        path.unlink(missing_ok=True)
+        return ctypes.CDLL(str(_build(source, name)))
 
 
 def _reason(exc: BaseException) -> str:

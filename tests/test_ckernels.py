@@ -217,6 +217,15 @@ def test_library_is_compiled_once_into_the_cache(tmp_path, monkeypatch):
     assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary left behind
     # another source or compiler flag set is another file
     assert ckernels.library_path(source + "\n", "test twice") != path
+    # a cached file that does not load (truncated, say) is built again
+    other = "double thrice(double x) { return 3.0 * x; }\n"
+    broken = ckernels.library_path(other, "test thrice")
+    broken.write_bytes(b"not a shared library")
+    lib = ckernels.library(other, "test thrice")
+    assert lib is not None and broken.stat().st_size > 100
+    lib.thrice.restype = ctypes.c_double
+    lib.thrice.argtypes = [ctypes.c_double]
+    assert lib.thrice(2.0) == 6.0
 
 
 def test_failed_compilation_warns_once_and_falls_back(tmp_path, monkeypatch):
