@@ -15,7 +15,8 @@ operation.  This module turns the same trace into C:
   machine compiles each kernel once (about a second) and every later process only loads it
   (about a millisecond).
 
-IEEE semantics are kept: ``-O2 -ffp-contract=off`` (no fused multiply-adds, no ``-ffast-math``),
+IEEE semantics are kept: ``-O3 -ffp-contract=off`` (no fused multiply-adds, no ``-ffast-math``;
+``-O3`` vectorizes the tangents' loops over directions, elementwise, so no operation changes),
 and ``sin``/``cos`` are the C library's, the functions Python's :mod:`math` calls, so a C
 kernel returns the bits of the Python-float kernel it mirrors.
 
@@ -40,8 +41,10 @@ from pathlib import Path
 
 import numpy as np
 
-#: compiler flags: IEEE arithmetic as Python's (no contraction into fused multiply-adds)
-FLAGS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off", "-std=c99")
+#: compiler flags: IEEE arithmetic as Python's (no contraction into fused multiply-adds, no
+#: fast-math); -O3 rather than -O2: the linearization 1.6-2.3x faster (its loops over the directions
+#: vectorized), the same bits, about the same compile time
+FLAGS = ("-O3", "-shared", "-fPIC", "-ffp-contract=off", "-std=c99")
 #: environment variable that selects the kernels: ``python`` turns the compiled ones off
 BACKEND_VARIABLE = "PENDULAR_KERNELS"
 BACKENDS = ("c", "python")
