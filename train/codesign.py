@@ -108,7 +108,8 @@ class CodesignConfig:
     """``paper``: outer iterations; each solves the control problem and logs J, the design is
     updated between consecutive iterations (``iterations - 1`` updates), as in the authors' runs;
     default per robot (its declaration's ``codesign.iterations``: pendulum 30, acrobot 50, the
-    authors'). ``newton``/``global``: the cap on trust-region iterations per start (default 100)."""
+    authors'). ``newton``/``global``: the cap on trust-region iterations per start (default 100),
+    counted afresh for each local run that a ``sweep_points`` restart begins."""
     lr: float | None = None
     """``paper`` only: learning rate of the design optimizer. Default per robot (``codesign.lr``:
     pendulum 0.03, acrobot 0.01)."""
