@@ -124,6 +124,23 @@ def test_resume_refuses_an_edited_config_naming_the_fields(tmp_path, capsys, edi
     assert (out / "history.jsonl").read_text() == before
 
 
+def test_resume_of_a_run_from_an_older_version_names_the_new_options(tmp_path, capsys):
+    # a checkpoint written before an option existed: config.json was not edited, so the error
+    # must not say so; it names the option and leaves the run's files as they are
+    out, _ = _run(tmp_path, iterations=4)
+    state = torch.load(out / "checkpoint.pt", weights_only=True)
+    config = json.loads(state["config"])
+    del config["sweep_points"]
+    state["config"] = json.dumps(config)
+    torch.save(state, out / "checkpoint.pt")
+    before = _snapshot(out)
+    assert cli(["codesign", "--resume", str(out), "--quiet", "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "older version" in err and "sweep_points" in err
+    assert "changed" not in err
+    assert _snapshot(out) == before
+
+
 @pytest.mark.parametrize(
     "extra", [["--lr", "0.5"], ["--iterations", "150"], ["--env", "acrobot"], ["--force"], ["--out", "x"]]
 )

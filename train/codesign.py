@@ -1767,6 +1767,14 @@ class Checkpoint:
         """``ValueError`` naming every field in which ``config`` (from ``config.json``) differs from
         the one this checkpoint was written with: resuming must continue the same run."""
         now = json.loads(json.dumps(config.to_dict(), default=json_default))
+        newer = sorted(set(now) - set(self.config))
+        if newer:
+            # not an edit of config.json: the options did not exist when the run started
+            raise ValueError(
+                f"{run_dir} was started by an older version of pendular-codesign, without the "
+                f"option(s) {', '.join(newer)}: its checkpoint cannot continue under this version; "
+                "start a new run with --out"
+            )
         changed = [
             f"{k} ({self.config.get(k)!r} -> {now.get(k)!r})"
             for k in sorted(set(now) | set(self.config))
