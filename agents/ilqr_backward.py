@@ -384,7 +384,9 @@ def backward_c(
     d1, d2 = np.empty(m), np.empty(m)
     ok = np.empty(m, dtype=np.int8)
     keep: list[np.ndarray] = []
-    lfxx = np.broadcast_to(d["lf_xx"], (m, nx, nx))
+    lfxx = d["lf_xx"]
+    if lfxx.shape != (m, nx, nx):
+        lfxx = np.broadcast_to(lfxx, (m, nx, nx))
     inputs = pointers((fz, d["lz"], lzz if per_step else lzz[0, 0]), keep)
     rest = pointers((d["lf_x"], lfxx, mu, lo, hi, gains, d1, d2, ok), keep)
     fn(m, horizon, nx, nu, *inputs, int(per_step), *rest)
