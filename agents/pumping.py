@@ -14,7 +14,11 @@ on the model: each actuated joint pushes along its own velocity while the mechan
 target state's ``E*`` and brakes above it, so the swing grows to the target's energy level and
 stays there.  (Tracking ``E`` by the controls' work instead is cheaper but wrong for the
 paper's explicit-Euler pendulum, whose integrator adds energy every step.)  The rollout runs on
-Python floats, the step on the traced straight-line kernel.  The initial kick's sign picks the
+Python floats, the step on the traced straight-line kernel, and so does the energy
+(:meth:`pendular_envs.kernels.Kernels.state_function`: the body tree's kinematics traced once,
+design-only terms hoisted; the same bits, 1.6 instead of 49 us per pendulum call, 6.5 instead
+of 45 us for the acrobot); a robot whose energy cannot be traced keeps the generic kinematics.
+The initial kick's sign picks the
 direction of the first swing; both signs are separate starts.  Where the push is far above the
 robot's gravity torque (a light, short pendulum against 50 N m) the kick alone overshoots the
 target energy and the law does not settle; the start is still a swing for the iLQR to refine.
@@ -23,6 +27,7 @@ target energy and the law does not settle; the start is still a swing for the iL
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -82,15 +87,16 @@ def _pump_floats(system: Any, x0: np.ndarray, design: Any, push: np.ndarray, dir
     pushes = [float(p) for p in push]
     out = np.zeros((horizon, len(joints)))
     x = tuple(float(v) for v in x0)
-    e_target = _total(kinematics.energy(robot, tuple(float(v) for v in system.target), design, system.constants))
-    scale = max(abs(e_target - _total(kinematics.energy(robot, x, design, system.constants))), 1e-9)
+    energy = _energy_function(system, "math", design)
+    e_target = float(energy(tuple(float(v) for v in system.target)))
+    scale = max(abs(e_target - float(energy(x))), 1e-9)
     bound = bind(system, kernels(system, "math"), design)
     for t in range(horizon):
         if t < KICK_STEPS:
             u = tuple(direction * p for p in pushes)
         else:
             if (t - KICK_STEPS) % ENERGY_STRIDE == 0:
-                e = _total(kinematics.energy(robot, x, design, system.constants))
+                e = float(energy(x))
                 drive = min(max(GAIN * (e_target - e) / scale, -1.0), 1.0)
             u = tuple(p * drive * _sign(x[j]) for p, j in zip(pushes, joints))
         try:
@@ -112,8 +118,9 @@ def _pump_arrays(system: Any, x0: np.ndarray, design: Any, push: np.ndarray, dir
     out = np.zeros((n, horizon, len(joints)))
     x = tuple(x0[:, i].copy() for i in range(nx))
     target = tuple(np.full(n, float(v)) for v in system.target)
-    e_target = _total_array(kinematics.energy(robot, target, design, system.constants), n)
-    scale = np.maximum(np.abs(e_target - _total_array(kinematics.energy(robot, x, design, system.constants), n)), 1e-9)
+    energy = _energy_function(system, "numpy", design)
+    e_target = _broadcast(energy(target), n)
+    scale = np.maximum(np.abs(e_target - _broadcast(energy(x), n)), 1e-9)
     bound = bind(system, kernels(system, "numpy"), design)
     alive = np.ones(n, dtype=bool)
     with np.errstate(all="ignore"):
@@ -122,7 +129,7 @@ def _pump_arrays(system: Any, x0: np.ndarray, design: Any, push: np.ndarray, dir
                 u = tuple(np.full(n, direction * p) for p in push)
             else:
                 if (t - KICK_STEPS) % ENERGY_STRIDE == 0:
-                    e = _total_array(kinematics.energy(robot, x, design, system.constants), n)
+                    e = _broadcast(energy(x), n)
                     drive = np.minimum(np.maximum(GAIN * (e_target - e) / scale, -1.0), 1.0)
                 u = tuple(p * drive * np.sign(x[j]) for p, j in zip(push, joints))
             xn = tuple(np.broadcast_to(v, (n,)) for v in bound.step(x, u, bound.h))
@@ -133,16 +140,50 @@ def _pump_arrays(system: Any, x0: np.ndarray, design: Any, push: np.ndarray, dir
     return out
 
 
-def _total(e: Any) -> float:
-    return float(e.kinetic + e.potential)
+def mechanical_energy(system: Any) -> Callable[[Any, Any], tuple[Any]]:
+    """``fn(x, design) -> (E,)``: the body tree's kinetic plus potential energy of ``system``'s
+    robot (:func:`pendular_envs.kinematics.energy`), the function that the kernels trace."""
+    robot, constants = system.robot, system.constants
+
+    def fn(x: Any, design: Any) -> tuple[Any]:
+        e = kinematics.energy(robot, x, design, constants)
+        return (e.kinetic + e.potential,)
+
+    return fn
 
 
-def _total_array(e: Any, n: int) -> np.ndarray:
-    return np.broadcast_to(np.asarray(e.kinetic + e.potential, dtype=np.float64), (n,))
+def _energy_function(system: Any, namespace: str, design: Any) -> Callable[[Any], Any]:
+    """``E(x)`` at ``design``: the traced kernel where the system and its energy can be traced
+    and ``design`` has the traced fields, else the generic kinematics (the same bits)."""
+    fn = mechanical_energy(system)
+    kern = kernels(system, namespace)
+    traced = None if kern is None else kern.state_function("mechanical_energy", fn)
+    h = None
+    if traced is not None:
+        try:
+            h = traced.hoist(design)
+        except AttributeError:  # a design object without the traced fields
+            h = None
+    if traced is None or h is None:
+        return lambda x: fn(x, design)[0]
+    evaluate = traced.evaluate
+    return lambda x: evaluate(x, h)[0]
+
+
+def _broadcast(e: Any, n: int) -> np.ndarray:
+    return np.broadcast_to(np.asarray(e, dtype=np.float64), (n,))
 
 
 def _sign(v: float) -> float:
     return 1.0 if v > 0 else -1.0 if v < 0 else 0.0
 
 
-__all__ = ["ENERGY_STRIDE", "FLOAT_MAX", "GAIN", "KICK_STEPS", "pumping_controls", "supports_pumping"]
+__all__ = [
+    "ENERGY_STRIDE",
+    "FLOAT_MAX",
+    "GAIN",
+    "KICK_STEPS",
+    "mechanical_energy",
+    "pumping_controls",
+    "supports_pumping",
+]

@@ -20,7 +20,10 @@ inputs, and emits Python source for them:
 * templates: a caller's own function built around the traced step (a whole
   loop in one function, such as the iLQR's closed-loop rollout on floats in
   :mod:`pendular.agents.ilqr_rollout`), from the pieces in :class:`StepCode`
-  (:meth:`Kernels.template`).
+  (:meth:`Kernels.template`);
+* state functions: a caller's own function of the state and the design (the robot's
+  mechanical energy, for :mod:`pendular.agents.pumping`), traced the same way
+  (:meth:`Kernels.state_function`).
 
 :func:`constant_cost_hessians` reads the traced costs once more: when they are
 polynomials of degree at most 2 in the state and control (the paper's), their
@@ -445,6 +448,20 @@ class Kernels:
         compilation failed (the Python kernels then serve)."""
         return self._traced.library(name, make_source)
 
+    def state_function(self, name: str, fn: Callable[[Any, Any], Any]) -> StateFunction | None:
+        """``fn(x, design) -> (outputs...)`` of this system traced like the step (design-only
+        operations hoisted, the same bits as ``fn`` itself), compiled once per system and
+        ``name`` (the caller's key for ``fn``); ``None`` where ``fn`` cannot be traced."""
+        key = f"function:{name}"
+        if key not in self._ns:
+            code = self._traced.function_code(name, fn)
+            if code is not None:
+                exec(code, self._ns)  # noqa: S102 - our own generated source
+            traced = None if code is None else StateFunction(self._ns[f"hoist_{name}"], self._ns[name], self.fields)
+            self._ns[key] = traced
+        out: StateFunction | None = self._ns[key]
+        return out
+
     @property
     def step_code(self) -> StepCode:
         """This system's traced step as source pieces (see :class:`StepCode`)."""
@@ -460,6 +477,19 @@ class Kernels:
             return self.hoist(design)
         except AttributeError:
             return None
+
+
+class StateFunction(NamedTuple):
+    """A traced function of the state and the design (:meth:`Kernels.state_function`):
+    ``evaluate(x, h)`` with ``h`` = :meth:`hoist` of the design returns the outputs' tuple."""
+
+    hoist_fields: Callable[..., tuple[Any, ...]]
+    evaluate: Callable[[Any, Any], tuple[Any, ...]]
+    fields: tuple[str, ...]
+
+    def hoist(self, design: Any) -> tuple[Any, ...]:
+        """Design-only intermediates for ``design`` (any object with the design's fields)."""
+        return self.hoist_fields(*(getattr(design, f) for f in self.fields))
 
 
 class Bound(NamedTuple):
@@ -516,6 +546,17 @@ class _Traced:
             self.sources[key] = make_source(self.step_code)
         return ckernels.library(self.sources[key], f"{self.name} {name}")
 
+    def function_code(self, name: str, fn: Callable[[Any, Any], Any]) -> Any:
+        """The compiled source of :meth:`Kernels.state_function` ``name``, or ``None``."""
+        key = f"function:{name}"
+        if key not in self._codes:
+            try:
+                self.sources[key] = trace_state_function_source(self.system, fn, name)
+                self._codes[key] = compile(self.sources[key], f"<pendular kernels: {self.name} {name}>", "exec")
+            except TraceError:
+                self._codes[key] = None
+        return self._codes[key]
+
     def code(self, group: str) -> Any:
         if group == "jvp_design" and group not in self.sources:
             self.sources[group] = trace_design_jvp_source(self.system)
@@ -551,6 +592,36 @@ def trace_design_jvp_source(system: Any) -> str:
     dx_next = _tup([_tangent_of(v, tangents) for v in nxt])
     ret = f"return {_tup([_out(v) for v in nxt])}, {_out(stage)}, {dx_next}, {_tangent_of(stage, tangents)}"
     return "\n".join(head + _reuse_names(lines, ret)) + "\n"
+
+
+def trace_state_function_source(system: Any, fn: Callable[[Any, Any], Any], name: str) -> str:
+    """Source of ``hoist_<name>(p0, ...)`` and ``<name>(x, h)``: ``fn(x, design)`` (a sequence
+    of scalars) traced as :func:`trace_source` traces the step (see :meth:`Kernels.state_function`)."""
+    try:
+        nx = system.robot.nx
+        fields = tuple(system.robot.design_cls.names())
+    except AttributeError as exc:
+        raise TraceError(f"not a pendular System: {exc}") from exc
+    tape = _Tape()
+    x = tuple(tape.input(f"x{i}", _STATE) for i in range(nx))
+    params = tuple(tape.input(f"p{k}", _DESIGN) for k in range(len(fields)))
+    try:
+        outs = tuple(fn(x, DesignValues(dict(zip(fields, params)))))
+    except TraceError:
+        raise
+    except (TypeError, AttributeError, ValueError) as exc:  # an operation _Var does not support
+        raise TraceError(f"cannot trace {name} of {system.robot.name}: {exc}") from exc
+    used = tape.needed(list(outs))
+    hoisted = [ln for ln in used if ln.level == _DESIGN]
+    body = [ln for ln in used if ln.level == _STATE]
+    read = {o for ln in body for o in ln.operands} | {v.name for v in outs if isinstance(v, _Var)}
+    carried = _tup([n for n in [p.name for p in params] + [ln.name for ln in hoisted] if n in read])
+    src = [f"def hoist_{name}({', '.join(p.name for p in params)}):"]
+    src += [f"    {ln.name} = {ln.expr}" for ln in hoisted] + [f"    return {carried}", ""]
+    src += [f"def {name}(x, h, sin=sin, cos=cos):", f"    {_tup([f'x{i}' for i in range(nx)])} = x"]
+    src += [f"    {carried} = h"] if carried != "()" else []
+    src += _reuse_names([f"{ln.name} = {ln.expr}" for ln in body], f"return {_tup([_out(v) for v in outs])}")
+    return "\n".join(src) + "\n"
 
 
 def constant_cost_hessians(system: Any) -> tuple[np.ndarray, np.ndarray] | None:
@@ -879,6 +950,7 @@ __all__ = [
     "BoundedCostHessians",
     "DesignValues",
     "Kernels",
+    "StateFunction",
     "StepCode",
     "TraceError",
     "UntraceableWarning",
@@ -889,4 +961,5 @@ __all__ = [
     "reuse_names",
     "trace_design_jvp_source",
     "trace_source",
+    "trace_state_function_source",
 ]

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import gymnasium as gym
 import numpy as np
 import pytest
 from pendular.agents import DEFAULT_STARTS, ILQR, ROBUST_STARTS
-from pendular.agents.pumping import KICK_STEPS, pumping_controls
+from pendular.agents.pumping import KICK_STEPS, mechanical_energy, pumping_controls
 
 import pendular_envs  # noqa: F401  (registers the envs)
 from pendular_envs import kinematics
@@ -75,3 +77,66 @@ def test_added_starts_keep_the_results_where_they_reach_the_same_minimum():
         assert new.info["start_costs"].shape == (5,)
         assert new.cost == old.cost and new.info["start"] == old.info["start"] == "lqr"
         np.testing.assert_array_equal(new.controls, old.controls)
+
+
+def _registry_systems():
+    from pendular_envs import ROBOTS
+    from pendular_envs.systems import System
+
+    return [System(robot, robot.constants_cls()) for _, robot in sorted(ROBOTS.items())]
+
+
+def _designs(system, rng, n):
+    names = system.robot.design_cls.names()
+    values = {f: rng.uniform(0.3, 3.0, n) for f in names}
+    floats = [SimpleNamespace(**{f: float(v[b]) for f, v in values.items()}) for b in range(n)]
+    return floats, SimpleNamespace(**values)
+
+
+@pytest.mark.parametrize("system", _registry_systems(), ids=lambda s: s.robot.name)
+def test_traced_energy_is_the_body_tree_kinematics_bit_for_bit(system):
+    from pendular_envs.kernels import kernels
+
+    rng = np.random.default_rng(3)
+    fn = mechanical_energy(system)
+    floats, arrays = _designs(system, rng, 6)
+    x = rng.normal(0.0, 3.0, (6, system.nx))
+    k = kernels(system, "math")
+    traced = k.state_function("mechanical_energy", fn)
+    assert traced is not None
+    for b, design in enumerate(floats):
+        xb = tuple(x[b].tolist())
+        (e,) = traced.evaluate(xb, traced.hoist(design))
+        ref = kinematics.energy(system.robot, xb, design, system.constants)
+        assert type(e) is float and e == ref.kinetic + ref.potential
+    arr = kernels(system, "numpy").state_function("mechanical_energy", fn)
+    xs = tuple(x[:, i].copy() for i in range(system.nx))
+    (e,) = arr.evaluate(xs, arr.hoist(arrays))
+    ref = kinematics.energy(system.robot, xs, arrays, system.constants)
+    np.testing.assert_array_equal(e, ref.kinetic + ref.potential)
+
+
+@pytest.mark.parametrize("system", _registry_systems(), ids=lambda s: s.robot.name)
+def test_pumping_controls_are_those_of_the_generic_kinematics(system, monkeypatch):
+    # oracle: the same law with the energy from the generic body-tree kinematics (the fallback
+    # path, forced by a kernel that traces no state function), bit for bit, float and array paths
+    from pendular_envs.kernels import Kernels
+
+    rng = np.random.default_rng(4)
+    floats, arrays = _designs(system, rng, 6)
+    x0 = rng.normal(0.0, 1.0, (6, system.nx))
+    push = np.full(system.nu, 7.0)
+
+    def run():
+        return [
+            pumping_controls(system, x0, floats, push, d, 30, design_arrays=a)
+            for d in (1.0, -1.0)
+            for a in (None, arrays)
+        ]
+
+    traced = run()
+    monkeypatch.setattr(Kernels, "state_function", lambda self, name, fn: None)
+    generic = run()
+    for a, b in zip(traced, generic):
+        assert np.any(a != 0.0)
+        np.testing.assert_array_equal(a, b)
