@@ -13,11 +13,13 @@ on the model: each actuated joint pushes along its own velocity while the mechan
 ``E`` (:func:`pendular_envs.kinematics.energy` of the body tree, every ``ENERGY_STRIDE`` steps) is below the
 target state's ``E*`` and brakes above it, so the swing grows to the target's energy level and
 stays there.  (Tracking ``E`` by the controls' work instead is cheaper but wrong for the
-paper's explicit-Euler pendulum, whose integrator adds energy every step.)  The rollout runs on
-Python floats, the step on the traced straight-line kernel, and so does the energy
-(:meth:`pendular_envs.kernels.Kernels.state_function`: the body tree's kinematics traced once,
-design-only terms hoisted; the same bits, 1.6 instead of 49 us per pendulum call, 6.5 instead
-of 45 us for the acrobot); a robot whose energy cannot be traced keeps the generic kinematics.
+paper's explicit-Euler pendulum, whose integrator adds energy every step.)  The energy is the
+body tree's kinematics traced once like the step (:meth:`pendular_envs.kernels.Kernels.state_function`,
+design-only terms hoisted; the same bits, 1.6 instead of 49 us per pendulum call on floats, 6.5
+instead of 45 us for the acrobot).  The rollout runs in C (:func:`pump_c_source`: the traced
+step and energy in one loop, every problem in one call) where compiled kernels are on, else on
+Python floats or, for larger batches, NumPy arrays with the traced kernels: the same bits on
+every path.  A robot whose energy cannot be traced keeps the generic kinematics.
 The initial kick's sign picks the
 direction of the first swing; both signs are separate starts.  Where the push is far above the
 robot's gravity torque (a light, short pendulum against 50 N m) the kick alone overshoots the
@@ -27,13 +29,14 @@ target energy and the law does not settle; the start is still a swing for the iL
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from pendular_envs import kinematics
-from pendular_envs.kernels import bind, kernels
+from pendular_envs.kernels import FunctionCode, StepCode, bind, kernels
 
 #: steps of the initial full push that picks the swing direction
 KICK_STEPS = 3
@@ -71,6 +74,9 @@ def pumping_controls(
     zero controls from there on.
     """
     push = np.broadcast_to(np.asarray(limit, dtype=np.float64), (len(system.robot.controls),))
+    compiled = _pump_c(system, x0, designs, push, direction, horizon)
+    if compiled is not None:
+        return compiled
     if design_arrays is not None and x0.shape[0] > FLOAT_MAX:
         return _pump_arrays(system, x0, design_arrays, push, direction, horizon)
     return np.stack([_pump_floats(system, x0[b], d, push, direction, horizon) for b, d in enumerate(designs)])
@@ -107,6 +113,109 @@ def _pump_floats(system: Any, x0: np.ndarray, design: Any, push: np.ndarray, dir
             break
         out[t] = u
         x = xn
+    return out
+
+
+def pump_c_source(step: StepCode, energy: FunctionCode, joints: tuple[int, ...]) -> str:
+    """C source of :func:`_pump_floats`, operation for operation (the same bits): ``pump(n, H,
+    x0 (n, nx), h (n, len(step.carried)), he (n, len(energy.carried)), target (nx,), push (nu,),
+    direction, kick, stride, gain, out (n, H, nu))``, ``out`` zero-filled by the caller.  A
+    rollout stops where the Python step would raise (the division-by-zero and invalid flags) or
+    leaves the finite numbers."""
+    from pendular_envs.ckernels import PRELUDE, c_expression, c_statements
+
+    nx, nu = step.nx, step.nu
+    # the step's statements only (the traced body computes the stage cost too, which the
+    # Python rollout's ``step`` does not evaluate)
+    needed = set(_IDENT.findall(" ".join(step.next_state)))
+    body = []
+    for st in reversed(step.body):
+        target, expr = st.split(" = ", 1)
+        if target in needed:
+            body.append(st)
+            needed |= set(_IDENT.findall(expr))
+    body.reverse()
+    lines = [PRELUDE, ""]
+    lines.append("static double energy(const double *x, const double *he) {")
+    lines += [f"    const double x{i} = x[{i}];" for i in range(nx)]
+    lines += [f"    const double {name} = he[{c}];" for c, name in enumerate(energy.carried)]
+    lines += [f"    {st}" for st in c_statements(energy.body)]
+    lines += [f"    return {c_expression(energy.outputs[0])};", "}", ""]
+    lines.append("static double sgn(double v) { return v > 0 ? 1.0 : v < 0 ? -1.0 : 0.0; }")
+    lines.append(
+        "void pump(int n, int H, const double *x0, const double *h, const double *he, const double *target, "
+        "const double *push, double direction, int kick, int stride, double gain, double *out) {"
+    )
+    nh, ne = len(step.carried), len(energy.carried)
+    lines += ["    for (int i = 0; i < n; i++) {", f"        const double *hi = h + i * {nh}, *hei = he + i * {ne};"]
+    lines += [f"        double x[{nx}], u[{nu}];", f"        for (int c = 0; c < {nx}; c++) x[c] = x0[i * {nx} + c];"]
+    lines.append(f"        double *us = out + (long)i * H * {nu};")
+    lines.append("        const double e_target = energy(target, hei);")
+    lines.append("        const double deficit = fabs(e_target - energy(x, hei));")
+    lines.append("        const double scale = 1e-9 > deficit ? 1e-9 : deficit;  /* Python's max(deficit, 1e-9) */")
+    lines += ["        double drive = 0.0;", "        for (int t = 0; t < H; t++) {", "            if (t < kick) {"]
+    lines += [f"                u[{j}] = direction * push[{j}];" for j in range(nu)]
+    lines += ["            } else {", "                if ((t - kick) % stride == 0) {"]
+    lines.append("                    double d = gain * (e_target - energy(x, hei)) / scale;")
+    lines.append("                    d = -1.0 > d ? -1.0 : d; d = 1.0 < d ? 1.0 : d;  /* min(max(d, -1), 1) */")
+    lines += ["                    drive = d;", "                }"]
+    lines += [f"                u[{j}] = push[{j}] * drive * sgn(x[{q}]);" for j, q in enumerate(joints)]
+    lines += ["            }", "            feclearexcept(FE_DIVBYZERO | FE_INVALID);", "            {"]
+    lines += [f"                const double x{i} = x[{i}];" for i in range(nx)]
+    lines += [f"                const double u{j} = u[{j}];" for j in range(nu)]
+    lines += [f"                const double {name} = hi[{c}];" for c, name in enumerate(step.carried)]
+    lines += [f"                {st}" for st in c_statements(body)]
+    lines += [f"                x[{i}] = {c_expression(e)};" for i, e in enumerate(step.next_state)]
+    lines += ["            }", "            int finite = !fetestexcept(FE_DIVBYZERO | FE_INVALID);"]
+    lines += [f"            for (int c = 0; c < {nx}; c++) finite = finite && isfinite(x[c]);"]
+    lines += ["            if (!finite) break;", f"            for (int j = 0; j < {nu}; j++) us[t * {nu} + j] = u[j];"]
+    lines += ["        }", "    }", "    feclearexcept(FE_ALL_EXCEPT);", "}", ""]
+    return "\n".join(lines)
+
+
+_IDENT = re.compile(r"[A-Za-z_]\w*")
+
+
+def _pump_c(system: Any, x0: np.ndarray, designs: list[Any], push: np.ndarray, direction: float, horizon: int) -> Any:
+    """:func:`_pump_floats` of every problem in one C call, or ``None`` where compiled kernels
+    are off or failed, or the step or the energy cannot be traced for these designs."""
+    import ctypes
+
+    from pendular_envs import ckernels
+
+    if ckernels.backend() != "c":
+        return None
+    kern = kernels(system, "math")
+    fn = mechanical_energy(system)
+    energy = None if kern is None else kern.state_function("mechanical_energy", fn)
+    code = None if kern is None else kern.state_function_code("mechanical_energy", fn)
+    if kern is None or energy is None or code is None:
+        return None
+    try:
+        h = np.array([kern.hoist(d) for d in designs], dtype=np.float64).reshape(
+            len(designs), len(kern.step_code.carried)
+        )
+        he = np.array([energy.hoist(d) for d in designs], dtype=np.float64).reshape(len(designs), len(code.carried))
+    except (AttributeError, TypeError, ValueError):
+        return None
+    nq = system.robot.nx // 2
+    joints = tuple(nq + c.joint for c in system.robot.controls)
+    key = f"pump {'_'.join(map(str, joints))}"
+    lib = kern.library(key, lambda step: pump_c_source(step, code, joints))
+    if lib is None:
+        return None
+    fn_c = getattr(lib, "_pendular_pump", None)
+    if fn_c is None:
+        fn_c = lib._pendular_pump = lib.pump
+        p, i, d = ctypes.c_void_p, ctypes.c_int, ctypes.c_double
+        fn_c.argtypes = [i, i, p, p, p, p, p, d, i, i, d, p]
+        fn_c.restype = None
+    out = np.zeros((len(designs), horizon, len(joints)))
+    target = np.asarray(system.target, dtype=np.float64)
+    keep: list[np.ndarray] = []
+    arrays = (np.asarray(x0, dtype=np.float64), h, he, target, np.asarray(push, dtype=np.float64), out)
+    p_x0, p_h, p_he, p_target, p_push, p_out = ckernels.pointers(arrays, keep)
+    fn_c(len(designs), horizon, p_x0, p_h, p_he, p_target, p_push, direction, KICK_STEPS, ENERGY_STRIDE, GAIN, p_out)
     return out
 
 

@@ -462,6 +462,10 @@ class Kernels:
         out: StateFunction | None = self._ns[key]
         return out
 
+    def state_function_code(self, name: str, fn: Callable[[Any, Any], Any]) -> FunctionCode | None:
+        """The trace of :meth:`state_function` ``name`` as source pieces (for a C template), or ``None``."""
+        return self._traced.function(name, fn)
+
     @property
     def step_code(self) -> StepCode:
         """This system's traced step as source pieces (see :class:`StepCode`)."""
@@ -546,16 +550,23 @@ class _Traced:
             self.sources[key] = make_source(self.step_code)
         return ckernels.library(self.sources[key], f"{self.name} {name}")
 
-    def function_code(self, name: str, fn: Callable[[Any, Any], Any]) -> Any:
-        """The compiled source of :meth:`Kernels.state_function` ``name``, or ``None``."""
+    def function(self, name: str, fn: Callable[[Any, Any], Any]) -> FunctionCode | None:
+        """The trace of :meth:`Kernels.state_function` ``name`` (``None``: it cannot be traced)."""
         key = f"function:{name}"
         if key not in self._codes:
             try:
-                self.sources[key] = trace_state_function_source(self.system, fn, name)
-                self._codes[key] = compile(self.sources[key], f"<pendular kernels: {self.name} {name}>", "exec")
+                code = trace_state_function(self.system, fn, name)
+                self.sources[key] = code.source()
+                self._codes[key] = (code, compile(self.sources[key], f"<pendular kernels: {self.name} {name}>", "exec"))
             except TraceError:
                 self._codes[key] = None
-        return self._codes[key]
+        hit: tuple[FunctionCode, Any] | None = self._codes[key]
+        return None if hit is None else hit[0]
+
+    def function_code(self, name: str, fn: Callable[[Any, Any], Any]) -> Any:
+        """The compiled source of :meth:`Kernels.state_function` ``name``, or ``None``."""
+        hit = None if self.function(name, fn) is None else self._codes[f"function:{name}"]
+        return None if hit is None else hit[1]
 
     def code(self, group: str) -> Any:
         if group == "jvp_design" and group not in self.sources:
@@ -594,9 +605,39 @@ def trace_design_jvp_source(system: Any) -> str:
     return "\n".join(head + _reuse_names(lines, ret)) + "\n"
 
 
-def trace_state_function_source(system: Any, fn: Callable[[Any, Any], Any], name: str) -> str:
-    """Source of ``hoist_<name>(p0, ...)`` and ``<name>(x, h)``: ``fn(x, design)`` (a sequence
-    of scalars) traced as :func:`trace_source` traces the step (see :meth:`Kernels.state_function`)."""
+@dataclass(frozen=True)
+class FunctionCode:
+    """A traced state function (:meth:`Kernels.state_function`) as source pieces, like
+    :class:`StepCode`: straight-line ``"name = expr"`` statements over ``x0, x1, ...`` and the
+    :attr:`carried` names (read from the function's hoisted tuple)."""
+
+    #: the function's name (its key) and the state dimension
+    name: str
+    nx: int
+    #: names the per-call code reads from the hoisted tuple ``h``
+    carried: tuple[str, ...]
+    #: statements of the design-only values (over the design fields ``p0, p1, ...``)
+    hoist_body: tuple[str, ...]
+    #: statements of the outputs and the source of each output
+    body: tuple[str, ...]
+    outputs: tuple[str, ...]
+    #: the number of design fields (the hoist's arguments ``p0, ...``)
+    n_fields: int
+
+    def source(self) -> str:
+        """Python source of ``hoist_<name>(p0, ...)`` and ``<name>(x, h)``."""
+        carried = _tup(list(self.carried))
+        src = [f"def hoist_{self.name}({', '.join(f'p{k}' for k in range(self.n_fields))}):"]
+        src += [f"    {st}" for st in self.hoist_body] + [f"    return {carried}", ""]
+        src += [f"def {self.name}(x, h, sin=sin, cos=cos):", f"    {_tup([f'x{i}' for i in range(self.nx)])} = x"]
+        src += [f"    {carried} = h"] if self.carried else []
+        src += _reuse_names(list(self.body), f"return {_tup(list(self.outputs))}")
+        return "\n".join(src) + "\n"
+
+
+def trace_state_function(system: Any, fn: Callable[[Any, Any], Any], name: str) -> FunctionCode:
+    """``fn(x, design)`` (a sequence of scalars) traced as :func:`trace_source` traces the step
+    (see :meth:`Kernels.state_function`); :class:`TraceError` where it cannot be."""
     try:
         nx = system.robot.nx
         fields = tuple(system.robot.design_cls.names())
@@ -615,13 +656,15 @@ def trace_state_function_source(system: Any, fn: Callable[[Any, Any], Any], name
     hoisted = [ln for ln in used if ln.level == _DESIGN]
     body = [ln for ln in used if ln.level == _STATE]
     read = {o for ln in body for o in ln.operands} | {v.name for v in outs if isinstance(v, _Var)}
-    carried = _tup([n for n in [p.name for p in params] + [ln.name for ln in hoisted] if n in read])
-    src = [f"def hoist_{name}({', '.join(p.name for p in params)}):"]
-    src += [f"    {ln.name} = {ln.expr}" for ln in hoisted] + [f"    return {carried}", ""]
-    src += [f"def {name}(x, h, sin=sin, cos=cos):", f"    {_tup([f'x{i}' for i in range(nx)])} = x"]
-    src += [f"    {carried} = h"] if carried != "()" else []
-    src += _reuse_names([f"{ln.name} = {ln.expr}" for ln in body], f"return {_tup([_out(v) for v in outs])}")
-    return "\n".join(src) + "\n"
+    return FunctionCode(
+        name=name,
+        nx=nx,
+        carried=tuple(n for n in [p.name for p in params] + [ln.name for ln in hoisted] if n in read),
+        hoist_body=tuple(f"{ln.name} = {ln.expr}" for ln in hoisted),
+        body=tuple(f"{ln.name} = {ln.expr}" for ln in body),
+        outputs=tuple(_out(v) for v in outs),
+        n_fields=len(fields),
+    )
 
 
 def constant_cost_hessians(system: Any) -> tuple[np.ndarray, np.ndarray] | None:
@@ -949,6 +992,7 @@ __all__ = [
     "Bound",
     "BoundedCostHessians",
     "DesignValues",
+    "FunctionCode",
     "Kernels",
     "StateFunction",
     "StepCode",
@@ -961,5 +1005,5 @@ __all__ = [
     "reuse_names",
     "trace_design_jvp_source",
     "trace_source",
-    "trace_state_function_source",
+    "trace_state_function",
 ]
