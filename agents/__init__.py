@@ -3,12 +3,13 @@
 from .base import Planner, PlanResult
 from .evaluation import EvaluationResult, evaluate
 from .ilqr import ILQR, ILQRResult, ILQRSettings
-from .ilqr_settings import DEFAULT_STARTS, ROBUST_STARTS
+from .ilqr_settings import DEFAULT_STARTS, FAST_STARTS, ROBUST_STARTS
 from .mppi import MPPI, MPPIResult, MPPISettings
 from .zero import ZeroTorque
 
 __all__ = [
     "DEFAULT_STARTS",
+    "FAST_STARTS",
     "ROBUST_STARTS",
     "EvaluationResult",
     "ZeroTorque",

@@ -10,12 +10,15 @@ from typing import Any
 import numpy as np
 
 START_KINDS = ("zero", "lqr", "random", "pump+", "pump-")
-#: the planner's default starts: the paper problems' times of bench/RESULTS.md
-DEFAULT_STARTS = ("zero", "lqr", "random")
-#: the default starts and the two energy-pumping swings: fewer missed optima across designs
-#: (bench/ilqr_robustness.py: 27 instead of 34 of 192 misses; 6 instead of 13 of 96 held out) at
-#: 0.9-1.2x the batch time but 1.4-2.1x a single paper solve's; co-design's default (train.codesign)
-ROBUST_STARTS = (*DEFAULT_STARTS, "pump+", "pump-")
+#: zero controls, an LQR stabilizer's and one seeded random sequence: the planner's default until
+#: the pump starts became cheap; ``--method paper`` co-design plans with them (the paper's numbers)
+FAST_STARTS = ("zero", "lqr", "random")
+#: the fast starts and the two energy-pumping swings: fewer missed optima across designs
+#: (bench/ilqr_robustness.py: 28 instead of 35 of 192 misses; 7 instead of 14 of 96 held out), the
+#: paper problems' results unchanged, a single solve 1.1-2x the fast set's (bench/ilqr_starts.py)
+ROBUST_STARTS = (*FAST_STARTS, "pump+", "pump-")
+#: the planner's default starts (:attr:`ILQRSettings.starts`)
+DEFAULT_STARTS = ROBUST_STARTS
 MODES = ("closed-loop", "mpc")
 DERIVATIVES = ("forward", "autograd")
 
@@ -34,7 +37,8 @@ class ILQRSettings:
     control_limits: Any = None
     #: initial control sequences solved side by side (``"zero"``, ``"lqr"``, ``"random"``, and
     #: ``"pump+"``/``"pump-"``: energy pumping after a kick of that sign, :mod:`agents.pumping`;
-    #: skipped for a model that declares no robot bodies; :data:`ROBUST_STARTS` adds them to the default)
+    #: skipped for a model that declares no robot bodies); default :data:`ROBUST_STARTS`, the three
+    #: others :data:`FAST_STARTS`
     starts: tuple[str, ...] = DEFAULT_STARTS
     #: standard deviation [N m] of the ``"random"`` starts: one number, or one per ``"random"``
     #: start (cycled when there are more random starts than numbers)

@@ -2,9 +2,10 @@
 
 A swing-up's cost landscape has one local minimum per swing strategy (how many swings, which
 way round), and a multi-start iLQR finds the best one only from a start near it.  Zero
-controls, an LQR stabilizer's and one random sequence missed the best known cost on 34 of
-bench/ilqr_robustness.py's 192 problems; with the two pumping starts of this module beside
-them, 27 (on a fresh set, 13 and 6 of 96; bench/RESULTS.md).  The module rolls out the classic
+controls, an LQR stabilizer's and one random sequence (``FAST_STARTS``) missed the best known
+cost on 35 of bench/ilqr_robustness.py's 192 problems; with the two pumping starts of this module
+beside them (``ROBUST_STARTS``, the planner's default), 28 (on a fresh set, 14 and 7 of 96;
+bench/RESULTS.md).  The module rolls out the classic
 energy-pumping law
 
     u_j = L sat(gain (E* - E) / |E* - E_0|) sign(qdot_j)       (after a kick of +-L)

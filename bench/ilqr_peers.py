@@ -7,8 +7,9 @@ Usage::
     git worktree add /tmp/before COMMIT && .venv/bin/python bench/ilqr_peers.py --baseline /tmp/before
 
 Problems: the paper's pendulum (49 controls) and the acrobot in the authors' setting (49
-controls), as bench/agents.py times them.  Ours: the default ``ILQR(env).plan()`` (zero, LQR and
-random starts in one batch) and, for the same work as a single-start peer, ``starts=("zero",)``.
+controls), as bench/agents.py times them.  Ours: the default ``ILQR(env).plan()`` (zero, LQR, random and
+the two pumping starts in one batch since main after 54d3989; zero, LQR, random before, the runs in
+bench/RESULTS.md) and, for the same work as a single-start peer, ``starts=("zero",)``.
 
 Crocoddyl (``pip install crocoddyl "pin==4.0.0"``; pin 4.1.0 drops gravity in its forward
 dynamics): ``SolverDDP`` from zero controls on Python action models of **this** discrete problem,

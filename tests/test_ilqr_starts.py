@@ -7,7 +7,7 @@ from types import SimpleNamespace
 import gymnasium as gym
 import numpy as np
 import pytest
-from pendular.agents import DEFAULT_STARTS, ILQR, ROBUST_STARTS
+from pendular.agents import DEFAULT_STARTS, FAST_STARTS, ILQR, ROBUST_STARTS
 from pendular.agents.pumping import KICK_STEPS, mechanical_energy, pumping_controls
 
 import pendular_envs  # noqa: F401  (registers the envs)
@@ -16,15 +16,15 @@ from pendular_envs import kinematics
 OLD_STARTS = ("zero", "lqr", "random")
 
 
-def test_default_starts_are_the_fast_set_and_codesign_takes_the_robust_one():
+def test_default_starts_are_the_robust_set_and_paper_codesign_takes_the_fast_one():
     from pendular.train.codesign import CoDesign, CodesignConfig
 
     env = gym.make("pendular/Pendulum-v0")
-    assert ILQR(env).settings.starts == DEFAULT_STARTS == OLD_STARTS
-    assert ROBUST_STARTS == (*OLD_STARTS, "pump+", "pump-")
+    assert ILQR(env).settings.starts == DEFAULT_STARTS == ROBUST_STARTS == (*OLD_STARTS, "pump+", "pump-")
+    assert FAST_STARTS == OLD_STARTS
     assert CoDesign(CodesignConfig(env="pendulum"))._controller_for(0).settings.starts == ROBUST_STARTS
     paper = CoDesign(CodesignConfig(env="pendulum", method="paper"))._controller_for(0)
-    assert paper.settings.starts == DEFAULT_STARTS
+    assert paper.settings.starts == FAST_STARTS
 
 
 def total_energy(system, x, design) -> float:

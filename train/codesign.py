@@ -48,7 +48,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 from pendular.agents.ilqr_rollout import policy_rollout
-from pendular.agents.ilqr_settings import ROBUST_STARTS
+from pendular.agents.ilqr_settings import FAST_STARTS, ROBUST_STARTS
 
 import pendular_envs
 from pendular_envs import Design
@@ -462,9 +462,9 @@ class CoDesign:
         kwargs = dict(self.config.controller_kwargs)
         if self.config.controller == "ilqr":
             kwargs.setdefault("tolerance", ILQR_CODESIGN_TOLERANCE)
-            if self.config.method != "paper":
-                # a missed control optimum misleads the design search: the robust start set
-                kwargs.setdefault("starts", ROBUST_STARTS)
+            # a missed control optimum misleads the design search: the robust start set; the
+            # paper's procedure keeps the fast set, with which its numbers were reproduced
+            kwargs.setdefault("starts", FAST_STARTS if self.config.method == "paper" else ROBUST_STARTS)
             self._ilqr = make_controller(self.config.controller, self.env, kwargs)
             return self._ilqr
         return make_controller(self.config.controller, self.env, kwargs, seed=seed)

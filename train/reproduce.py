@@ -1166,7 +1166,8 @@ def differences_text(pa: dict, aa: dict, ap: dict, dif: dict, old: dict) -> list
         "| Design gradient | PyTorch + Adam | controls cast to float32 | float64 throughout (adjoint) |",
         "",
         "What this package does by default: the paper as printed (I = ½ m l², acrobot (1, 2, 1, 2), 50 controls, "
-        "exact paper costs); iLQR from three starts at once (zero, LQR stabilizer, random), best one kept; "
+        "exact paper costs); iLQR from five starts at once (zero, LQR stabilizer, random, two energy-pumping "
+        "swings), best one kept; "
         'MPPI with the λ term, adaptive temperature and a 30-step window. `preset="authors-code"` and '
         "`horizon=49` select the setting that reproduces the paper's numbers.",
         "",
