@@ -84,10 +84,9 @@ def main(argv: list[str] | None = None) -> None:
             clock=time.process_time,
         )
         for name, t in timings.items():
+            cost = t.result if args.mpc else t.result.cost  # an episode's cost, or the plan's J
             print(
-                f"{label:22s} {name:26s} min {t.best * 1e3:7.2f} ms  median {t.median_ms:7.2f} ms  J {t.result:.4f}"
-                if args.mpc
-                else f"J {t.result.cost:.4f}",
+                f"{label:22s} {name:26s} min {t.best * 1e3:7.2f} ms  median {t.median_ms:7.2f} ms  J {cost:.4f}",
                 flush=True,
             )
 
