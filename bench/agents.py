@@ -93,7 +93,9 @@ def bench_ilqr(args: argparse.Namespace) -> dict[str, Any]:
     repeats = 5 if args.quick else 15
     fresh = 3 if args.quick else 7
     results: dict[str, Any] = {"problems": []}
-    print("## iLQR (default ILQR(env).plan(): starts zero + lqr + random, solved as one batch)")
+    from pendular.agents import DEFAULT_STARTS
+
+    print(f"## iLQR (default ILQR(env).plan(): starts {' + '.join(DEFAULT_STARTS)}, solved as one batch)")
     print(
         f"{'problem':38s} {'J':>11s} {'iters':>5s} {'ILQR(env)':>10s} {'first bare':>11s} "
         f"{'first+freeze':>12s} {'warm':>8s} {'autograd':>9s}"
