@@ -298,3 +298,28 @@ def test_bounded_cost_hessians_need_the_systems_own_costs() -> None:
     track = SYSTEMS["cartpole-track"]
     shifted = Shifted(track.robot, track.constants, state_bounds=track.state_bounds, bound_weight=7.0)
     assert kmod.bounded_cost_hessians(shifted) is None
+
+
+def test_state_functions_hoist_the_design_and_refuse_branches() -> None:
+    system = SYSTEMS["acrobot"]
+    k = kernels(system, "math")
+    assert k is not None
+
+    def fn(x, d):  # noqa: ANN001, ANN202
+        lumped = d.m1 * d.l1 * d.l1 + d.m2  # design only: computed once, in the hoist
+        return (lumped * x[2] * x[2] + physics.trig(x[0])[1](x[0]), lumped)
+
+    traced = k.state_function("test_lumped", fn)
+    assert traced is not None
+    code = k.state_function_code("test_lumped", fn)
+    assert code is not None and len(code.hoist_body) == 3 and len(code.body) == 4
+    rng = np.random.default_rng(5)
+    design = random_design(system, rng)
+    x = tuple(rng.normal(0.0, 3.0, system.nx).tolist())
+    assert traced.evaluate(x, traced.hoist(design)) == fn(x, design)
+
+    def branchy(x, d):  # noqa: ANN001, ANN202
+        return (x[0] if x[0] > 0 else -x[0],)
+
+    assert k.state_function("test_branchy", branchy) is None
+    assert k.state_function_code("test_branchy", branchy) is None
