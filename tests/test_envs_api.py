@@ -351,6 +351,8 @@ def test_bad_inertia_coefficient(kappa):
     ],
 )
 @pytest.mark.parametrize("env_id", ENV_IDS)
+# gym.make warns of an unknown render mode before our env refuses it with the error tested here
+@pytest.mark.filterwarnings("ignore:.*render_mode='ansi' that is not in the possible render_modes")
 def test_bad_env_keywords(env_id, kwargs, pattern):
     keyword = pendular_envs.robot_of(env_id).limit_keyword
     if "max_torque" in kwargs and keyword != "max_torque":  # the same check under the robot's name
