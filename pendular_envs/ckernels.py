@@ -150,6 +150,31 @@ def library_path(source: str, name: str) -> Path:
     return cache_dir() / f"{safe}-{key}.so"
 
 
+#: the file names :func:`library_path` makes (a readable part, a 20-digit hash): the cache's own
+#: files, the only ones :func:`clear_cache` removes
+_CACHED_NAME = re.compile(r"[A-Za-z0-9_]{1,40}-[0-9a-f]{20}\.so")
+
+
+def cached_libraries() -> list[Path]:
+    """The compiled libraries in :func:`cache_dir` (files it did not name are not listed)."""
+    folder = cache_dir()
+    if not folder.is_dir():
+        return []
+    return sorted(p for p in folder.iterdir() if p.is_file() and _CACHED_NAME.fullmatch(p.name))
+
+
+def clear_cache() -> list[Path]:
+    """Remove the compiled libraries of :func:`cached_libraries` (a later call compiles what it
+    needs again) and forget this process's loaded ones; returns the removed files.  Other files in
+    the directory stay."""
+    removed = cached_libraries()
+    with _LOCK:
+        for path in removed:
+            path.unlink(missing_ok=True)
+        _LIBRARIES.clear()
+    return removed
+
+
 def _build(source: str, name: str) -> Path:
     path = library_path(source, name)
     if path.exists():

@@ -274,3 +274,31 @@ def test_python_kernels_serve_in_a_fresh_process_when_opted_out(tmp_path):
     assert out["c"][1] and not out["python"][1]
     assert out["c"][0] == pytest.approx(out["python"][0], rel=1e-9)
     assert list(tmp_path.glob("*.so"))  # the compiled run built its kernels into the cache
+
+
+def test_kernels_command_lists_and_clears_only_the_cache_files(tmp_path, monkeypatch, capsys):
+    from pendular.train.cli import main
+
+    monkeypatch.setenv("PENDULAR_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(ckernels, "_LIBRARIES", {})
+    assert main(["kernels"]) == 0
+    assert f"cache: {tmp_path} (0 libraries" in capsys.readouterr().out
+    sources = [f"double f{i}(double x) {{ return x + {i}.0; }}\n" for i in range(2)]
+    paths = [ckernels.library_path(s, f"test f{i}") for i, s in enumerate(sources)]
+    for i, s in enumerate(sources):
+        assert ckernels.library(s, f"test f{i}") is not None
+    mine = tmp_path / "notes-0123456789abcdef0123.txt"
+    mine.write_text("a user's file")
+    assert ckernels.cached_libraries() == sorted(paths)
+    assert main(["kernels"]) == 0
+    out = capsys.readouterr().out
+    assert "backend: c" in out and f"cache: {tmp_path} (2 libraries" in out
+    assert main(["kernels", "--clear"]) == 0
+    assert capsys.readouterr().out.startswith("removed 2 compiled libraries")
+    assert sorted(tmp_path.iterdir()) == [mine]
+    # compiled again on the next use, the same function
+    lib = ckernels.library(sources[1], "test f1")
+    assert lib is not None and paths[1].exists()
+    lib.f1.restype = ctypes.c_double
+    lib.f1.argtypes = [ctypes.c_double]
+    assert lib.f1(1.5) == 2.5

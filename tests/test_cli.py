@@ -90,7 +90,7 @@ def test_shared_options_are_spelled_the_same_everywhere():
     parser = build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     for name, p in sub.choices.items():
-        if name == "completion":
+        if name in ("completion", "kernels"):  # they print a line or two and write no run directory
             continue
         flags = _flags(p)
         assert "--quiet" in flags, name

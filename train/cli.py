@@ -23,6 +23,7 @@ COMMANDS = {
     "sweep": "pendular.train.commands_sweep",
     "reproduce": "pendular.train.reproduce",
     "export": "pendular.train.commands_export",
+    "kernels": "pendular.train.commands_kernels",
 }
 
 
