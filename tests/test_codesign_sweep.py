@@ -174,3 +174,32 @@ def test_no_sweep_after_a_failed_run(monkeypatch, tmp_path):
     assert r.stop_reason.startswith("solver failure") and r.sweep is None
     saved = json.loads((tmp_path / "run" / "result.json").read_text())
     assert "sweep" not in saved
+
+
+#: the printed acrobot, every parameter free, H30 from (pi/2, 0, 0, 0): the local method and its
+#: axis sweep stop at J* 2086.12, a design no single-coordinate change improves; the box's vertex
+#: (m1, m2, l1, l2) = (20, 0.05, 0.1, 5) is better, and the local method from it reaches 1667.86
+CORNER_BASIN = {
+    "env": "acrobot",
+    "env_kwargs": {"horizon": 30, "start": [np.pi / 2, 0.0, 0.0, 0.0]},
+    "constraint": "none",
+}
+
+
+def test_vertex_probe_finds_a_basin_that_no_axis_reaches():
+    axes = CoDesign(CodesignConfig(**CORNER_BASIN, sweep_vertices=False)).run(progress=False)
+    default = CoDesign(CodesignConfig(**CORNER_BASIN)).run(progress=False)
+    a, d = axes.to_dict()["sweep"], default.to_dict()["sweep"]
+    # without the probe: the last round's axes, through the result, hold nothing better
+    assert a["box_vertices"] == 0 and not a["history"][-1]["better"]
+    assert axes.final_cost == pytest.approx(2086.124, rel=1e-5)
+    # with it: the same axis rounds first, then a restart from a vertex, into a lower basin
+    assert d["box_vertices"] == 16 * d["rounds"] and d["restarts_from_vertex"] == 1
+    first_vertex = next(r for r in d["history"] if r["from_vertex"])
+    assert first_vertex["best_design"] == {"m1": 20.0, "m2": 0.05, "l1": 0.1, "l2": 5.0}
+    assert first_vertex["cost"] == pytest.approx(axes.final_cost, rel=1e-9)  # the axis path's result
+    assert default.final_cost == pytest.approx(1667.862, rel=1e-5)
+    assert default.final_cost < first_vertex["best_cost"] < axes.final_cost
+    assert default.stop_reason == "converged"
+    with pytest.raises(ValueError, match="sweep_vertices must be true or false, got 1"):
+        CodesignConfig(env="acrobot", sweep_vertices=1).resolved()  # type: ignore[arg-type]

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import itertools
 import json
 import math
 import os
@@ -76,6 +77,8 @@ GLOBAL_SCREEN = 32
 #: default points per free coordinate of the axis sweep (``sweep_points``); measured on
 #: bench/codesign_suite.py (see bench/RESULTS.md)
 SWEEP_POINTS = 8
+#: the sweep's vertex probe covers at most this many free coordinates (2**k designs)
+VERTEX_PROBE_MAX_DIM = 6
 #: at most this many restarts of the local method from a better point of the sweep
 SWEEP_RESTARTS = 8
 #: iLQR iterations between the sweep's race checks (:meth:`CoDesign._race`)
@@ -160,6 +163,14 @@ class CodesignConfig:
     its solution). A point below the result's ``J*`` by more than ``tol`` (relative) restarts
     the local method from it, warm-started from its solution, and the sweep runs again at the
     new result (at most 8 restarts; each lowers ``J*``). ``0``: off. Default 8."""
+    sweep_vertices: bool = True
+    """``newton``/``global`` with ``sweep_points`` and 2 to 6 free coordinates: the ``2**k``
+    vertices of the free box join the sweep's batch and are raced like its points, so a basin
+    several coordinates away at the box's corner (where several bounds are active, as co-design
+    optima often are) is seen where no axis through the result reaches it. A vertex restarts the
+    local method only in a round where no axis point is better, so the result's ``J*`` is never
+    above that of the same run without them. Measured on bench/codesign_suite.py (a space-filling
+    probe of the box's interior instead found nothing there: bench/RESULTS.md)."""
     check_global: bool = False
     """Evaluate J* on a grid of the feasible set (1 or 2 free parameters) at the end."""
     grid_points: int = 41
@@ -235,6 +246,8 @@ class CodesignConfig:
             raise ValueError(f"sweep_points must be 0 (off) or an integer >= 3, got {c.sweep_points!r}")
         if c.method == "paper" and c.sweep_points:
             raise ValueError(f"sweep_points applies to methods 'newton' and 'global' only, got {c.sweep_points!r}")
+        if not isinstance(c.sweep_vertices, bool):
+            raise ValueError(f"sweep_vertices must be true or false, got {c.sweep_vertices!r}")
         if not isinstance(c.basin_check, bool):
             raise ValueError(f"basin_check must be true or false, got {c.basin_check!r}")
         if not (isinstance(c.grad_tol, (int, float)) and c.grad_tol >= 0):
@@ -872,7 +885,9 @@ class CoDesign:
         is checked, and the design itself is a row while it is not: its basin check).  A local
         minimum of a sweep's ``J*`` that lies away from the search's design may belong to a basin
         whose minimum falls between two points: one more batched call solves each such minimum's
-        parabola vertex (through it and its two neighbours), warm from its solution."""
+        parabola vertex (through it and its two neighbours), warm from its solution.  With
+        ``sweep_vertices`` the box's vertices are rows of the first batch too; the restart is from
+        the best axis point (or vertex of a parabola) below the threshold, else the best vertex."""
         c = self.config
         assert c.sweep_points is not None and c.tol is not None
         t0 = time.perf_counter()
@@ -896,6 +911,12 @@ class CoDesign:
         if c.basin_check and not search.basin_checked and not any(same(p) for p in points):
             points.append(phi)
             where.append((-1, -1))
+        if c.sweep_vertices and 2 <= k <= VERTEX_PROBE_MAX_DIM:  # the vertex probe: rows (-2, j)
+            for j, corner in enumerate(itertools.product((False, True), repeat=k)):
+                point = np.where(corner, coords.upper, coords.lower)
+                if not (same(point) and search.basin_checked):
+                    points.append(point)
+                    where.append((-2, j))
         design_row = any(same(p) for p in points)
         batch = np.array(points)
         threshold = search.cost - c.tol * abs(search.cost)
@@ -939,7 +960,11 @@ class CoDesign:
             else np.concatenate([cost, np.where(np.isfinite(refined.cost), refined.cost, np.inf)])
         )
         all_controls = sol.controls if refined is None else np.concatenate([sol.controls, refined.controls])
-        b = int(np.argmin(all_cost))
+        # the axis rows decide first (the path without the vertex probe, whose J* the result then
+        # never exceeds); a vertex restarts the local method only where no axis point is better
+        vertex_row = np.array([i == -2 for i, _ in where] + [False] * len(vertices))
+        axis_cost = np.where(vertex_row, np.inf, all_cost)
+        b = int(np.argmin(axis_cost if axis_cost.min() < threshold else all_cost))
         names = self.space.free_names
         record: dict[str, Any] = {
             "iteration": iteration,
@@ -948,6 +973,8 @@ class CoDesign:
             "points_per_axis": n,
             "designs_tried": int(all_phi.shape[0]),
             "refined": len(vertices),
+            "box_vertices": int(vertex_row.sum()),
+            "from_vertex": bool(vertex_row[b]),
             "basin_check": design_row,
             "axes": {
                 names[i]: {
@@ -1352,6 +1379,8 @@ class CoDesign:
             found = min(rounds, key=lambda r: np.inf if r["best_cost"] is None else r["best_cost"])
             result.sweep = {
                 "points_per_axis": self.config.sweep_points,
+                "box_vertices": sum(r["box_vertices"] for r in rounds),
+                "restarts_from_vertex": sum(r["from_vertex"] and r["restarted"] for r in rounds),
                 "rounds": len(rounds),
                 "designs_tried": sum(r["designs_tried"] for r in rounds),
                 "restarts": sweep["restarts"],
