@@ -26,7 +26,8 @@ solver) and *solve*.
 
 *Ours*: ``pendular.train.codesign.CoDesign(CodesignConfig(...)).run()`` with the project's default
 method and nothing tuned; timed from the constructor to the result.  *ours-no-sweep*: the same with
-``sweep_points=0``, so that the cost of the default's axis sweep (its cheap global check) shows.
+``sweep_points=0``, so that the cost of the default's axis sweep (its cheap global check) shows;
+*ours-no-vertices*: with ``sweep_vertices=False`` (the sweep without its box-vertex probe).
 
 Every answer is **re-scored here**: its controls rolled out from the start, at its design, on this
 file's own NumPy model (written independently of ``pendular_envs.physics``: the acrobot in Drake's
@@ -404,6 +405,8 @@ SOLVERS: dict[str, Callable[[Problem], Run]] = {
     "ours": ours_codesign,
     # the same without the axis sweep (the default's cheap global check): its cost, side by side
     "ours-no-sweep": lambda p: ours_codesign(p, sweep_points=0),
+    # the axis sweep without its box-vertex probe: the probe's cost, side by side
+    "ours-no-vertices": lambda p: ours_codesign(p, sweep_vertices=False),
 }
 
 

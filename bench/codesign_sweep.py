@@ -3,7 +3,8 @@
     .venv/bin/python bench/codesign_sweep.py [--repeats 3] [--cases NAME ...] [--json FILE]
 
 On each of ``bench/codesign_suite.py``'s problems, the default run (``sweep_points`` at its default)
-and the same run with ``sweep_points=0`` (the local method and its basin check alone), alternating
+the same run with ``sweep_points=0`` (the local method and its basin check alone) and with
+``sweep_vertices=False`` (the axis sweep without its box-vertex probe), alternating
 within each repeat in one process so that load drifts hit both alike: final J*, control solves,
 the sweep's rounds and restarts, and median wall times.  The best known J* of each problem is in
 ``bench/codesign_suite.json``.
@@ -46,13 +47,13 @@ def main(argv: list[str] | None = None) -> None:
     rows = []
     print(
         f"{'case':54s} {'J* sweep':>12s} {'J* no sweep':>12s} {'solves':>9s} {'restarts':>8s} "
-        f"{'t sweep':>8s} {'t none':>8s} {'ratio':>6s}"
+        f"{'t sweep':>8s} {'t none':>8s} {'ratio':>6s} {'J* axes only':>12s} {'t axes':>8s}"
     )
     for case in chosen:
-        times: dict[str, list[float]] = {"sweep": [], "none": []}
+        times: dict[str, list[float]] = {"sweep": [], "none": [], "axes": []}
         results: dict[str, Any] = {}
         for _ in range(args.repeats):
-            for arm, options in (("sweep", {}), ("none", {"sweep_points": 0})):
+            for arm, options in (("sweep", {}), ("none", {"sweep_points": 0}), ("axes", {"sweep_vertices": False})):
                 seconds, results[arm] = run(case, **options)
                 times[arm].append(seconds)
         on, off = results["sweep"], results["none"]
@@ -67,20 +68,27 @@ def main(argv: list[str] | None = None) -> None:
             "sweep_designs": on.sweep["designs_tried"] if on.sweep else 0,
             "seconds_sweep": statistics.median(times["sweep"]),
             "seconds_no_sweep": statistics.median(times["none"]),
+            "J_axes_only": results["axes"].final_cost,
+            "seconds_axes_only": statistics.median(times["axes"]),
         }
         rows.append(row)
         print(
             f"{case.name:54s} {row['J_sweep']:12.6f} {row['J_no_sweep']:12.6f} "
             f"{row['solves_sweep']:4d}/{row['solves_no_sweep']:<4d} {row['sweep_restarts']:8d} "
             f"{row['seconds_sweep']:7.2f}s {row['seconds_no_sweep']:7.2f}s "
-            f"{row['seconds_sweep'] / row['seconds_no_sweep']:6.2f}",
+            f"{row['seconds_sweep'] / row['seconds_no_sweep']:6.2f} "
+            f"{row['J_axes_only']:12.6f} {row['seconds_axes_only']:7.2f}s",
             flush=True,
         )
         if args.json is not None:
             args.json.write_text(json.dumps({"repeats": args.repeats, "rows": rows}, indent=1) + "\n")
     total_on = sum(r["seconds_sweep"] for r in rows)
     total_off = sum(r["seconds_no_sweep"] for r in rows)
-    print(f"all: {total_on:.2f} s with the sweep, {total_off:.2f} s without ({total_on / total_off:.2f}x)")
+    total_axes = sum(r["seconds_axes_only"] for r in rows)
+    print(
+        f"all: {total_on:.2f} s with the sweep, {total_off:.2f} s without ({total_on / total_off:.2f}x), "
+        f"{total_axes:.2f} s without its vertex probe ({total_on / total_axes:.2f}x)"
+    )
 
 
 if __name__ == "__main__":
