@@ -95,3 +95,21 @@ def test_rollout_states_float_and_numpy_paths_agree(monkeypatch):
     # oracle: the twin's own torch rollout
     ref = twin.rollout(twin.x0, torch.as_tensor(controls), space.to_design(torch.as_tensor(phi)))
     np.testing.assert_allclose(floats, ref.numpy(), rtol=1e-12, atol=1e-12)
+
+
+def test_rollout_states_of_a_diverging_rollout_is_numpys_not_an_error(monkeypatch):
+    # zero controls at a light printed-acrobot design diverge within 45 steps: the float path's
+    # math.cos(inf) raised ValueError (it stopped a default co-design run); NumPy gives inf/nan
+    env = make_env("acrobot", {"horizon": 45, "start": [1.8423536965477894, 0.029756212603835708, 0.0, 0.0]})
+    space = make_design_space(AcrobotDesign, env.unwrapped.design, "none", None)
+    twin = env.unwrapped.twin
+    phi = np.array([[0.05, 2.053241875819614, 0.1, 0.2088191902666481], [1.0, 2.0, 1.0, 2.0]])
+    controls = np.zeros((2, 45, 1))
+    fdesign = space.numpy_design(phi)
+    floats = gradients.rollout_states(twin, controls, fdesign)
+    assert not np.all(np.isfinite(floats[0])) and np.all(np.isfinite(floats[1]))
+    monkeypatch.setattr(gradients, "FLOAT_ROWS_MAX", 0)
+    with np.errstate(all="ignore"):
+        arrays = gradients.rollout_states(twin, controls, fdesign)
+    np.testing.assert_array_equal(floats[0], arrays[0])  # bit for bit, nan where NumPy has nan
+    np.testing.assert_allclose(floats[1], arrays[1], rtol=1e-13, atol=1e-13)

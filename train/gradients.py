@@ -60,11 +60,24 @@ def rollout_states(twin: Twin, controls: np.ndarray, design: Design) -> np.ndarr
             b = bind(system, floats, row)
             x = tuple(system.start)
             states = [x]
-            for u in controls[i].tolist():
-                x = b.step(x, tuple(u), b.h)
-                states.append(x)
+            try:
+                for u in controls[i].tolist():
+                    x = b.step(x, tuple(u), b.h)
+                    states.append(x)
+            except (ValueError, OverflowError):  # a diverged rollout (math.cos(inf)): NumPy's inf/nan
+                with np.errstate(all="ignore"):
+                    out[i] = _rollout_numpy(system, controls[i : i + 1], row)[0]
+                continue
             out[i] = states
         return out
+    return _rollout_numpy(system, controls, design)
+
+
+def _rollout_numpy(system: Any, controls: np.ndarray, design: Any) -> np.ndarray:
+    """:func:`rollout_states` on NumPy arrays (every row at once)."""
+    n, h, _ = controls.shape
+    out = np.empty((n, h + 1, system.nx))
+    out[:, 0] = system.start
     b = bind(system, kernels(system, "numpy"), design)
     xa = tuple(np.full(n, v) for v in system.start)
     for t in range(h):
