@@ -110,7 +110,7 @@ def augment(
     nu = n - nx
     a = nx + 1
     big_n = n + 1
-    constant = lzz.ndim == 4 and lzz.strides[:2] == (0, 0)
+    constant = one_hessian(lzz)
     ws = None if workspaces is None else workspaces.get(horizon, m, nx, nu)
     if ws is None:
         fa = np.zeros((horizon, m, a, big_n))
@@ -142,6 +142,12 @@ def augment(
     p[:, :nx, nx] = d["lf_x"]
     p[:, nx, :nx] = d["lf_x"]
     return fa, la, p
+
+
+def one_hessian(lzz: np.ndarray) -> bool:
+    """Whether the stage-cost Hessians ``lzz`` (members and steps first, in either order) are one
+    matrix broadcast over both (the paper's constant costs): a view with zero strides there."""
+    return lzz.ndim == 4 and lzz.strides[:2] == (0, 0)
 
 
 def augment_hessian(lzz: np.ndarray, nx: int, a: int) -> np.ndarray:
@@ -379,7 +385,7 @@ def backward_c(
     fz = d["fz"]
     m, horizon = fz.shape[:2]
     lzz = d["lzz"]
-    per_step = not (lzz.ndim == 4 and lzz.strides[:2] == (0, 0))
+    per_step = not one_hessian(lzz)
     gains = np.empty((m, horizon, nu, nx + 1))
     d1, d2 = np.empty(m), np.empty(m)
     ok = np.empty(m, dtype=np.int8)

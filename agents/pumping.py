@@ -30,14 +30,13 @@ target energy and the law does not settle; the start is still a swing for the iL
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from pendular_envs import kinematics
-from pendular_envs.kernels import FunctionCode, StepCode, bind, kernels
+from pendular_envs.kernels import FunctionCode, StepCode, bind, kernels, statements_for
 
 #: steps of the initial full push that picks the swing direction
 KICK_STEPS = 3
@@ -126,16 +125,8 @@ def pump_c_source(step: StepCode, energy: FunctionCode, joints: tuple[int, ...])
     from pendular_envs.ckernels import PRELUDE, c_expression, c_statements
 
     nx, nu = step.nx, step.nu
-    # the step's statements only (the traced body computes the stage cost too, which the
-    # Python rollout's ``step`` does not evaluate)
-    needed = set(_IDENT.findall(" ".join(step.next_state)))
-    body = []
-    for st in reversed(step.body):
-        target, expr = st.split(" = ", 1)
-        if target in needed:
-            body.append(st)
-            needed |= set(_IDENT.findall(expr))
-    body.reverse()
+    # the step's statements only (the Python rollout's ``step`` does not evaluate the stage cost)
+    body = statements_for(step.body, step.next_state)
     lines = [PRELUDE, ""]
     lines.append("static double energy(const double *x, const double *he) {")
     lines += [f"    const double x{i} = x[{i}];" for i in range(nx)]
@@ -172,9 +163,6 @@ def pump_c_source(step: StepCode, energy: FunctionCode, joints: tuple[int, ...])
     lines += ["            if (!finite) break;", f"            for (int j = 0; j < {nu}; j++) us[t * {nu} + j] = u[j];"]
     lines += ["        }", "    }", "    feclearexcept(FE_ALL_EXCEPT);", "}", ""]
     return "\n".join(lines)
-
-
-_IDENT = re.compile(r"[A-Za-z_]\w*")
 
 
 def _pump_c(system: Any, x0: np.ndarray, designs: list[Any], push: np.ndarray, direction: float, horizon: int) -> Any:

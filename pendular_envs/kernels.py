@@ -775,6 +775,20 @@ _TEMPORARY = re.compile(r"(?:v|dv|cos_v|sin_v|pos_v)\d+")
 _IDENTIFIER = re.compile(r"[A-Za-z_]\w*")
 
 
+def statements_for(statements: tuple[str, ...] | list[str], outputs: tuple[str, ...] | list[str]) -> list[str]:
+    """The straight-line ``"name = expr"`` ``statements`` that the expressions ``outputs`` need,
+    in their order (the traced step's body computes the stage cost too; a caller of the next
+    state alone evaluates only these)."""
+    needed = set(_IDENTIFIER.findall(" ".join(outputs)))
+    kept = []
+    for statement in reversed(statements):
+        target, expr = statement.split(" = ", 1)
+        if target in needed:
+            kept.append(statement)
+            needed |= set(_IDENTIFIER.findall(expr))
+    return kept[::-1]
+
+
 def _reuse_names(statements: list[str], tail: str, indent: str = "    ") -> list[str]:
     """``statements`` (``"name = expr"``, straight-line) and then ``tail`` (code that reads
     some of the names), with every temporary renamed to a register ``r<k>`` that is reused
@@ -1003,6 +1017,7 @@ __all__ = [
     "constant_cost_hessians",
     "kernels",
     "reuse_names",
+    "statements_for",
     "trace_design_jvp_source",
     "trace_source",
     "trace_state_function",
