@@ -166,6 +166,7 @@ class ILQR(Planner):
         return self._model.design if self._model is not None else self.base_env.design
 
     def _limits(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The settings' control box ``(lo (nu,), hi (nu,))``, or ``None``."""
         lim = self.settings.control_limits
         nu = self.system.nu
         if lim is None:
@@ -179,11 +180,39 @@ class ILQR(Planner):
         hi = np.broadcast_to(np.asarray(lim[1], dtype=np.float64), (nu,)).copy()
         return lo, hi
 
-    def _init_clip(self) -> tuple[np.ndarray, np.ndarray] | None:
+    def _call_limits(self, value: Any, batch: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """A ``plan()`` call's ``control_limits`` as ``(lo, hi)``, each ``(nu,)`` or ``(batch, nu)``
+        (checked: real numbers, ``lo <= hi``); ``None``: the settings' box."""
+        if value is None:
+            return self._limits()
+        nu = self.system.nu
+        if not isinstance(value, (tuple, list)) or len(value) != 2:
+            raise ValueError(f"control_limits must be a pair (lo, hi), got {value!r}")
+        box = []
+        for name, v in zip(("lo", "hi"), value):
+            arr = to_numpy(f"control_limits {name}", v)
+            if arr.ndim == 0 or arr.shape == (nu,):
+                arr = np.broadcast_to(arr, (nu,)).copy()
+            elif arr.shape != (batch, nu):
+                raise ValueError(
+                    f"control_limits {name} must be a number or have shape ({nu},) or (B, {nu}) with the batch's "
+                    f"B = {batch}, got shape {arr.shape}"
+                )
+            if np.isnan(arr).any():
+                raise ValueError(f"control_limits {name} must not be NaN, got {arr.tolist()}")
+            box.append(arr)
+        lo, hi = box
+        if lo.ndim != hi.ndim:  # one of them per problem: both
+            lo, hi = np.broadcast_to(lo, (batch, nu)).copy(), np.broadcast_to(hi, (batch, nu)).copy()
+        if np.any(lo > hi):
+            raise ValueError(f"control_limits must have lo <= hi, got lo {lo.tolist()} and hi {hi.tolist()}")
+        return lo, hi
+
+    def _init_clip(self, problem: Problem) -> tuple[np.ndarray, np.ndarray] | None:
         # The LQR and random starts are clipped to the control box, or, for an
         # unconstrained planner on an env, to the env's torque limit (a heuristic
         # for the initial guess only).
-        lim = self._limits()
+        lim = problem.limits
         if lim is None and self.base_env is not None:
             space: Any = self.base_env.action_space
             lim = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
@@ -250,14 +279,21 @@ class ILQR(Planner):
         return hit[1]
 
     # ---- public API -----------------------------------------------------------------------
-    def plan(self, x0: Any = None, design: Any = None, init: Any = None, warm_start: Any = None) -> ILQRResult:
+    def plan(
+        self, x0: Any = None, design: Any = None, init: Any = None, warm_start: Any = None, control_limits: Any = None
+    ) -> ILQRResult:
         """Solve (see the class docstring).  ``warm_start`` (controls ``(H, nu)`` or
         ``(B, H, nu)``, e.g. a neighbouring design's solution) is solved as one more start
-        beside the default starts (named ``"warm"``), where ``init`` replaces them."""
+        beside the default starts (named ``"warm"``), where ``init`` replaces them.
+
+        ``control_limits``: this call's control box ``(lo, hi)`` in place of the setting's
+        (``None``: the setting's), each a number, ``(nu,)`` or ``(B, nu)``: a box per problem of
+        the batch (a batched solve of problems with different torque limits; every problem's
+        result is its own solve's).  The starts are clipped to each problem's box."""
         start_time = time.perf_counter()
         system = self.system
         horizon = system.horizon
-        problem = self._problem(x0, design, init, horizon, warm_start)
+        problem = self._problem(x0, design, init, horizon, warm_start, control_limits)
         if problem.init is not None:
             starts = [("init", problem.init)]
         else:
@@ -428,7 +464,9 @@ class ILQR(Planner):
         return np.clip(u, space.low, space.high).astype(np.float64)
 
     # ---- problem set-up -------------------------------------------------------------------------
-    def _problem(self, x0: Any, design: Any, init: Any, horizon: int, warm: Any = None) -> Problem:
+    def _problem(
+        self, x0: Any, design: Any, init: Any, horizon: int, warm: Any = None, control_limits: Any = None
+    ) -> Problem:
         system = self.system
         nx, nu = system.nx, system.nu
         if x0 is None:
@@ -449,10 +487,11 @@ class ILQR(Planner):
             "design": design_batch,
             "init": init_arr.shape[0] if init_arr is not None and init_arr.ndim == 3 else None,
             "warm_start": warm_arr.shape[0] if warm_arr is not None and warm_arr.ndim == 3 else None,
+            "control_limits": _box_batch(control_limits),
         }
         given = {k: v for k, v in sizes.items() if v is not None}
         if len(set(given.values())) > 1:
-            raise ValueError(f"batch sizes of x0, design, init and warm_start must agree, got {given}")
+            raise ValueError(f"batch sizes of x0, design, init, warm_start and control_limits must agree, got {given}")
         batched = bool(given)
         batch = next(iter(given.values())) if given else 1
         if batch < 1:
@@ -475,6 +514,7 @@ class ILQR(Planner):
             batch=batch,
             batched=batched,
             horizon=horizon,
+            limits=self._call_limits(control_limits, batch),
         )
 
     def _design_fields(self, design: Any) -> tuple[dict[str, np.ndarray] | None, int | None]:
@@ -510,9 +550,11 @@ class ILQR(Planner):
     def _starts(self, problem: Problem, horizon: int) -> list[tuple[str, Any]]:
         nu = self.system.nu
         batch = problem.batch
-        clip = self._init_clip()
+        clip = self._init_clip(problem)
+        per_problem = clip is not None and clip[0].ndim == 2
         out = []
-        draws = iter(self._random_draws(horizon, nu, clip))
+        # a box per problem: one draw for all, clipped to each problem's box
+        draws = iter(self._random_draws(horizon, nu, None if per_problem else clip))
         fused = self._fused()
         for kind in self.settings.starts:
             if kind == "zero":
@@ -520,6 +562,9 @@ class ILQR(Planner):
             elif kind == "random":
                 # one draw shared by all problems of a batch, so batched == individual
                 u = np.broadcast_to(next(draws), (batch, horizon, nu))  # read-only: the solvers copy it
+                if per_problem:
+                    assert clip is not None
+                    u = np.clip(u, clip[0][:, None], clip[1][:, None])
             elif kind in ("pump+", "pump-") and not supports_pumping(self.system):
                 continue  # a model without a robot's bodies has no energy to pump
             elif fused is not None and kind in fused.makes:
@@ -559,7 +604,7 @@ class ILQR(Planner):
 
     def _pump_push(self, clip: Any) -> np.ndarray:
         """The pumping starts' push: the control box's (or the env's torque limit's, else the
-        robot's declared limit's) magnitude."""
+        robot's declared limit's) magnitude, ``(nu,)`` or per problem ``(B, nu)``."""
         if clip is not None:
             return np.minimum(np.abs(clip[0]), np.abs(clip[1]))
         return np.array([c.limit for c in self.system.robot.controls], dtype=np.float64)
@@ -569,10 +614,21 @@ class ILQR(Planner):
         :meth:`_pump_push`."""
         system = self.system
         push = self._pump_push(clip)
-        members = Members.at(problem.fields, problem.raw_design, np.arange(problem.batch))
-        designs = [member_design(members, i) for i in range(problem.batch)]
-        arrays = numpy_design(members, (problem.batch,))
-        return pumping_controls(system, problem.x0, designs, push, direction, horizon, design_arrays=arrays)
+        if push.ndim == 2:  # a push per problem: the problems of each push together
+            out = np.zeros((problem.batch, horizon, system.nu))
+            pushes, group = np.unique(push, axis=0, return_inverse=True)
+            for g, value in enumerate(pushes):
+                rows = np.flatnonzero(group.reshape(-1) == g)
+                out[rows] = self._pumping(problem, rows, value, direction, horizon)
+            return out
+        return self._pumping(problem, np.arange(problem.batch), push, direction, horizon)
+
+    def _pumping(self, problem: Problem, rows: np.ndarray, push: np.ndarray, direction: float, horizon: int) -> Any:
+        """:func:`.pumping.pumping_controls` of the problems ``rows`` with one ``push (nu,)``."""
+        members = Members.at(problem.fields, problem.raw_design, rows)
+        designs = [member_design(members, i) for i in range(rows.size)]
+        arrays = numpy_design(members, (rows.size,))
+        return pumping_controls(self.system, problem.x0[rows], designs, push, direction, horizon, design_arrays=arrays)
 
     def _lqr_start(self, problem: Problem, horizon: int, clip: Any) -> np.ndarray:
         """Controls of a time-varying LQR stabilizer about ``(target, u = 0)``, from ``x_0``."""
@@ -602,7 +658,7 @@ class ILQR(Planner):
             settings=self.settings,
             nx=self.system.nx,
             nu=self.system.nu,
-            limits=self._limits(),
+            limits=problem.limits,
             derivatives=self._derivatives,
             forward=self._forward(),
             settings_info=self._settings_as_dict(),
@@ -622,11 +678,11 @@ class ILQR(Planner):
                     hessians, bounds = (bounded.lzz, bounded.lfxx), (bounded.bounds, float(bounded.weight))
                 else:
                     hessians, bounds = (cache["lzz"], cache["lfxx"]), ((), 0.0)
-                clip = self._init_clip()
+                clip = self._init_clip(problem)
                 push = self._pump_push(clip) if supports_pumping(self.system) else None
                 args = (hoists, hessians, bounds, target, clip, push)
                 return fused.solve(model, problem, starts, max_iterations, *args)
-        clip = self._init_clip()
+        clip = self._init_clip(problem)
         starts = [(k, self._made_start(k, problem, problem.horizon, clip) if u is None else u) for k, u in starts]
         return solve(model, problem, starts, max_iterations)
 
@@ -749,6 +805,16 @@ class ILQR(Planner):
 
 
 # ---- small helpers ----------------------------------------------------------------------------------
+def _box_batch(control_limits: Any) -> int | None:
+    """The batch size ``B`` a ``plan()`` call's ``control_limits`` gives (a side of shape
+    ``(B, nu)``), or ``None``."""
+    if not isinstance(control_limits, (tuple, list)) or len(control_limits) != 2:
+        return None
+    shapes = [np.shape(v) for v in control_limits]
+    sizes = {shape[0] for shape in shapes if len(shape) == 2}
+    return sizes.pop() if len(sizes) == 1 else None
+
+
 def _bounded_hessians(
     hessians: BoundedCostHessians, states: np.ndarray, m: int, horizon: int, n: int
 ) -> tuple[np.ndarray, np.ndarray]:

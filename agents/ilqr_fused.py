@@ -49,12 +49,12 @@ class _Buffers:
         self.lzz = np.zeros((nx + nu, nx + nu))
         self.lfxx = np.zeros((nx, nx))
         self.target = np.zeros(nx)
-        self.lim = np.zeros((2, nu))
-        self.clip = np.zeros((2, nu))
+        self.lim = np.zeros((2, m, nu))  # each member's box (lo rows, then hi rows)
+        self.clip = np.zeros((2, batch, nu))  # each problem's box of the LQR start
         self.settings = np.zeros(len(SETTINGS))
         self.kind = np.zeros(n_starts, dtype=np.int8)
         self.he = np.zeros((batch, max(ne, 1)))
-        self.push = np.zeros(nu)
+        self.push = np.zeros((batch, nu))
         self.pump = np.array([KICK_STEPS, ENERGY_STRIDE, GAIN], dtype=np.float64)
         self.controls = np.zeros((m, horizon, nu))
         self.states = np.zeros((m, horizon + 1, nx))
@@ -184,8 +184,9 @@ class FusedSolver:
         push: np.ndarray | None,
     ) -> ILQRResult:
         """:func:`.ilqr_solver.solve` of ``problem`` from ``starts`` (a start in :attr:`makes`
-        may carry ``None``: made in the call; the pumping starts push with ``push (nu,)``) in
-        one compiled call."""
+        may carry ``None``: made in the call; the pumping starts push with ``push (nu,)`` or
+        ``(B, nu)``) in one compiled call; ``model.limits`` and ``clip``: one box ``(nu,)`` or one
+        per problem ``(B, nu)``."""
         s = model.settings
         batch, horizon, n_starts = problem.batch, problem.horizon, len(starts)
         limits = model.limits
@@ -203,8 +204,10 @@ class FusedSolver:
             b.h_roll.reshape(batch, n_starts, -1)[...] = h_roll[:, None]
         b.lzz[...], b.lfxx[...] = hessians
         b.target[...] = target
-        if limits is not None:
-            b.lim[0], b.lim[1] = limits
+        for side in (0, 1) if limits is not None else ():  # one box, or each problem's on its starts
+            assert limits is not None
+            bound = limits[side] if limits[side].ndim == 1 else limits[side][:, None]
+            b.lim[side].reshape(batch, n_starts, -1)[...] = bound
         if clip is not None:
             b.clip[0], b.clip[1] = clip
         controls = b.controls.reshape(batch, n_starts, horizon, -1)

@@ -116,9 +116,10 @@ static void lqr_start(int H, const double *x, const double *target, const double
    m = b S + s.  In: x0 (M, NX), h_lin (row b at h_lin + b h_lin_stride: the linearization's
    hoisted design), h_roll (M, NH) (the rollouts'), lzz (NZ, NZ) and lfxx (NX, NX) (constant
    cost Hessians, plus the penalty curvature of nb state bounds (index, lo, hi) of weight),
-   target (NX), lim (2 NU: lo, hi) or NULL, clip (2 NU) or NULL (the LQR start's box), steps (A),
-   settings (SETTINGS of ilqr_fused_c.py), kind (S: START_KINDS of ilqr_fused_c.py; the LQR and
-   pumping starts are made here), he (B, NE) (the energy's hoisted design), push (NU), pump
+   target (NX), lim (2 M NU: each member's lo, then each member's hi) or NULL, clip (2 B NU: each
+   problem's lo, then hi: the LQR start's box) or NULL, steps (A), settings (SETTINGS of
+   ilqr_fused_c.py), kind (S: START_KINDS of ilqr_fused_c.py; the LQR and pumping starts are made
+   here), he (B, NE) (the energy's hoisted design), push (B, NU), pump
    (kick steps, energy stride, gain), controls (M, H, NU) the given starts.  Out: controls,
    states (M, H+1, NX), cost, gains (M, H, NU, NA), mu, iterations, converged (M), history
    (M, max_iter + 1) with hist_len (M), winner (B, the member).  Returns 0, or -1 where memory
@@ -133,7 +134,7 @@ int solve(int B, int S, int H, int max_iter, int prune, const double *x0, const 
     const int M = B * S;
     const long nxs = (long)(H + 1) * NX, nus = (long)H * NU, ngs = (long)H * NU * NA;
     const double tol = set[0], accept_ratio = set[1];
-    const double *lo = lim ? lim : NULL, *hi = lim ? lim + NU : NULL;
+    const double *lo = lim ? lim : NULL, *hi = lim ? lim + (long)M * NU : NULL;
     double *fz = malloc(sizeof(double) * ((long)H * NX * NZ + (long)H * NZ * (NZ + 1) + H + 2 * nus + ngs + 3 * nxs
                                           + nus));
     double *delta = malloc(sizeof(double) * 3 * (M + B));
@@ -155,7 +156,7 @@ int solve(int B, int S, int H, int max_iter, int prune, const double *x0, const 
 #if HAS_PUMP
         if (kind[s] == 2 || kind[s] == 3) {  /* pumping.pumping_controls, zero-filled first */
             memset(controls + m * nus, 0, sizeof(double) * nus);
-            pump(1, H, x0 + (long)m * NX, h_roll + (long)m * NH, he + (long)b * NE, target, push,
+            pump(1, H, x0 + (long)m * NX, h_roll + (long)m * NH, he + (long)b * NE, target, push + (long)b * NU,
                  kind[s] == 2 ? 1.0 : -1.0, (int)pump_set[0], (int)pump_set[1], pump_set[2], controls + m * nus);
         }
 #else
@@ -163,14 +164,16 @@ int solve(int B, int S, int H, int max_iter, int prune, const double *x0, const 
 #endif
         if (kind[s] == 1) {
             lqr_start(H, x0 + (long)m * NX, target, h_lin + (long)b * h_lin_stride, h_roll + (long)m * NH, lzz,
-                      lfxx, nb, bounds, weight, clip ? clip : NULL, clip ? clip + NU : NULL, fz, lz, lzz_t, G, xbar,
+                      lfxx, nb, bounds, weight, clip ? clip + (long)b * NU : NULL,
+                      clip ? clip + ((long)B + b) * NU : NULL, fz, lz, lzz_t, G, xbar,
                       ls_controls, xs, controls + m * nus);
         }
         if (lim) {  /* np.clip(controls0, lo, hi) */
             double *u = controls + m * nus;
+            const double *lm = lo + (long)m * NU, *hm = hi + (long)m * NU;
             for (long e = 0; e < nus; e++) {
                 const int j = (int)(e % NU);
-                u[e] = fmin2(fmax2(u[e], lo[j]), hi[j]);
+                u[e] = fmin2(fmax2(u[e], lm[j]), hm[j]);
             }
         }
         ones[m] = 1.0;
@@ -204,8 +207,8 @@ int solve(int B, int S, int H, int max_iter, int prune, const double *x0, const 
             if (lim)
                 for (long e = 0; e < nus; e++) {
                     const int j = (int)(e % NU);
-                    lo_t[e] = lo[j] - um[e];
-                    hi_t[e] = hi[j] - um[e];
+                    lo_t[e] = lo[(long)m * NU + j] - um[e];
+                    hi_t[e] = hi[(long)m * NU + j] - um[e];
                 }
             double d1, d2;
             signed char ok;

@@ -23,12 +23,10 @@ import numpy as np
 
 from pendular_envs.kernels import Kernels, bind
 
-from .ilqr_problem import Members, member_design, numpy_design
+from .ilqr_problem import Limits, Members, limit_rows, member_design, numpy_design
 from .ilqr_rollout import CompiledRollouts, Rollouts, compiled_rollouts, generic_rollout, traced_rollout
 from .ilqr_settings import ILQRSettings
 
-#: control box ``(lo (nu,), hi (nu,))``, or ``None`` (unconstrained)
-Limits = tuple[np.ndarray, np.ndarray] | None
 #: ``run(alpha) -> (J, states, controls)`` (flat lists, step after step), or ``None`` where the
 #: rollout diverged
 FloatRun = Callable[[float], tuple[float, list[Any], list[Any]] | None]
@@ -96,7 +94,8 @@ class ForwardPass:
         steps: np.ndarray,
         limits: Limits,
     ) -> LineSearch:
-        """First acceptable step size of ``steps`` for each candidate member."""
+        """First acceptable step size of ``steps`` for each candidate member (``limits``: aligned
+        with ``members``, the full batch that ``cand`` indexes)."""
         s = self.settings
         compiled = self._compiled(members)
         if compiled is not None:
@@ -116,6 +115,7 @@ class ForwardPass:
         accepted = np.zeros(n, dtype=bool)
         flat_states, flat_controls = out_states.reshape(n, -1), out_controls.reshape(n, -1)  # views
         sub = members.subset(cand)
+        sub_limits = limit_rows(limits, cand)
 
         def acceptable(j: np.ndarray, alpha: np.ndarray, new_cost: np.ndarray) -> np.ndarray:
             exp_red = -(alpha * d1[j] + 0.5 * alpha * alpha * d2[j])
@@ -125,7 +125,7 @@ class ForwardPass:
         def backtrack(j: int, alphas: list[float]) -> None:
             # sequential backtracking on floats (the arithmetic of acceptable(), on floats)
             m = cand[j]
-            run = self.float_rollout(sub, j, states[m], controls[m], gains[m], limits)
+            run = self.float_rollout(sub, j, states[m], controls[m], gains[m], sub_limits)
             c0, d1j, d2j = float(cost[m]), float(d1[j]), float(d2[j])
             for alpha in alphas:
                 r = run(alpha)
@@ -153,7 +153,9 @@ class ForwardPass:
             stage = steps[start:stop]
             rows_m = cand[pending]
             alphas = np.broadcast_to(stage, (pending.size, stage.size))
-            r = self.rollouts(sub.subset(pending), states[rows_m], controls[rows_m], gains[rows_m], alphas, limits)
+            r = self.rollouts(
+                sub.subset(pending), states[rows_m], controls[rows_m], gains[rows_m], alphas, limit_rows(limits, rows_m)
+            )
             ok = acceptable(pending[:, None], alphas, r.costs)
             has = ok.any(axis=1)
             first = np.argmax(ok, axis=1)
@@ -178,7 +180,7 @@ class ForwardPass:
         """Closed-loop rollouts ``u_t = clip(ubar_t + alpha k_t + K_t (x_t - xbar_t))``.
 
         ``xbar (m, H+1, nx)``, ``ubar (m, H, nu)``, ``gains (m, H, nu, nx+1)`` ([K | k]),
-        ``alphas (m, A)``.  Returns ``costs (m, A)``, ``states (m, A, H+1, nx)``,
+        ``alphas (m, A)``, ``limits`` aligned with ``members``.  Returns ``costs (m, A)``, ``states (m, A, H+1, nx)``,
         ``controls (m, A, H, nu)``; a diverging rollout has cost ``inf``.
         """
         n, n_alpha = alphas.shape
@@ -237,7 +239,8 @@ class ForwardPass:
         lo: Any = None
         hi: Any = None
         if limits is not None:
-            lo, hi = limits[0].tolist(), limits[1].tolist()
+            box = limits if limits[0].ndim == 1 else (limits[0][i], limits[1][i])
+            lo, hi = box[0].tolist(), box[1].tolist()
         assert members.x0 is not None, "a rollout needs the members' start states"
         x0 = tuple(members.x0[i].tolist())
         k_rows = gains[..., :nx].tolist()
@@ -281,6 +284,10 @@ class ForwardPass:
         ff_l = [list(c) for c in ff]
         x0 = members.x0
         assert x0 is not None, "a rollout needs the members' start states"
+        box: Any = None  # per control: the bounds as numbers (one box) or as columns (n, 1) (a box per member)
+        if limits is not None:
+            lo, hi = limits if limits[0].ndim == 1 else (limits[0][:, None], limits[1][:, None])
+            box = [(lo[..., j], hi[..., j]) for j in range(nu)]
         x = tuple(np.broadcast_to(x0[:, i : i + 1], (n, n_alpha)).copy() for i in range(nx))
         xs = [x]
         us = []
@@ -294,8 +301,8 @@ class ForwardPass:
                     gj = gk_l[j]
                     for i in range(nx):
                         v = v + gj[i][t] * dx[i]
-                    if limits is not None:
-                        v = np.clip(v, limits[0][j], limits[1][j])
+                    if box is not None:
+                        v = np.clip(v, box[j][0], box[j][1])
                     u_list.append(v)
                 u = tuple(u_list)
                 x, cost_t = step_cost(x, u, h)

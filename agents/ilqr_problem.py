@@ -11,6 +11,26 @@ import torch
 
 from pendular_envs.kernels import DesignValues
 
+#: control box ``(lo, hi)``, or ``None`` (unconstrained): each ``(nu,)`` (one box for every row)
+#: or ``(m, nu)`` (a box per row, aligned with the problems or members it is passed with)
+Limits = tuple[np.ndarray, np.ndarray] | None
+
+
+def limit_rows(limits: Limits, rows: Any) -> Limits:
+    """The box of the rows ``rows`` of ``limits`` (a shared box: itself)."""
+    if limits is None or limits[0].ndim == 1:
+        return limits
+    return limits[0][rows], limits[1][rows]
+
+
+def per_row(limits: tuple[np.ndarray, np.ndarray], m: int) -> tuple[np.ndarray, np.ndarray]:
+    """``limits`` as C-contiguous ``(m, nu)`` arrays (a shared box repeated on every row)."""
+    nu = limits[0].shape[-1]
+    return (
+        np.ascontiguousarray(np.broadcast_to(limits[0], (m, nu)), dtype=np.float64),
+        np.ascontiguousarray(np.broadcast_to(limits[1], (m, nu)), dtype=np.float64),
+    )
+
 
 @dataclass
 class Problem:
@@ -31,6 +51,9 @@ class Problem:
     batched: bool
     #: control steps
     horizon: int
+    #: the control box of the call: one ``(nu,)`` for every problem or one per problem ``(B, nu)``
+    #: (``None``: unconstrained)
+    limits: Limits = None
 
 
 @dataclass
@@ -113,11 +136,14 @@ def scalar_or(v: np.ndarray, shape: tuple[int, ...]) -> Any:
 
 
 __all__ = [
+    "Limits",
     "Members",
     "Problem",
     "controls_arg",
+    "limit_rows",
     "member_design",
     "numpy_design",
+    "per_row",
     "scalar_or",
     "to_numpy",
 ]

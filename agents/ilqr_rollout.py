@@ -27,6 +27,8 @@ import numpy as np
 from pendular_envs.ckernels import pointers
 from pendular_envs.kernels import Kernels, StepCode, bind, kernels, reuse_names
 
+from .ilqr_problem import per_row
+
 
 @dataclass
 class Rollouts:
@@ -93,7 +95,7 @@ def rollout_c_source(code: StepCode) -> str:
 
     Arrays are C-contiguous float64, member-major: ``start (m, nx)``, ``ubar (m, H, nu)``,
     ``gains (m, H, nu, nx+1)`` (``[K | k]``), ``xbar (m, H+1, nx)``, ``h (m, len(carried))`` (the
-    hoisted design of each member), ``lo``/``hi`` ``(nu,)`` or ``NULL``.  A rollout diverged where
+    hoisted design of each member), ``lo``/``hi`` ``(m, nu)`` (each member's box) or ``NULL``.  A rollout diverged where
     Python would raise (a division by zero, ``sin`` of an infinity: the C library's division-by-zero
     and invalid flags) or its cost is not finite.
 
@@ -152,7 +154,8 @@ def rollout_c_source(code: StepCode) -> str:
         f"        double *xs = states + ((long)i * A + a) * (H + 1) * {nx};",
         f"        double *us = controls + ((long)i * A + a) * H * {nu};",
         f"        if (!rollout_one(H, start + i * {nx}, ubar + (long)i * H * {nu}, gains + (long)i * H * {nu * a},"
-        f" xbar + (long)i * (H + 1) * {nx}, h + i * {nh}, lo, hi, alphas[i * A + a], xs, us, c)) {{",
+        f" xbar + (long)i * (H + 1) * {nx}, h + i * {nh}, lo ? lo + i * {nu} : NULL, hi ? hi + i * {nu} : NULL,"
+        " alphas[i * A + a], xs, us, c)) {",
         "            *c = INFINITY;  /* as the Python rollouts: no trajectory, zeros */",
         f"            memset(xs, 0, sizeof(double) * (H + 1) * {nx}); memset(us, 0, sizeof(double) * H * {nu});",
         "        }",
@@ -175,7 +178,8 @@ def rollout_c_source(code: StepCode) -> str:
         "            const double alpha = steps[a];",
         "            double total;",
         f"            if (!rollout_one(H, start + i * {nx}, ubar + i * H * {nu}, gains + i * H * {nu * a},"
-        f" xbar + i * (H + 1) * {nx}, h + i * {nh}, lo, hi, alpha, xs, us, &total)) continue;",
+        f" xbar + i * (H + 1) * {nx}, h + i * {nh}, lo ? lo + i * {nu} : NULL, hi ? hi + i * {nu} : NULL, alpha,"
+        " xs, us, &total)) continue;",
         "            const double expected = -(alpha * d1[j] + 0.5 * alpha * alpha * d2[j]);",
         "            const double actual = cost[i] - total;",
         "            if (actual > 0 && actual >= accept_ratio * expected) {",
@@ -217,14 +221,15 @@ class CompiledRollouts:
         limits: tuple[np.ndarray, np.ndarray] | None,
         alphas: np.ndarray,
     ) -> Rollouts:
-        """Rollouts of ``m`` members at ``alphas (m, A)`` (arrays as in :func:`rollout_c_source`)."""
+        """Rollouts of ``m`` members at ``alphas (m, A)`` (arrays as in :func:`rollout_c_source`;
+        ``limits``: one box ``(nu,)`` or one per member ``(m, nu)``)."""
         m, n_alpha = alphas.shape
         horizon, nu = ubar.shape[1], ubar.shape[2]
         nx = start.shape[-1]
         costs = np.empty((m, n_alpha))
         states = np.empty((m, n_alpha, horizon + 1, nx))
         controls = np.empty((m, n_alpha, horizon, nu))
-        lo, hi = (None, None) if limits is None else limits
+        lo, hi = (None, None) if limits is None else per_row(limits, m)
         keep: list[np.ndarray] = []
         arrays = (start, ubar, gains, xbar, h, lo, hi, alphas, costs, states, controls)
         self._rollouts(m, n_alpha, horizon, *pointers(arrays, keep))
@@ -245,13 +250,14 @@ class CompiledRollouts:
         d2: np.ndarray,
         accept_ratio: float,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(accepted, cost, states, controls)`` of the line search of members ``rows``."""
+        """``(accepted, cost, states, controls)`` of the line search of members ``rows``
+        (``limits``: one box ``(nu,)`` or one per member of ``start``, ``(m, nu)``)."""
         n = rows.size
         horizon, nu = ubar.shape[1], ubar.shape[2]
         nx = start.shape[-1]
         accepted = np.empty(n, dtype=np.int8)
         out = (np.empty(n), np.empty((n, horizon + 1, nx)), np.empty((n, horizon, nu)))
-        lo, hi = (None, None) if limits is None else limits
+        lo, hi = (None, None) if limits is None else per_row(limits, start.shape[0])
         keep: list[np.ndarray] = []
         (p_rows,) = pointers((rows.astype(np.int64, copy=False),), keep)
         inputs = pointers((start, ubar, gains, xbar, h, lo, hi), keep)

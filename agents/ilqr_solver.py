@@ -13,7 +13,7 @@ import numpy as np
 from .base import PlanResult
 from .ilqr_backward import Workspaces, decrease_regularization, increase_regularization, riccati
 from .ilqr_linesearch import ForwardPass, Limits
-from .ilqr_problem import Members, Problem
+from .ilqr_problem import Members, Problem, limit_rows
 from .ilqr_settings import ILQRSettings
 
 #: ``derivatives(states (m, T+1, nx), controls (m, T, nu), fields, raw_design, index (m,))``:
@@ -44,7 +44,8 @@ class SolverModel:
     #: state and control dimensions
     nx: int
     nu: int
-    #: the control box of the problem (``None``: unconstrained)
+    #: the control box of the problems: one ``(nu,)`` or one per problem ``(B, nu)`` (``None``:
+    #: unconstrained)
     limits: Limits
     #: Jacobians and cost expansions along members' trajectories
     derivatives: Derivatives
@@ -67,12 +68,14 @@ def solve(
     batch = problem.batch
     n_starts = len(starts)
     n_members = batch * n_starts
-    limits = model.limits
     # member m <-> (problem m // S, start m % S)
     prob_of = np.repeat(np.arange(batch), n_starts)
+    limits = limit_rows(model.limits, prob_of)  # one box, or each member's (its problem's)
+    per_member = limits is not None and limits[0].ndim == 2
     controls0 = np.stack([u for _, u in starts], axis=1).reshape(n_members, horizon, nu)
     if limits is not None:
-        controls0 = np.clip(controls0, limits[0], limits[1])
+        box = (limits[0][:, None], limits[1][:, None]) if per_member else limits
+        controls0 = np.clip(controls0, box[0], box[1])
     members = Members(
         x0=problem.x0[prob_of],
         fields=None if problem.fields is None else {k: v[prob_of] for k, v in problem.fields.items()},
@@ -105,8 +108,9 @@ def solve(
         deriv = model.derivatives(states[idx], controls[idx], members.fields, members.raw_design, idx)
         lo_t = hi_t = None
         if limits is not None:
-            lo_t = limits[0] - controls[idx]
-            hi_t = limits[1] - controls[idx]
+            box = (limits[0][idx][:, None], limits[1][idx][:, None]) if per_member else limits
+            lo_t = box[0] - controls[idx]
+            hi_t = box[1] - controls[idx]
         bw = riccati(deriv, mu[idx], nx, nu, lo_t, hi_t, workspaces)
         ok = bw.ok
         # failed backward pass (Q_uu not positive definite, or overflow): raise mu
