@@ -2,6 +2,7 @@
 the motor's mass in the dynamics (body-tree energy, the cart's acceleration, MuJoCo export), the
 non-dominated filter against its definition, each front point re-solved alone, and the CLI's errors."""
 
+import dataclasses
 import json
 import math
 
@@ -10,7 +11,8 @@ import pytest
 from pendular.train import actuators, gradients
 from pendular.train.cli import main as cli
 from pendular.train.codesign import CoDesign, make_env
-from pendular.train.pareto import ParetoConfig, non_dominated, point_config, run_pareto
+from pendular.train.lockstep import Lockstep
+from pendular.train.pareto import ParetoConfig, non_dominated, point_config, run_pareto, solve_points
 
 import pendular_envs
 from pendular_envs import export, kinematics
@@ -116,6 +118,33 @@ def test_front_points_are_non_dominated_and_each_re_solves_to_its_cost(tmp_path)
     saved = json.loads((tmp_path / "front" / "result.json").read_text())
     assert saved["front"] == [result.points.index(p) for p in front] and len(saved["motor_data"]) == 4
     assert (tmp_path / "front" / "pareto.png").stat().st_size > 10000
+
+
+@pytest.mark.parametrize(("env", "limits"), [("pendulum", [5.0, 10.0, 20.0, 50.0]), ("cartpole", [5.0, 15.0, 40.0])])
+def test_the_batched_front_is_the_separate_runs_to_the_bit(env, limits):
+    config = ParetoConfig(env=env, limits=limits)
+    lockstep = Lockstep()
+    batched = solve_points(config, [CoDesign(point_config(config, v)) for v in limits], lockstep=lockstep)
+    alone = dataclasses.replace(config, batched=False)
+    separate = solve_points(alone, [CoDesign(point_config(alone, v)) for v in limits])
+    for a, b in zip(batched, separate, strict=True):
+        assert dataclasses.asdict(a) == dataclasses.asdict(b)  # costs, designs, controls: every bit
+    # the solves of the points went together: the first round is every point's in one call, and
+    # the rounds made fewer calls than the points asked for
+    assert dataclasses.astuple(lockstep.rounds[0]) == (len(limits), 1)
+    assert sum(r.calls for r in lockstep.rounds) < sum(r.requests for r in lockstep.rounds)
+    assert len({p.limit for p in batched}) == len(limits) and len({p.cost for p in batched}) == len(limits)
+
+
+def test_the_cli_runs_the_points_one_after_the_other_on_request(tmp_path):
+    runs = {}
+    for name, flags in (("lockstep", []), ("separate", ["--separate"])):
+        out = tmp_path / name
+        argv = ["pareto", "--env", "pendulum", "--limits", "5,20", "--out", str(out), "--quiet", *flags]
+        assert cli(argv) == 0
+        runs[name] = json.loads((out / "result.json").read_text())
+    assert runs["lockstep"]["config"]["batched"] is True and runs["separate"]["config"]["batched"] is False
+    assert runs["lockstep"]["points"] == runs["separate"]["points"]
 
 
 def cd_cls():

@@ -529,6 +529,8 @@ class CoDesign:
         self._basin_in_sweep = False
         #: the sweep's planner: the run's, stopping every RACE_ITERATIONS iterations (see _race)
         self._race_planner: Any = None
+        #: what every iLQR planner of the run passes through (:meth:`route_planners`)
+        self._route: Any = None
         # Validates controller kwargs now, before anything is written.
         self._controller_for(0)
         if c.method == "paper":
@@ -560,9 +562,22 @@ class CoDesign:
             # a missed control optimum misleads the design search: the robust start set; the
             # paper's procedure keeps the fast set, with which its numbers were reproduced
             kwargs.setdefault("starts", FAST_STARTS if self.config.method == "paper" else ROBUST_STARTS)
-            self._ilqr = make_controller(self.config.controller, self.env, kwargs)
+            self._ilqr = self._routed(make_controller(self.config.controller, self.env, kwargs))
             return self._ilqr
         return make_controller(self.config.controller, self.env, kwargs, seed=seed)
+
+    def route_planners(self, route: Any) -> None:
+        """Pass every iLQR planner of this run through ``route`` (planner -> planner), the ones
+        made already included: :class:`train.lockstep.Lockstep` runs several co-designs with
+        their control solves merged into batched calls this way."""
+        self._route = route
+        if self._ilqr is not None:
+            self._ilqr = route(self._ilqr)
+        if self._race_planner is not None:
+            self._race_planner = route(self._race_planner)
+
+    def _routed(self, planner: Any) -> Any:
+        return planner if self._route is None else self._route(planner)
 
     def designs(self, phi: np.ndarray) -> list[Design]:
         """Float designs of each row of ``phi (N, k)``."""
@@ -918,7 +933,7 @@ class CoDesign:
             kwargs.setdefault("tolerance", ILQR_CODESIGN_TOLERANCE)
             kwargs.setdefault("starts", ROBUST_STARTS)
             kwargs["max_iterations"] = min(RACE_ITERATIONS, full.settings.max_iterations)
-            self._race_planner = make_controller("ilqr", self.env, kwargs)
+            self._race_planner = self._routed(make_controller("ilqr", self.env, kwargs))
         planner = self._race_planner
         catch_up, cap = full.settings.prune_catch_up, full.settings.max_iterations
         t0 = time.perf_counter()

@@ -25,7 +25,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description=(
             "For each control limit, co-design the robot with a motor of that limit at its joint (mass from a "
             "power law fitted to published actuator datasheets, train.actuators), planner constrained to the "
-            "limit; then mark the non-dominated (J*, total mass) points. Writes OUT/result.json and OUT/pareto.png."
+            "limit (the points' co-designs in lockstep: each round's control solves one batched iLQR call); then "
+            "mark the non-dominated (J*, total mass) points. Writes OUT/result.json and OUT/pareto.png."
         ),
     )
     add_env_option(p, default=d.env, default_text=f"{d.env}; with an actuator model: cartpole, pendulum")
@@ -41,6 +42,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--refine-tol", type=float, default=None, help="with --mass-weight: golden-section the limit to this log width"
     )
     p.add_argument("--codesign", type=json_value, default={}, help="JSON object of further CodesignConfig fields")
+    p.add_argument(
+        "--separate",
+        action="store_true",
+        help="co-design the points one after the other (default: in lockstep, one batched iLQR call per round; "
+        "the same points)",
+    )
     add_run_options(p, out_required=True, out_help="output directory (result.json, pareto.png)", force=True)
     p.set_defaults(run=run)
 
@@ -59,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
         mass_weight=args.mass_weight,
         refine_tol=args.refine_tol,
         codesign=args.codesign,
+        batched=not args.separate,
     )
     result = run_pareto(config, out=args.out, progress=not args.quiet, force=args.force)
     out = Path(args.out)

@@ -8,13 +8,17 @@ constraint on the limit: for each limit ``u_max`` of ``limits``
 
 is one co-design run (:func:`train.codesign.codesign`, its default method; the planner
 constrained to the limit, ``control_limits="env"``), and the point is ``(J*, total mass)``.
-The limits change the planner's control box, which one batched iLQR call shares, so the points
-are separate runs (each a few batched solves).  A point is *dominated* when another has no
-higher ``J*`` and no higher total mass and is better in one; the front is the rest.  With a
+The runs go in lockstep (:mod:`train.lockstep`, the default ``batched``): every round, the
+control solves that all of them ask for are one batched iLQR call per kind of solve, each
+problem with its own limit's box (the cart-pole's default sweep: 38 calls in 31 rounds for the
+163 solves of its 7 runs; bench/pareto_batched.py), and each point is the separate run's to the
+bit (``batched=False`` runs them one after the other).  A point is *dominated* when another has
+no higher ``J*`` and no higher total mass and is better in one; the front is the rest.  With a
 ``mass_weight`` ``w`` the result also names the point of least ``J* + w M`` (the weighted
 objective's choice among the points); with ``refine_tol`` too, the limit becomes a continuous
 design variable of ``J* + w M``: a golden-section search in ``log u_max`` between the choice's
-neighbours (:func:`refine_limit`), each evaluation a co-design at that limit.
+neighbours (:func:`refine_limit`), each evaluation a co-design at that limit (one after the
+other: each depends on the last).
 
 ``pendular pareto`` writes ``result.json`` (every point, its design, the flags) and
 ``pareto.png``: the front and, along it, each design drawn to scale at the task's target.
@@ -23,6 +27,7 @@ neighbours (:func:`refine_limit`), each evaluation a co-design at that limit.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import time
@@ -36,7 +41,8 @@ from . import actuators
 from .jsonio import json_default, write_atomic
 
 #: the most control limits of one sweep: each is a co-design run of its own (0.3-3 s here), so
-#: 1,000 is about an hour (as ``starts`` and ``sweep_points``, bounded at 1,000)
+#: 1,000 is about an hour (as ``starts`` and ``sweep_points``, bounded at 1,000; in lockstep, the
+#: rounds' batches grow with it)
 MAX_LIMITS = 1_000
 
 
@@ -63,6 +69,9 @@ class ParetoConfig:
     ``log u_max`` to this width between the weighted choice's neighbours (``None``: the sweep only)."""
     codesign: dict[str, Any] = field(default_factory=dict)
     """Further :class:`train.codesign.CodesignConfig` fields of every point (``method``, ``seed``...)."""
+    batched: bool = True
+    """Run the points' co-designs in lockstep, their control solves merged into one batched iLQR
+    call per round (:mod:`train.lockstep`; the same points to the bit), or one after the other."""
 
     def checked(self) -> ParetoConfig:
         """Validate (one-line ``ValueError`` naming the field)."""
@@ -82,6 +91,8 @@ class ParetoConfig:
         r = self.pulley_radius
         if isinstance(r, bool) or not isinstance(r, (int, float)) or not (math.isfinite(r) and r > 0):
             raise ValueError(f"pulley_radius must be a finite number > 0 m, got {r!r}")
+        if not isinstance(self.batched, bool):
+            raise ValueError(f"batched must be true or false, got {self.batched!r}")
         w = self.mass_weight
         if w is not None and (
             isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0)
@@ -213,6 +224,23 @@ def solve_point(config: ParetoConfig, cd: Any, limit: float, progress: bool = Fa
     )
 
 
+def solve_points(
+    config: ParetoConfig, designs: list[Any], progress: bool = False, lockstep: Any = None
+) -> list[ParetoPoint]:
+    """The sweep's points: the co-designs ``designs`` (one per limit of ``config.limits``) in
+    lockstep (``config.batched``; ``lockstep``: the :class:`train.lockstep.Lockstep` to use, whose
+    ``rounds`` then tell the batches made) or one after the other."""
+    if not config.batched:
+        return [solve_point(config, cd, limit, progress) for limit, cd in zip(config.limits, designs)]
+    from .lockstep import Lockstep
+
+    lockstep = Lockstep() if lockstep is None else lockstep
+    for cd in designs:
+        cd.route_planners(lockstep.planner)
+    tasks = [functools.partial(solve_point, config, cd, limit, progress) for limit, cd in zip(config.limits, designs)]
+    return lockstep.run(tasks)
+
+
 def weighted(point: ParetoPoint, weight: float) -> float:
     """The weighted objective ``J* + w M`` of a point."""
     return point.cost + weight * point.total_mass
@@ -258,7 +286,7 @@ def run_pareto(
     designs = [CoDesign(c) for c in configs]
     path = None if out is None else prepare_dir(out, "pareto", force)
     t0 = time.perf_counter()
-    points = [solve_point(config, cd, limit, progress) for limit, cd in zip(config.limits, designs)]
+    points = solve_points(config, designs, progress)
     if config.refine_tol is not None:
         points += refine_limit(config, points, progress)
     keep = non_dominated(np.array([p.cost for p in points]), np.array([p.total_mass for p in points]))
