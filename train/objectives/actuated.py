@@ -202,7 +202,8 @@ def _carried_env(cd: Any, robot: Any) -> Any:
 
 
 class Evaluator:
-    """Scores rows ``(phi, tau)`` of one run: one box-constrained planner per distinct limit."""
+    """Scores rows ``(phi, tau)`` of one run: one planner, each solve in its limit's box
+    (``plan(control_limits=...)``: the same bits as a planner made with that box)."""
 
     def __init__(self, cd: Any, settings: ActuatorSettings) -> None:
         self.cd = cd
@@ -217,21 +218,18 @@ class Evaluator:
         self.twin = cd.twin if self.env is cd.env else pendular_envs.unwrap(self.env).twin
         design_cls = pendular_envs.unwrap(self.env).robot.design_cls
         self.space = _MotorSpace(cd.space, self.motors, settings.pulley_radius, design_cls)
-        self._planners: dict[tuple[float, ...], Any] = {}
+        self._planner: Any = None
 
-    def planner(self, tau: np.ndarray) -> Any:
+    def planner(self) -> Any:
+        """The run's planner (its settings, no box of its own): each solve gives its limit's box."""
         from ..codesign import make_controller
 
-        key = tuple(float(v) for v in tau)
-        if key not in self._planners:
-            if len(self._planners) > 64:  # a run visits each limit a few times, in order
-                self._planners.clear()
+        if self._planner is None:
             base = self.cd._controller_for(0)
             kwargs = dict(self.cd.config.controller_kwargs)
-            kwargs.update(tolerance=base.settings.tolerance, starts=base.settings.starts)
-            kwargs["control_limits"] = (-np.asarray(key), np.asarray(key))
-            self._planners[key] = make_controller("ilqr", self.env, kwargs)
-        return self._planners[key]
+            kwargs.update(tolerance=base.settings.tolerance, starts=base.settings.starts, control_limits=None)
+            self._planner = make_controller("ilqr", self.env, kwargs)
+        return self._planner
 
     def __call__(self, row: np.ndarray, warm: Any = None) -> ActuatorEvaluation:
         """Score ``row``; ``warm``: initial controls ``(1, H, nu)``, or a previous evaluation whose
@@ -248,7 +246,7 @@ class Evaluator:
             roll = policy_rollout(self.twin.system, values, warm.controls[0], warm.states[0], warm.gains[0])
             warm = roll.controls[None] if math.isfinite(roll.cost) else warm.controls
         starts = {} if warm is None else {"warm_start": np.clip(warm[0], -tau, tau)}
-        res = self.planner(tau).plan(design=design, **starts)
+        res = self.planner().plan(design=design, control_limits=(-tau, tau), **starts)
         nu, nx = cd.twin.nu, cd.twin.nx
         controls = np.asarray(res.controls, dtype=np.float64).reshape(1, -1, nu)
         gains = np.asarray(res.gains, dtype=np.float64).reshape(1, controls.shape[1], nu, -1)[..., :nx]
