@@ -6,8 +6,8 @@ Fronts: the cart-pole's default sweep (7 force limits, 5-40 N) and the pendulum'
 limits, 5-50 N m), both the paper constraint.  Each repeat runs the sweep with
 ``batched=False`` (each point's co-design alone) and ``batched=True`` (:mod:`train.lockstep`),
 interleaved in one process; reported: the medians of the wall and process CPU times, the
-iLQR ``plan()`` calls each made (counted by a pass-through planner on every co-design's
-planners; in lockstep the rounds' merged calls) and whether the two fronts are the same to the
+iLQR ``plan()`` calls each made and their CPU time (counted by a pass-through planner on every
+co-design's planners; in lockstep the rounds' merged calls) and whether the two fronts are the same to the
 bit (costs, designs, controls).
 """
 
@@ -27,17 +27,22 @@ FRONTS = {
 
 
 class Counted:
-    """A planner whose ``plan()`` calls are counted (other attributes: the planner's)."""
+    """A planner whose ``plan()`` calls are counted and their CPU time summed (other attributes:
+    the planner's)."""
 
-    def __init__(self, inner: Any, counter: list[int]) -> None:
+    def __init__(self, inner: Any, counter: list[float]) -> None:
         self.inner, self.counter = inner, counter
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.inner, name)
 
     def plan(self, **kwargs: Any) -> Any:
-        self.counter[0] += 1
-        return self.inner.plan(**kwargs)
+        cpu = time.thread_time()
+        try:
+            return self.inner.plan(**kwargs)
+        finally:
+            self.counter[0] += 1
+            self.counter[1] += time.thread_time() - cpu
 
 
 def one(fields: dict[str, Any], batched: bool) -> dict[str, Any]:
@@ -46,7 +51,7 @@ def one(fields: dict[str, Any], batched: bool) -> dict[str, Any]:
 
     config = pareto.ParetoConfig(**fields, batched=batched).checked()
     designs = [CoDesign(pareto.point_config(config, v)) for v in config.limits]
-    counter = [0]
+    counter = [0.0, 0.0]
     steps = lockstep.Lockstep()
     if not batched:
         for cd in designs:
@@ -57,8 +62,9 @@ def one(fields: dict[str, Any], batched: bool) -> dict[str, Any]:
     return {
         "seconds": wall,
         "cpu_seconds": cpu,
-        "plan_calls": sum(r.calls for r in steps.rounds) if batched else counter[0],
-        "requests": sum(r.requests for r in steps.rounds) if batched else counter[0],
+        "plan_calls": sum(r.calls for r in steps.rounds) if batched else int(counter[0]),
+        "requests": sum(r.requests for r in steps.rounds) if batched else int(counter[0]),
+        "plan_cpu_seconds": sum(r.cpu_seconds for r in steps.rounds) if batched else counter[1],
         "rounds": len(steps.rounds) if batched else None,
         "points": [(p.cost, p.design, p.controls) for p in points],
     }
@@ -82,6 +88,7 @@ def main() -> None:
             row[mode] = {
                 "seconds": statistics.median(r["seconds"] for r in rs),
                 "cpu_seconds": statistics.median(r["cpu_seconds"] for r in rs),
+                "plan_cpu_seconds": statistics.median(r["plan_cpu_seconds"] for r in rs),
                 "plan_calls": rs[0]["plan_calls"],
                 "requests": rs[0]["requests"],
                 "rounds": rs[0]["rounds"],

@@ -206,3 +206,28 @@ def test_closed_loop_warm_start_keeps_the_basin_where_replayed_controls_leave_it
     predicted = float(here.grad @ (moved - row))
     assert abs(evaluate(moved, here).value - here.value - predicted) < 1.0
     assert evaluate(moved, here.controls).value - here.value > 1000.0
+
+
+@pytest.mark.parametrize(
+    ("config", "kwargs"),
+    [
+        (PENDULUM, {"limits": 20, "limit_bounds": [5, 60], "mass_weight": 10.0}),
+        (ACROBOT, {"limits": 30, "limit_bounds": [5, 60], "mass_weight": 10.0}),
+    ],
+    ids=["pendulum", "acrobot-elbow"],
+)
+def test_rows_at_different_limits_in_one_solve_equal_their_own_evaluations(config, kwargs):
+    # the Hessian's differences of a run: rows beside the start, each at its own limit, one batched
+    # solve with a box per row; each the bits of its own evaluation, from a previous one or none
+    cd, settings, evaluate = setup(kwargs, config)
+    start, _ = ac.initial_row(cd, settings)
+    here = evaluate(start)
+    rows = [start * np.r_[np.ones(start.size - 1), f] for f in (0.5, 0.8, 1.3)] + [start * 1.01]
+    for warm in (here, None):
+        together = evaluate.many(rows, warm)
+        for row, got in zip(rows, together, strict=True):
+            alone = evaluate(row, warm)
+            assert (got.value, got.cost, got.clipped) == (alone.value, alone.cost, alone.clipped)
+            np.testing.assert_array_equal(got.grad, alone.grad)
+            np.testing.assert_array_equal(got.controls, alone.controls)
+    assert len({round(e.cost, 6) for e in together}) == len(rows)  # the limits matter

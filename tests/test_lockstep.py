@@ -4,8 +4,6 @@ handed back, the rounds' bookkeeping."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -66,7 +64,7 @@ def test_tasks_in_lockstep_get_their_own_planners_results() -> None:
         for a, b in zip(got, want):
             _same(a, b)
     # round 1: 4 cold solves in one call; round 2: 3 tasks' init solves; round 3: 2
-    assert [dataclasses.astuple(r) for r in lockstep.rounds] == [(4, 1), (3, 1), (2, 1)]
+    assert [(r.requests, r.calls) for r in lockstep.rounds] == [(4, 1), (3, 1), (2, 1)]
 
 
 def test_a_failing_task_raises_after_the_others_end() -> None:

@@ -131,7 +131,7 @@ def test_the_batched_front_is_the_separate_runs_to_the_bit(env, limits):
         assert dataclasses.asdict(a) == dataclasses.asdict(b)  # costs, designs, controls: every bit
     # the solves of the points went together: the first round is every point's in one call, and
     # the rounds made fewer calls than the points asked for
-    assert dataclasses.astuple(lockstep.rounds[0]) == (len(limits), 1)
+    assert (lockstep.rounds[0].requests, lockstep.rounds[0].calls) == (len(limits), 1)
     assert sum(r.calls for r in lockstep.rounds) < sum(r.requests for r in lockstep.rounds)
     assert len({p.limit for p in batched}) == len(limits) and len({p.cost for p in batched}) == len(limits)
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import threading
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -51,6 +52,8 @@ class Round:
 
     requests: int
     calls: int
+    cpu_seconds: float
+    """The CPU time of the round's ``plan()`` calls (the scheduler's thread)."""
 
 
 class Lockstep:
@@ -130,6 +133,7 @@ class Lockstep:
         for i, req in sorted(pending.items()):
             groups.setdefault(_group_key(req, i), []).append(i)
         out: dict[int, tuple[bool, Any]] = {}
+        cpu = time.thread_time()
         for members in groups.values():
             try:
                 if len(members) == 1:
@@ -140,7 +144,7 @@ class Lockstep:
                     out.update({i: (True, r) for i, r in zip(members, results)})
             except Exception as exc:  # noqa: BLE001 - each task of the group raises it
                 out.update({i: (False, exc) for i in members})
-        self.rounds.append(Round(requests=len(pending), calls=len(groups)))
+        self.rounds.append(Round(requests=len(pending), calls=len(groups), cpu_seconds=time.thread_time() - cpu))
         return out
 
 

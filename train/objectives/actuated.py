@@ -14,8 +14,8 @@ holds it, so the planner, the twin and the gradient all see it; ``"carried_motor
 
 with ``M`` the total mass in kg (every mass field of the simulated design plus the motors no
 field carries) and ``w = mass_weight``.  The planner's control box follows the design: each
-evaluation is its own constrained iLQR solve (one design, box ``[-tau, tau]``; solves at
-different limits do not share a batch, so the Hessian's differences are separate solves).
+evaluation is its own constrained iLQR solve (one design, box ``[-tau, tau]``); the Hessian's
+differences at the start, rows at different limits, are one batched solve with a box per row.
 
 Gradient.  By the envelope theorem at a box-constrained optimum, ``dJ*/dphi`` is the
 closed-loop adjoint of :func:`train.gradients.sensitivities` with the plan's gains (the box DDP
@@ -236,17 +236,42 @@ class Evaluator:
         policy is rolled out at this design in closed loop (as the default co-design's warm start,
         ``CoDesign._policy_warm``: its open-loop controls replayed at another design or limit
         drift into another basin, on the cart-pole +1850 on F for a 0.5 % change of the limit)."""
+        return self.many([row], warm)[0]
+
+    def many(self, rows: list[np.ndarray], warm: Any = None) -> list[ActuatorEvaluation]:
+        """Score each of ``rows`` as :meth:`__call__` from the same ``warm``, all in one batched
+        solve, each row in its own limits' box (``plan(control_limits=(lo (B, nu), hi (B, nu)))``:
+        every row the bits of its own solve)."""
+        from ..lockstep import result_rows
+
+        designs, warms = [], []
+        for row in rows:
+            arrays = self.space.numpy_design(row[None, :])
+            design = type(arrays).from_valid({f: float(np.asarray(getattr(arrays, f))[0]) for f in arrays.names()})
+            start = warm
+            if isinstance(warm, ActuatorEvaluation):
+                values = DesignValues({f: float(getattr(design, f)) for f in design.names()})
+                roll = policy_rollout(self.twin.system, values, warm.controls[0], warm.states[0], warm.gains[0])
+                start = roll.controls[None] if math.isfinite(roll.cost) else warm.controls
+            tau = row[self.space.k :]
+            designs.append(design)
+            warms.append(None if start is None else np.clip(start[0], -tau, tau))
+        taus = np.stack([row[self.space.k :] for row in rows])
+        if len(rows) == 1:
+            starts = {} if warms[0] is None else {"warm_start": warms[0]}
+            results = [self.planner().plan(design=designs[0], control_limits=(-taus[0], taus[0]), **starts)]
+        else:
+            fields = {f: np.array([float(getattr(d, f)) for d in designs]) for f in designs[0].names()}
+            starts = {} if warm is None else {"warm_start": np.stack([w for w in warms if w is not None])}
+            res = self.planner().plan(design=fields, control_limits=(-taus, taus), **starts)
+            results = [result_rows(res, slice(i, i + 1), batched=False) for i in range(len(rows))]
+        return [self._score(row, res) for row, res in zip(rows, results)]
+
+    def _score(self, row: np.ndarray, res: Any) -> ActuatorEvaluation:
+        """The evaluation of ``row`` from its solve ``res`` (unbatched)."""
         cd, k = self.cd, self.space.k
         tau = row[k:]
         rows = row[None, :]
-        arrays = self.space.numpy_design(rows)
-        design = type(arrays).from_valid({f: float(np.asarray(getattr(arrays, f))[0]) for f in arrays.names()})
-        if isinstance(warm, ActuatorEvaluation):
-            values = DesignValues({f: float(getattr(design, f)) for f in design.names()})
-            roll = policy_rollout(self.twin.system, values, warm.controls[0], warm.states[0], warm.gains[0])
-            warm = roll.controls[None] if math.isfinite(roll.cost) else warm.controls
-        starts = {} if warm is None else {"warm_start": np.clip(warm[0], -tau, tau)}
-        res = self.planner().plan(design=design, control_limits=(-tau, tau), **starts)
         nu, nx = cd.twin.nu, cd.twin.nx
         controls = np.asarray(res.controls, dtype=np.float64).reshape(1, -1, nu)
         gains = np.asarray(res.gains, dtype=np.float64).reshape(1, controls.shape[1], nu, -1)[..., :nx]
@@ -347,7 +372,7 @@ def run(cd: Any, store: Any, settings: ActuatorSettings, *, progress: bool = Fal
     evaluate = Evaluator(cd, settings)
     phi0, coords = initial_row(cd, settings)
     assert c.iterations is not None and c.tol is not None
-    tr = trust_region(evaluate, phi0, coords, c.tol, c.iterations)
+    tr = trust_region(evaluate, phi0, coords, c.tol, c.iterations, evaluate.many)
     if store is not None:
         store.append_history(tr.history)
     k, names = evaluate.space.k, [m.control for m in evaluate.motors]

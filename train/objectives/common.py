@@ -46,6 +46,7 @@ def trust_region(
     coords: newton.Coordinates,
     tol: float,
     iterations: int,
+    evaluate_many: Callable[[list[np.ndarray], Any], list[Any]] | None = None,
 ) -> TrustRegionRun:
     """Minimize a smooth ``F`` over the box of ``coords`` from ``phi0``.
 
@@ -53,7 +54,8 @@ def trust_region(
     ``previous`` is the evaluation the solve may warm-start from (``None`` at the start).  The
     bound-constrained trust region of :mod:`train.newton` in its scaled coordinates: the Hessian
     from forward differences of the gradient at the start, SR1 secant updates after accepted
-    steps, stopping on the KKT certificate."""
+    steps, stopping on the KKT certificate.  ``evaluate_many(phis, previous)``: the evaluations
+    of several designs at once (the Hessian's differences; default: one ``evaluate`` each)."""
     phi = np.asarray(phi0, dtype=np.float64)
     here = evaluate(phi, None)
     if not (math.isfinite(here.value) and np.all(np.isfinite(here.grad))):
@@ -63,12 +65,15 @@ def trust_region(
     g_z = here.grad * coords.dphi_dz(phi)
     z = coords.to_z(phi)
     hess = np.zeros((phi.shape[0], phi.shape[0]))
+    steps = []
     for i in range(phi.shape[0]):
         zi = z.copy()
         zi[i] += newton.FD_STEP if zi[i] + newton.FD_STEP <= coords.z_upper[i] else -newton.FD_STEP
-        phi_i = coords.to_phi(zi)
-        other = evaluate(phi_i, here)
-        solves += 1
+        steps.append(zi)
+    phis = [coords.to_phi(zi) for zi in steps]
+    others = evaluate_many(phis, here) if evaluate_many is not None else [evaluate(p, here) for p in phis]
+    solves += len(phis)
+    for i, (zi, phi_i, other) in enumerate(zip(steps, phis, others)):
         if math.isfinite(other.value) and np.all(np.isfinite(other.grad)):  # else left to the secant updates
             hess[:, i] = (other.grad * coords.dphi_dz(phi_i) - g_z) / (zi[i] - z[i])
     hess = 0.5 * (hess + hess.T)
