@@ -93,6 +93,8 @@ from .ilqr_linesearch import ForwardPass
 from .ilqr_problem import (
     Members,
     Problem,
+    box_batch,
+    call_limits,
     controls_arg,
     member_design,
     numpy_design,
@@ -166,7 +168,6 @@ class ILQR(Planner):
         return self._model.design if self._model is not None else self.base_env.design
 
     def _limits(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """The settings' control box ``(lo (nu,), hi (nu,))``, or ``None``."""
         lim = self.settings.control_limits
         nu = self.system.nu
         if lim is None:
@@ -178,34 +179,6 @@ class ILQR(Planner):
             return np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
         lo = np.broadcast_to(np.asarray(lim[0], dtype=np.float64), (nu,)).copy()
         hi = np.broadcast_to(np.asarray(lim[1], dtype=np.float64), (nu,)).copy()
-        return lo, hi
-
-    def _call_limits(self, value: Any, batch: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """A ``plan()`` call's ``control_limits`` as ``(lo, hi)``, each ``(nu,)`` or ``(batch, nu)``
-        (checked: real numbers, ``lo <= hi``); ``None``: the settings' box."""
-        if value is None:
-            return self._limits()
-        nu = self.system.nu
-        if not isinstance(value, (tuple, list)) or len(value) != 2:
-            raise ValueError(f"control_limits must be a pair (lo, hi), got {value!r}")
-        box = []
-        for name, v in zip(("lo", "hi"), value):
-            arr = to_numpy(f"control_limits {name}", v)
-            if arr.ndim == 0 or arr.shape == (nu,):
-                arr = np.broadcast_to(arr, (nu,)).copy()
-            elif arr.shape != (batch, nu):
-                raise ValueError(
-                    f"control_limits {name} must be a number or have shape ({nu},) or (B, {nu}) with the batch's "
-                    f"B = {batch}, got shape {arr.shape}"
-                )
-            if np.isnan(arr).any():
-                raise ValueError(f"control_limits {name} must not be NaN, got {arr.tolist()}")
-            box.append(arr)
-        lo, hi = box
-        if lo.ndim != hi.ndim:  # one of them per problem: both
-            lo, hi = np.broadcast_to(lo, (batch, nu)).copy(), np.broadcast_to(hi, (batch, nu)).copy()
-        if np.any(lo > hi):
-            raise ValueError(f"control_limits must have lo <= hi, got lo {lo.tolist()} and hi {hi.tolist()}")
         return lo, hi
 
     def _init_clip(self, problem: Problem) -> tuple[np.ndarray, np.ndarray] | None:
@@ -286,10 +259,8 @@ class ILQR(Planner):
         ``(B, H, nu)``, e.g. a neighbouring design's solution) is solved as one more start
         beside the default starts (named ``"warm"``), where ``init`` replaces them.
 
-        ``control_limits``: this call's control box ``(lo, hi)`` in place of the setting's
-        (``None``: the setting's), each a number, ``(nu,)`` or ``(B, nu)``: a box per problem of
-        the batch (a batched solve of problems with different torque limits; every problem's
-        result is its own solve's).  The starts are clipped to each problem's box."""
+        ``control_limits``: this call's box ``(lo, hi)`` (``None``: the setting's), each a number,
+        ``(nu,)`` or ``(B, nu)``: a box per problem (each problem's result is its own solve's)."""
         start_time = time.perf_counter()
         system = self.system
         horizon = system.horizon
@@ -487,7 +458,7 @@ class ILQR(Planner):
             "design": design_batch,
             "init": init_arr.shape[0] if init_arr is not None and init_arr.ndim == 3 else None,
             "warm_start": warm_arr.shape[0] if warm_arr is not None and warm_arr.ndim == 3 else None,
-            "control_limits": _box_batch(control_limits),
+            "control_limits": box_batch(control_limits),
         }
         given = {k: v for k, v in sizes.items() if v is not None}
         if len(set(given.values())) > 1:
@@ -514,7 +485,7 @@ class ILQR(Planner):
             batch=batch,
             batched=batched,
             horizon=horizon,
-            limits=self._call_limits(control_limits, batch),
+            limits=self._limits() if control_limits is None else call_limits(control_limits, batch, nu),
         )
 
     def _design_fields(self, design: Any) -> tuple[dict[str, np.ndarray] | None, int | None]:
@@ -614,21 +585,10 @@ class ILQR(Planner):
         :meth:`_pump_push`."""
         system = self.system
         push = self._pump_push(clip)
-        if push.ndim == 2:  # a push per problem: the problems of each push together
-            out = np.zeros((problem.batch, horizon, system.nu))
-            pushes, group = np.unique(push, axis=0, return_inverse=True)
-            for g, value in enumerate(pushes):
-                rows = np.flatnonzero(group.reshape(-1) == g)
-                out[rows] = self._pumping(problem, rows, value, direction, horizon)
-            return out
-        return self._pumping(problem, np.arange(problem.batch), push, direction, horizon)
-
-    def _pumping(self, problem: Problem, rows: np.ndarray, push: np.ndarray, direction: float, horizon: int) -> Any:
-        """:func:`.pumping.pumping_controls` of the problems ``rows`` with one ``push (nu,)``."""
-        members = Members.at(problem.fields, problem.raw_design, rows)
-        designs = [member_design(members, i) for i in range(rows.size)]
-        arrays = numpy_design(members, (rows.size,))
-        return pumping_controls(self.system, problem.x0[rows], designs, push, direction, horizon, design_arrays=arrays)
+        members = Members.at(problem.fields, problem.raw_design, np.arange(problem.batch))
+        designs = [member_design(members, i) for i in range(problem.batch)]
+        arrays = numpy_design(members, (problem.batch,))
+        return pumping_controls(system, problem.x0, designs, push, direction, horizon, design_arrays=arrays)
 
     def _lqr_start(self, problem: Problem, horizon: int, clip: Any) -> np.ndarray:
         """Controls of a time-varying LQR stabilizer about ``(target, u = 0)``, from ``x_0``."""
@@ -805,16 +765,6 @@ class ILQR(Planner):
 
 
 # ---- small helpers ----------------------------------------------------------------------------------
-def _box_batch(control_limits: Any) -> int | None:
-    """The batch size ``B`` a ``plan()`` call's ``control_limits`` gives (a side of shape
-    ``(B, nu)``), or ``None``."""
-    if not isinstance(control_limits, (tuple, list)) or len(control_limits) != 2:
-        return None
-    shapes = [np.shape(v) for v in control_limits]
-    sizes = {shape[0] for shape in shapes if len(shape) == 2}
-    return sizes.pop() if len(sizes) == 1 else None
-
-
 def _bounded_hessians(
     hessians: BoundedCostHessians, states: np.ndarray, m: int, horizon: int, n: int
 ) -> tuple[np.ndarray, np.ndarray]:

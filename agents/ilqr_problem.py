@@ -114,6 +114,41 @@ def controls_arg(name: str, value: Any, horizon: int, nu: int) -> np.ndarray | N
     return arr
 
 
+def call_limits(value: Any, batch: int, nu: int) -> tuple[np.ndarray, np.ndarray]:
+    """A ``plan()`` call's ``control_limits`` as ``(lo, hi)``, each ``(nu,)`` or ``(batch, nu)``
+    (checked: a pair of real numbers or arrays of those shapes, no NaN, ``lo <= hi``)."""
+    if not isinstance(value, (tuple, list)) or len(value) != 2:
+        raise ValueError(f"control_limits must be a pair (lo, hi), got {value!r}")
+    box = []
+    for name, v in zip(("lo", "hi"), value):
+        arr = to_numpy(f"control_limits {name}", v)
+        if arr.ndim == 0 or arr.shape == (nu,):
+            arr = np.broadcast_to(arr, (nu,)).copy()
+        elif arr.shape != (batch, nu):
+            raise ValueError(
+                f"control_limits {name} must be a number or have shape ({nu},) or (B, {nu}) with the batch's "
+                f"B = {batch}, got shape {arr.shape}"
+            )
+        if np.isnan(arr).any():
+            raise ValueError(f"control_limits {name} must not be NaN, got {arr.tolist()}")
+        box.append(arr)
+    lo, hi = box
+    if lo.ndim != hi.ndim:  # one of them per problem: both
+        lo, hi = np.broadcast_to(lo, (batch, nu)).copy(), np.broadcast_to(hi, (batch, nu)).copy()
+    if np.any(lo > hi):
+        raise ValueError(f"control_limits must have lo <= hi, got lo {lo.tolist()} and hi {hi.tolist()}")
+    return lo, hi
+
+
+def box_batch(control_limits: Any) -> int | None:
+    """The batch size ``B`` a ``plan()`` call's ``control_limits`` gives (a side of shape
+    ``(B, nu)``), or ``None``."""
+    if not isinstance(control_limits, (tuple, list)) or len(control_limits) != 2:
+        return None
+    sizes = {np.shape(v)[0] for v in control_limits if len(np.shape(v)) == 2}
+    return sizes.pop() if len(sizes) == 1 else None
+
+
 def member_design(members: Members, i: int) -> Any:
     """Member ``i``'s design as floats (an object with the design's fields)."""
     if members.fields is None:
@@ -139,6 +174,8 @@ __all__ = [
     "Limits",
     "Members",
     "Problem",
+    "box_batch",
+    "call_limits",
     "controls_arg",
     "limit_rows",
     "member_design",

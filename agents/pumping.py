@@ -67,12 +67,19 @@ def pumping_controls(
 ) -> np.ndarray:
     """Controls ``(B, horizon, nu)`` of the energy-pumping law from each ``x0[b]`` at ``designs[b]``.
 
-    ``limit (nu,)``: the push ``L`` of each control (positive); ``direction``: the sign of the
+    ``limit (nu,)``: the push ``L`` of each control (positive), or ``(B, nu)`` one per problem (the
+    problems of each push rolled out together); ``direction``: the sign of the
     initial kick.  ``design_arrays``: the same designs as one object of ``(B,)`` arrays; given
     and ``B > FLOAT_MAX``, all problems are rolled out at once on NumPy arrays (the same
     operations in the same order as the float path: the same bits).  A rollout that leaves the finite numbers keeps
     zero controls from there on.
     """
+    if np.ndim(limit) == 2:
+        out = np.zeros((x0.shape[0], horizon, np.shape(limit)[1]))
+        for value in np.unique(np.asarray(limit, dtype=np.float64), axis=0):
+            rows = np.flatnonzero(np.all(limit == value, axis=1))
+            out[rows] = pumping_controls(system, x0[rows], [designs[b] for b in rows], value, direction, horizon)
+        return out
     push = np.broadcast_to(np.asarray(limit, dtype=np.float64), (len(system.robot.controls),))
     compiled = _pump_c(system, x0, designs, push, direction, horizon)
     if compiled is not None:
