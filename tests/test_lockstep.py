@@ -38,6 +38,8 @@ def test_merged_requests_equal_each_planner_alone() -> None:
     requests = [Request(p, kw, p._limits()) for p, kw in zip(planners, kwargs)]
     for got, req in zip(merged_plan(requests), requests):
         _same(got, req.planner.plan(**req.kwargs))
+    # a planner with a box of its own setting joins the others' call (its settings reported as its own)
+    planners.append(ILQR(gym.make("pendular/Pendulum-v0"), control_limits=(-9.0, 9.0)))
     with_warm = [Request(p, {"warm_start": warm}, p._limits()) for p in planners]
     for got, req in zip(merged_plan(with_warm), with_warm):
         _same(got, req.planner.plan(**req.kwargs))

@@ -232,8 +232,10 @@ def merged_plan(requests: list[Request]) -> list[Any]:
             kwargs[name] = value
     res = requests[0].planner.plan(**kwargs)
     out, start = [], 0
-    for n, (_, batched) in zip(sizes, shapes):
-        out.append(result_rows(res, slice(start, start + n), batched))
+    for req, n, (_, batched) in zip(requests, sizes, shapes):
+        rows = result_rows(res, slice(start, start + n), batched)
+        rows.info["settings"] = req.planner._settings_as_dict()  # its own planner's (its box setting)
+        out.append(rows)
         start += n
     return out
 
