@@ -60,8 +60,10 @@ class Lockstep:
     """Run tasks in lockstep (module docstring); ``planner(inner)`` makes a task's proxy."""
 
     def __init__(self) -> None:
-        self._cv = threading.Condition()
-        self._turn: int | None = None  # the task that runs now; None: the scheduler
+        # the baton: task i runs while it holds _go[i]; it hands back to the scheduler with _back
+        # (one semaphore per thread: a hand-over wakes exactly the thread it names)
+        self._go: list[threading.Semaphore] = []
+        self._back = threading.Semaphore(0)
         self._requests: dict[int, Request] = {}
         self._results: dict[int, Any] = {}
         self._local = threading.local()
@@ -77,30 +79,25 @@ class Lockstep:
         task's exception (by index) is raised after all have ended."""
         outcomes: list[tuple[bool, Any]] = [(False, None)] * len(tasks)
         live = set(range(len(tasks)))
-        cv = self._cv
+        self._go = [threading.Semaphore(0) for _ in tasks]
 
         def body(i: int) -> None:
-            with cv:
-                cv.wait_for(lambda: self._turn == i)
+            self._go[i].acquire()
             self._local.index = i
             try:
                 outcomes[i] = (True, tasks[i]())
             except BaseException as exc:  # noqa: BLE001 - handed to the caller below
                 outcomes[i] = (False, exc)
-            with cv:
-                live.discard(i)
-                self._turn = None
-                cv.notify_all()
+            live.discard(i)
+            self._back.release()
 
         threads = [threading.Thread(target=body, args=(i,), daemon=True) for i in range(len(tasks))]
         for thread in threads:
             thread.start()
         while live:
-            for i in sorted(live):
-                with cv:
-                    self._turn = i
-                    cv.notify_all()
-                    cv.wait_for(lambda: self._turn is None)
+            for i in sorted(live):  # each task until it queues a request or ends
+                self._go[i].release()
+                self._back.acquire()
             if self._requests:
                 pending, self._requests = self._requests, {}
                 self._results.update(self._solve(pending))
@@ -116,13 +113,10 @@ class Lockstep:
         i = getattr(self._local, "index", None)
         if i is None:  # not a task of a run: solved alone
             return req.planner.plan(**req.kwargs)
-        cv = self._cv
-        with cv:
-            self._requests[i] = req
-            self._turn = None
-            cv.notify_all()
-            cv.wait_for(lambda: self._turn == i)
-            ok, value = self._results.pop(i)
+        self._requests[i] = req
+        self._back.release()
+        self._go[i].acquire()
+        ok, value = self._results.pop(i)
         if not ok:
             raise value
         return value
