@@ -11,6 +11,26 @@ import torch
 
 from pendular_envs.kernels import DesignValues
 
+#: control box ``(lo, hi)``, or ``None`` (unconstrained): each ``(nu,)`` (one box for every row)
+#: or ``(m, nu)`` (a box per row, aligned with the problems or members it is passed with)
+Limits = tuple[np.ndarray, np.ndarray] | None
+
+
+def limit_rows(limits: Limits, rows: Any) -> Limits:
+    """The box of the rows ``rows`` of ``limits`` (a shared box: itself)."""
+    if limits is None or limits[0].ndim == 1:
+        return limits
+    return limits[0][rows], limits[1][rows]
+
+
+def per_row(limits: tuple[np.ndarray, np.ndarray], m: int) -> tuple[np.ndarray, np.ndarray]:
+    """``limits`` as C-contiguous ``(m, nu)`` arrays (a shared box repeated on every row)."""
+    nu = limits[0].shape[-1]
+    return (
+        np.ascontiguousarray(np.broadcast_to(limits[0], (m, nu)), dtype=np.float64),
+        np.ascontiguousarray(np.broadcast_to(limits[1], (m, nu)), dtype=np.float64),
+    )
+
 
 @dataclass
 class Problem:
@@ -31,6 +51,9 @@ class Problem:
     batched: bool
     #: control steps
     horizon: int
+    #: the control box of the call: one ``(nu,)`` for every problem or one per problem ``(B, nu)``
+    #: (``None``: unconstrained)
+    limits: Limits = None
 
 
 @dataclass
@@ -91,6 +114,41 @@ def controls_arg(name: str, value: Any, horizon: int, nu: int) -> np.ndarray | N
     return arr
 
 
+def call_limits(value: Any, batch: int, nu: int) -> tuple[np.ndarray, np.ndarray]:
+    """A ``plan()`` call's ``control_limits`` as ``(lo, hi)``, each ``(nu,)`` or ``(batch, nu)``
+    (checked: a pair of real numbers or arrays of those shapes, no NaN, ``lo <= hi``)."""
+    if not isinstance(value, (tuple, list)) or len(value) != 2:
+        raise ValueError(f"control_limits must be a pair (lo, hi), got {value!r}")
+    box = []
+    for name, v in zip(("lo", "hi"), value):
+        arr = to_numpy(f"control_limits {name}", v)
+        if arr.ndim == 0 or arr.shape == (nu,):
+            arr = np.broadcast_to(arr, (nu,)).copy()
+        elif arr.shape != (batch, nu):
+            raise ValueError(
+                f"control_limits {name} must be a number or have shape ({nu},) or (B, {nu}) with the batch's "
+                f"B = {batch}, got shape {arr.shape}"
+            )
+        if np.isnan(arr).any():
+            raise ValueError(f"control_limits {name} must not be NaN, got {arr.tolist()}")
+        box.append(arr)
+    lo, hi = box
+    if lo.ndim != hi.ndim:  # one of them per problem: both
+        lo, hi = np.broadcast_to(lo, (batch, nu)).copy(), np.broadcast_to(hi, (batch, nu)).copy()
+    if np.any(lo > hi):
+        raise ValueError(f"control_limits must have lo <= hi, got lo {lo.tolist()} and hi {hi.tolist()}")
+    return lo, hi
+
+
+def box_batch(control_limits: Any) -> int | None:
+    """The batch size ``B`` a ``plan()`` call's ``control_limits`` gives (a side of shape
+    ``(B, nu)``), or ``None``."""
+    if not isinstance(control_limits, (tuple, list)) or len(control_limits) != 2:
+        return None
+    sizes = {np.shape(v)[0] for v in control_limits if len(np.shape(v)) == 2}
+    return sizes.pop() if len(sizes) == 1 else None
+
+
 def member_design(members: Members, i: int) -> Any:
     """Member ``i``'s design as floats (an object with the design's fields)."""
     if members.fields is None:
@@ -113,11 +171,16 @@ def scalar_or(v: np.ndarray, shape: tuple[int, ...]) -> Any:
 
 
 __all__ = [
+    "Limits",
     "Members",
     "Problem",
+    "box_batch",
+    "call_limits",
     "controls_arg",
+    "limit_rows",
     "member_design",
     "numpy_design",
+    "per_row",
     "scalar_or",
     "to_numpy",
 ]
