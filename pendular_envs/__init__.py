@@ -20,13 +20,13 @@ from .designs import Constants, Design
 from .envs import (
     ACROBOT_PRESETS,
     DEFAULT_HORIZON,
-    ONE_HORIZON,
     AcrobotEnv,
     PendularEnv,
     PendulumEnv,
     entry_point,
     env_class,
     unwrap,
+    vector_entry_point,
 )
 from .errors import DivergenceError
 from .export import body_tree, to_mjcf, to_urdf
@@ -60,23 +60,35 @@ def resolve_env_id(name: str) -> str:
     )
 
 
-def register(env_id: str, entry_point: str, horizon: int = DEFAULT_HORIZON) -> None:
-    """Register a pendular env with Gymnasium's conventions (once; later calls are no-ops).
+def register(
+    env_id: str, entry_point: str, horizon: int = DEFAULT_HORIZON, vector_entry_point: str | None = None
+) -> None:
+    """Register a pendular env with Gymnasium (once; later calls are no-ops).
 
-    The horizon is the spec's ``max_episode_steps`` (``gym.make``'s ``TimeLimit``, the
-    only one), kept equal to the env's ``horizon`` by :func:`pendular_envs.envs.one_horizon`.
+    The env ends its episodes at its ``horizon`` itself (``truncated``, the final cost paid at
+    that step, the return ``-J``), so the spec has no ``TimeLimit`` (``max_episode_steps`` is
+    None) and no additional wrappers, and ``horizon`` is a keyword of the spec: ``gym.make(id,
+    horizon=30)``.  That is what lets ``gym.make_vec`` use ``vector_entry_point`` (it refuses
+    specs with additional wrappers) and what makes a ``horizon`` beyond the default possible (a
+    registered ``TimeLimit`` would cut it).  ``gym.make``'s ``max_episode_steps=n`` is Gymnasium's
+    own ``TimeLimit``, which the env cannot see: below the horizon it cuts episodes before their
+    final cost; the env's length is ``horizon=``.
     """
     if env_id not in gym.registry:
-        gym.register(env_id, entry_point=entry_point, max_episode_steps=horizon, additional_wrappers=(ONE_HORIZON,))
+        gym.register(
+            env_id, entry_point=entry_point, vector_entry_point=vector_entry_point, kwargs={"horizon": horizon}
+        )
 
 
 def register_robot(robot: Robot) -> str:
     """Register ``robot`` (a declaration, e.g. from :func:`robot_from_urdf`) and its Gymnasium
-    env (:func:`register`, at the robot's default horizon): ``gym.make(env_id)`` then builds it.
+    env (:func:`register`, at the robot's default horizon, with its native vector env as the
+    ``vector_entry_point``): ``gym.make(env_id)`` then builds it, ``gym.make_vec(env_id, N)`` N of
+    them in one batch (:mod:`pendular_envs.vector`).
     Returns the env id, ``pendular/<Name>-v0``.  Registering the same declaration again is a
     no-op; another robot with its name or env id is a ``ValueError``."""
     declare_robot(robot)
-    register(robot.env_id, entry_point(robot), robot.horizon)
+    register(robot.env_id, entry_point(robot), robot.horizon, vector_entry_point(robot))
     ENV_IDS[robot.name] = robot.env_id
     return robot.env_id
 
@@ -107,6 +119,10 @@ def __getattr__(name: str) -> Any:
         from .twin import Twin
 
         return Twin
+    if name == "make_vec":  # the native vector env (pendular_envs.vector), imported when used
+        from .vector import make_vec
+
+        return make_vec
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
@@ -146,6 +162,7 @@ __all__ = [
     "env_class",
     "body_tree",
     "get_robot",
+    "make_vec",
     "register",
     "register_env",
     "register_robot",

@@ -22,7 +22,6 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from gymnasium.wrappers import TimeLimit
 
 from . import physics
 from .costs import QuadraticCost
@@ -37,7 +36,7 @@ if TYPE_CHECKING:  # the twin imports torch: only when used (see the twin proper
     from .twin import Twin
 
 DEFAULT_MAX_TORQUE = 50.0
-#: the paper's horizon N (control steps per episode), registered as ``max_episode_steps``
+#: the paper's horizon N (control steps per episode): the env ends its episodes there itself
 DEFAULT_HORIZON = 50
 
 _TASK_DEFAULTS: dict[str, Any] = {
@@ -173,19 +172,12 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
 
     @property
     def horizon(self) -> int:
-        """Control steps per episode (``max_episode_steps`` of ``gym.make``; read-only)."""
+        """Control steps per episode (read-only; ``truncated`` is True at the last one)."""
         return self.system.horizon
 
     @horizon.setter
     def horizon(self, value: Any) -> None:
-        raise AttributeError(
-            f"horizon is fixed when the env is made (it is Gymnasium's max_episode_steps too): "
-            f"gym.make(id, max_episode_steps={value!r}) or gym.make(id, horizon={value!r})"
-        )
-
-    def _set_horizon(self, horizon: int) -> None:
-        # for one_horizon only: the TimeLimit of gym.make is rebuilt beside it
-        self._change_system("horizon", horizon=horizon)
+        raise AttributeError(f"horizon is fixed when the env is made: gym.make(id, horizon={value!r})")
 
     @property
     def dt(self) -> float:
@@ -595,62 +587,21 @@ def _variant_init(self: PendularEnv, *args: Any, **kwargs: Any) -> None:
     PendularEnv.__init__(self, *args, **{k: v for k, v in kwargs.items() if k not in keywords})
 
 
-def one_horizon(env: gym.Env) -> gym.Env:
-    """Make ``horizon`` and Gymnasium's ``max_episode_steps`` one value.
-
-    Registered as the ids' last wrapper: ``gym.make`` calls it on its ``TimeLimit``.
-    An explicit ``horizon=`` keyword sets the ``TimeLimit``; otherwise the
-    ``TimeLimit`` (the registered 50 or ``max_episode_steps=``) sets the env's
-    horizon, so the final cost is always paid at the step the episode ends and the
-    return is ``-J``.  Recorded in the env's spec, so ``gym.make(env.spec)`` is the
-    same env.  Without a ``TimeLimit`` (``max_episode_steps=-1``) the env ends its
-    episodes at its own horizon.
-    """
-    if not isinstance(env, TimeLimit):
-        return env
-    base = unwrap(env, "one_horizon")
-    spec = base.spec
-    steps = env.spec.max_episode_steps if env.spec is not None else None
-    assert spec is not None and isinstance(steps, int)  # gym.make sets both
-    given = spec.kwargs.get("horizon")
-    if given is not None:
-        registered = gym.spec(spec.id).max_episode_steps if spec.id in gym.registry else None
-        check_one_horizon(given, steps, registered)
-        steps = base.horizon
-    elif steps != base.horizon:
-        base._set_horizon(steps)
-    return OneHorizonTimeLimit(env.env, steps)
-
-
-def check_one_horizon(horizon: Any, max_episode_steps: Any, registered: Any) -> None:
-    """``ValueError`` unless an explicit ``horizon`` and Gymnasium's ``max_episode_steps`` agree
-    (the registered ``max_episode_steps``, a default, gives way to an explicit horizon)."""
-    if max_episode_steps not in (horizon, registered):
-        raise ValueError(
-            f"horizon={horizon!r} and max_episode_steps={max_episode_steps!r} disagree: they are one value "
-            "(the episode's length, the final cost paid at its last step); give one of them"
-        )
-
-
-class OneHorizonTimeLimit(TimeLimit):
-    """Gymnasium's ``TimeLimit`` whose spec records :func:`one_horizon`, so that
-    ``gym.make(env.spec)`` runs it again."""
-
-    @property
-    def spec(self) -> gym.envs.registration.EnvSpec | None:  # type: ignore[override]
-        spec = super().spec
-        if spec is not None and ONE_HORIZON not in spec.additional_wrappers:
-            spec.additional_wrappers = (*spec.additional_wrappers, ONE_HORIZON)
-        return spec
-
-
-#: the registry entry of :func:`one_horizon` (a function: no wrapper layer at run time)
-ONE_HORIZON = gym.envs.registration.WrapperSpec("one_horizon", "pendular_envs.envs:one_horizon", {})
-
-
 def entry_point(robot: Robot) -> str:
     """The Gymnasium entry point of ``robot``: its env class, ``pendular_envs.envs:<EnvClassName>``."""
     return f"{__name__}:{robot.env_class_name}"
+
+
+def vector_class_name(robot: Robot) -> str:
+    """``PendulumVectorEnv`` for the robot whose env class is ``PendulumEnv``."""
+    base = robot.env_class_name
+    return (base[:-3] if base.endswith("Env") else base) + "VectorEnv"
+
+
+def vector_entry_point(robot: Robot) -> str:
+    """The Gymnasium vector entry point of ``robot``: ``pendular_envs.vector:<Name>VectorEnv``
+    (a name only: :mod:`pendular_envs.vector` is imported when ``gym.make_vec`` loads it)."""
+    return f"{__package__}.vector:{vector_class_name(robot)}"
 
 
 def __getattr__(name: str) -> Any:

@@ -35,18 +35,16 @@ Conventions (Gymnasium 1.x ``VectorEnv``):
 ``info["terminal_observation"]``, ``info["TimeLimit.truncated"]``, rewards as float32 like
 ``DummyVecEnv``).
 
-``gym.make_vec(vector_spec(env_id), num_envs=N)`` (or :func:`make_vec`) makes one; the registered
-ids keep ``vectorization_mode="sync"`` as their default because Gymnasium refuses the
-``vector_entry_point`` mode for a spec with additional wrappers, and the ids carry one
-(:func:`pendular_envs.envs.one_horizon`, which keeps ``max_episode_steps`` and the horizon one
-value).  Measured speeds: ``bench/vector_env.py`` and ``bench/RESULTS.md``.
+Every registered id names its vector env as its spec's ``vector_entry_point``
+(:func:`pendular_envs.register_robot`), so ``gym.make_vec(env_id, num_envs=N, **kwargs)`` makes
+one (``vectorization_mode="vector_entry_point"`` is then Gymnasium's default; ``"sync"`` still
+gives ``SyncVectorEnv``); :func:`make_vec` is the same call with a short name.  Measured speeds:
+``bench/vector_env.py`` and ``bench/RESULTS.md``.
 """
 
 from __future__ import annotations
 
-import copy
 import ctypes
-import dataclasses
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
@@ -58,7 +56,7 @@ from gymnasium.vector.utils import batch_space
 
 from .ckernels import PRELUDE, c_expression, c_statements, pointers
 from .designs import Design
-from .envs import PendularEnv, _check_noise, check_one_horizon, env_class
+from .envs import PendularEnv, _check_noise, env_class, vector_class_name, vector_entry_point
 from .errors import DivergenceError
 from .kernels import DesignValues, StepCode, kernels
 from .robot import Robot
@@ -73,9 +71,10 @@ class PendularVectorEnv(VectorEnv):
     Keywords: those of the robot's single env (:class:`~pendular_envs.envs.PendularEnv`: the
     design fields, the constants, ``horizon``, ``reset_noise``, ...), plus ``designs`` (one
     design per sub-env: a sequence of ``num_envs`` designs or dicts, or a dict of ``(N,)``
-    arrays), ``max_episode_steps`` (Gymnasium's name for the horizon; ``gym.make_vec`` passes
-    the registered one), ``autoreset_mode`` and ``divergence`` (``"raise"``, the single env's
-    behaviour, or ``"end"``: see the module docstring).
+    arrays), ``max_episode_steps`` (accepted only as the horizon's value: there is no
+    ``TimeLimit`` here, the episode's length is ``horizon``), ``autoreset_mode`` and
+    ``divergence`` (``"raise"``, the single env's behaviour, or ``"end"``: see the module
+    docstring).
     """
 
     metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
@@ -105,13 +104,13 @@ class PendularVectorEnv(VectorEnv):
         except ValueError:
             allowed = [m.value for m in AutoresetMode]
             raise ValueError(f"autoreset_mode must be one of {allowed}, got {autoreset_mode!r}") from None
-        kwargs = dict(kwargs)
-        kwargs["horizon"] = _episode_length(kwargs.get("horizon"), max_episode_steps, robot.horizon)
         if kwargs.get("render_mode") is not None:
             raise ValueError(f"render_mode must be None for {type(self).__name__} (no rendering), got {kwargs!r}")
         #: a single env with the same keywords: its task, limits and checks serve every sub-env
         self.template: PendularEnv = env_class(robot)(*design_args, **kwargs)
-        self.robot = robot
+        _check_episode_length(max_episode_steps, self.template.horizon)
+        #: the declaration the sub-envs run (a family's variant, e.g. ``links=3``, is its own)
+        self.robot = self.template.robot
         self.num_envs = int(num_envs)
         self.metadata = {**type(self).metadata, "autoreset_mode": mode}
         self.render_mode = None
@@ -433,24 +432,17 @@ def _seeds(seed: Any, n: int) -> list[int | None]:
     raise ValueError(f"seed must be an integer, None or a sequence of {n} of them (one per sub-env), got {seed!r}")
 
 
-def _episode_length(horizon: Any, max_episode_steps: Any, registered: int) -> Any:
-    """The horizon from ``horizon=`` and Gymnasium's ``max_episode_steps`` (one value, as
-    :func:`~pendular_envs.envs.one_horizon` makes them for ``gym.make``)."""
-    if max_episode_steps is None or max_episode_steps == -1:
-        return horizon
-    if horizon is None:
-        return max_episode_steps
-    check_one_horizon(horizon, max_episode_steps, registered)
-    return horizon
+def _check_episode_length(max_episode_steps: Any, horizon: int) -> None:
+    """``ValueError`` unless Gymnasium's ``max_episode_steps`` is absent (None, -1) or the horizon:
+    with no ``TimeLimit`` here, any other value would be silently ignored."""
+    if max_episode_steps not in (None, -1, horizon):
+        raise ValueError(
+            f"max_episode_steps={max_episode_steps!r} is not the horizon ({horizon}): the vector env has no "
+            f"TimeLimit; the episode's length is horizon= (give horizon={max_episode_steps!r})"
+        )
 
 
 _CLASSES: dict[str, type[PendularVectorEnv]] = {}
-
-
-def vector_class_name(robot: Robot) -> str:
-    """``PendulumVectorEnv`` for the robot whose env class is ``PendulumEnv``."""
-    base = robot.env_class_name
-    return (base[:-3] if base.endswith("Env") else base) + "VectorEnv"
 
 
 def vector_env_class(robot: Robot | str) -> type[PendularVectorEnv]:
@@ -467,24 +459,20 @@ def vector_env_class(robot: Robot | str) -> type[PendularVectorEnv]:
     return cls
 
 
-def vector_entry_point(robot: Robot) -> str:
-    """The Gymnasium vector entry point of ``robot``: ``pendular_envs.vector:<Name>VectorEnv``."""
-    return f"{__name__}:{vector_class_name(robot)}"
-
-
 def vector_spec(env_id: str) -> gym.envs.registration.EnvSpec:
-    """The registered spec of ``env_id`` (an id or a short name) for ``gym.make_vec``'s
-    ``vector_entry_point`` mode: a copy with the vector entry point and without the additional
-    wrappers (which that mode refuses; the vector env keeps the horizon itself)."""
-    from . import resolve_env_id, robot_of
+    """The registered spec of ``env_id`` (an id or a short name); its ``vector_entry_point`` is
+    this module's class of the robot (kept for callers of the time the ids had none)."""
+    from . import resolve_env_id
 
-    spec = copy.deepcopy(gym.spec(resolve_env_id(env_id)))
-    return dataclasses.replace(spec, additional_wrappers=(), vector_entry_point=vector_entry_point(robot_of(spec.id)))
+    return gym.spec(resolve_env_id(env_id))
 
 
 def make_vec(env_id: str, num_envs: int = 1, **kwargs: Any) -> PendularVectorEnv:
-    """``gym.make_vec(vector_spec(env_id), num_envs, vectorization_mode="vector_entry_point", **kwargs)``."""
-    env = gym.make_vec(vector_spec(env_id), num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
+    """``gym.make_vec(env_id, num_envs, vectorization_mode="vector_entry_point", **kwargs)``, with
+    ``env_id`` an id or a short name (``"acrobot"``)."""
+    from . import resolve_env_id
+
+    env = gym.make_vec(resolve_env_id(env_id), num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
     assert isinstance(env, PendularVectorEnv)
     return env
 

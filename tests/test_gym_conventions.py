@@ -1,4 +1,4 @@
-"""Gymnasium's conventions: the horizon is max_episode_steps, specs round-trip, settings take effect."""
+"""Gymnasium's conventions: the env ends its episodes at its horizon, specs round-trip, settings take effect."""
 
 from __future__ import annotations
 
@@ -46,35 +46,39 @@ def _cost_j(base: pendular_envs.PendularEnv, states: list, torques: list) -> flo
 
 
 @pytest.mark.parametrize("env_id", IDS)
-def test_registered_horizon_is_max_episode_steps(env_id):
-    assert gym.spec(env_id).max_episode_steps == pendular_envs.DEFAULT_HORIZON
+def test_registered_spec_has_the_horizon_and_the_vector_env(env_id):
+    spec = gym.spec(env_id)
+    robot = pendular_envs.robot_of(env_id)
+    assert spec.kwargs == {"horizon": pendular_envs.DEFAULT_HORIZON}
+    # no TimeLimit and no additional wrapper: what gym.make_vec's vector_entry_point mode asks
+    assert spec.max_episode_steps is None and spec.additional_wrappers == ()
+    assert spec.vector_entry_point == f"pendular_envs.vector:{robot.env_class_name[:-3]}VectorEnv"
     env = gym.make(env_id)
-    assert env.spec.max_episode_steps == env.unwrapped.horizon == 50
-    assert _time_limits(env) == [50]  # exactly one TimeLimit: the entry point adds none
+    assert env.unwrapped.horizon == 50 and _time_limits(env) == []
+    assert len(_episode(env)[0]) == 50  # the env ends its episode itself
 
 
 @pytest.mark.parametrize("env_id", IDS)
 @pytest.mark.parametrize("steps", [30, 100])
-def test_max_episode_steps_is_the_horizon_and_the_return_is_minus_j(env_id, steps):
-    env = gym.make(env_id, max_episode_steps=steps)
+def test_the_horizon_is_the_episode_and_the_return_is_minus_j(env_id, steps):
+    env = gym.make(env_id, horizon=steps)
     base = env.unwrapped
-    assert base.horizon == steps and _time_limits(env) == [steps]
+    assert base.horizon == steps and env.spec.kwargs["horizon"] == steps
     rewards, states, torques = _episode(env)
-    assert len(rewards) == steps  # neither cut at the old 50 nor run past
+    assert len(rewards) == steps  # neither cut at the default 50 nor run past
     assert sum(rewards) == pytest.approx(-_cost_j(base, states, torques), rel=1e-12)
     # the last step pays the final cost: it is the one reward beyond the stage cost
     last_stage = float(base.system.stage_cost(states[-2], torques[-1]))
     assert -rewards[-1] == pytest.approx(last_stage + float(base.system.final_cost(states[-1])), rel=1e-12)
 
 
-@pytest.mark.parametrize("env_id", IDS)
-def test_horizon_keyword_sets_the_time_limit(env_id):
-    env = gym.make(env_id, horizon=12)
-    assert env.spec.max_episode_steps == 12 and _time_limits(env) == [12]
-    assert len(_episode(env)[0]) == 12
-    assert gym.make(env_id, horizon=12, max_episode_steps=12).unwrapped.horizon == 12
-    with pytest.raises(ValueError, match=r"horizon=12 and max_episode_steps=40 disagree"):
-        gym.make(env_id, horizon=12, max_episode_steps=40)
+def test_max_episode_steps_is_gymnasiums_time_limit_above_the_horizon():
+    # gym.make gives max_episode_steps to its TimeLimit only: a longer one never fires (the env
+    # ends at its horizon), a shorter one cuts the episode before the final cost
+    longer = gym.make("pendular/Pendulum-v0", max_episode_steps=80)
+    assert _time_limits(longer) == [80] and len(_episode(longer)[0]) == 50
+    shorter = gym.make("pendular/Pendulum-v0", max_episode_steps=20, horizon=20)
+    assert _time_limits(shorter) == [20] and len(_episode(shorter)[0]) == 20
 
 
 def test_without_time_limit_the_env_ends_at_its_horizon():
@@ -84,16 +88,15 @@ def test_without_time_limit_the_env_ends_at_its_horizon():
 
 
 @pytest.mark.parametrize("env_id", IDS)
-@pytest.mark.parametrize("kwargs", [{}, {"horizon": 20}, {"max_episode_steps": 20}, {"dt": 0.05, "g": 5.0}])
+@pytest.mark.parametrize(
+    "kwargs", [{}, {"horizon": 20}, {"horizon": 20, "max_episode_steps": 20}, {"dt": 0.05, "g": 5.0}]
+)
 def test_make_from_spec_is_the_same_env(env_id, kwargs):
     env = gym.make(env_id, **kwargs)
     again = gym.make(env.spec)
-    assert again.spec == env.spec
+    assert again.spec == env.spec and _time_limits(again) == _time_limits(env)
     assert again.unwrapped.horizon == env.unwrapped.horizon
     assert _episode(again) == _episode(env)
-    # a spec also takes a new max_episode_steps, which then is the horizon again
-    if "horizon" not in kwargs:
-        assert gym.make(env.spec, max_episode_steps=9).unwrapped.horizon == 9
 
 
 def _settings(base: pendular_envs.PendularEnv) -> dict[str, object]:
@@ -153,6 +156,6 @@ def test_bad_assignments_name_the_parameter():
         base.dt = 0.0
     with pytest.raises(ValueError, match=r"max_torque must be a number in \(0, inf\]"):
         base.max_torque = float("nan")
-    with pytest.raises(AttributeError, match=r"max_episode_steps=30"):
+    with pytest.raises(AttributeError, match=r"gym.make\(id, horizon=30\)"):
         base.horizon = 30
     assert base.g == 9.81 and base.dt == 0.1 and base.horizon == 50

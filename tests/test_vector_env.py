@@ -8,6 +8,8 @@ computed with the system's generic functions.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -19,6 +21,7 @@ from pendular_envs.vector import PendularVectorEnv, make_vec, vector_env_class, 
 ENV_IDS = sorted(pendular_envs.ENV_IDS.values())
 N = 4
 HORIZON = 6
+EXAMPLE_URDF = Path(__file__).resolve().parent.parent / "examples" / "robots" / "three_link_arm.urdf"
 
 
 def _designs(env_id: str, n: int = N) -> list:
@@ -184,7 +187,10 @@ def test_designs_per_sub_env_through_reset_options_are_kept():
     [
         (lambda: make_vec("pendulum", 0), r"num_envs must be an integer in \[1, inf\), got 0"),
         (lambda: make_vec("pendulum", 2, autoreset_mode="later"), r"autoreset_mode must be one of"),
-        (lambda: make_vec("pendulum", 2, horizon=12, max_episode_steps=40), r"horizon=12 and max_episode_steps=40"),
+        (
+            lambda: make_vec("pendulum", 2, horizon=12, max_episode_steps=40),
+            r"max_episode_steps=40 is not the horizon \(12\): .*give horizon=40",
+        ),
         (lambda: make_vec("pendulum", 2).step(np.zeros((3, 1))), r"actions must have shape \(2, 1\)"),
         (lambda: make_vec("pendulum", 2).reset(seed=[1]), r"seed must be an integer, None or a sequence of 2"),
         (lambda: make_vec("pendulum", 2).reset(options={"colour": 1}), r"unknown reset option"),
@@ -209,23 +215,63 @@ def test_nan_action_raises_and_divergence_names_the_sub_env():
 
 
 def test_make_vec_through_gymnasium_and_the_spec():
-    spec = vector_spec("pendular/Acrobot-v0")
+    assert vector_spec("acrobot") is gym.spec("pendular/Acrobot-v0") and pendular_envs.make_vec is make_vec
+    spec = gym.spec("pendular/Acrobot-v0")
     assert spec.vector_entry_point == "pendular_envs.vector:AcrobotVectorEnv" and spec.additional_wrappers == ()
-    vec = gym.make_vec(spec, num_envs=5, vectorization_mode="vector_entry_point", l2=1.5)
+    vec = gym.make_vec("pendular/Acrobot-v0", num_envs=5, vectorization_mode="vector_entry_point", l2=1.5)
     assert isinstance(vec, PendularVectorEnv) and type(vec) is vector_env_class("acrobot")
     assert vec.num_envs == 5 and vec.system.horizon == 50 and all(d.l2 == 1.5 for d in vec.designs)
     assert vec.observation_space.shape == (5, 4) and vec.action_space.shape == (5, 1)
     assert vec.spec is not None and vec.spec.kwargs["num_envs"] == 5
-    # max_episode_steps is the horizon, as in gym.make; an explicit horizon wins over the registered 50
-    seven = gym.make_vec(spec, num_envs=2, vectorization_mode="vector_entry_point", max_episode_steps=7)
+    # the vector env is the ids' default; "sync" still gives Gymnasium's SyncVectorEnv
+    assert type(gym.make_vec("pendular/Acrobot-v0", num_envs=2)) is vector_env_class("acrobot")
+    assert isinstance(gym.make_vec("pendular/Acrobot-v0", 2, vectorization_mode="sync"), gym.vector.SyncVectorEnv)
+    # max_episode_steps: only as the horizon's value (no TimeLimit here to give it another meaning)
+    seven = gym.make_vec(spec, num_envs=2, horizon=7, max_episode_steps=7)
     assert seven.system.horizon == 7
     nine = make_vec("acrobot", 2, horizon=9, l2=1.5)
     assert nine.system.horizon == 9
     again = gym.make_vec(nine.spec)  # the spec remakes the same vector env
     assert type(again) is type(nine) and again.num_envs == 2 and again.system.horizon == 9
     assert again.designs == nine.designs
-    # the registered ids stay Gymnasium's sync vector envs (their spec carries one_horizon)
-    assert gym.spec("pendular/Acrobot-v0").vector_entry_point is None
+
+
+def test_a_family_variant_is_vectorized_as_itself():
+    vec = gym.make_vec("pendular/NLinkPendulum-v0", num_envs=2, links=3, horizon=HORIZON)
+    single = gym.make("pendular/NLinkPendulum-v0", links=3, horizon=HORIZON)
+    assert vec.robot is single.unwrapped.robot and vec.single_observation_space == single.observation_space
+    assert vec.designs == (single.unwrapped.design,) * 2
+
+
+@pytest.fixture
+def urdf_robot_id():
+    """A robot registered from a URDF file (``register_robot``), removed again after the test."""
+    robot = pendular_envs.robot_from_urdf(EXAMPLE_URDF, name="vec_three_link")
+    env_id = pendular_envs.register_robot(robot)
+    yield env_id
+    pendular_envs.ROBOTS.pop(robot.name, None)
+    pendular_envs.ENV_IDS.pop(robot.name, None)
+    gym.registry.pop(env_id, None)
+
+
+@pytest.mark.parametrize("env_id", [*ENV_IDS, "urdf"])
+def test_registered_ids_make_the_vector_env_with_sync_trajectories(env_id, request):
+    """``gym.make_vec(id, vectorization_mode="vector_entry_point", **design)`` against
+    ``"sync"`` with the same keywords, seeds and actions: the same arrays bit for bit."""
+    if env_id == "urdf":
+        env_id = request.getfixturevalue("urdf_robot_id")
+        assert gym.spec(env_id).vector_entry_point == "pendular_envs.vector:VecThreeLinkVectorEnv"
+    design = _designs(env_id, 2)[1].to_dict()
+    kwargs = {"horizon": HORIZON, "reset_noise": 0.05, **design}
+    vec = gym.make_vec(env_id, num_envs=N, vectorization_mode="vector_entry_point", **kwargs)
+    sync = gym.make_vec(env_id, num_envs=N, vectorization_mode="sync", **kwargs)
+    assert isinstance(vec, PendularVectorEnv) and all(d.to_dict() == design for d in vec.designs)
+    assert np.array_equal(vec.reset(seed=11)[0], sync.reset(seed=11)[0])
+    for a in _actions(env_id, 2 * HORIZON + 2):
+        got, want = vec.step(a), sync.step(a)
+        for k in range(4):
+            assert np.array_equal(got[k], want[k]), (env_id, k, got[k], want[k])
+    sync.close()
 
 
 def test_sb3_adapter_is_dummy_vec_env_exactly():
