@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import signal
 from collections import OrderedDict
 from pathlib import Path
 
@@ -266,3 +267,64 @@ def test_a_zoo_file_of_your_own_gives_the_defaults(tmp_path):
     assert RLConfig(algo="td3", zoo_file=str(mine)).timesteps == 32
     with pytest.raises(ValueError, match=r"zoo file '.*nope\.yml': no such file"):
         RLConfig(zoo_file=str(tmp_path / "nope.yml"))
+
+
+class _Push:
+    """A policy (SB3's predictor protocol) pushing every control to its upper limit."""
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return np.ones((len(obs), 1), dtype=np.float32), state
+
+
+def _zoo_stack(env_id: str, **options):
+    """rl_zoo3's env as SB3's make_vec_env builds it: Monitor(gym.make(id)), then the env_wrapper."""
+    wrapper, _ = _wrapper({"pendular.train.rl_wrappers.training_stack": options})
+    return wrapper(Monitor(gym.make(env_id)), **options)
+
+
+def test_the_zoo_monitor_counts_the_episodes_a_guard_ends():
+    # pushed one way, the cart leaves its track after 4 steps: StateLimitGuard ends the episode,
+    # and the Monitor (above the guards) records it with the guard's penalty
+    envs = DummyVecEnv([lambda: _zoo_stack("pendular/CartPole-v0")])
+    steps = []
+
+    def budget(local_vars, global_vars):
+        steps.append(1)
+        if len(steps) > 3 * 50:  # three full episodes: more is an evaluation that never ends
+            raise AssertionError("evaluate_policy did not end: the Monitor missed the guarded episodes")
+
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    rewards, lengths = evaluate_policy(_Push(), envs, n_eval_episodes=3, return_episode_rewards=True, callback=budget)
+    assert lengths == [4, 4, 4] and len(steps) == 12
+    ((monitor,),) = [envs.get_attr("env")]  # the training stack's inner wrappers, down to the Monitor
+    while not isinstance(monitor, Monitor):
+        monitor = monitor.env
+    assert monitor.get_episode_lengths() == [4, 4, 4]
+    assert rewards == pytest.approx(monitor.get_episode_rewards(), rel=1e-6)  # Monitor rounds to 6 digits
+    assert all(r < -6000 for r in rewards)  # the env's cost of 4 steps and the penalty for the 46 left
+
+
+def test_rl_zoo3s_periodic_evaluation_ends_on_the_cart_pole(tmp_path):
+    # what rl_zoo3.train runs with --eval-freq: SB3's EvalCallback on its own zoo stack, here with
+    # a velocity limit that every episode's first steps pass, so every episode is a guard's
+    from stable_baselines3.common.callbacks import EvalCallback
+
+    options = {"velocity_limit": 0.05}
+    train, test = (DummyVecEnv([lambda: _zoo_stack("pendular/CartPole-v0", **options)]) for _ in range(2))
+    model = PPO("MlpPolicy", train, n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    evals = EvalCallback(test, n_eval_episodes=2, eval_freq=32, log_path=str(tmp_path), verbose=0)
+
+    def never_ended(signum, frame):
+        raise AssertionError("the periodic evaluation did not end: the Monitor missed the guarded episodes")
+
+    before = signal.signal(signal.SIGALRM, never_ended)
+    signal.alarm(120)  # a hang fails the test (the learning itself takes a few seconds)
+    try:
+        model.learn(64, callback=evals)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, before)
+    results = np.load(tmp_path / "evaluations.npz")
+    assert results["timesteps"].tolist() == [32, 64] and results["ep_lengths"].shape == (2, 2)
+    assert (results["ep_lengths"] < 50).all()  # every evaluated episode ended by the guard

@@ -423,6 +423,7 @@ def wrap(
     training: bool,
     rng: np.random.Generator | None = None,
     space: Any = None,
+    monitor: gym.Wrapper | None = None,
 ) -> gym.Env:
     """Stack the wrappers of ``config`` on ``env`` (which should be an :class:`EpisodeRecorder`
     or the env itself).
@@ -431,6 +432,8 @@ def wrap(
     reward scaling, start noise and design sampling (the design-conditioned policy
     then observes the env's current design).  ``space``: the feasible set for design
     sampling (default: built from ``config.design_conditioning`` around the env's design).
+    ``monitor``: a wrapper (SB3's ``Monitor``, not yet stepped) put right above the guards, so
+    that every episode a guard ends is an episode it sees end; its own inner env is replaced.
     """
     bounds = None
     if config.design_conditioning is not None:
@@ -450,6 +453,9 @@ def wrap(
         env = DivergenceGuard(env, config.velocity_limit, config.reward_transform)
     if training and base_env(env).state_limits:
         env = StateLimitGuard(env, config.reward_transform)
+    if monitor is not None:
+        monitor.env = env
+        env = monitor
     env = PendularFeatures(
         env,
         angle_features=config.angle_features,
@@ -469,5 +475,24 @@ def wrap(
 def training_stack(env: gym.Env, seed: int = 0, **options: Any) -> gym.Env:
     """:func:`wrap`'s training stack with :class:`WrapperConfig` ``options`` (keywords), for
     wrapper hooks that take ``wrapper(env, **kwargs)``, such as rl_zoo3's ``env_wrapper``
-    (``train/zoo/sac.yml``); ``seed`` seeds the design sampler of a design-conditioned stack."""
-    return wrap(env, WrapperConfig.from_dict(options), training=True, rng=np.random.default_rng(seed))
+    (``train/zoo/sac.yml``); ``seed`` seeds the design sampler of a design-conditioned stack.
+
+    rl_zoo3 (SB3's ``make_vec_env``) hands over ``Monitor(gym.make(id))``: that Monitor is lifted
+    above the guards (:func:`wrap`'s ``monitor``), so an episode a guard ends (the cart-pole off
+    its track, a velocity past ``velocity_limit``) is counted, and rl_zoo3's periodic evaluation,
+    which counts the Monitor's episodes, ends.  Beneath it, it would never see that episode end.
+    """
+    monitor = _sb3_monitor(env)
+    if monitor is not None:
+        env = monitor.env
+    config = WrapperConfig.from_dict(options)
+    return wrap(env, config, training=True, rng=np.random.default_rng(seed), monitor=monitor)
+
+
+def _sb3_monitor(env: gym.Env) -> gym.Wrapper | None:
+    """``env`` if it is SB3's ``Monitor`` (stable-baselines3 imported only where installed)."""
+    try:
+        from stable_baselines3.common.monitor import Monitor
+    except ImportError:
+        return None
+    return env if isinstance(env, Monitor) else None

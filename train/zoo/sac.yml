@@ -5,9 +5,10 @@
 #       --conf-file train/zoo/sac.yml --num-threads 1
 # The env_wrapper is train-rl's training stack (features, terminal horizon, unit actions, reward x 0.1,
 # divergence guard); its keywords are WrapperConfig fields, train-rl's wrapper defaults for the env
-# (a --velocity-limit ... given to train-rl overrides them). rl_zoo3's Monitor sits under the
-# wrappers, so its ep_rew_mean is -J of the task; rl_zoo3.enjoy prints the training reward
-# (0.1 x -J); `pendular evaluate --agents logs/sac/pendular-Pendulum-v0_1` scores J itself.
+# (a --velocity-limit ... given to train-rl overrides them). The stack lifts rl_zoo3's Monitor above
+# its guards, so its ep_rew_mean is -J of the task (plus a guard's penalty where one ended the
+# episode) and its periodic evaluation ends on every robot; rl_zoo3.enjoy prints the training
+# reward (0.1 x -J); `pendular evaluate --agents logs/sac/pendular-Pendulum-v0_1` scores J itself.
 pendular/Pendulum-v0: &sac
   n_timesteps: 20000
   policy: 'MlpPolicy'
