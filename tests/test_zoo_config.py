@@ -11,6 +11,8 @@ from __future__ import annotations
 import importlib
 import json
 import signal
+import sys
+import types
 from collections import OrderedDict
 from pathlib import Path
 
@@ -59,6 +61,10 @@ def _zoo_model(algo: str, env_id: str, seed: int):
     n_envs = hp.pop("n_envs", 1)
     if isinstance(hp.get("policy_kwargs"), str):
         hp["policy_kwargs"] = eval(hp["policy_kwargs"])  # rl_zoo3 does this (a trusted file)
+    for key in ("learning_rate", "clip_range", "clip_range_vf"):  # rl_zoo3's _preprocess_schedules
+        if isinstance(hp.get(key), str):
+            _, initial = hp[key].split("_")
+            hp[key] = lambda progress_remaining, v=float(initial): progress_remaining * v  # its linear_schedule
     envs = DummyVecEnv([lambda: wrapper(Monitor(gym.make(env_id)), **kwargs)] * n_envs)
     if hp.get("noise_type") is not None:
         assert hp.pop("noise_type") == "normal"
@@ -81,7 +87,7 @@ def test_every_robot_has_an_entry_that_train_rl_trains_with(algo, env_id, tmp_pa
         if key != "policy_kwargs":
             mine, zoos = getattr(ours, key), getattr(theirs, key)
             if callable(mine):  # SB3's schedules (learning rate, clip range): compare their values
-                mine, zoos = [mine(p) for p in (1.0, 0.5)], [zoos(p) for p in (1.0, 0.5)]
+                mine, zoos = [mine(p) for p in (1.0, 0.5, 0.3)], [zoos(p) for p in (1.0, 0.5, 0.3)]
             assert mine == zoos, key
     a, b = ours.policy.state_dict(), theirs.policy.state_dict()
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
@@ -160,7 +166,12 @@ STACK = "env_wrapper: [pendular.train.rl_wrappers.training_stack]"
         (f"{{n_timesteps: 10, policy: MlpPolicy, {STACK}, normalize: true}}", "'normalize' is an rl_zoo3 option"),
         (f"{{n_timesteps: 10, policy: CnnPolicy, {STACK}}}", "policy must be 'MlpPolicy'"),
         (f"{{n_timesteps: 0, policy: MlpPolicy, {STACK}}}", "n_timesteps must be a positive integer"),
-        (f"{{n_timesteps: 10, policy: MlpPolicy, {STACK}, learning_rate: lin_1e-3}}", "text schedules"),
+        (
+            f"{{n_timesteps: 10, policy: MlpPolicy, {STACK}, learning_rate: exp_1e-3}}",
+            r"learning_rate must be a number or 'lin_<number > 0>', got 'exp_1e-3'",
+        ),
+        (f"{{n_timesteps: 10, policy: MlpPolicy, {STACK}, clip_range: lin_1_0}}", r"got 'lin_1_0'"),
+        (f"{{n_timesteps: 10, policy: MlpPolicy, {STACK}, clip_range_vf: lin_0}}", r"got 'lin_0'"),
         (f"{{n_timesteps: 10, policy: MlpPolicy, {STACK}, policy_kwargs: 'dict(a=nn.ReLU)'}}", "dict(key=literal"),
         (f"{{n_timesteps: 10, policy: MlpPolicy, {STACK}, noise_std: 0.1}}", "noise_std needs a noise_type"),
         ("{n_timesteps: 10, policy: MlpPolicy}", "env_wrapper must be pendular.train.rl_wrappers.training_stack"),
@@ -328,3 +339,47 @@ def test_rl_zoo3s_periodic_evaluation_ends_on_the_cart_pole(tmp_path):
     results = np.load(tmp_path / "evaluations.npz")
     assert results["timesteps"].tolist() == [32, 64] and results["ep_lengths"].shape == (2, 2)
     assert (results["ep_lengths"] < 50).all()  # every evaluated episode ended by the guard
+
+
+@pytest.mark.parametrize(("env", "steps", "scale"), [("pendulum", 400_000, 0.005), ("acrobot", 3_000_000, 0.002)])
+def test_the_ppo_settings_found_with_many_envs_are_the_zoos(env, steps, scale, tmp_path):
+    # bench/RESULTS.md, "PPO with many envs on the native vector env": train-rl's defaults now
+    config = RLConfig(env=env, algo="ppo")
+    assert config.timesteps == steps and config.wrappers.reward_scale == scale
+    hp = config.resolved_hparams
+    assert {k: hp[k] for k in ("n_envs", "n_steps", "batch_size", "learning_rate", "use_sde")} == {
+        "n_envs": 64,
+        "n_steps": 32,
+        "batch_size": 512,
+        "learning_rate": "lin_5e-4",
+        "use_sde": True,
+    }
+    # the schedule SB3 is given: 5e-4 times the progress remaining (rl_zoo3's linear_schedule)
+    model = rl._build_model(
+        RLConfig(env=env, algo="ppo", n_envs=2, hparams={"n_steps": 8, "batch_size": 16}), tmp_path, 0
+    )
+    assert [model.lr_schedule(p) for p in (1.0, 0.5, 0.0)] == [5e-4, 2.5e-4, 0.0]
+    assert model.clip_range(0.5) == 0.2
+
+
+def test_a_zoo_run_with_rl_zoo3s_schedule_objects_loads_without_rl_zoo3(tmp_path, monkeypatch):
+    # rl_zoo3 pickles its own SimpleLinearSchedule for "lin_<v>": a stand-in module here, gone
+    # when the run is loaded (as rl_zoo3 is where it is not installed)
+    standin = types.ModuleType("zoo_schedule_standin")
+    exec(
+        "class Linear:\n    def __init__(self, v):\n        self.v = v\n"
+        "    def __call__(self, p):\n        return p * self.v\n",
+        standin.__dict__,
+    )
+    monkeypatch.setitem(sys.modules, standin.__name__, standin)
+    env_id = "pendular/Pendulum-v0"
+    folder = _zoo_run_folder(tmp_path / "logs", "ppo", env_id, {"reward_scale": 0.005})
+    name = env_id.replace("/", "-")
+    stack = _zoo_stack(env_id, reward_scale=0.005)
+    PPO("MlpPolicy", stack, learning_rate=standin.Linear(5e-4), n_steps=64, seed=5, device="cpu").save(folder / name)
+    monkeypatch.delitem(sys.modules, standin.__name__)
+    with pytest.raises(ModuleNotFoundError):
+        PPO.load(folder / f"{name}.zip", device="cpu")
+    agent = load_agent(folder)  # the run's config.yml says lin_5e-4: the schedule from there
+    assert [agent.model.lr_schedule(p) for p in (1.0, 0.5)] == [5e-4, 2.5e-4]
+    assert np.isfinite(evaluate(agent, env_id).J[0])

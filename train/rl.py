@@ -57,7 +57,7 @@ from .configargs import check_field_types
 from .jsonio import json_default, strict_dumps, write_atomic
 from .rl_wrappers import WrapperConfig, design_space, wrap
 from .rundirs import prepare_dir
-from .zoo import ZOO_ALGOS, zoo_entry
+from .zoo import SCHEDULES, ZOO_ALGOS, linear_schedule, zoo_entry
 
 ALGOS = ZOO_ALGOS
 #: upper bounds of the RLConfig options that multiply what a run writes or evaluates (one
@@ -356,28 +356,9 @@ def _action_noise(kind: Any, std: Any, nu: int) -> Any:
     return kinds[kind](np.zeros(nu), float(std) * np.ones(nu))
 
 
-def linear_schedule(value: Any, name: str) -> Any:
-    """rl_zoo3's spelling of a linearly decaying hyperparameter: ``"lin_3e-4"`` -> a function
-    of SB3's progress_remaining (1 at the start, 0 at the end) giving ``3e-4 * progress``;
-    anything else is returned unchanged."""
-    if not (isinstance(value, str) and value.startswith("lin_")):
-        return value
-    try:
-        start = float(value[len("lin_") :])
-    except ValueError:
-        start = math.nan
-    if not (math.isfinite(start) and start > 0):
-        raise ValueError(f"hparam {name} must be a number or 'lin_<number > 0>', got {value!r}")
-    return functools.partial(_linear, start)
-
-
-def _linear(start: float, progress_remaining: float) -> float:
-    return progress_remaining * start
-
-
 def _build_model(config: RLConfig, run_dir: Path, verbose: int) -> Any:
     envs, hp = _training_envs(config)
-    for name in ("learning_rate", "clip_range"):
+    for name in SCHEDULES:
         if name in hp:
             hp[name] = linear_schedule(hp[name], name)
     cls = _algo_class(config.algo)
@@ -755,12 +736,19 @@ def load_agent(run_dir: str | Path, which: str = "final") -> RLAgent:
             wrappers=WrapperConfig.from_dict(run.entry.wrapper_options),
         )
         path = run.models[which]
+        # rl_zoo3 pickles its own schedule class for "lin_<v>" values: the same schedules from
+        # here, so that the model loads where rl_zoo3 is not installed
+        hp = run.entry.hparams
+        custom = {k: linear_schedule(v, k) for k, v in hp.items() if k in SCHEDULES and isinstance(v, str)}
+        if "learning_rate" in custom:
+            custom["lr_schedule"] = custom["learning_rate"]
     else:
         config = read_run_config(run_dir)
         path = run_dir / files[which]
+        custom = {}
     if not path.is_file():
         raise ValueError(f"{run_dir} has no {path.name} (training unfinished?)")
-    model = _algo_class(config.algo).load(path, device="cpu")
+    model = _algo_class(config.algo).load(path, device="cpu", custom_objects=custom or None)
     name = f"{config.algo}:{run_dir.name}" + ("" if which == "final" else "(best)")
     return RLAgent(model, config, name=name)
 

@@ -13,10 +13,15 @@ settings live in one place.  The part of rl_zoo3's format this package reads:
   [-1, 1] action scale (off-policy algorithms);
 - ``policy_kwargs`` as a mapping, or as rl_zoo3's ``"dict(key=value, ...)"`` text with literal
   values (read with :func:`ast.literal_eval`, never ``eval``);
+- ``learning_rate``, ``clip_range`` and ``clip_range_vf``: a number, or rl_zoo3's linear
+  schedule ``"lin_<v>"`` (:func:`linear_schedule`: ``v`` times SB3's progress remaining, 1 at
+  the start, 0 at the end, as rl_zoo3's ``linear_schedule``);
 - every other key is an SB3 keyword of the algorithm.
 
 Keys of rl_zoo3 that train-rl does not implement (``normalize``, ``frame_stack``, ``callback``,
-schedules written as text, ...) are refused by name rather than silently dropped.
+other text values, ...) are refused by name rather than silently dropped.  rl_zoo3 reads any
+``"<name>_<v>"`` as linear (it splits at the one ``_`` and ignores the name); only ``lin`` is
+read here, and ``v`` must be a finite number > 0.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from __future__ import annotations
 import ast
 import copy
 import functools
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,8 +40,10 @@ ZOO_ALGOS = ("sac", "td3", "ppo")
 TRAINING_STACK = "pendular.train.rl_wrappers.training_stack"
 #: rl_zoo3 keys that train-rl does not implement
 UNSUPPORTED = ("normalize", "frame_stack", "callback", "vec_env_wrapper", "monitor_kwargs", "env_kwargs")
-#: keys whose text values rl_zoo3 turns into schedules or classes (not read here)
-NO_TEXT = ("learning_rate", "clip_range", "clip_range_vf", "replay_buffer_class", "replay_buffer_kwargs")
+#: keys whose text rl_zoo3 reads as a schedule (``"lin_<v>"`` here: :func:`linear_schedule`)
+SCHEDULES = ("learning_rate", "clip_range", "clip_range_vf")
+#: keys whose text values rl_zoo3 turns into classes (not read here)
+NO_TEXT = ("replay_buffer_class", "replay_buffer_kwargs")
 
 
 def zoo_file(algo: str) -> Path:
@@ -103,7 +111,13 @@ def parse_entry(algo: str, env_id: str, values: Any, where: str) -> ZooEntry:
             raise ValueError(f"{where}: {key!r} is an rl_zoo3 option that train-rl does not implement")
     for key in NO_TEXT:
         if isinstance(entry.get(key), str):
-            raise ValueError(f"{where}: {key} {entry[key]!r} must be a number (text schedules are not read here)")
+            raise ValueError(f"{where}: {key} {entry[key]!r}: text values of {key} are not read here")
+    for key in SCHEDULES:
+        if key in entry:
+            try:
+                linear_schedule(entry[key], key)  # checked here; the text stays in hparams (JSON)
+            except ValueError as exc:
+                raise ValueError(f"{where}: {exc}") from None
     steps = entry.pop("n_timesteps", None)
     if isinstance(steps, bool) or not isinstance(steps, (int, float)) or steps < 1 or steps != int(steps):
         raise ValueError(f"{where}: n_timesteps must be a positive integer, got {steps!r}")
@@ -116,6 +130,27 @@ def parse_entry(algo: str, env_id: str, values: Any, where: str) -> ZooEntry:
     if "noise_std" in entry and entry.get("noise_type") is None:
         raise ValueError(f"{where}: noise_std needs a noise_type ('normal' or 'ornstein-uhlenbeck')")
     return ZooEntry(algo=algo, env_id=env_id, n_timesteps=int(steps), wrapper_options=options, hparams=entry)
+
+
+def linear_schedule(value: Any, name: str) -> Any:
+    """rl_zoo3's spelling of a linearly decaying hyperparameter: ``"lin_3e-4"`` -> a function
+    of SB3's progress_remaining (1 at the start, 0 at the end) giving ``3e-4 * progress``, as
+    rl_zoo3's ``linear_schedule``; anything but text is returned unchanged."""
+    if not isinstance(value, str):
+        return value
+    kind, _, number = value.partition("_")
+    try:
+        # one "_" only, as rl_zoo3 splits (float() would take "1_0" as 10)
+        start = float(number) if kind == "lin" and "_" not in number else math.nan
+    except ValueError:
+        start = math.nan
+    if not (math.isfinite(start) and start > 0):
+        raise ValueError(f"hparam {name} must be a number or 'lin_<number > 0>', got {value!r}")
+    return functools.partial(_linear, start)
+
+
+def _linear(start: float, progress_remaining: float) -> float:
+    return progress_remaining * start
 
 
 def _wrapper_options(spec: Any, where: str) -> dict[str, Any]:
