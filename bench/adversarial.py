@@ -439,7 +439,7 @@ def a_long_gradient(tmp: Path, horizons: tuple[int, ...]) -> Outcome:
         s = cd.solve(cd.phi0, None, 0)
         h = 1e-5 * float(cd.phi0[0, 0])
         st = np.concatenate([cd.phi0 + h, cd.phi0 - h])
-        re = cd.solve(st, cd._policy_warm(st, LocalSearch.at(cd.phi0[0], s, 0, 0)), 0, gradient=False)
+        re = cd.solve(st, cd.policy_warm(st, LocalSearch.at(cd.phi0[0], s, 0, 0)), 0, gradient=False)
         rows.append([H, float(s.grad[0, 0]), float((re.cost[0] - re.cost[1]) / (2 * h))])
     print(json.dumps(rows))
     """

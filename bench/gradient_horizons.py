@@ -27,7 +27,7 @@ def row(env: str, horizon: int) -> dict[str, float]:
         out[f"{gradient} s"] = time.perf_counter() - t0
     h = 1e-5 * float(cd.phi0[0, 0])
     stencil = np.concatenate([cd.phi0 + h, cd.phi0 - h])
-    re = cd.solve(stencil, cd._policy_warm(stencil, LocalSearch.at(cd.phi0[0], s, 0, 0)), 0, gradient=False)
+    re = cd.solve(stencil, cd.policy_warm(stencil, LocalSearch.at(cd.phi0[0], s, 0, 0)), 0, gradient=False)
     out["central differences"] = float((re.cost[0] - re.cost[1]) / (2 * h))
     return out
 

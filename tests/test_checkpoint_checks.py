@@ -8,6 +8,7 @@ import torch
 from interrupt import interrupted_run
 from pendular.train.cli import main as cli
 from pendular.train.codesign import CoDesign, CodesignConfig, RunStore, resume
+from pendular.train.codesign.trust_region import NewtonStep
 
 PEND = {"env": "pendulum", "env_kwargs": {"horizon": 20}}
 PAPER = CodesignConfig(**PEND, method="paper", iterations=4)
@@ -21,14 +22,14 @@ def runs(tmp_path_factory):
     mp = pytest.MonkeyPatch()
     try:
         interrupted_run(mp, PAPER, root / "paper", iteration=2)
-        real = CoDesign._newton_iteration
+        real = NewtonStep.search_iteration
 
         def dying(self, search, k, it, coords, t0):
             if it == 3:
                 raise KeyboardInterrupt
             return real(self, search, k, it, coords, t0)
 
-        mp.setattr(CoDesign, "_newton_iteration", dying)
+        mp.setattr(NewtonStep, "search_iteration", dying)
         with pytest.raises(KeyboardInterrupt):
             CoDesign(NEWTON).run(root / "newton", progress=False)
     finally:

@@ -82,7 +82,7 @@ def test_default_gradient_matches_resolved_optimum_at_long_horizons(env, horizon
     # central differences of J* re-solved from the solution's feedback policy at each design
     h = 1e-5 * float(cd.phi0[0, 0])
     stencil = np.concatenate([cd.phi0 + h, cd.phi0 - h])
-    warm = cd._policy_warm(stencil, cdmod.LocalSearch.at(cd.phi0[0], s, 0, 0))
+    warm = cd.policy_warm(stencil, cdmod.LocalSearch.at(cd.phi0[0], s, 0, 0))
     re = cd.solve(stencil, warm, 0, gradient=False)
     assert all(re.converged)
     fd = (re.cost[0] - re.cost[1]) / (2 * h)

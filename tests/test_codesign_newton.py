@@ -9,6 +9,7 @@ import pytest
 from pendular.train import newton
 from pendular.train.cli import main as cli
 from pendular.train.codesign import CoDesign, CodesignConfig, RunStore, resume
+from pendular.train.codesign.trust_region import NewtonStep
 
 PEND = {"env": "pendulum", "env_kwargs": {"horizon": 49}}
 ACRO_AUTHORS = {"env": "acrobot", "env_kwargs": {"preset": "authors-code", "horizon": 49}}
@@ -90,12 +91,12 @@ def test_hessian_equals_second_differences_of_resolved_cost():
 
     search = LocalSearch.at(phi, s, 0, solves=0)
     grad_z = s.grad[0] * coords.dphi_dz(phi)
-    hess = cd._hessian(phi, grad_z, search, coords, 0)
+    hess = NewtonStep(cd).hessian(phi, grad_z, search, coords, 0)
     z, j0 = coords.to_z(phi), float(s.cost[0])
 
     def second(h):  # central second difference of re-solved J*, error O(h^2)
         stencil = np.array([coords.to_phi(z + h), coords.to_phi(z - h)])
-        jp, jm = cd.solve(stencil, cd._policy_warm(stencil, search), 0, gradient=False).cost
+        jp, jm = cd.solve(stencil, cd.policy_warm(stencil, search), 0, gradient=False).cost
         return (jp - 2 * j0 + jm) / h**2
 
     # Richardson extrapolation of two steps: the reference, accurate to about 1e-5 here (61.9517)
@@ -161,7 +162,7 @@ def test_continuing_a_converged_run_does_not_move_the_design():
 def test_newton_resume_after_interruption_gives_the_same_result(tmp_path, monkeypatch):
     config = CodesignConfig(**ACRO_AUTHORS)
     full = CoDesign(config).run(tmp_path / "full", progress=False)
-    real = CoDesign._newton_iteration
+    real = NewtonStep.search_iteration
 
     def dying(self, search, k, it, coords, t0):
         if it == 1:
@@ -169,10 +170,10 @@ def test_newton_resume_after_interruption_gives_the_same_result(tmp_path, monkey
         return real(self, search, k, it, coords, t0)
 
     out = tmp_path / "cut"
-    monkeypatch.setattr(CoDesign, "_newton_iteration", dying)
+    monkeypatch.setattr(NewtonStep, "search_iteration", dying)
     with pytest.raises(KeyboardInterrupt):
         CoDesign(config).run(out, progress=False)
-    monkeypatch.setattr(CoDesign, "_newton_iteration", real)
+    monkeypatch.setattr(NewtonStep, "search_iteration", real)
     assert len(RunStore(out).read_history()) == 1
     _, resumed = resume(out, progress=False)
     assert resumed.final_cost == full.final_cost and resumed.final_design == full.final_design
@@ -271,7 +272,7 @@ def test_newton_resume_at_every_iteration_is_bit_for_bit_the_uninterrupted_run(t
     rows = _without_timing(RunStore(tmp_path / "full").read_history())
     assert full["stop_reason"] == "converged" and len(rows) >= 8
     assert {r["radius"] for r in rows} == {1.0, 2.0}  # the radius grows after the first step
-    real = CoDesign._newton_iteration
+    real = NewtonStep.search_iteration
     for cut in range(1, len(rows)):
 
         def dying(self, search, k, it, coords, t0, cut=cut):
@@ -280,10 +281,10 @@ def test_newton_resume_at_every_iteration_is_bit_for_bit_the_uninterrupted_run(t
             return real(self, search, k, it, coords, t0)
 
         out = tmp_path / f"cut{cut}"
-        monkeypatch.setattr(CoDesign, "_newton_iteration", dying)
+        monkeypatch.setattr(NewtonStep, "search_iteration", dying)
         with pytest.raises(KeyboardInterrupt):
             CoDesign(config).run(out, progress=False)
-        monkeypatch.setattr(CoDesign, "_newton_iteration", real)
+        monkeypatch.setattr(NewtonStep, "search_iteration", real)
         assert len(RunStore(out).read_history()) == cut
         resume(out, progress=False)
         assert _without_timing(RunStore(out).read_history()) == rows, cut
@@ -400,10 +401,11 @@ def test_basin_check_adopts_a_lower_control_basin_at_a_converged_design():
     bad = cd.solve(cd.phi0, np.zeros((1, cd.base.horizon, 1)), 0)
     assert float(bad.cost[0]) == pytest.approx(4780.06, abs=0.01)
     search = LocalSearch.at(cd.phi0[0], bad, 0, solves=1)
-    line = cd._newton_iteration(search, 0, 0, coords, time.perf_counter())
+    step = NewtonStep(cd)  # not begun: its basin check is the iteration's own (not the axis sweep's)
+    line = step.search_iteration(search, 0, 0, coords, time.perf_counter())
     assert line["event"].startswith("basin check") and not search.done
     assert search.cost == pytest.approx(1470.9672, abs=1e-3) and search.phi == cd.phi0[0].tolist()
-    line = cd._newton_iteration(search, 0, 1, coords, time.perf_counter())
+    line = step.search_iteration(search, 0, 1, coords, time.perf_counter())
     assert line["event"] == "converged" and search.stop_reason == "converged" and search.solves == 2
 
 

@@ -8,6 +8,7 @@ import pytest
 from pendular.train import newton
 from pendular.train.cli import main as cli
 from pendular.train.codesign import CoDesign, CodesignConfig, RunStore, resume
+from pendular.train.codesign.trust_region import NewtonStep
 
 #: the pendulum, every parameter free, swung up from (0.5, -1): the local method alone stops in the
 #: corner m = 0.05, l = 0.1 (J* 360.699, a true local minimum); the best basin is at l = 0.863
@@ -78,7 +79,7 @@ def test_a_sweep_that_finds_nothing_changes_nothing():
 def test_resume_after_interruption_in_the_restarted_run_gives_the_same_result(tmp_path, monkeypatch, two_basins):
     _, full = two_basins
     restart_at = full.sweep["history"][0]["iteration"]
-    real = CoDesign._newton_iteration
+    real = NewtonStep.search_iteration
 
     def dying(self, search, k, it, coords, t0):  # noqa: ANN001, ANN202
         if it == restart_at + 2:
@@ -86,10 +87,10 @@ def test_resume_after_interruption_in_the_restarted_run_gives_the_same_result(tm
         return real(self, search, k, it, coords, t0)
 
     out = tmp_path / "cut"
-    monkeypatch.setattr(CoDesign, "_newton_iteration", dying)
+    monkeypatch.setattr(NewtonStep, "search_iteration", dying)
     with pytest.raises(KeyboardInterrupt):
         CoDesign(CodesignConfig(**TWO_BASINS)).run(out, progress=False)
-    monkeypatch.setattr(CoDesign, "_newton_iteration", real)
+    monkeypatch.setattr(NewtonStep, "search_iteration", real)
     assert len(RunStore(out).read_history()) == restart_at + 2
     _, resumed = resume(out, progress=False)
     assert resumed.final_cost == full.final_cost and resumed.final_design == full.final_design
@@ -132,15 +133,17 @@ def test_bad_sweep_points_exit_2_before_writing(tmp_path, capsys, args, message)
 
 def test_race_stops_only_designs_that_cannot_get_below_the_target():
     from pendular.train.codesign import RACE_ITERATIONS
+    from pendular.train.codesign.axis_sweep import AxisSweep
 
     cd = CoDesign(CodesignConfig(env="acrobot", env_kwargs={"preset": "authors-code", "horizon": 49}))
     phi = cd.phi0 * np.array([[1.0], [1.6], [2.4]])
     warm = np.zeros((3, cd.base.horizon, cd.twin.nu))
     # a target nothing reaches: every design is given up on after the first pass
-    low = cd._race(phi, warm, target=-np.inf)
+    sweep = AxisSweep(cd)
+    low = sweep.race(phi, warm, target=-np.inf)
     assert max(low.solver_iterations) <= RACE_ITERATIONS
     # a target every design is below: each goes on to convergence, as one full solve would
-    high = cd._race(phi, warm, target=np.inf)
+    high = sweep.race(phi, warm, target=np.inf)
     assert all(high.converged) and max(high.solver_iterations) > RACE_ITERATIONS
     full = cd.solve(phi, warm, 0, warm_as_start=True, gradient=False)
     assert all(full.converged)

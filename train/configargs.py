@@ -310,11 +310,21 @@ def add_config_options(
     seen = {} if _seen is None else _seen
     docs = field_docs(cls)
     hints = typing.get_type_hints(cls)
-    group = parser.add_argument_group(title or f"{cls.__name__} (saved in the run's config.json)")
+    groups: dict[type, Any] = {}
     options: list[ConfigOption] = []
     for f in dataclasses.fields(cls):
         if f.name in skip or not f.init or f.name.startswith("_"):
             continue
+        # a field declared by a dataclass base (a group of options, e.g. one method's) is listed
+        # under that base's name and docstring
+        owner = _declaring_class(cls, f.name)
+        if owner not in groups:
+            groups[owner] = parser.add_argument_group(
+                title or f"{cls.__name__} (saved in the run's config.json)"
+                if owner is cls or not owner.__doc__
+                else f"{owner.__name__}: {_plain(inspect.cleandoc(owner.__doc__)).rstrip('.')}"
+            )
+        group = groups[owner]
         tp, optional = _strip_optional(hints[f.name])
         path = (*_path, f.name)
         if dataclasses.is_dataclass(tp) and isinstance(tp, type):
@@ -369,6 +379,14 @@ def add_config_options(
             group.add_argument(old_flag, action=DeprecatedAlias, new=flag, help=argparse.SUPPRESS, **alias)
         options.append(ConfigOption(path=path, flag=flag, dest=dest))
     return options
+
+
+def _declaring_class(cls: type, name: str) -> type:
+    """The first class of ``cls``'s dataclass bases (most basic first) that declares field ``name``."""
+    for klass in reversed(cls.__mro__):
+        if dataclasses.is_dataclass(klass) and name in klass.__dict__.get("__annotations__", {}):
+            return klass
+    return cls
 
 
 def _loose_json(text: str) -> Any:

@@ -1,4 +1,5 @@
-"""Figures of a co-design run (paper Figures 6, 9-15) and of an RL run, drawn with matplotlib's OO API.
+"""Figures of a co-design run (paper Figures 6, 9-15; :func:`write_figures` writes a run's) and of
+an RL run, drawn with matplotlib's OO API.
 
 No pyplot and no backend selection: ``Figure.savefig`` works headless without
 touching global matplotlib state.
@@ -6,15 +7,19 @@ touching global matplotlib state.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from pendular_envs import Robot
 from pendular_envs.optional import missing_dependency
+
+if TYPE_CHECKING:
+    from .codesign import CoDesign, CodesignResult, Solve
 
 
 def axis_label(name: str, units: Mapping[str, str] | None) -> str:
@@ -316,3 +321,68 @@ def plot_global(
     ax.grid(alpha=0.3)
     fig.savefig(path)
     return path
+
+
+# ---------------------------------------------------------------------------------------------
+# A co-design run's figures
+# ---------------------------------------------------------------------------------------------
+def write_figures(cd: CoDesign, result: CodesignResult, out: str | Path, gif: bool = True) -> list[Path]:
+    """Cost and design curves, initial/final poses, global check and a GIF of the final design."""
+    from .codesign.environment import make_env
+
+    out = Path(out)
+    robot = cd.base.robot
+    label = f"{robot.name}, {cd.config.controller}, {cd.config.constraint} constraint"
+    units = design_units(robot.design_cls)
+    paths = [
+        plot_cost(result.history, out / "cost.png", f"co-design cost ({label})"),
+        plot_design(result.history, out / "design.png", f"design ({label})", start=result.best_start, units=units),
+    ]
+    design_cls = robot.design_cls
+    init_design = design_cls(**result.starts[0]["initial_design"])
+    final_design = design_cls(**result.final_design)
+    first = [h for h in result.history if h["start"] == 0 and h["iteration"] == 0][0]
+    init = _plan(cd, first)
+    end = cd.base.system.horizon * cd.base.dt
+    poses = [
+        PosePanel("start pose", cd.base.system.start, init_design, time=0.0, cost=0.0),
+        PosePanel(
+            "initial design, final pose",
+            init.states[0][-1],
+            init_design,
+            end,
+            init.controls[0][-1],
+            result.initial_cost,
+        ),
+        PosePanel(
+            "co-designed, final pose",
+            result.final_states[-1],
+            final_design,
+            end,
+            result.final_controls[-1],
+            result.final_cost,
+        ),
+    ]
+    paths.append(plot_poses(robot, poses, cd.base.system.target, out / "poses.png", label))
+    if result.global_check is not None:
+        paths.append(plot_global(result.global_check, result.history, cd.space.free_names, out / "global.png", units))
+    if gif:
+        try:
+            from pendular_envs.rendering import save_gif
+
+            env = make_env(cd.env_id, cd.config.env_kwargs, render_mode="rgb_array")
+            env.reset(options={"design": result.final_design})
+            frames = [np.asarray(env.render())]
+            for u in result.final_controls:
+                env.step(u)
+                frames.append(np.asarray(env.render()))
+            env.close()
+            paths.append(save_gif(frames, out / "final.gif", fps=env.metadata["render_fps"]))
+        except ImportError as exc:  # rendering is optional (pygame)
+            print(f"skipping the GIF: {exc}", file=sys.stderr)
+    return paths
+
+
+def _plan(cd: CoDesign, first: dict[str, Any]) -> Solve:
+    """The initial design's solution (recomputed from the saved first solve)."""
+    return cd.solve(np.array([first["free"]]), None, 0)

@@ -236,7 +236,7 @@ class Evaluator:
     def __call__(self, row: np.ndarray, warm: Any = None) -> ActuatorEvaluation:
         """Score ``row``; ``warm``: initial controls ``(1, H, nu)``, or a previous evaluation whose
         policy is rolled out at this design in closed loop (as the default co-design's warm start,
-        ``CoDesign._policy_warm``: its open-loop controls replayed at another design or limit
+        ``CoDesign.policy_warm``: its open-loop controls replayed at another design or limit
         drift into another basin, on the cart-pole +1850 on F for a 0.5 % change of the limit)."""
         cd, k = self.cd, self.space.k
         tau = row[k:]

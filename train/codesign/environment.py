@@ -1,0 +1,42 @@
+"""The env and the control optimizer of a co-design run, built from the config's names."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+
+import pendular_envs
+
+CONTROLLERS = ("ilqr", "mppi")
+
+
+def robot_of(env_id: str, env_kwargs: dict[str, Any]) -> pendular_envs.Robot:
+    """The robot of the env ``env_id`` made with ``env_kwargs``."""
+    return pendular_envs.unwrap(make_env(env_id, env_kwargs)).robot
+
+
+def make_env(env: str, env_kwargs: dict[str, Any] | None = None, **extra: Any) -> gym.Env:
+    """``gym.make`` with a short name or id; bad keywords become a ``ValueError``."""
+    env_id = pendular_envs.resolve_env_id(env)
+    kwargs = dict(env_kwargs or {}, **extra)
+    try:
+        made = gym.make(env_id, **kwargs)
+    except TypeError as exc:
+        raise ValueError(f"bad env_kwargs for {env_id}: {exc}") from None
+    pendular_envs.unwrap(made, "co-design")
+    return made
+
+
+def make_controller(name: str, env: gym.Env, kwargs: dict[str, Any], seed: int | None = None) -> Any:
+    """Build the control optimizer ``name`` for ``env``."""
+    from pendular.agents import ILQR, MPPI
+
+    try:
+        if name == "ilqr":
+            return ILQR(env, **kwargs)
+        if name == "mppi":
+            return MPPI(env, seed=seed, **kwargs)
+    except TypeError as exc:
+        raise ValueError(f"bad controller_kwargs for {name}: {exc}") from None
+    raise ValueError(f"controller must be one of {list(CONTROLLERS)}, got {name!r}")
