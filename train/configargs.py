@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import ast
 import dataclasses
+import functools
 import inspect
 import json
 import math
@@ -220,7 +221,7 @@ def check_field_types(cls: type, values: Mapping[str, Any], where: str = "") -> 
     object, ``X | None`` also ``null``; a nested config dataclass is checked field by field.
     Every value is also checked by :func:`check_json_value`. Unknown keys are left to the
     caller (each config names its known fields)."""
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     for f in dataclasses.fields(cls):
         if f.name not in values:
             continue
@@ -233,6 +234,12 @@ def check_field_types(cls: type, values: Mapping[str, Any], where: str = "") -> 
             raise ValueError(f"{name} must be {_expected(hints[f.name])}, got {_short(value)} ({type(value).__name__})")
         if dataclasses.is_dataclass(inner) and isinstance(value, dict):
             check_field_types(inner, value, f"{name}.")  # type: ignore[arg-type]
+
+
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    """``typing.get_type_hints(cls)``, evaluated once per class (every config check reads it)."""
+    return typing.get_type_hints(cls)
 
 
 def _json_of(kind: type, example: str) -> Callable[[str], Any]:
@@ -309,7 +316,7 @@ def add_config_options(
     suggestions = dict(suggestions or {})
     seen = {} if _seen is None else _seen
     docs = field_docs(cls)
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     groups: dict[type, Any] = {}
     options: list[ConfigOption] = []
     for f in dataclasses.fields(cls):

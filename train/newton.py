@@ -31,6 +31,7 @@ this package); the control solves live in :mod:`train.codesign`.
 
 from __future__ import annotations
 
+import functools
 import itertools
 from dataclasses import dataclass
 
@@ -66,11 +67,12 @@ class Coordinates:
         upper = np.asarray(upper, dtype=np.float64)
         return cls(lower, upper, (lower > 0) & (upper / np.where(lower > 0, lower, 1.0) > 10))
 
-    @property
+    # computed once per box (read by every to_phi and trust-region step; never written)
+    @functools.cached_property
     def z_lower(self) -> np.ndarray:
         return self.to_z(self.lower)
 
-    @property
+    @functools.cached_property
     def z_upper(self) -> np.ndarray:
         return self.to_z(self.upper)
 

@@ -120,7 +120,8 @@ class AxisSweep:
         grids = [np.linspace(coords.z_lower[i], coords.z_upper[i], n) for i in range(k)]
 
         def same(point: np.ndarray) -> bool:  # the search's design (a bound's value to rounding)
-            return bool(np.allclose(point, phi, rtol=1e-12, atol=0.0))
+            # np.allclose(point, phi, rtol=1e-12, atol=0) for finite values, without its overhead
+            return bool((np.abs(point - phi) <= 1e-12 * np.abs(phi)).all())
 
         points, where = [], []
         for i in range(k):

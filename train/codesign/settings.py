@@ -37,7 +37,7 @@ SWEEP_POINTS = 8
 VERTEX_PROBE_MAX_DIM = 6
 #: at most this many restarts of the local method from a better point of the sweep
 SWEEP_RESTARTS = 8
-#: iLQR iterations between the sweep's race checks (:meth:`CoDesign._race`)
+#: iLQR iterations between the sweep's race checks (:meth:`train.codesign.axis_sweep.AxisSweep.race`)
 RACE_ITERATIONS = 10
 #: upper bounds of the options that multiply a run's memory (each row of a batched solve holds
 #: its (horizon, ...) arrays; ``iterations`` grow the history kept in the checkpoint), checked by

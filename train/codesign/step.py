@@ -19,6 +19,7 @@ and arithmetic, as an algorithm's ``train()`` under stable-baselines3's ``learn(
 
 from __future__ import annotations
 
+import abc
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
@@ -33,7 +34,7 @@ if TYPE_CHECKING:
     from .problem import CoDesign
 
 
-class Step:
+class Step(abc.ABC):
     """One co-design method bound to a :class:`~train.codesign.problem.CoDesign`."""
 
     #: the method's name (``CodesignConfig.method``)
@@ -64,44 +65,47 @@ class Step:
 
     @classmethod
     def check(cls, config: CodesignConfig) -> None:
-        """``ValueError`` for what the resolved ``config`` cannot run, before anything is written."""
+        """``ValueError`` for what the resolved ``config`` cannot run, before anything is written
+        (none by default)."""
+        return None
 
     # ---- the run --------------------------------------------------------------------------------
     #: wall time of the run before it was interrupted (set by :meth:`begin` where it is carried)
     wall_before: float = 0.0
 
+    @abc.abstractmethod
     def begin(self, checkpoint: Checkpoint | None, history: list[dict[str, Any]]) -> int:
         """Start afresh (``checkpoint`` ``None``) or continue from ``checkpoint`` (its ``history``
         restored); return the iteration to run next."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def total(self) -> int:
         """Iterations the progress bar counts to (it may grow after a :meth:`probe`)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def finished(self, iteration: int) -> bool:
         """Whether the iterations are over before ``iteration`` runs."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def iterate(self, iteration: int) -> list[dict[str, Any]]:
         """Run one outer iteration; its history lines (one per start that ran)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def checkpoint(self, next_iteration: int, history: list[dict[str, Any]], wall: float) -> Checkpoint | None:
         """The state to save after an iteration or a probe (``None``: nothing to save now)."""
-        raise NotImplementedError
 
     def probe(self, iteration: int) -> str | None:
         """After the iterations: a global check that may continue the run (then the progress
         bar's text of its outcome), or ``None`` when the run is over."""
         return None
 
+    @abc.abstractmethod
     def result(self, history: list[dict[str, Any]], wall: float) -> CodesignResult:
-        raise NotImplementedError
+        """The run's outcome from its ``history`` and its wall time (``result.json``)."""
 
+    @abc.abstractmethod
     def postfix(self, line: dict[str, Any]) -> str:
         """The progress bar's text of an iteration's first history line."""
-        raise NotImplementedError
 
 
 def format_number(value: Any, spec: str) -> str:

@@ -143,8 +143,6 @@ class NewtonStep(Step):
 
     def initial_searches(self, screen: dict[str, Any] | None) -> list[LocalSearch]:
         """Cold solves at the starts (one batch)."""
-        c = self.config
-        assert c.starts is not None
         out = []
         first = self.cd.solve(self.cd.phi0, None, 0)
         for k in range(self.cd.phi0.shape[0]):
