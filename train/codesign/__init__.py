@@ -47,7 +47,6 @@ The package, one module per concept:
 from __future__ import annotations
 
 from ..plots import write_figures
-from .driver import log_iteration, tensorboard_writer
 from .environment import CONTROLLERS, make_controller, make_env
 from .probes import global_check
 from .problem import CoDesign, codesign, resume
@@ -103,11 +102,9 @@ __all__ = [
     "codesign",
     "format_number",
     "global_check",
-    "log_iteration",
     "make_controller",
     "make_env",
     "package_versions",
     "resume",
-    "tensorboard_writer",
     "write_figures",
 ]
