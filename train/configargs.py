@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import ast
 import dataclasses
+import functools
 import inspect
 import json
 import math
@@ -220,7 +221,7 @@ def check_field_types(cls: type, values: Mapping[str, Any], where: str = "") -> 
     object, ``X | None`` also ``null``; a nested config dataclass is checked field by field.
     Every value is also checked by :func:`check_json_value`. Unknown keys are left to the
     caller (each config names its known fields)."""
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     for f in dataclasses.fields(cls):
         if f.name not in values:
             continue
@@ -233,6 +234,12 @@ def check_field_types(cls: type, values: Mapping[str, Any], where: str = "") -> 
             raise ValueError(f"{name} must be {_expected(hints[f.name])}, got {_short(value)} ({type(value).__name__})")
         if dataclasses.is_dataclass(inner) and isinstance(value, dict):
             check_field_types(inner, value, f"{name}.")  # type: ignore[arg-type]
+
+
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    """``typing.get_type_hints(cls)``, evaluated once per class (every config check reads it)."""
+    return typing.get_type_hints(cls)
 
 
 def _json_of(kind: type, example: str) -> Callable[[str], Any]:
@@ -309,12 +316,22 @@ def add_config_options(
     suggestions = dict(suggestions or {})
     seen = {} if _seen is None else _seen
     docs = field_docs(cls)
-    hints = typing.get_type_hints(cls)
-    group = parser.add_argument_group(title or f"{cls.__name__} (saved in the run's config.json)")
+    hints = _type_hints(cls)
+    groups: dict[type, Any] = {}
     options: list[ConfigOption] = []
     for f in dataclasses.fields(cls):
         if f.name in skip or not f.init or f.name.startswith("_"):
             continue
+        # a field declared by a dataclass base (a group of options, e.g. one method's) is listed
+        # under that base's name and docstring
+        owner = _declaring_class(cls, f.name)
+        if owner not in groups:
+            groups[owner] = parser.add_argument_group(
+                title or f"{cls.__name__} (saved in the run's config.json)"
+                if owner is cls or not owner.__doc__
+                else f"{owner.__name__}: {_plain(inspect.cleandoc(owner.__doc__)).rstrip('.')}"
+            )
+        group = groups[owner]
         tp, optional = _strip_optional(hints[f.name])
         path = (*_path, f.name)
         if dataclasses.is_dataclass(tp) and isinstance(tp, type):
@@ -369,6 +386,14 @@ def add_config_options(
             group.add_argument(old_flag, action=DeprecatedAlias, new=flag, help=argparse.SUPPRESS, **alias)
         options.append(ConfigOption(path=path, flag=flag, dest=dest))
     return options
+
+
+def _declaring_class(cls: type, name: str) -> type:
+    """The first class of ``cls``'s dataclass bases (most basic first) that declares field ``name``."""
+    for klass in reversed(cls.__mro__):
+        if dataclasses.is_dataclass(klass) and name in klass.__dict__.get("__annotations__", {}):
+            return klass
+    return cls
 
 
 def _loose_json(text: str) -> Any:
