@@ -74,16 +74,14 @@ def rollout_source(code: StepCode) -> str:
         lines += [f"        u{j} = u{j} + k{j}_{i} * (x{i} - xb{i})" for i in range(nx)]
         lines.append("        if lo is not None:")
         lines.append(f"            u{j} = min(max(u{j}, lo[{j}]), hi[{j}])")
-    tail = "\n".join(
-        [
-            f"total += {code.stage}",
-            f"controls += {us}",
-            f"{xs} = {_tup(list(code.next_state))}",
-            f"states += {xs}",
-        ]
-    )
-    lines += reuse_names(list(code.body), tail, indent="        ")
-    lines += reuse_names(list(code.final_body), f"total += {code.final}\nreturn total, states, controls")
+    step = reuse_names(code.body, (code.stage, *code.next_state), indent="        ")
+    lines += step.lines
+    lines.append(f"        total += {step.python(code.stage)}")
+    lines.append(f"        controls += {us}")
+    lines.append(f"        {xs} = {_tup([step.python(e) for e in code.next_state])}")
+    lines.append(f"        states += {xs}")
+    final = reuse_names(code.final_body, (code.final,))
+    lines += final.lines + [f"    total += {final.python(code.final)}", "    return total, states, controls"]
     return "\n".join(lines + [""])
 
 

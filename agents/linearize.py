@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from pendular_envs.ckernels import PRELUDE, c_expression, c_statements, pointers
+from pendular_envs.ir import Assign
 from pendular_envs.kernels import DesignValues, Kernels, StepCode, kernels
 
 DTYPE = torch.float64
@@ -167,19 +168,19 @@ def _forward(kern: Kernels, h: tuple[Any, ...], states: np.ndarray, controls: np
     )
 
 
-def _values_and_tangents(statements: tuple[str, ...], tangents: frozenset[str]) -> tuple[list[str], list[str]]:
+def _values_and_tangents(statements: tuple[Assign, ...], tangents: frozenset[str]) -> tuple[list[Assign], list[Assign]]:
     """``statements`` of a traced JVP split into those of values and those of tangents (in order:
     a value never reads a tangent, so the values can all come first)."""
-    values: list[str] = []
-    derivatives: list[str] = []
+    values: list[Assign] = []
+    derivatives: list[Assign] = []
     for statement in statements:
-        (derivatives if statement.split(" = ", 1)[0] in tangents else values).append(statement)
+        (derivatives if statement.target in tangents else values).append(statement)
     return values, derivatives
 
 
-def _per_direction(statements: list[str], seeds: frozenset[str]) -> list[str]:
+def _per_direction(statements: list[Assign], seeds: frozenset[str]) -> list[str]:
     """Tangent ``statements`` as C scalars of one direction ``k`` (the seeds indexed ``[k]``)."""
-    return [f"const double {t} = {c_expression(e, seeds)};" for t, e in (st.split(" = ", 1) for st in statements)]
+    return [f"const double {st.target} = {c_expression(st.value, seeds)};" for st in statements]
 
 
 def jvp_c_source(code: StepCode) -> str:

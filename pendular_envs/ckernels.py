@@ -5,10 +5,10 @@ The traced kernels run the physics as straight-line Python; a planner's inner lo
 of 49 steps, a Riccati pass of 49 steps of 5 x 5 matrices) still pay the interpreter per
 operation.  This module turns the same trace into C:
 
-* :func:`c_statements` translates the traced statements (:class:`~pendular_envs.kernels.StepCode`:
-  ``"name = expr"`` over ``+ - * /``, unary minus, ``sin``, ``cos``, ``ramp``) into C
-  declarations, operation for operation: C's precedence of these operators is Python's, and
-  no operation is rewritten;
+* :func:`c_statements` (the C printer, :mod:`pendular_envs.cprint`) prints the traced
+  statements (:class:`~pendular_envs.kernels.StepCode`: nodes of :mod:`pendular_envs.ir` over
+  ``+ - * /``, unary minus, ``sin``, ``cos``, ``ramp``) as C declarations, operation for
+  operation, as the Python printer prints them;
 * :func:`library` compiles a C source (a caller's template around those statements, or a fixed
   routine such as the iLQR's backward pass) into a shared library in the cache directory and
   loads it; the library's file name is a hash of the source, the compiler and its flags, so a
@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from . import kernel_cache
+from .cprint import c_expression, c_statements
 
 #: compiler flags: IEEE arithmetic as Python's (no contraction into fused multiply-adds, no
 #: fast-math); -O3 rather than -O2: the linearization 1.6-2.3x faster (its loops over the directions
@@ -210,35 +211,6 @@ def clear_cache() -> kernel_cache.CacheContents:
         removed = kernel_cache.clear(cache_dir())
         _LIBRARIES.clear()
     return removed
-
-
-_IDENTIFIER = re.compile(r"[A-Za-z_]\w*")
-_INTEGER = re.compile(r"\((-?\d+)\)")
-
-
-def c_statements(statements: tuple[str, ...] | list[str], arrays: frozenset[str] = frozenset()) -> list[str]:
-    """The traced ``"name = expr"`` statements as C declarations ``const double name = expr;``.
-
-    ``arrays``: names of tangents (:meth:`~pendular_envs.kernels.Kernels.step_cost_jvp`'s, all
-    directions at once): a statement assigning one becomes a loop over the directions ``k < ND``
-    (the C source defines ``ND``), and every tangent it reads is indexed ``[k]``.
-    """
-    out = []
-    for statement in statements:
-        target, expr = statement.split(" = ", 1)
-        if target in arrays:
-            indexed = c_expression(expr, arrays)
-            out.append(f"double {target}[ND]; for (int k = 0; k < ND; k++) {target}[k] = {indexed};")
-        else:
-            out.append(f"const double {target} = {c_expression(expr)};")
-    return out
-
-
-def c_expression(expr: str, arrays: frozenset[str] = frozenset(), index: str = "k") -> str:
-    """A traced expression in C: an integer constant as the double Python makes of it in mixed
-    arithmetic, tangents (``arrays``) indexed by ``index``."""
-    expr = _INTEGER.sub(r"(\1.0)", expr)
-    return _IDENTIFIER.sub(lambda mt: f"{mt.group(0)}[{index}]" if mt.group(0) in arrays else mt.group(0), expr)
 
 
 def pointers(arrays: tuple[np.ndarray | None, ...], keep: list[np.ndarray]) -> list[int | None]:

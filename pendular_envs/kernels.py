@@ -6,7 +6,7 @@ tuples, a type dispatch for ``sin``/``cos``, and (for batched designs) arithmeti
 on design-only quantities such as ``m2 l1 lc2`` redone at every stage of every
 step.  Planners evaluate the same step millions of times, so this module traces
 the system's own ``step``, ``stage_cost`` and ``final_cost`` once, with symbolic
-inputs, and emits Python source for them:
+inputs, and prints Python source for them:
 
 * ``hoist(p0, p1, ...)``: every intermediate that depends on the design only
   (lumped parameters), computed once per design;
@@ -31,7 +31,17 @@ constant Hessians by second-order forward-mode AD; :func:`bounded_cost_hessians`
 same for such a cost plus the state bounds' penalty (a constant part and a diagonal that
 depends on which components are past their bounds).
 
-Nothing is rewritten algebraically: the emitted code performs the traced
+The layer, one concept per module: :mod:`~pendular_envs.tape` records the trace as nodes
+(one operation each) of the intermediate form :mod:`~pendular_envs.ir` (expressions and
+straight-line statements); :mod:`~pendular_envs.tangents` adds the forward-mode derivatives'
+statements; one printer per target prints the same nodes, :mod:`~pendular_envs.pyprint` as Python
+(here, and the Python templates) and :mod:`~pendular_envs.cprint` as C (the C templates through
+:mod:`~pendular_envs.ckernels`); :mod:`~pendular_envs.cost_hessians` reads the costs' nodes for
+constant Hessians.  No printer reads generated text: dependency walks
+(:func:`~pendular_envs.ir.statements_for`, :meth:`~pendular_envs.tape.Tape.needed`) and the
+register allocation (:func:`~pendular_envs.pyprint.reuse_names`) work on the nodes.
+
+Nothing is rewritten algebraically: the printed code performs the traced
 operations in the traced order, with the traced constants (``repr`` round-trips
 floats exactly), and only (a) evaluates design-only operations up front,
 (b) evaluates each repeated identical operation once, (c) drops operations
@@ -40,8 +50,8 @@ whose results are unused and the identities ``x - 0.0``, ``1.0 * x``, ``x / 1.0`
 that NumPy recycles buffers instead of keeping every intermediate alive.  So a
 kernel returns bit-for-bit what the generic functions return, for Python floats,
 NumPy arrays and torch tensors alike (the namespace of ``sin``/``cos`` is chosen
-per kernel: ``math``, ``numpy`` or ``torch``).  The physics stays written once; a
-kernel is a faster way to run it.
+per kernel: ``math``, ``numpy`` or ``torch``), and a compiled (C) kernel the bits of
+the Python-float kernel.  The physics stays written once; a kernel is a faster way to run it.
 
 A system whose functions use anything but ``+ - * /``, unary minus, ``sin``, ``cos``
 and ``ramp`` (the positive part, :func:`pendular_envs.physics.ramp`, which the state
@@ -52,9 +62,7 @@ returns ``None``, and callers keep the generic functions (the same results, slow
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import re
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -62,14 +70,14 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .physics import bound_penalty_curvature
+from .cost_hessians import BoundedCostHessians, bounded_cost_hessians, constant_cost_hessians
+from .ir import Assign, Expr, statements_for
+from .pyprint import python, reuse_names, tup
+from .tangents import tangent_of, tangent_statements
+from .tape import DESIGN, STATE, Symbol, Tape, TraceError, expr
 
-#: dependency levels of a traced value: the design only, or the state/control too
-_DESIGN, _STATE = 1, 2
-
-
-class TraceError(TypeError):
-    """The system's functions did something a trace cannot record."""
+# the tracer's names as this module had them (tests and callers use these)
+_DESIGN, _STATE, _Tape, _Var = DESIGN, STATE, Tape, Symbol
 
 
 class UntraceableWarning(UserWarning):
@@ -116,271 +124,19 @@ def _warn_untraceable(what: str, reason: str) -> None:
     )
 
 
-class _Var:
-    """A symbolic scalar: a name in the emitted code and its dependency level."""
-
-    __slots__ = ("tape", "name", "level")
-
-    def __init__(self, tape: _Tape, name: str, level: int) -> None:
-        self.tape = tape
-        self.name = name
-        self.level = level
-
-    # arithmetic records an operation (``other`` may be a Python number)
-    def __add__(self, other: Any) -> _Var:
-        return self.tape.binary("+", self, other)
-
-    def __radd__(self, other: Any) -> _Var:
-        return self.tape.binary("+", other, self)
-
-    def __sub__(self, other: Any) -> _Var:
-        return self.tape.binary("-", self, other)
-
-    def __rsub__(self, other: Any) -> _Var:
-        return self.tape.binary("-", other, self)
-
-    def __mul__(self, other: Any) -> _Var:
-        return self.tape.binary("*", self, other)
-
-    def __rmul__(self, other: Any) -> _Var:
-        return self.tape.binary("*", other, self)
-
-    def __truediv__(self, other: Any) -> _Var:
-        return self.tape.binary("/", self, other)
-
-    def __rtruediv__(self, other: Any) -> _Var:
-        return self.tape.binary("/", other, self)
-
-    def __neg__(self) -> _Var:
-        return self.tape.negate(self)
-
-    # physics.trig() falls back to ``type(value).sin`` / ``.cos`` for non-float inputs
-    def sin(self) -> _Var:
-        return self.tape.op("sin", (self,))
-
-    def cos(self) -> _Var:
-        return self.tape.op("cos", (self,))
-
-    # physics.ramp() (the positive part) falls back to ``type(value).relu`` like torch's
-    def relu(self) -> _Var:
-        return self.tape.op("ramp", (self,))
-
-    def __bool__(self) -> bool:
-        raise TraceError("a branch on a traced value (the physics must be straight-line arithmetic)")
-
-    def _compare(self, other: Any) -> bool:
-        raise TraceError("a comparison of a traced value (a branch: the physics must be straight-line arithmetic)")
-
-    __lt__ = __le__ = __gt__ = __ge__ = __eq__ = __ne__ = _compare
-    __hash__ = object.__hash__
-
-    def __repr__(self) -> str:
-        return f"_Var({self.name})"
-
-
-def _literal(value: Any) -> str:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TraceError(f"cannot trace an operation with a constant of type {type(value).__name__}")
-    value = float(value) if isinstance(value, float) else int(value)
-    if isinstance(value, float) and not math.isfinite(value):
-        raise TraceError(f"cannot trace the non-finite constant {value!r}")
-    return f"({value!r})"
-
-
-def _is(value: Any, target: float) -> bool:
-    return isinstance(value, float) and value == target and math.copysign(1.0, value) == 1.0
-
-
-class _Line:
-    """One recorded operation ``name = expr``: ``kind`` applied to ``args`` (names or literals)."""
-
-    __slots__ = ("name", "kind", "args", "level", "operands", "expr")
-
-    def __init__(self, name: str, kind: str, args: tuple[str, ...], level: int, operands: tuple[str, ...]) -> None:
-        self.name = name
-        self.kind = kind  # "+", "-", "*", "/", "neg", "sin", "cos", "ramp"
-        self.args = args
-        self.level = level
-        self.operands = operands  # the args that are traced values
-        self.expr = _expression(kind, args)
-
-
-def _expression(kind: str, args: tuple[str, ...]) -> str:
-    if kind == "neg":
-        return f"-{args[0]}"
-    if kind in ("sin", "cos", "ramp"):
-        return f"{kind}({args[0]})"
-    return f"{args[0]} {kind} {args[1]}"
-
-
-class _Tape:
-    """Records operations as assignments ``v<i> = <expr>``, one per distinct expression."""
-
-    def __init__(self) -> None:
-        self.lines: list[_Line] = []
-        self.memo: dict[str, _Var] = {}
-        #: name of a negation's value -> the value negated
-        self.negated: dict[str, _Var] = {}
-
-    def input(self, name: str, level: int) -> _Var:
-        return _Var(self, name, level)
-
-    def op(self, kind: str, args: tuple[Any, ...]) -> _Var:
-        names = []
-        operands = []
-        level = 0
-        for v in args:
-            if isinstance(v, _Var):
-                if v.tape is not self:
-                    raise TraceError("values of two different traces were mixed")
-                names.append(v.name)
-                operands.append(v.name)
-                level = max(level, v.level)
-            else:
-                names.append(_literal(v))
-        expr = _expression(kind, tuple(names))
-        hit = self.memo.get(expr)
-        if hit is not None:
-            return hit
-        var = _Var(self, f"v{len(self.lines)}", level)
-        self.lines.append(_Line(var.name, kind, tuple(names), level, tuple(operands)))
-        self.memo[expr] = var
-        return var
-
-    def negate(self, a: _Var) -> _Var:
-        """``-a``, or the value ``a`` negates (``-(-x)`` is ``x``)."""
-        inner = self.negated.get(a.name)
-        if inner is not None:
-            return inner
-        var = self.op("neg", (a,))
-        self.negated[var.name] = a
-        return var
-
-    def _inner(self, value: Any) -> _Var | None:
-        return self.negated.get(value.name) if isinstance(value, _Var) else None
-
-    def binary(self, symbol: str, a: Any, b: Any) -> Any:
-        # negations move outward and cancel, by identities exact in IEEE arithmetic (signed
-        # zeros included; ``x - y`` is defined as ``x + (-y)``): x + (-y) = x - y,
-        # (-x) + y = y - x, x - (-y) = x + y, (-x) - (-y) = y - x, (-x) * y = -(x * y),
-        # (-x) * (-y) = x * y, and the same for ``/``; a chain's signs (the planar robots'
-        # joint axis is -y) then cost no operations
-        na, nb = self._inner(a), self._inner(b)
-        if na is not None or nb is not None:
-            if symbol == "+" and nb is not None:
-                return self.binary("-", a, nb)
-            if symbol == "+" and na is not None:
-                return self.binary("-", b, na)
-            if symbol == "-" and nb is not None:
-                return self.binary("+", a, nb) if na is None else self.binary("-", nb, na)
-            if symbol in "*/":
-                if na is not None and nb is not None:
-                    return self.binary(symbol, na, nb)
-                return self.negate(self.binary(symbol, a if na is None else na, b if nb is None else nb))
-        # identities that hold exactly in IEEE arithmetic for every x (signed zeros,
-        # infinities and NaN included): x - (+0.0), 1.0 * x, x * 1.0, x / 1.0
-        if isinstance(a, _Var) and not isinstance(b, _Var) and _is(b, 1.0) and symbol in "*/":
-            return a
-        if isinstance(a, _Var) and not isinstance(b, _Var) and _is(b, 0.0) and symbol == "-":
-            return a
-        if isinstance(b, _Var) and not isinstance(a, _Var) and _is(a, 1.0) and symbol == "*":
-            return b
-        return self.op(symbol, (a, b))
-
-    def needed(self, outputs: list[Any]) -> list[_Line]:
-        """The lines that ``outputs`` depend on, in tape order."""
-        deps = {ln.name: ln.operands for ln in self.lines}
-        seen: set[str] = set()
-        todo = [v.name for v in outputs if isinstance(v, _Var) and v.name in deps]
-        while todo:
-            name = todo.pop()
-            if name not in seen:
-                seen.add(name)
-                todo.extend(o for o in deps[name] if o in deps)
-        return [ln for ln in self.lines if ln.name in seen]
-
-
-def _tup(names: list[str]) -> str:
-    """Source of a tuple of ``names`` (one-element tuples included)."""
-    return "(" + ", ".join(names) + ("," if names else "") + ")"
-
-
-def _tangent_of(value: Any, tangents: dict[str, str]) -> str:
-    """Source of the tangent of a traced output (``tangents``: see :func:`_tangent_lines`)."""
-    if isinstance(value, _Var) and value.name in tangents:
-        return tangents[value.name]
-    return "(0.0 * dx0)"  # a value that does not depend on the inputs
-
-
-def _out(value: Any) -> str:
-    return value.name if isinstance(value, _Var) else _literal(value)
-
-
-def _tangent_lines(lines: list[_Line], tangents: dict[str, str], tape: _Tape) -> list[str]:
-    """Forward-mode derivative code for ``lines`` (value lines interleaved with tangent lines).
-
-    ``tangents`` maps a value to the name of its tangent (the seeds of the inputs on
-    entry; values missing from it have zero tangent, such as design-only values) and is
-    updated.  Tangents carry every direction at once (a leading axis), so each line
-    costs a few array operations whatever the number of directions.  Plain chain rule:
-    ``d(a b) = da b + a db``, ``d(a / b) = (da - (a / b) db) / b``, ``d sin a = cos a da``,
-    ``d cos a = -(sin a) da``, ``d ramp(a) = [a > 0] da``.
-    """
-    out: list[str] = []
-    done = set(tangents)
-    for ln in lines:
-        out.append(f"{ln.name} = {ln.expr}")
-        done.add(ln.name)
-        a = ln.args[0]
-        b = ln.args[1] if len(ln.args) > 1 else ""
-        da, db = tangents.get(a), tangents.get(b)
-        k = ln.kind
-        expr: str | None
-        if da is None and db is None:
-            continue
-        if k == "+":
-            expr = f"{da} + {db}" if da and db else (da or db)
-        elif k == "-":
-            expr = f"{da} - {db}" if da and db else (da if da else f"-{db}")
-        elif k == "*":
-            expr = f"{da} * {b} + {a} * {db}" if da and db else (f"{da} * {b}" if da else f"{a} * {db}")
-        elif k == "/":
-            if da and db:
-                expr = f"({da} - {ln.name} * {db}) / {b}"
-            else:
-                expr = f"{da} / {b}" if da else f"-({ln.name} * {db}) / {b}"
-        elif k == "neg":
-            expr = f"-{da}"
-        elif k == "ramp":
-            out.append(f"pos_{ln.name} = ramp_slope({a})")
-            expr = f"pos_{ln.name} * {da}"
-        else:  # sin, cos: reuse the other function's value where the trace computed it already
-            other = "cos" if k == "sin" else "sin"
-            hit = tape.memo.get(f"{other}({a})")
-            if hit is not None and hit.name in done:
-                ref = hit.name
-            else:
-                ref = f"{other}_{ln.name}"
-                out.append(f"{ref} = {other}({a})")
-            expr = f"{ref} * {da}" if k == "sin" else f"-({ref} * {da})"
-        assert expr is not None
-        if expr == da or expr == db:
-            tangents[ln.name] = expr
-        else:
-            tangents[ln.name] = f"d{ln.name}"
-            out.append(f"d{ln.name} = {expr}")
-    return out
-
-
 @dataclass(frozen=True)
 class StepCode:
-    """One system's traced step and costs as source pieces, for :meth:`Kernels.template`.
+    """One system's traced step and costs in the intermediate form, for :meth:`Kernels.template`
+    and the C templates.
 
-    A template is a function whose source a caller writes around these pieces (a
-    whole loop over time steps, say), so that the loop pays no call per step.  The
-    statements are straight-line ``"name = expr"`` lines over the state components
-    ``x0, x1, ...``, the controls ``u0, u1, ...`` and the :attr:`carried` names; put
-    them through :func:`reuse_names` with the code that reads their results.
+    A template is a function whose source a caller writes around these pieces (a whole loop over
+    time steps, say), so that the loop pays no call per step.  The statements are straight-line
+    :class:`~pendular_envs.ir.Assign` nodes over the state components ``x0, x1, ...``, the
+    controls ``u0, u1, ...`` and the :attr:`carried` names; print them with one target's printer:
+    Python through :func:`~pendular_envs.pyprint.reuse_names` (registers) with the expressions the
+    code after them reads, C through :func:`~pendular_envs.cprint.c_statements` and
+    :func:`~pendular_envs.cprint.c_expression`.  :func:`~pendular_envs.ir.statements_for` keeps
+    the statements that some outputs need.
     """
 
     #: state and control dimensions
@@ -389,23 +145,24 @@ class StepCode:
     #: names the per-step code reads from the hoisted tuple ``h`` (unpack them once)
     carried: tuple[str, ...]
     #: statements of the next state and the stage cost ``l(x, u)``
-    body: tuple[str, ...]
+    body: tuple[Assign, ...]
     #: statements of the final cost ``l_f(x)``
-    final_body: tuple[str, ...]
-    #: source of each next-state component, of the stage cost and of the final cost
-    next_state: tuple[str, ...]
-    stage: str
-    final: str
-    #: statements of :meth:`Kernels.step_cost_jvp` (values and tangents interleaved; the seeds
-    #: ``dx0, ..., du0, ...`` are inputs) and the names of its next-state and stage-cost tangents
-    jvp_body: tuple[str, ...] = ()
-    jvp_next_state: tuple[str, ...] = ()
-    jvp_stage: str = ""
-    #: statements of :meth:`Kernels.final_jvp` (seeds ``dx0, ...``) and its tangent's name
-    final_jvp_body: tuple[str, ...] = ()
-    final_jvp: str = ""
+    final_body: tuple[Assign, ...]
+    #: each next-state component, the stage cost and the final cost (expressions over the statements)
+    next_state: tuple[Expr, ...]
+    stage: Expr
+    final: Expr
+    #: statements of :meth:`Kernels.step_cost_jvp` (values and tangents interleaved, a tangent's
+    #: :attr:`~pendular_envs.ir.Assign.tangent` set; the seeds ``dx0, ..., du0, ...`` are inputs)
+    #: and its next-state and stage-cost tangents
+    jvp_body: tuple[Assign, ...]
+    jvp_next_state: tuple[Expr, ...]
+    jvp_stage: Expr
+    #: statements of :meth:`Kernels.final_jvp` (seeds ``dx0, ...``) and its tangent
+    final_jvp_body: tuple[Assign, ...]
+    final_jvp: Expr
     #: the names that hold tangents (all directions at once) in the two JVP bodies, seeds included
-    tangents: frozenset[str] = frozenset()
+    tangents: frozenset[str]
 
 
 class Kernels:
@@ -613,34 +370,48 @@ def trace_design_jvp_source(system: Any) -> str:
     robot = system.robot
     nx, nu = robot.nx, robot.nu
     fields = tuple(robot.design_cls.names())
-    tape = _Tape()
-    x = tuple(tape.input(f"x{i}", _STATE) for i in range(nx))
-    u = tuple(tape.input(f"u{j}", _STATE) for j in range(nu))
-    params = tuple(tape.input(f"p{k}", _STATE) for k in range(len(fields)))  # inputs, not hoisted
+    tape = Tape()
+    x = tuple(tape.input(f"x{i}", STATE) for i in range(nx))
+    u = tuple(tape.input(f"u{j}", STATE) for j in range(nu))
+    params = tuple(tape.input(f"p{k}", STATE) for k in range(len(fields)))  # inputs, not hoisted
     nxt = tuple(system.step(x, u, DesignValues(dict(zip(fields, params)))))
     stage = system.stage_cost(x, u)
     tangents = {f"x{i}": f"dx{i}" for i in range(nx)} | {f"u{j}": f"du{j}" for j in range(nu)}
     tangents |= {f"p{k}": f"dp{k}" for k in range(len(fields))}
-    lines = _tangent_lines(tape.needed([*nxt, stage]), tangents, tape)
+    lines = tangent_statements(tape.needed([*nxt, stage]), tangents, tape)
 
     seeds = [f"dx{i}" for i in range(nx)] + [f"du{j}" for j in range(nu)] + [f"dp{k}" for k in range(len(fields))]
     head = [
         "def step_cost_jvp_design(x, u, p, e):",
-        f"    {_tup([f'x{i}' for i in range(nx)])} = x",
-        f"    {_tup([f'u{j}' for j in range(nu)])} = u",
-        f"    {_tup([p.name for p in params])} = p",
-        f"    {_tup(seeds)} = e",
+        f"    {tup([f'x{i}' for i in range(nx)])} = x",
+        f"    {tup([f'u{j}' for j in range(nu)])} = u",
+        f"    {tup([p.name for p in params])} = p",
+        f"    {tup(seeds)} = e",
     ]
-    dx_next = _tup([_tangent_of(v, tangents) for v in nxt])
-    ret = f"return {_tup([_out(v) for v in nxt])}, {_out(stage)}, {dx_next}, {_tangent_of(stage, tangents)}"
-    return "\n".join(head + _reuse_names(lines, ret)) + "\n"
+    dx_next = [tangent_of(v, tangents) for v in nxt]
+    returned = [[expr(v) for v in nxt], expr(stage), dx_next, tangent_of(stage, tangents)]
+    return "\n".join(head + _returning(lines, returned)) + "\n"
+
+
+def _returning(statements: list[Assign] | tuple[Assign, ...], returned: list[Any]) -> list[str]:
+    """Python lines of a function's body: ``statements`` with registers (:func:`reuse_names`),
+    then ``return`` of ``returned``: expressions, or lists of them (returned as tuples)."""
+    reads = [e for item in returned for e in (item if isinstance(item, list) else [item])]
+    regs = reuse_names(statements, reads)
+    parts = [tup([regs.python(e) for e in item]) if isinstance(item, list) else regs.python(item) for item in returned]
+    return [*regs.lines, f"    return {', '.join(parts)}"]
+
+
+def _plain(statements: list[Assign] | tuple[Assign, ...], indent: str = "    ") -> list[str]:
+    """Python lines of ``statements`` with their own names (the hoists: run once per design)."""
+    return [f"{indent}{st.target} = {python(st.value)}" for st in statements]
 
 
 @dataclass(frozen=True)
 class FunctionCode:
     """A traced state function (:meth:`Kernels.state_function`) as source pieces, like
-    :class:`StepCode`: straight-line ``"name = expr"`` statements over ``x0, x1, ...`` and the
-    :attr:`carried` names (read from the function's hoisted tuple)."""
+    :class:`StepCode`: straight-line statements (:class:`~pendular_envs.ir.Assign`) over ``x0, x1,
+    ...`` and the :attr:`carried` names (read from the function's hoisted tuple)."""
 
     #: the function's name (its key) and the state dimension
     name: str
@@ -648,21 +419,21 @@ class FunctionCode:
     #: names the per-call code reads from the hoisted tuple ``h``
     carried: tuple[str, ...]
     #: statements of the design-only values (over the design fields ``p0, p1, ...``)
-    hoist_body: tuple[str, ...]
-    #: statements of the outputs and the source of each output
-    body: tuple[str, ...]
-    outputs: tuple[str, ...]
+    hoist_body: tuple[Assign, ...]
+    #: statements of the outputs and each output's expression
+    body: tuple[Assign, ...]
+    outputs: tuple[Expr, ...]
     #: the number of design fields (the hoist's arguments ``p0, ...``)
     n_fields: int
 
     def source(self) -> str:
         """Python source of ``hoist_<name>(p0, ...)`` and ``<name>(x, h)``."""
-        carried = _tup(list(self.carried))
+        carried = tup(self.carried)
         src = [f"def hoist_{self.name}({', '.join(f'p{k}' for k in range(self.n_fields))}):"]
-        src += [f"    {st}" for st in self.hoist_body] + [f"    return {carried}", ""]
-        src += [f"def {self.name}(x, h, sin=sin, cos=cos):", f"    {_tup([f'x{i}' for i in range(self.nx)])} = x"]
+        src += _plain(self.hoist_body) + [f"    return {carried}", ""]
+        src += [f"def {self.name}(x, h, sin=sin, cos=cos):", f"    {tup([f'x{i}' for i in range(self.nx)])} = x"]
         src += [f"    {carried} = h"] if self.carried else []
-        src += _reuse_names(list(self.body), f"return {_tup(list(self.outputs))}")
+        src += _returning(self.body, [list(self.outputs)])
         return "\n".join(src) + "\n"
 
 
@@ -674,193 +445,28 @@ def trace_state_function(system: Any, fn: Callable[[Any, Any], Any], name: str) 
         fields = tuple(system.robot.design_cls.names())
     except AttributeError as exc:
         raise TraceError(f"not a pendular System: {exc}") from exc
-    tape = _Tape()
-    x = tuple(tape.input(f"x{i}", _STATE) for i in range(nx))
-    params = tuple(tape.input(f"p{k}", _DESIGN) for k in range(len(fields)))
+    tape = Tape()
+    x = tuple(tape.input(f"x{i}", STATE) for i in range(nx))
+    params = tuple(tape.input(f"p{k}", DESIGN) for k in range(len(fields)))
     try:
         outs = tuple(fn(x, DesignValues(dict(zip(fields, params)))))
     except TraceError:
         raise
-    except (TypeError, AttributeError, ValueError) as exc:  # an operation _Var does not support
+    except (TypeError, AttributeError, ValueError) as exc:  # an operation a Symbol does not support
         raise TraceError(f"cannot trace {name} of {system.robot.name}: {exc}") from exc
     used = tape.needed(list(outs))
-    hoisted = [ln for ln in used if ln.level == _DESIGN]
-    body = [ln for ln in used if ln.level == _STATE]
-    read = {o for ln in body for o in ln.operands} | {v.name for v in outs if isinstance(v, _Var)}
+    hoisted = [ln for ln in used if ln.level == DESIGN]
+    body = [ln for ln in used if ln.level == STATE]
+    read = {o for ln in body for o in ln.operands} | {v.name for v in outs if isinstance(v, Symbol)}
     return FunctionCode(
         name=name,
         nx=nx,
         carried=tuple(n for n in [p.name for p in params] + [ln.name for ln in hoisted] if n in read),
-        hoist_body=tuple(f"{ln.name} = {ln.expr}" for ln in hoisted),
-        body=tuple(f"{ln.name} = {ln.expr}" for ln in body),
-        outputs=tuple(_out(v) for v in outs),
+        hoist_body=tuple(ln.assign for ln in hoisted),
+        body=tuple(ln.assign for ln in body),
+        outputs=tuple(expr(v) for v in outs),
         n_fields=len(fields),
     )
-
-
-def constant_cost_hessians(system: Any) -> tuple[np.ndarray, np.ndarray] | None:
-    """The Hessians of ``l(x, u)`` (``(nx+nu, nx+nu)``, order ``x`` then ``u``) and of
-    ``l_f(x)`` (``(nx, nx)``) when they are constant, else ``None``.
-
-    Constant means structurally: the traced costs are polynomials of degree at most 2 in
-    the state and control (``+``, ``-``, ``*``, division by constants; no ``sin``/``cos``
-    of them, no design).  Their Hessians are then obtained by second-order forward-mode
-    AD over the trace (each value carries its gradient and Hessian through the chain
-    rule), evaluated at the origin.  ``None`` also for a system that cannot be traced.
-    """
-    try:
-        nx, nu = system.robot.nx, system.robot.nu
-        tape = _Tape()
-        x = tuple(tape.input(f"x{i}", _STATE) for i in range(nx))
-        u = tuple(tape.input(f"u{j}", _STATE) for j in range(nu))
-        stage = system.stage_cost(x, u)
-        final = system.final_cost(x)
-    except (TraceError, TypeError, AttributeError, ValueError):
-        return None
-    n = nx + nu
-    values: dict[str, tuple[float, np.ndarray, np.ndarray, float]] = {}  # value, gradient, Hessian, degree
-    for k, var in enumerate((*x, *u)):
-        values[var.name] = (0.0, np.eye(n)[k], np.zeros((n, n)), 1.0)
-    zero_g, zero_h = np.zeros(n), np.zeros((n, n))
-
-    def get(arg: str) -> tuple[float, np.ndarray, np.ndarray, float]:
-        if arg in values:
-            return values[arg]
-        return (float(arg.strip("()")), zero_g, zero_h, 0.0)  # a literal
-
-    for ln in tape.needed([stage, final]):
-        if ln.level == _DESIGN:
-            return None  # the cost depends on the design
-        a = get(ln.args[0])
-        b = get(ln.args[1]) if len(ln.args) > 1 else a
-        (va, ga, ha, da), (vb, gb, hb, db) = a, b
-        if ln.kind == "+":
-            out = (va + vb, ga + gb, ha + hb, max(da, db))
-        elif ln.kind == "-":
-            out = (va - vb, ga - gb, ha - hb, max(da, db))
-        elif ln.kind == "*":
-            cross = np.outer(ga, gb)
-            out = (va * vb, ga * vb + va * gb, ha * vb + va * hb + cross + cross.T, da + db)
-        elif ln.kind == "/":
-            v = va / vb
-            g = (ga - v * gb) / vb
-            cross = np.outer(gb, g)
-            out = (v, g, (ha - v * hb - cross - cross.T) / vb, da if db == 0 else math.inf)
-        elif ln.kind == "neg":
-            out = (-va, -ga, -ha, da)
-        else:  # sin, cos, ramp of the state or control: not a polynomial
-            return None
-        values[ln.name] = out
-    hessians = []
-    for var, size in ((stage, n), (final, nx)):
-        if not isinstance(var, _Var):
-            hessians.append(np.zeros((size, size)))
-            continue
-        _, _, h, degree = values[var.name]
-        if degree > 2:
-            return None
-        hessians.append(h[:size, :size].copy())
-    return hessians[0], hessians[1]
-
-
-@dataclass(frozen=True)
-class BoundedCostHessians:
-    """The cost Hessians of a system whose cost is a quadratic (constant Hessians) plus its
-    state bounds' penalty (:attr:`~pendular_envs.systems.System.state_bounds`): the constant
-    part, plus at each state the penalty's diagonal (:meth:`diagonal`), separable, so no
-    cross terms."""
-
-    lzz: np.ndarray
-    """The quadratic part's stage-cost Hessian ``(nx+nu, nx+nu)``, order ``x`` then ``u``."""
-    lfxx: np.ndarray
-    """The quadratic part's final-cost Hessian ``(nx, nx)``."""
-    bounds: tuple[tuple[int, float, float], ...]
-    """The penalty's own bounds, ``(index, low, high)``: the margin inside the state bounds."""
-    weight: float
-    """The penalty's weight (:attr:`~pendular_envs.systems.System.bound_weight`)."""
-
-    def diagonal(self, states: np.ndarray) -> np.ndarray:
-        """The penalty's Hessian diagonal ``(..., nx)`` at ``states (..., nx)``, the same for
-        the stage and the final cost (:func:`~pendular_envs.physics.bound_penalty_curvature`)."""
-        return bound_penalty_curvature(states, self.bounds, self.weight)
-
-
-def bounded_cost_hessians(system: Any) -> BoundedCostHessians | None:
-    """The Hessians of a :class:`~pendular_envs.systems.System` with state bounds whose cost
-    without their penalty has constant Hessians (:func:`constant_cost_hessians`), else ``None``
-    (no bounds, another cost, or a subclass with costs of its own)."""
-    from .systems import System
-
-    cls = type(system)
-    if not (isinstance(system, System) and system.state_bounds):
-        return None
-    if cls.stage_cost is not System.stage_cost or cls.final_cost is not System.final_cost:
-        return None  # not known to be ``cost + bound_penalty``
-    hessians = constant_cost_hessians(dataclasses.replace(system, state_bounds=()))
-    if hessians is None:
-        return None
-    return BoundedCostHessians(hessians[0], hessians[1], system.penalty_bounds, system.bound_weight)
-
-
-_TEMPORARY = re.compile(r"(?:v|dv|cos_v|sin_v|pos_v)\d+")
-_IDENTIFIER = re.compile(r"[A-Za-z_]\w*")
-
-
-def statements_for(statements: tuple[str, ...] | list[str], outputs: tuple[str, ...] | list[str]) -> list[str]:
-    """The straight-line ``"name = expr"`` ``statements`` that the expressions ``outputs`` need,
-    in their order (the traced step's body computes the stage cost too; a caller of the next
-    state alone evaluates only these)."""
-    needed = set(_IDENTIFIER.findall(" ".join(outputs)))
-    kept = []
-    for statement in reversed(statements):
-        target, expr = statement.split(" = ", 1)
-        if target in needed:
-            kept.append(statement)
-            needed |= set(_IDENTIFIER.findall(expr))
-    return kept[::-1]
-
-
-def _reuse_names(statements: list[str], tail: str, indent: str = "    ") -> list[str]:
-    """``statements`` (``"name = expr"``, straight-line) and then ``tail`` (code that reads
-    some of the names), with every temporary renamed to a register ``r<k>`` that is reused
-    once its value is dead.  Rebinding a register releases the array it held, so NumPy
-    can recycle hot memory instead of keeping every intermediate of the step alive (at
-    K = 1000 samples the acrobot's 250 live arrays overflowed the cache: 10% slower than
-    the generic functions; nothing changes for Python floats)."""
-    parsed = [st.split(" = ", 1) for st in statements]
-    last: dict[str, float] = {}
-    for i, (_, expr) in enumerate(parsed):
-        for name in _IDENTIFIER.findall(expr):
-            last[name] = i
-    for name in _IDENTIFIER.findall(tail):
-        last[name] = math.inf  # read after the statements
-
-    def rename(text: str) -> str:
-        return _IDENTIFIER.sub(lambda mt: mapping.get(mt.group(0), mt.group(0)), text)
-
-    mapping: dict[str, str] = {}
-    free: list[str] = []
-    n_registers = 0
-    out = []
-    for i, (target, expr) in enumerate(parsed):
-        new_expr = rename(expr)
-        for name in set(_IDENTIFIER.findall(expr)):
-            if name in mapping and last.get(name) == i:
-                free.append(mapping.pop(name))
-        if _TEMPORARY.fullmatch(target):
-            if free:
-                register = free.pop()
-            else:
-                register = f"r{n_registers}"
-                n_registers += 1
-            mapping[target] = register
-            target = register
-        out.append(f"{indent}{target} = {new_expr}")
-    return out + [f"{indent}{line}" for line in rename(tail).split("\n")]
-
-
-#: public name of the register allocator, for templates (see :class:`StepCode`)
-reuse_names = _reuse_names
 
 
 def trace_source(system: Any) -> tuple[tuple[str, ...], str, str]:
@@ -878,10 +484,10 @@ def _trace(system: Any) -> tuple[tuple[str, ...], str, str, StepCode]:
         fields = tuple(robot.design_cls.names())
     except AttributeError as exc:
         raise TraceError(f"not a pendular System: {exc}") from exc
-    tape = _Tape()
-    x = tuple(tape.input(f"x{i}", _STATE) for i in range(nx))
-    u = tuple(tape.input(f"u{j}", _STATE) for j in range(nu))
-    params = tuple(tape.input(f"p{k}", _DESIGN) for k in range(len(fields)))
+    tape = Tape()
+    x = tuple(tape.input(f"x{i}", STATE) for i in range(nx))
+    u = tuple(tape.input(f"u{j}", STATE) for j in range(nu))
+    params = tuple(tape.input(f"p{k}", DESIGN) for k in range(len(fields)))
     design = DesignValues(dict(zip(fields, params)))
     try:
         nxt = tuple(system.step(x, u, design))
@@ -889,71 +495,70 @@ def _trace(system: Any) -> tuple[tuple[str, ...], str, str, StepCode]:
         final = system.final_cost(x)
     except TraceError:
         raise
-    except (TypeError, AttributeError, ValueError) as exc:  # an operation _Var does not support
+    except (TypeError, AttributeError, ValueError) as exc:  # an operation a Symbol does not support
         raise TraceError(f"cannot trace {robot.name}: {exc}") from exc
     if len(nxt) != nx:
         raise TraceError(f"step returned {len(nxt)} components, expected {nx}")
     used = tape.needed([*nxt, stage])
-    hoisted = [ln for ln in used if ln.level == _DESIGN]
-    body = [ln for ln in used if ln.level == _STATE]
+    hoisted = [ln for ln in used if ln.level == DESIGN]
+    body = [ln for ln in used if ln.level == STATE]
     step_body = {ln.name for ln in tape.needed(list(nxt))}
     final_body = tape.needed([final])
-    if any(ln.level == _DESIGN for ln in final_body) or (isinstance(final, _Var) and final.level == _DESIGN):
+    if any(ln.level == DESIGN for ln in final_body) or (isinstance(final, Symbol) and final.level == DESIGN):
         raise TraceError("the final cost depends on the design")
     # hoisted values (and design fields) that the per-step code or its outputs read
-    read = {o for ln in body for o in ln.operands} | {v.name for v in (*nxt, stage) if isinstance(v, _Var)}
+    read = {o for ln in body for o in ln.operands} | {v.name for v in (*nxt, stage) if isinstance(v, Symbol)}
     carried = [n for n in [p.name for p in params] + [ln.name for ln in hoisted] if n in read]
 
-    xs = _tup([f"x{i}" for i in range(nx)])
-    us = _tup([f"u{j}" for j in range(nu)])
-    seeds = _tup([f"dx{i}" for i in range(nx)] + [f"du{j}" for j in range(nu)])
-    hs = _tup(carried)
-    x_next = _tup([_out(v) for v in nxt])
+    xs = tup([f"x{i}" for i in range(nx)])
+    us = tup([f"u{j}" for j in range(nu)])
+    seeds = tup([f"dx{i}" for i in range(nx)] + [f"du{j}" for j in range(nu)])
+    hs = tup(carried)
+    x_next = [expr(v) for v in nxt]
     head = [f"    {xs} = x", f"    {us} = u"] + ([f"    {hs} = h"] if carried else [])
-
-    def code(lines: list[_Line]) -> list[str]:
-        return [f"{ln.name} = {ln.expr}" for ln in lines]
+    body_code = [ln.assign for ln in body]
+    final_code = [ln.assign for ln in final_body]
 
     src = [f"# traced from {robot.name}: {system.integrator} step, dt = {system.dt!r}"]
     src += [f"def hoist({', '.join(p.name for p in params)}):"]
-    src += [f"    {ln.name} = {ln.expr}" for ln in hoisted] + [f"    return {hs}", ""]
+    src += _plain([ln.assign for ln in hoisted]) + [f"    return {hs}", ""]
     # sin/cos bound as defaults: local names (a global lookup per call cost about 6 % of a float
     # acrobot step); the namespace's own functions, bound when the source runs in it
     src += ["def step(x, u, h, sin=sin, cos=cos):", *head]
-    src += _reuse_names(code([ln for ln in body if ln.name in step_body]), f"return {x_next}") + [""]
+    src += _returning([st for st in body_code if st.target in step_body], [x_next]) + [""]
     src += ["def step_cost(x, u, h, sin=sin, cos=cos):", *head]
-    src += _reuse_names(code(body), f"return {x_next}, {_out(stage)}") + [""]
+    src += _returning(body_code, [x_next, expr(stage)]) + [""]
     src += ["def final(x, sin=sin, cos=cos):", f"    {xs} = x"]
-    src += _reuse_names(code(final_body), f"return {_out(final)}") + [""]
+    src += _returning(final_code, [expr(final)]) + [""]
 
     tangents = {f"x{i}": f"dx{i}" for i in range(nx)} | {f"u{j}": f"du{j}" for j in range(nu)}
-    lines = _tangent_lines(body, tangents, tape)
-    jvp_next = [_tangent_of(v, tangents) for v in nxt]
-    jvp_stage = _tangent_of(stage, tangents)
+    lines = tangent_statements(body, tangents, tape)
+    jvp_next = [tangent_of(v, tangents) for v in nxt]
+    jvp_stage = tangent_of(stage, tangents)
     tangent_names = set(tangents.values())
     values = len(src)
     src += ["def step_cost_jvp(x, u, h, e):", *head, f"    {seeds} = e"]
-    src += _reuse_names(lines, f"return {x_next}, {_out(stage)}, {_tup(jvp_next)}, {jvp_stage}")
+    src += _returning(lines, [x_next, expr(stage), jvp_next, jvp_stage])
     src.append("")
     tangents = {f"x{i}": f"dx{i}" for i in range(nx)}
-    final_lines = _tangent_lines(final_body, tangents, tape)
+    final_lines = tangent_statements(final_body, tangents, tape)
     tangent_names |= set(tangents.values())
     src += ["def final_jvp(x, e):", f"    {xs} = x", f"    {seeds} = e"]
-    src += _reuse_names(final_lines, f"return {_out(final)}, {_tangent_of(final, tangents)}")
+    src += _returning(final_lines, [expr(final), tangent_of(final, tangents)])
     pieces = StepCode(
         nx=nx,
         nu=nu,
         carried=tuple(carried),
-        body=tuple(code(body)),
-        final_body=tuple(code(final_body)),
-        next_state=tuple(_out(v) for v in nxt),
-        stage=_out(stage),
-        final=_out(final),
+        body=tuple(body_code),
+        final_body=tuple(final_code),
+        next_state=tuple(x_next),
+        stage=expr(stage),
+        final=expr(final),
         jvp_body=tuple(lines),
         jvp_next_state=tuple(jvp_next),
         jvp_stage=jvp_stage,
         final_jvp_body=tuple(final_lines),
-        final_jvp=_tangent_of(final, tangents),
+        final_jvp=tangent_of(final, tangents),
         tangents=frozenset(tangent_names),
     )
     return fields, "\n".join(src[:values]) + "\n", "\n".join(src[values:]) + "\n", pieces
