@@ -55,14 +55,28 @@ class Registers:
         return python(expr, self.name)
 
 
+def _template(st: Assign) -> tuple[str, tuple[str, ...]]:
+    """``st``'s value printed with a slot ``{}`` per name, and the names in slot order (made once
+    per statement, kept in :attr:`~pendular_envs.ir.Assign.template`)."""
+    if st.template is None:
+        order: list[str] = []
+
+        def slot(name: str) -> str:
+            order.append(name)
+            return "{}"
+
+        st.template = (render(st.value, slot, constant), tuple(order))
+    return st.template
+
+
 def reuse_names(statements: Iterable[Assign], reads: Iterable[Expr], indent: str = "    ") -> Registers:
     """``statements`` (straight-line) printed with every target renamed to a register ``r<k>``
     that is reused once its value is dead; ``reads``: the expressions the code after them
     evaluates (their values stay live to the end; print them with :meth:`Registers.python`)."""
-    parsed = [(st.target, st.value, refs(st.value)) for st in statements]
+    statements = list(statements)
     last: dict[str, float] = {}
-    for i, (_, _, used) in enumerate(parsed):
-        for name in used:
+    for i, st in enumerate(statements):
+        for name in st.reads:
             last[name] = i
     for expr in reads:
         for name in refs(expr):
@@ -71,17 +85,18 @@ def reuse_names(statements: Iterable[Assign], reads: Iterable[Expr], indent: str
     free: list[str] = []
     n_registers = 0
     out = []
-    for i, (target, value, used) in enumerate(parsed):
-        text = python(value, lambda n: mapping.get(n, n))
-        for name in used:
-            if name in mapping and last.get(name) == i:
+    for i, st in enumerate(statements):
+        text, order = _template(st)
+        text = text.format(*[mapping.get(n, n) for n in order])
+        for name in st.reads:
+            if last[name] == i and name in mapping:
                 free.append(mapping.pop(name))
         if free:
             register = free.pop()
         else:
             register = f"r{n_registers}"
             n_registers += 1
-        mapping[target] = register
+        mapping[st.target] = register
         out.append(f"{indent}{register} = {text}")
     return Registers(out, mapping)
 

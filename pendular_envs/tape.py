@@ -36,14 +36,16 @@ class TraceError(TypeError):
 
 
 class Symbol:
-    """A symbolic scalar: the name of a value on its :class:`Tape` and its dependency level."""
+    """A symbolic scalar: the name of a value on its :class:`Tape` (``ref``: as an expression)
+    and its dependency level."""
 
-    __slots__ = ("tape", "name", "level")
+    __slots__ = ("tape", "name", "level", "ref")
 
     def __init__(self, tape: Tape, name: str, level: int) -> None:
         self.tape = tape
         self.name = name
         self.level = level
+        self.ref = Ref(name)
 
     # arithmetic records an operation (``other`` may be a Python number)
     def __add__(self, other: Any) -> Symbol:
@@ -109,7 +111,7 @@ def constant(value: Any) -> Const:
 
 def expr(value: Any) -> Expr:
     """A traced output (a :class:`Symbol` or a number) as an expression."""
-    return Ref(value.name) if isinstance(value, Symbol) else constant(value)
+    return value.ref if isinstance(value, Symbol) else constant(value)
 
 
 def _is(value: Any, target: float) -> bool:
@@ -121,13 +123,16 @@ class Node:
     applied to ``args`` (:class:`~pendular_envs.ir.Ref` or :class:`~pendular_envs.ir.Const`),
     with the dependency ``level`` of its operands' highest."""
 
-    __slots__ = ("name", "op", "args", "level")
+    __slots__ = ("name", "op", "args", "level", "operands", "_assign")
 
     def __init__(self, name: str, op: str, args: tuple[Ref | Const, ...], level: int) -> None:
         self.name = name
         self.op = op
         self.args = args
         self.level = level
+        #: the names of the traced values it reads
+        self.operands = tuple(a.name for a in args if isinstance(a, Ref))
+        self._assign: Assign | None = None
 
     @property
     def kind(self) -> str:
@@ -135,19 +140,18 @@ class Node:
         return self.op
 
     @property
-    def operands(self) -> tuple[str, ...]:
-        """The names of the traced values it reads."""
-        return tuple(a.name for a in self.args if isinstance(a, Ref))
-
-    @property
     def value(self) -> Apply:
         """Its operation as an expression."""
-        return Apply(self.op, self.args)
+        value = self.assign.value
+        assert isinstance(value, Apply)
+        return value
 
     @property
     def assign(self) -> Assign:
-        """The statement ``name = op(args)``."""
-        return Assign(self.name, self.value)
+        """The statement ``name = op(args)`` (one object per node, so its printed forms are kept)."""
+        if self._assign is None:
+            self._assign = Assign(self.name, Apply(self.op, self.args))
+        return self._assign
 
     @property
     def expr(self) -> str:
@@ -167,7 +171,8 @@ class Tape:
 
     def __init__(self) -> None:
         self.lines: list[Node] = []
-        self.memo: dict[tuple[str, tuple[str, ...]], Symbol] = {}
+        #: (op, operand keys...) -> the value of that operation
+        self.memo: dict[tuple[str, ...], Symbol] = {}
         #: name of a negation's value -> the value negated
         self.negated: dict[str, Symbol] = {}
 
@@ -177,27 +182,31 @@ class Tape:
 
     def find(self, op: str, args: tuple[Ref | Const, ...]) -> Symbol | None:
         """The value of ``op(args)`` if the tape recorded it already."""
-        return self.memo.get((op, tuple(_key(a) for a in args)))
+        return self.memo.get((op, *[_key(a) for a in args]))
 
     def op(self, op: str, values: tuple[Any, ...]) -> Symbol:
         """Record ``op`` of ``values`` (symbols or numbers), or return the identical node's value."""
         args: list[Ref | Const] = []
+        key = [op]
         level = 0
         for v in values:
             if isinstance(v, Symbol):
                 if v.tape is not self:
                     raise TraceError("values of two different traces were mixed")
-                args.append(Ref(v.name))
+                args.append(v.ref)
+                key.append(v.name)
                 level = max(level, v.level)
             else:
-                args.append(constant(v))
-        key = (op, tuple(_key(a) for a in args))
-        hit = self.memo.get(key)
+                c = constant(v)
+                args.append(c)
+                key.append(repr(c.value))
+        memo_key = tuple(key)  # as _key writes them
+        hit = self.memo.get(memo_key)
         if hit is not None:
             return hit
         var = Symbol(self, f"v{len(self.lines)}", level)
         self.lines.append(Node(var.name, op, tuple(args), level))
-        self.memo[key] = var
+        self.memo[memo_key] = var
         return var
 
     def negate(self, a: Symbol) -> Symbol:
