@@ -181,7 +181,8 @@ def _render(e: Expr, name: Callable[[str], str], constant: Callable[[int | float
         return f"(0.0 * {_render(args[0], name, constant)[0]})", _ATOM
     if op == "neg":
         text, level = _render(args[0], name, constant)
-        return "-" + (text if level >= _PRECEDENCE["neg"] else f"({text})"), _PRECEDENCE["neg"]
+        # an atom bare, anything else in parentheses: ``-(-a)``, as ``--a`` is C's decrement
+        return "-" + (text if level == _ATOM else f"({text})"), _PRECEDENCE["neg"]
     mine = _PRECEDENCE.get(op)
     if mine is None:  # a call
         return f"{op}({_render(args[0], name, constant)[0]})", _ATOM

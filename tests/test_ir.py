@@ -76,6 +76,7 @@ def test_printed_python_keeps_the_trees_grouping() -> None:
     sub = Apply("-", (Ref("a"), Apply("-", (Ref("b"), Ref("c")))))
     assert python(sub) == "a - (b - c)" and python(Apply("-", (sub.args[1], Ref("a")))) == "b - c - a"
     assert python(Apply("/", (Apply("neg", (Apply("*", (Ref("a"), Ref("b"))),)), Ref("c")))) == "-(a * b) / c"
+    assert c_expression(Apply("neg", (Apply("neg", (Ref("a"),)),))) == "-(-a)"  # not C's decrement --a
 
 
 def test_c_printer_writes_the_python_printers_operations() -> None:
