@@ -9,10 +9,14 @@ allocation must not change a value, and every kept statement must be needed).
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import math
+import os
 import re
 import struct
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -178,3 +182,19 @@ def test_the_generator_reads_no_text() -> None:
         source = (root / f"{name}.py").read_text()
         assert not re.search(r"^\s*(import re|from re import)", source, re.M), name
         assert len(source.splitlines()) < 800, name
+
+
+def test_the_printed_python_is_the_same_in_every_process() -> None:
+    # the register allocator frees registers in the statements' own order (the previous one used a
+    # set's order, so the numbering changed with PYTHONHASHSEED)
+    script = (
+        "import hashlib; from pendular_envs import ROBOTS, System; from pendular_envs.kernels import trace_source;"
+        "_, v, j = trace_source(System(ROBOTS['acrobot'], ROBOTS['acrobot'].constants_cls()));"
+        "print(hashlib.sha256((v + j).encode()).hexdigest())"
+    )
+    digests = set()
+    for seed in ("0", "1", "2"):
+        env = dict(os.environ, PYTHONHASHSEED=seed)
+        proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True)
+        digests.add(proc.stdout.strip())
+    assert len(digests) == 1 and len(next(iter(digests))) == len(hashlib.sha256().hexdigest())
