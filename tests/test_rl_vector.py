@@ -1,7 +1,8 @@
 """The batched training stack (train/rl_vector.py) against N per-env training stacks.
 
 Oracle: ``DummyVecEnv`` of :func:`train.rl.make_training_env` (gym.make -> EpisodeRecorder ->
-Monitor -> the wrappers of train/rl_wrappers.py, one Python env per sub-env), stepped with the
+the wrappers of train/rl_wrappers.py with SB3's Monitor above the guards, one Python env per
+sub-env), stepped with the
 same seeds and actions: observations, rewards, dones and the infos SB3 reads must be equal, bit
 for bit, through resets, the divergence guard (velocity limit and non-finite steps), the state
 limits of the cart-pole, start noise and design sampling.
@@ -171,3 +172,47 @@ def test_log_reward_transform_equals_per_env_stacks_and_is_monotone():
     assert _compare(cart, steps=150, scale=30.0)["left_state_limits"] >= 3
     with pytest.raises(ValueError, match=r"reward_transform must be one of \['linear', 'log'\], got 'sqrt'"):
         RLConfig(env="pendulum", wrappers={"reward_transform": "sqrt"})
+
+
+def _episode_records(venv, steps: int, action: float, guard: str) -> tuple[list[tuple[float, int]], int]:
+    """Step ``venv`` with a constant ``action``: the Monitor's (r, l) of every ended episode, and
+    how many sub-env episodes the ``guard`` (its info key) ended."""
+    venv.reset()
+    records, guarded = [], 0
+    for _ in range(steps):
+        _, _, done, infos = venv.step(np.full((venv.num_envs, *venv.action_space.shape), action, np.float32))
+        guarded += sum(int(d and guard in info) for d, info in zip(done, infos))
+        records += [(info["episode"]["r"], info["episode"]["l"]) for info in infos if "episode" in info]
+    return records, guarded
+
+
+@pytest.mark.parametrize(
+    ("env", "wrappers", "guard"),
+    [
+        # pushed one way, the cart leaves its track after 4 steps: the StateLimitGuard ends it
+        ("cartpole", {}, "left_state_limits"),
+        # full torque: the acrobot's velocities pass the limit and the DivergenceGuard ends it
+        ("acrobot", {"velocity_limit": 25.0}, "diverged"),
+    ],
+)
+def test_train_rl_counts_every_episode_a_guard_ends_as_the_zoo_stack(env, wrappers, guard):
+    # train-rl's stacks (per-env and batched) and rl_zoo3's (Monitor(gym.make(id)) -> training_stack)
+    # driven by a policy that triggers a guard in every episode: every episode ends with a Monitor
+    # record, and the records (the env's cost so far plus the guard's penalty) are the same
+    import gymnasium as gym
+    from pendular.train.rl_wrappers import training_stack
+    from stable_baselines3.common.monitor import Monitor
+
+    config = RLConfig(env=env, algo="ppo", wrappers=wrappers)
+    options = config.wrappers.to_dict()
+    zoo = DummyVecEnv([lambda: training_stack(Monitor(gym.make(config.env_id)), **options)] * N)
+    singles, batched = _pair(config, seed=0)
+    zoo.seed(0)
+    zoo_records, zoo_guarded = _episode_records(zoo, 60, 1.0, guard)
+    assert zoo_guarded >= 2 * N and len(zoo_records) == zoo_guarded  # every episode is a guard's
+    horizon = batched.horizon
+    assert all(length < horizon and r < 0 for r, length in zoo_records)
+    for venv in (singles, batched):
+        records, guarded = _episode_records(venv, 60, 1.0, guard)
+        assert guarded == zoo_guarded
+        assert records == zoo_records  # counted, with the same return and length

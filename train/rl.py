@@ -313,14 +313,14 @@ class DesignSearchResult:
 
 
 def make_training_env(config: RLConfig, rank: int = 0) -> gym.Env:
-    """gym.make -> EpisodeRecorder -> Monitor (logs -J) -> training wrappers."""
+    """gym.make -> EpisodeRecorder -> training wrappers, with SB3's Monitor where
+    :func:`~train.rl_wrappers.wrap` puts it (right above the guards, as in rl_zoo3's stack):
+    every episode a guard ends is counted (``ep_rew_mean``: see ``wrap``)."""
     from stable_baselines3.common.monitor import Monitor
 
-    env = gym.make(config.env_id, **config.env_kwargs)
-    # Monitor sits on the env's own reward, so SB3's ep_rew_mean is -J
-    env = Monitor(EpisodeRecorder(env))
+    env = EpisodeRecorder(gym.make(config.env_id, **config.env_kwargs))
     rng = np.random.default_rng([config.seed, rank])
-    return wrap(env, config.wrappers, training=True, rng=rng)
+    return wrap(env, config.wrappers, training=True, rng=rng, monitor=Monitor(env))
 
 
 def _training_envs(config: RLConfig) -> tuple[Any, dict[str, Any]]:

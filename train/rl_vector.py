@@ -3,7 +3,8 @@
 :class:`TrainingVecEnv` is a stable-baselines3 ``VecEnv`` of ``N`` sub-envs of one robot,
 stepped in one call of :class:`~pendular_envs.vector.PendularVectorEnv`, that gives the
 learner what ``DummyVecEnv`` of ``N`` per-env stacks (:func:`train.rl.make_training_env`:
-``gym.make`` -> ``EpisodeRecorder`` -> ``Monitor`` -> :func:`~train.rl_wrappers.wrap`) gives
+``gym.make`` -> ``EpisodeRecorder`` -> :func:`~train.rl_wrappers.wrap` with SB3's ``Monitor``
+right above the guards) gives
 on the same seeds and actions, with every wrapper done on ``(N, ...)`` arrays:
 
 - observations: :func:`train.rl_wrappers.features` (the one function
@@ -17,8 +18,10 @@ on the same seeds and actions, with every wrapper done on ``(N, ...)`` arrays:
 - the horizon reported as terminal (``terminal_at_horizon``), ``reward_transform``, ``reward_scale``, start noise
   (the ``noise`` reset option) and design sampling per episode (``design_conditioning``,
   one generator per sub-env as :class:`~train.rl_wrappers.DesignSampler`);
-- ``info["episode"]`` (``r`` = the env's own return, -J; ``l``; ``t``) at each sub-env's horizon,
-  as ``Monitor`` under the wrappers writes it (an episode the guard ends early has none).
+- ``info["episode"]`` (``r``, ``l``, ``t``) at the end of every episode, as the ``Monitor`` above
+  the guards writes it: ``r`` sums the rewards after the reward transform and the guards'
+  penalties, before the reward scale (-J for an episode run to the horizon with the ``"linear"``
+  transform), ``l`` counts every step the learner took, the one a guard ended included.
 
 ``tests/test_rl_vector.py`` checks observations, rewards, dones and infos against
 ``DummyVecEnv`` of the per-env stacks, step by step, with divergences and resets.
@@ -102,10 +105,10 @@ class TrainingVecEnv(BatchedVecEnv):
         self.design_rngs = [np.random.default_rng([seed, i]) for i in range(n)]
         self._x = np.zeros((n, template.system.nx))
         self._t = np.zeros(n, dtype=np.int64)
-        #: each sub-env's rewards of the episode so far (the env's own: -J in total)
+        #: each sub-env's rewards of the episode so far, as the Monitor above the guards sees them
         self._rewards = np.zeros((n, self.horizon))
         self._lengths = np.zeros(n, dtype=np.int64)
-        self._starts = np.full(n, time.time())
+        self._created = time.time()  # the Monitor's clock: info["episode"]["t"] counts from here
         self._design_features: np.ndarray | None = None
         self._actions: np.ndarray | None = None
 
@@ -127,7 +130,6 @@ class TrainingVecEnv(BatchedVecEnv):
         self._x[mask] = x[mask]
         self._t[mask] = info["t"][mask]
         self._lengths[mask] = 0
-        self._starts[mask] = time.time()
         if self.bounds is not None:
             self._design_features = np.stack([normalized_design(d, self.bounds) for d in self.venv.designs])
 
@@ -159,9 +161,6 @@ class TrainingVecEnv(BatchedVecEnv):
         x, reward, diverged, truncated, info = self.venv.step(u)
         moved = ~diverged
         self._x, self._t = x, info["t"]
-        rows = np.flatnonzero(moved)
-        self._rewards[rows, self._lengths[rows]] = reward[rows]
-        self._lengths[rows] += 1
         per_step = REWARD_TRANSFORMS[cfg.reward_transform]
         reward = per_step(reward)
         terminated = np.zeros(n, dtype=bool)
@@ -191,6 +190,10 @@ class TrainingVecEnv(BatchedVecEnv):
             left = ~inside
             reward = np.where(left, reward + per_step(-self.hanging) * (self.horizon - self._t + 1), reward)
             terminated |= left
+        # the Monitor's record (above the guards, beneath the reward scale): every sub-env stepped
+        rows = np.arange(n)
+        self._rewards[rows, self._lengths] = reward
+        self._lengths += 1
         at_horizon = truncated & moved
         if cfg.terminal_at_horizon:
             terminated |= at_horizon
@@ -202,12 +205,12 @@ class TrainingVecEnv(BatchedVecEnv):
         dones = terminated | truncated
         infos: list[dict[str, Any]] = [{} for _ in range(n)]
         now = time.time()
-        for i in np.flatnonzero(at_horizon).tolist():  # Monitor's record, under the wrappers: -J
+        for i in np.flatnonzero(dones).tolist():  # the Monitor's record of every episode that ended
             infos[i]["episode"] = {
                 # Python's sum, as Monitor's (compensated since Python 3.12)
                 "r": round(sum(self._rewards[i, : self._lengths[i]].tolist()), 6),
                 "l": int(self._lengths[i]),
-                "t": round(now - self._starts[i], 6),
+                "t": round(now - self._created, 6),
             }
         for i in np.flatnonzero(guarded).tolist():
             infos[i]["diverged"] = True

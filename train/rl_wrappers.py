@@ -434,6 +434,11 @@ def wrap(
     sampling (default: built from ``config.design_conditioning`` around the env's design).
     ``monitor``: a wrapper (SB3's ``Monitor``, not yet stepped) put right above the guards, so
     that every episode a guard ends is an episode it sees end; its own inner env is replaced.
+    This is the one place the Monitor's position is decided, for rl_zoo3's stack
+    (:func:`training_stack`) and train-rl's (:func:`train.rl.make_training_env`; the batched
+    :class:`train.rl_vector.TrainingVecEnv` writes the same records): it records the reward
+    beneath the features and the reward scale, i.e. -J for an episode run to the horizon with
+    the ``"linear"`` transform, and -(cost so far + the guard's penalty) for one a guard ends.
     """
     bounds = None
     if config.design_conditioning is not None:
