@@ -4,8 +4,9 @@ Usage::
 
     .venv/bin/python bench/envs.py [--steps 20000] [--repeats 7]
 
-Every env is built with ``gym.make`` (so it runs with the wrappers users get:
-OrderEnforcing, PassiveEnvChecker, TimeLimit) and stepped with pre-sampled random
+Every env is built with ``gym.make`` (so it runs with the wrappers users get: OrderEnforcing
+and PassiveEnvChecker; Gymnasium's envs also TimeLimit, while a pendular env owns its horizon and
+its spec has no ``max_episode_steps``) and stepped with pre-sampled random
 actions, resetting at the end of each episode (resets are part of the rate).  The
 envs are timed in interleaved repeats in one process and the medians reported,
 because the machine is shared and noisy.  Gymnasium's Pendulum-v1 and Acrobot-v1
