@@ -103,12 +103,15 @@ def parse_xml(text: str | bytes, source: str) -> ET.Element:
         raise ModelFileError(f"{source}: malformed XML: {exc}") from None
 
 
-def read(path: str | Path) -> tuple[ET.Element, str]:
+def read(path: str | Path, data: bytes | None = None) -> tuple[ET.Element, str]:
+    """The root element of the file ``path`` and its name; ``data``: the file's content, already
+    read (and checked, :mod:`pendular_envs.robot_files`), parsed instead of reading it again."""
     p = Path(path)
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise ModelFileError(f"cannot read robot file {str(p)!r}: {exc.strerror}") from None
+    if data is None:
+        try:
+            data = p.read_bytes()
+        except OSError as exc:
+            raise ModelFileError(f"cannot read robot file {str(p)!r}: {exc.strerror}") from None
     return parse_xml(data, str(p)), str(p)
 
 
@@ -191,9 +194,9 @@ def _check_tree(name: str, links: dict[str, FileLink], joints: list[FileJoint], 
 URDF_KINDS = {"revolute": "hinge", "continuous": "hinge", "prismatic": "slide", "fixed": "fixed"}
 
 
-def parse_urdf(path: str | Path) -> FileModel:
-    """A URDF file as a :class:`FileModel`."""
-    root, source = read(path)
+def parse_urdf(path: str | Path, data: bytes | None = None) -> FileModel:
+    """A URDF file as a :class:`FileModel` (``data``: its content, see :func:`read`)."""
+    root, source = read(path, data)
     if root.tag != "robot":
         raise ModelFileError(f"{source}: a URDF's root element must be <robot>, got <{root.tag}>")
     links: dict[str, FileLink] = {}
@@ -316,9 +319,10 @@ def _mjcf_rotation(el: ET.Element, degrees: bool, eulerseq: str, where: str) -> 
     raise ModelFileError(f"{where}: <{el.tag} {given[0]}=...> is not supported; use quat, euler or axisangle")
 
 
-def parse_mjcf(path: str | Path) -> FileModel:
-    """An MJCF (MuJoCo XML) file as a :class:`FileModel`: the bodies under ``<worldbody>``."""
-    root, source = read(path)
+def parse_mjcf(path: str | Path, data: bytes | None = None) -> FileModel:
+    """An MJCF (MuJoCo XML) file as a :class:`FileModel`: the bodies under ``<worldbody>``
+    (``data``: its content, see :func:`read`)."""
+    root, source = read(path, data)
     if root.tag != "mujoco":
         raise ModelFileError(f"{source}: an MJCF's root element must be <mujoco>, got <{root.tag}>")
     for tag in ("default", "include", "equality", "tendon", "replicate", "frame"):

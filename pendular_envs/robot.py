@@ -24,13 +24,16 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import partial
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from . import dynamics, physics
 from .bodies import BodyTree, Joint, RigidBody
 from .costs import QuadraticCost
 from .designs import Constants, Design
 from .physics import manipulator_xdot
+
+if TYPE_CHECKING:
+    from .robot_files import RobotFile
 
 Vec3 = tuple[Any, Any, Any]
 Mat3 = tuple[Vec3, Vec3, Vec3]
@@ -239,6 +242,10 @@ class Robot:
     variant_of: tuple[str, tuple[tuple[str, Any], ...]] | None = None
     """For a declaration made by a registered robot's :attr:`variants`: that robot's name and the
     keywords (how it pickles)."""
+    source: RobotFile | None = None
+    """The model file a ``--robot-file`` import read (:mod:`pendular_envs.robot_files`: its path and
+    SHA-256, so that a resumed run or a sweep worker imports the same content again); None for a
+    robot declared in code."""
 
     def __post_init__(self) -> None:
         given = self.xdot

@@ -149,8 +149,9 @@ class System:
 
     def to_dict(self) -> dict[str, Any]:
         assert self.cost is not None
-        out = {
+        out: dict[str, Any] = {
             "robot": self.robot.name,
+            **({} if self.robot.source is None else {"robot_file": self.robot.source.to_dict()}),
             "constants": self.constants.to_dict(),
             "dt": self.dt,
             "integrator": self.integrator,

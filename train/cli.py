@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import re
 import sys
 import typing
 from collections.abc import Iterable
@@ -307,7 +306,7 @@ def load_robot_file(path: str) -> None:
     import runpy
     from pathlib import Path
 
-    import pendular_envs
+    from pendular_envs.robot_files import PARSERS, import_robot_file
 
     p = Path(path)
     suffix = p.suffix.lower()
@@ -315,9 +314,8 @@ def load_robot_file(path: str) -> None:
         if not p.is_file():
             raise UsageError(f"--robot-file: no such file {path!r}")
         runpy.run_path(str(p), run_name=f"pendular_robot_file_{p.stem}")
-    elif suffix in (".urdf", ".xml"):
-        load = pendular_envs.robot_from_urdf if suffix == ".urdf" else pendular_envs.robot_from_mjcf
-        pendular_envs.register_robot(load(p, name=re.sub(r"\W", "_", p.stem)))
+    elif suffix in PARSERS:  # recorded (path, SHA-256): a resumed run or a sweep worker imports it again
+        import_robot_file(p)
     else:
         raise UsageError(f"--robot-file must be a .py, .urdf or MJCF .xml file, got {path!r}")
 

@@ -69,6 +69,7 @@ def run_codesign(args: argparse.Namespace) -> int:
     if args.resume is not None:
         out = Path(args.resume)
         refuse_options_with_resume(args, allowed=("quiet", "json", "gif", "plots", "tensorboard"))
+        import_run_robot(out)
         cd, result = resume(out, progress=not args.quiet, tensorboard=out / "tensorboard" if args.tensorboard else None)
     else:
         base = read_config_file(args.config) if args.config else None
@@ -104,6 +105,21 @@ def run_codesign(args: argparse.Namespace) -> int:
         print(f"pendular codesign: error: {result.stop_reason}; see {out / 'history.jsonl'}", file=sys.stderr)
         return 1
     return 0
+
+
+def import_run_robot(run_dir: Path) -> None:
+    """Import the robot file that ``run_dir/config.json`` records (a ``--robot-file`` URDF / MJCF:
+    its path and SHA-256, :mod:`pendular_envs.robot_files`), so that ``--resume`` needs no
+    ``--robot-file``; a file changed since is refused before anything is written."""
+    from pendular_envs.robot_files import import_recorded
+
+    path = run_dir / "config.json"
+    try:
+        saved = json.loads(path.read_text())
+    except (OSError, ValueError, RecursionError):
+        return  # resume() names what is wrong with the run directory
+    if isinstance(saved, dict):
+        import_recorded(saved.get("system"), str(path))
 
 
 def _emit(args: argparse.Namespace, out: Path, text: str) -> None:

@@ -70,7 +70,7 @@ import sys
 import tempfile
 import time
 import traceback
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -264,7 +264,7 @@ def _watch_driver(pid: int, token: str | None, every: float = 0.2) -> None:
     threading.Thread(target=watch, name="pendular-driver-watch", daemon=True).start()
 
 
-def _worker_init(driver: tuple[int, str | None] | None = None) -> None:
+def _worker_init(driver: tuple[int, str | None] | None = None, robots: Sequence[tuple[str, str, bytes]] = ()) -> None:
     if driver is not None:
         _watch_driver(*driver)
     # Sweep workers are processes this module owns: one job per core, so torch's
@@ -277,12 +277,24 @@ def _worker_init(driver: tuple[int, str | None] | None = None) -> None:
     # Import the runners once per worker, so that a job's wall time is its own work.
     import pendular.agents  # noqa: F401
 
+    from pendular_envs.robot_files import import_contents
+
     from . import codesign  # noqa: F401
 
+    # the sweep's robot files (sweep.json), as the driver read and checked them: the workers know
+    # the robots the driver imported (--robot-file), and never read the files themselves
+    import_contents(robots)
 
-def _ray_job(job: dict[str, Any], mode: str, figures: bool, partial: dict[str, bytes]) -> dict[str, Any]:
+
+def _ray_job(
+    job: dict[str, Any],
+    mode: str,
+    figures: bool,
+    partial: dict[str, bytes],
+    robots: Sequence[tuple[str, str, bytes]] = (),
+) -> dict[str, Any]:
     """Body of the Ray task: run in a node-local temporary directory, return record + files."""
-    _worker_init()
+    _worker_init(None, robots)
     with tempfile.TemporaryDirectory(prefix=f"pendular-{job['id'][:40]}-") as tmp:
         run_dir = Path(tmp) / "run"
         unpack_dir(partial, run_dir)
@@ -290,9 +302,11 @@ def _ray_job(job: dict[str, Any], mode: str, figures: bool, partial: dict[str, b
         return {"record": record, "files": pack_dir(run_dir)}
 
 
-def _ray_job_shared(job: dict[str, Any], mode: str, figures: bool, run_dir: str) -> dict[str, Any]:
+def _ray_job_shared(
+    job: dict[str, Any], mode: str, figures: bool, run_dir: str, robots: Sequence[tuple[str, str, bytes]] = ()
+) -> dict[str, Any]:
     """Body of the Ray task with ``storage="shared"``: run in ``run_dir`` itself, return the record."""
-    _worker_init()
+    _worker_init(None, robots)
     path = Path(run_dir)
     if not path.parent.is_dir():
         raise RuntimeError(
@@ -369,6 +383,8 @@ def new_sweep(spec: SweepSpec, out: str | Path, force: bool = False) -> Iterator
             pass
 
     out = prepare_dir(out, "sweep", force, before_clear=not_in_use, resumable=True)
+    from pendular_envs.robot_files import records_for
+
     from .codesign import package_versions
 
     data = {
@@ -377,6 +393,8 @@ def new_sweep(spec: SweepSpec, out: str | Path, force: bool = False) -> Iterator
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "versions": package_versions(),
         "jobs": [j.to_dict() for j in jobs],
+        # the imported robot files (path, SHA-256) of the jobs' envs: the workers and --resume import them
+        "robot_files": records_for(j.config.get("env") for j in jobs),
     }
     with sweep_lock(out):
         (out / "jobs").mkdir(parents=True, exist_ok=True)
@@ -492,6 +510,12 @@ def _run_locked(
     out: Path, backend: str, workers: int | None, address: str | None, progress: bool, storage: str
 ) -> SweepResult:
     spec, jobs = read_sweep(out)
+    # the robot files the jobs need (a resumed sweep's driver has not imported them), digests checked
+    from pendular_envs.robot_files import import_records
+
+    robots = import_records(
+        json.loads((out / "sweep.json").read_text()).get("robot_files", []), str(out / "sweep.json")
+    )
     for job in jobs:  # configs may have been written by another version: check before running
         try:
             validate_job(job)
@@ -512,9 +536,9 @@ def _run_locked(
     log = _Log(out / "jobs.jsonl", total=len(tasks), progress=progress, backend=backend)
     if tasks:
         if backend == "local":
-            _run_local(tasks, workers, spec.figures, log.add)
+            _run_local(tasks, workers, spec.figures, log.add, robots)
         else:
-            _run_ray(tasks, workers, address, spec.figures, log.add, storage)
+            _run_ray(tasks, workers, address, spec.figures, log.add, storage, robots)
     wall = time.perf_counter() - t0
     records = read_records(out)
     result = SweepResult(out, jobs, records, [t.job.id for t in tasks], backend, wall)
@@ -599,13 +623,21 @@ def _failed_record(task: _Task, error: str, lost: bool = True) -> dict[str, Any]
     }
 
 
-def _run_local(tasks: list[_Task], workers: int | None, figures: bool, on_done: Callable[[dict], None]) -> None:
+def _run_local(
+    tasks: list[_Task],
+    workers: int | None,
+    figures: bool,
+    on_done: Callable[[dict], None],
+    robots: Sequence[tuple[str, str, bytes]] = (),
+) -> None:
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
     n = min(workers or _cpu_count(), len(tasks))
     driver = (os.getpid(), _process_token(os.getpid()))
-    pool = ProcessPoolExecutor(max_workers=n, mp_context=_pool_context(), initializer=_worker_init, initargs=(driver,))
+    pool = ProcessPoolExecutor(
+        max_workers=n, mp_context=_pool_context(), initializer=_worker_init, initargs=(driver, robots)
+    )
     try:
         futures = {
             pool.submit(run_job, t.job.to_dict(), str(t.run_dir), t.mode, figures): t
@@ -644,6 +676,7 @@ def _run_ray(
     figures: bool,
     on_done: Callable[[dict], None],
     storage: str = "copy",
+    robots: Sequence[tuple[str, str, bytes]] = (),
 ) -> None:
     try:
         import ray
@@ -673,7 +706,7 @@ def _run_ray(
                     where: Any = str(t.run_dir.resolve())
                 else:
                     where = pack_dir(t.run_dir) if t.mode == "continue" else {}
-                running[remote.remote(t.job.to_dict(), t.mode, figures, where)] = t
+                running[remote.remote(t.job.to_dict(), t.mode, figures, where, robots)] = t
             ready, _ = ray.wait(list(running), num_returns=1)
             task = running.pop(ready[0])
             try:
