@@ -7,7 +7,8 @@ job is validated (``CoDesign(config)`` / ``RLConfig(...)``) before anything runs
 
 Layout of a sweep directory ``DIR``::
 
-    DIR/sweep.json            the spec and the expanded jobs (the source of truth on resume)
+    DIR/sweep.json            the spec, the expanded jobs and the robot files they need (the source of
+                              truth on resume; pendular_envs.robot_files: each file's path and SHA-256)
     DIR/jobs.jsonl            one record per finished attempt, appended as jobs finish
     DIR/jobs/<job-id>/        each job's run directory (the co-design format; RL: train_rl's)
     DIR/summary.csv|.md|.png  the table of the latest record of every job, and final J vs each swept parameter
