@@ -15,7 +15,7 @@ The parts: :mod:`.ilqr_settings` (:class:`ILQRSettings`), :mod:`.ilqr_problem` (
 problems and the solver's members), :mod:`.ilqr_backward` (the Riccati pass and the
 regularization schedule), :mod:`.ilqr_rollout` and :mod:`.ilqr_linesearch` (the forward passes
 and the line search), :mod:`.ilqr_solver` (the iteration over all members, pruning, the best
-start), :mod:`.ilqr_fused` with :mod:`.ilqr_fused_c` (that iteration, the LQR and pumping starts
+start), :mod:`.ilqr_fused` with :mod:`pendular_envs.model.fused_c` (that iteration, the LQR and pumping starts
 included, as one compiled call: used wherever the compiled kernels are on, the derivatives forward
 mode and the cost Hessians constant or the state bounds' penalty; the same bits as the Python loop,
 which serves elsewhere); this module holds the planner: its planning API, the starts, derivatives

@@ -3,7 +3,7 @@
 :func:`.ilqr_solver.solve` drives the compiled kernels (linearization, Riccati pass, line
 search) from a Python loop, one ctypes call per kernel and iteration: on the paper's pendulum
 that loop and the calls' marshalling took most of a 1-2 ms solve whose arithmetic takes tens of
-microseconds.  Here the loop itself is C (:mod:`.ilqr_fused_c`: the same kernels in one
+microseconds.  Here the loop itself is C (:mod:`pendular_envs.model.fused_c`: the same kernels in one
 translation unit, the loop's arithmetic operation for operation as the Python one's), so a
 ``plan()`` makes one ctypes call with buffers and argument lists made once per shape; the LQR
 start is made inside that call too.  The results are the Python loop's bits (tests/test_ilqr_fused.py
@@ -21,13 +21,14 @@ from typing import Any
 import numpy as np
 
 from pendular_envs.kernels import Kernels, StateFunction
+from pendular_envs.model.fused_c import SETTINGS, START_KINDS, fused_c_source
+from pendular_envs.model.pump_c import pump_c_source, pump_pieces
 
-from .ilqr_fused_c import SETTINGS, START_KINDS, fused_c_source
 from .ilqr_linesearch import Limits
 from .ilqr_problem import Members, Problem, member_design, numpy_design
 from .ilqr_solver import ILQRResult, Outcome, SolverModel, assemble
 from .linearize import c_hoist
-from .pumping import ENERGY_STRIDE, GAIN, KICK_STEPS, pump_c_source, pump_pieces, supports_pumping
+from .pumping import ENERGY_STRIDE, GAIN, KICK_STEPS, supports_pumping
 
 #: the state bounds' penalty of the cost Hessians: ``((index, lo, hi), ...)`` and its weight
 Bounds = tuple[tuple[tuple[int, float, float], ...], float]
@@ -123,7 +124,7 @@ class _Call:
 
 
 class FusedSolver:
-    """The compiled ``solve`` of one system (:func:`.ilqr_fused_c.fused_c_source`)."""
+    """The compiled ``solve`` of one system (:func:`pendular_envs.model.fused_c.fused_c_source`)."""
 
     def __init__(self, fn: Any, nx: int, nu: int, nh: int, energy: StateFunction | None, ne: int) -> None:
         self._fn = fn

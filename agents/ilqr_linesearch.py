@@ -22,9 +22,10 @@ from typing import Any
 import numpy as np
 
 from pendular_envs.kernels import Kernels, bind
+from pendular_envs.model.rollout_c import CompiledRollouts, Rollouts, compiled_rollouts
 
 from .ilqr_problem import Members, member_design, numpy_design
-from .ilqr_rollout import CompiledRollouts, Rollouts, compiled_rollouts, generic_rollout, traced_rollout
+from .ilqr_rollout import generic_rollout, traced_rollout
 from .ilqr_settings import ILQRSettings
 
 #: control box ``(lo (nu,), hi (nu,))``, or ``None`` (unconstrained)

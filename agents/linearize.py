@@ -17,15 +17,13 @@ fields) is linearized by autograd whatever ``method`` says.
 
 from __future__ import annotations
 
-import ctypes
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
 
-from pendular_envs.ckernels import PRELUDE, c_expression, c_statements, pointers
-from pendular_envs.kernels import DesignValues, Kernels, StepCode, kernels
+from pendular_envs.kernels import DesignValues, Kernels, kernels
+from pendular_envs.model.linearize_c import Linearization, c_linearize, forward_c, hoisted_rows
 
 DTYPE = torch.float64
 METHODS = ("forward", "autograd")
@@ -34,22 +32,6 @@ METHODS = ("forward", "autograd")
 JVP_BLOCK_ELEMENTS = 40_000
 
 _SEEDS: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
-
-
-@dataclass
-class Linearization:
-    """Derivatives along ``m`` trajectories of ``T`` steps; ``d = nx + nu`` directions (``x``,
-    then ``u``), plus the design fields in their declared order with ``with_design``."""
-
-    #: Jacobians of the next state ``(m, T, nx, d)``
-    fz: np.ndarray
-    #: gradients of the stage cost ``(m, T, d)``
-    lz: np.ndarray
-    #: gradient of the final cost at the last state ``(m, nx)``
-    lf_x: np.ndarray
-    #: stage costs ``(m, T)`` and final costs ``(m,)``
-    stage: np.ndarray
-    final: np.ndarray
 
 
 def linearize(
@@ -76,9 +58,9 @@ def linearize(
     if kern is not None and not with_design:
         h = kern.try_hoist(_as_rows(design, m))
         if h is not None:
-            fn = _c_linearize(kern)
+            fn = c_linearize(kern)
             if fn is not None:
-                return _forward_c(fn, h, states, controls)
+                return forward_c(fn, h, states, controls)
             return _forward(kern, h, states, controls)
     if with_design:
         return _autograd_with_design(system, names, states, controls, _design_columns(design, names, m))
@@ -167,128 +149,11 @@ def _forward(kern: Kernels, h: tuple[Any, ...], states: np.ndarray, controls: np
     )
 
 
-def _values_and_tangents(statements: tuple[str, ...], tangents: frozenset[str]) -> tuple[list[str], list[str]]:
-    """``statements`` of a traced JVP split into those of values and those of tangents (in order:
-    a value never reads a tangent, so the values can all come first)."""
-    values: list[str] = []
-    derivatives: list[str] = []
-    for statement in statements:
-        (derivatives if statement.split(" = ", 1)[0] in tangents else values).append(statement)
-    return values, derivatives
-
-
-def _per_direction(statements: list[str], seeds: frozenset[str]) -> list[str]:
-    """Tangent ``statements`` as C scalars of one direction ``k`` (the seeds indexed ``[k]``)."""
-    return [f"const double {t} = {c_expression(e, seeds)};" for t, e in (st.split(" = ", 1) for st in statements)]
-
-
-def jvp_c_source(code: StepCode) -> str:
-    """C source of ``linearize(m, T, states, controls, h, h_stride, fz, lz, stage, lfx, final)``:
-    :meth:`~pendular_envs.kernels.Kernels.step_cost_jvp` at every step of every member and
-    ``final_jvp`` at each last state, the traced statements operation for operation (the bits of
-    the NumPy kernels, whose ``sin``/``cos`` agree with the C library's).
-
-    The values are computed once per step, then the tangents in one loop over the ``nx + nu``
-    directions, each a scalar: the same operations per direction as the NumPy kernels' arrays of
-    all directions at once.  Measured against one loop over the directions per tangent (gcc unrolls
-    and vectorizes each of thousands of them): sources 25-30 % shorter, first plan (compile) 2.2x
-    faster for the Furuta and the 3-link chain, warm solves 19 % (Furuta) and 1.5x (7-link chain)
-    faster, the same J.
-
-    Arrays are C-contiguous float64: ``states (m, T+1, nx)``, ``controls (m, T, nu)``, ``h`` the
-    hoisted design (row ``i`` at ``h + i h_stride``: ``h_stride = 0`` for one design); out
-    ``fz (m, T, nx, nx+nu)``, ``lz (m, T, nx+nu)``, ``stage (m, T)``, ``lfx (m, nx)``, ``final (m,)``.
-    """
-    nx, nu = code.nx, code.nu
-    nd = nx + nu
-    names = [f"dx{i}" for i in range(nx)] + [f"du{j}" for j in range(nu)]
-    seeds = frozenset(names)
-    out = [PRELUDE, f"#define ND {nd}", ""]
-    for i, name in enumerate(names):
-        out.append(f"static const double {name}[ND] = {{{', '.join('1.0' if k == i else '0.0' for k in range(nd))}}};")
-    out.append(
-        "void linearize(int m, int T, const double *states, const double *controls, const double *h, int h_stride, "
-        "double *fz, double *lz, double *stage, double *lfx, double *final) {"
-    )
-    out += ["    for (int i = 0; i < m; i++) {", "        const double *hi = h + (long)i * h_stride;"]
-    out += [f"        const double {name} = hi[{c}];" for c, name in enumerate(code.carried)]
-    out += ["        for (int t = 0; t < T; t++) {", "            const long p = (long)i * T + t;"]
-    out.append(f"            const double *s = states + ((long)i * (T + 1) + t) * {nx}, *c = controls + p * {nu};")
-    out += [f"            const double x{i} = s[{i}];" for i in range(nx)]
-    out += [f"            const double u{j} = c[{j}];" for j in range(nu)]
-    values, derivatives = _values_and_tangents(code.jvp_body, code.tangents)
-    out += [f"            {st}" for st in c_statements(values)]
-    out.append("            for (int k = 0; k < ND; k++) {")
-    out += [f"                {st}" for st in _per_direction(derivatives, seeds)]
-    out += [
-        f"                fz[(p * {nx} + {r}) * ND + k] = {c_expression(e, seeds)};"
-        for r, e in enumerate(code.jvp_next_state)
-    ]
-    out += [f"                lz[p * ND + k] = {c_expression(code.jvp_stage, seeds)};", "            }"]
-    out += [f"            stage[p] = {c_expression(code.stage)};", "        }", "        {"]
-    out.append(f"            const double *s = states + ((long)i * (T + 1) + T) * {nx};")
-    out += [f"            const double x{i} = s[{i}];" for i in range(nx)]
-    values, derivatives = _values_and_tangents(code.final_jvp_body, code.tangents)
-    out += [f"            {st}" for st in c_statements(values)]
-    out.append(f"            final[i] = {c_expression(code.final)};")
-    out.append(f"            for (int k = 0; k < {nx}; k++) {{")
-    out += [f"                {st}" for st in _per_direction(derivatives, seeds)]
-    out.append(f"                lfx[(long)i * {nx} + k] = {c_expression(code.final_jvp, seeds)};")
-    out += ["            }", "        }", "    }", "}", ""]
-    return "\n".join(out)
-
-
-_C_LINEARIZE: dict[int, Any] = {}
-
-
-def _c_linearize(kern: Kernels) -> Any:
-    """The compiled :func:`jvp_c_source` of ``kern``'s system (``None``: compiled kernels off)."""
-    lib = kern.library("linearize", jvp_c_source)
-    if lib is None:
-        return None
-    fn = _C_LINEARIZE.get(id(lib))
-    if fn is None:
-        p, i = ctypes.c_void_p, ctypes.c_int
-        fn = lib.linearize
-        fn.argtypes = [i, i, p, p, p, i, p, p, p, p, p]
-        fn.restype = None
-        _C_LINEARIZE[id(lib)] = fn
-    return fn
-
-
 def c_hoist(kern: Kernels, design: Any, m: int) -> tuple[np.ndarray, int] | None:
     """The hoisted design of ``m`` members as :func:`linearize`'s compiled path passes it
     (:func:`hoisted_rows`), or ``None`` where ``design`` lacks the traced fields."""
     h = kern.try_hoist(_as_rows(design, m))
     return None if h is None else hoisted_rows(h, m)
-
-
-def hoisted_rows(h: tuple[Any, ...], m: int) -> tuple[np.ndarray, int]:
-    """The hoisted design ``h`` of ``m`` members as the C linearization reads it: ``(values,
-    0)`` for one design of every member, else ``(rows (m, len(h)), len(h))`` (at least one column)."""
-    if all(not isinstance(v, np.ndarray) or v.size == 1 for v in h):
-        return np.array([float(v) for v in h] or [0.0]), 0  # one design for every member
-    hm = np.empty((m, max(len(h), 1)))
-    for c, v in enumerate(h):
-        hm[:, c] = np.reshape(v, -1) if isinstance(v, np.ndarray) else v
-    return hm, hm.shape[1]
-
-
-def _forward_c(fn: Any, h: tuple[Any, ...], states: np.ndarray, controls: np.ndarray) -> Linearization:
-    """:func:`_forward` in one compiled call (``fn``: :func:`_c_linearize`'s)."""
-    m, horizon, nu = controls.shape
-    nx = states.shape[-1]
-    n = nx + nu
-    hm, stride = hoisted_rows(h, m)
-    fz = np.empty((m, horizon, nx, n))
-    lz = np.empty((m, horizon, n))
-    stage = np.empty((m, horizon))
-    lfx = np.empty((m, nx))
-    final = np.empty(m)
-    keep: list[np.ndarray] = []
-    inputs = pointers((states, controls, hm), keep)
-    fn(m, horizon, *inputs, stride, *pointers((fz, lz, stage, lfx, final), keep))
-    return Linearization(fz=fz, lz=lz, lf_x=lfx, stage=stage, final=final)
 
 
 def _rows_with_design(states: np.ndarray, controls: np.ndarray, theta: np.ndarray) -> np.ndarray:

@@ -18,6 +18,7 @@ from pendular.agents.ilqr_problem import Members, numpy_design
 import pendular_envs  # noqa: F401  (registers the envs)
 from pendular_envs import ckernels, kernel_cache
 from pendular_envs.kernels import kernels
+from pendular_envs.model import linearize_c
 
 PROBLEMS = [
     ("pendular/Pendulum-v0", {"horizon": 20}, ("m", "l")),
@@ -124,7 +125,7 @@ def test_c_linearization_equals_the_numpy_forward_mode(env_id, kwargs, fields):
         for name in ("fz", "lz", "lf_x", "stage", "final"):
             expected = np.broadcast_to(getattr(py, name), getattr(c, name).shape)
             np.testing.assert_allclose(getattr(c, name), expected, rtol=1e-13, atol=1e-13, err_msg=name)
-    assert linearize._c_linearize(kern) is not None  # the C path ran
+    assert linearize_c.c_linearize(kern) is not None  # the C path ran
 
 
 def _random_derivatives(rng, m, horizon, nx, nu, definite):
@@ -336,8 +337,8 @@ def test_only_sources_past_the_threshold_change_flags(monkeypatch):
     assert ckernels.LARGE_FLAGS[0] == "-O1" and ckernels.LARGE_FLAGS[1:] == ckernels.FLAGS[1:]
     furuta = kernels(gym.make("pendular/Furuta-v0").unwrapped.system, "numpy")
     chain = kernels(gym.make("pendular/NLinkPendulum-v0", links=7).unwrapped.system, "numpy")
-    assert len(linearize.jvp_c_source(furuta.step_code)) < ckernels.LARGE_SOURCE
-    assert len(linearize.jvp_c_source(chain.step_code)) > ckernels.LARGE_SOURCE
+    assert len(linearize_c.jvp_c_source(furuta.step_code)) < ckernels.LARGE_SOURCE
+    assert len(linearize_c.jvp_c_source(chain.step_code)) > ckernels.LARGE_SOURCE
     # the flags are part of the library's name: the same source at -O1 is another file than at -O3
     source = "double one(void) { return 1.0; }\n"
     at_o3 = ckernels._key(source)

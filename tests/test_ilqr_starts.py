@@ -8,10 +8,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from pendular.agents import DEFAULT_STARTS, FAST_STARTS, ILQR, ROBUST_STARTS
-from pendular.agents.pumping import KICK_STEPS, mechanical_energy, pumping_controls
+from pendular.agents.pumping import KICK_STEPS, pumping_controls
 
 import pendular_envs  # noqa: F401  (registers the envs)
 from pendular_envs import kinematics
+from pendular_envs.model.pump_c import mechanical_energy
 
 OLD_STARTS = ("zero", "lqr", "random")
 

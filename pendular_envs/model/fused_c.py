@@ -1,9 +1,9 @@
-"""C source of the fused iLQR solve (:mod:`.ilqr_fused`): the solver loop of
-:func:`.ilqr_solver.solve` as one C function over the generated kernels.
+"""C source of the fused iLQR solve (:mod:`pendular.agents.ilqr_fused`): the solver loop of
+:func:`pendular.agents.ilqr_solver.solve` as one C function over the generated kernels.
 
 The translation unit holds, in this order, the system's closed-loop rollout and line search
-(:func:`.ilqr_rollout.rollout_c_source`), its linearization (:func:`.linearize.jvp_c_source`),
-the generic Riccati pass (:data:`.ilqr_backward.BACKWARD_C`) and :data:`DRIVER`, which calls
+(:func:`.rollout_c.rollout_c_source`), its linearization (:func:`.linearize_c.jvp_c_source`),
+the generic Riccati pass (:data:`.backward_c.BACKWARD_C`) and :data:`DRIVER`, which calls
 them: the same C functions the Python loop calls through ctypes, so every derivative, gain,
 rollout and accepted step has the bits of the Python loop's, and the loop's own arithmetic (the
 convergence test, the regularization schedule, the pruning of the race, the best start) is
@@ -15,9 +15,9 @@ from __future__ import annotations
 from pendular_envs.ckernels import PRELUDE
 from pendular_envs.kernels import StepCode
 
-from .ilqr_backward import BACKWARD_C
-from .ilqr_rollout import rollout_c_source
-from .linearize import jvp_c_source
+from .backward_c import BACKWARD_C
+from .linearize_c import jvp_c_source
+from .rollout_c import rollout_c_source
 
 #: indices into the driver's ``settings`` array
 SETTINGS = (
@@ -313,7 +313,7 @@ static inline int fused_feclearexcept(int e) {
 
 def fused_c_source(code: StepCode, pump: str | None = None, n_energy: int = 0) -> str:
     """The translation unit of ``solve``: the rollouts, the linearization and the Riccati pass of
-    the system, and its pumping rollout (``pump``: :func:`.pumping.pump_c_source`'s, whose
+    the system, and its pumping rollout (``pump``: :func:`.pump_c.pump_c_source`'s, whose
     energy carries ``n_energy`` hoisted values; ``None``: a system without pumping starts), each
     generator's own source (the shared prelude once), and :data:`DRIVER`."""
     rollouts = rollout_c_source(code)
