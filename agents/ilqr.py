@@ -571,8 +571,7 @@ class ILQR(Planner):
         push = self._pump_push(clip)
         members = Members.at(problem.fields, problem.raw_design, np.arange(problem.batch))
         designs = [member_design(members, i) for i in range(problem.batch)]
-        arrays = numpy_design(members, (problem.batch,))
-        return pumping_controls(system, problem.x0, designs, push, direction, horizon, design_arrays=arrays)
+        return pumping_controls(system, problem.x0, designs, push, direction, horizon)
 
     def _lqr_start(self, problem: Problem, horizon: int, clip: Any) -> np.ndarray:
         """Controls of a time-varying LQR stabilizer about ``(target, u = 0)``, from ``x_0``."""

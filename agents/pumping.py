@@ -17,10 +17,11 @@ stays there.  (Tracking ``E`` by the controls' work instead is cheaper but wrong
 paper's explicit-Euler pendulum, whose integrator adds energy every step.)  The energy is the
 body tree's kinematics traced once like the step (:meth:`pendular_envs.kernels.Kernels.state_function`,
 design-only terms hoisted; the same bits, 1.6 instead of 49 us per pendulum call on floats, 6.5
-instead of 45 us for the acrobot).  The rollout runs in C (:func:`pump_c_source`: the traced
-step and energy in one loop, every problem in one call) where compiled kernels are on, else on
-Python floats or, for larger batches, NumPy arrays with the traced kernels: the same bits on
-every path.  A robot whose energy cannot be traced keeps the generic kinematics.
+instead of 45 us for the acrobot).  The rollout runs in C
+(:func:`pendular_envs.model.pump_c.pump_c_source`: the traced step and energy in one loop, every
+problem in one call) where compiled kernels are on, else on Python floats with the traced
+kernels, problem by problem: the same bits on both paths.  A robot whose energy cannot be
+traced keeps the generic kinematics.
 The initial kick's sign picks the
 direction of the first swing; both signs are separate starts.  Where the push is far above the
 robot's gravity torque (a light, short pendulum against 50 N m) the kick alone overshoots the
@@ -62,27 +63,20 @@ def pumping_controls(
     limit: np.ndarray,
     direction: float,
     horizon: int,
-    design_arrays: Any = None,
 ) -> np.ndarray:
     """Controls ``(B, horizon, nu)`` of the energy-pumping law from each ``x0[b]`` at ``designs[b]``.
 
     ``limit (nu,)``: the push ``L`` of each control (positive); ``direction``: the sign of the
-    initial kick.  ``design_arrays``: the same designs as one object of ``(B,)`` arrays; given
-    and ``B > FLOAT_MAX``, all problems are rolled out at once on NumPy arrays (the same
-    operations in the same order as the float path: the same bits).  A rollout that leaves the finite numbers keeps
-    zero controls from there on.
+    initial kick.  Every problem in one C call (:func:`pendular_envs.model.pump_c.pump_c_source`)
+    where compiled kernels are on, else problem by problem on Python floats (the reference: the C
+    is its operations in its order, the same bits).  A rollout that leaves the finite numbers
+    keeps zero controls from there on.
     """
     push = np.broadcast_to(np.asarray(limit, dtype=np.float64), (len(system.robot.controls),))
     compiled = _pump_c(system, x0, designs, push, direction, horizon)
     if compiled is not None:
         return compiled
-    if design_arrays is not None and x0.shape[0] > FLOAT_MAX:
-        return _pump_arrays(system, x0, design_arrays, push, direction, horizon)
     return np.stack([_pump_floats(system, x0[b], d, push, direction, horizon) for b, d in enumerate(designs)])
-
-
-#: batches up to this size are rolled out problem by problem on Python floats
-FLOAT_MAX = 4
 
 
 def _pump_floats(system: Any, x0: np.ndarray, design: Any, push: np.ndarray, direction: float, horizon: int) -> Any:
@@ -155,42 +149,8 @@ def _pump_c(system: Any, x0: np.ndarray, designs: list[Any], push: np.ndarray, d
     return out
 
 
-def _pump_arrays(system: Any, x0: np.ndarray, design: Any, push: np.ndarray, direction: float, horizon: int) -> Any:
-    robot = system.robot
-    n, nx = x0.shape
-    nq = nx // 2
-    joints = [nq + c.joint for c in robot.controls]
-    out = np.zeros((n, horizon, len(joints)))
-    x = tuple(x0[:, i].copy() for i in range(nx))
-    target = tuple(np.full(n, float(v)) for v in system.target)
-    energy = energy_function(system, "numpy", design)
-    e_target = _broadcast(energy(target), n)
-    scale = np.maximum(np.abs(e_target - _broadcast(energy(x), n)), 1e-9)
-    bound = bind(system, kernels(system, "numpy"), design)
-    alive = np.ones(n, dtype=bool)
-    with np.errstate(all="ignore"):
-        for t in range(horizon):
-            if t < KICK_STEPS:
-                u = tuple(np.full(n, direction * p) for p in push)
-            else:
-                if (t - KICK_STEPS) % ENERGY_STRIDE == 0:
-                    e = _broadcast(energy(x), n)
-                    drive = np.minimum(np.maximum(GAIN * (e_target - e) / scale, -1.0), 1.0)
-                u = tuple(p * drive * np.sign(x[j]) for p, j in zip(push, joints))
-            xn = tuple(np.broadcast_to(v, (n,)) for v in bound.step(x, u, bound.h))
-            alive &= np.all(np.isfinite(np.stack(xn)), axis=0) & np.all(np.isfinite(np.stack(u)), axis=0)
-            out[:, t] = np.where(alive[:, None], np.stack(u, axis=-1), 0.0)
-            # a diverged problem keeps a finite state (its controls are zero from here on)
-            x = tuple(np.where(alive, v, 0.0) for v in xn)
-    return out
-
-
-def _broadcast(e: Any, n: int) -> np.ndarray:
-    return np.broadcast_to(np.asarray(e, dtype=np.float64), (n,))
-
-
 def _sign(v: float) -> float:
     return 1.0 if v > 0 else -1.0 if v < 0 else 0.0
 
 
-__all__ = ["ENERGY_STRIDE", "FLOAT_MAX", "GAIN", "KICK_STEPS", "pumping_controls", "supports_pumping"]
+__all__ = ["ENERGY_STRIDE", "GAIN", "KICK_STEPS", "pumping_controls", "supports_pumping"]

@@ -121,21 +121,20 @@ def test_traced_energy_is_the_body_tree_kinematics_bit_for_bit(system):
 def test_pumping_controls_are_those_of_the_generic_kinematics(system, monkeypatch):
     # oracle: the same law with the energy from the generic body-tree kinematics (the fallback
     # path, forced by a kernel that traces no state function), bit for bit: the compiled
-    # rollout, the traced Python-float and NumPy-array paths; a push of 1e5 N m diverges some
+    # rollout and the traced Python-float path; a push of 1e5 N m diverges some
     from pendular.agents import pumping
 
     from pendular_envs.kernels import Kernels
 
     rng = np.random.default_rng(4)
-    floats, arrays = _designs(system, rng, 6)
+    floats, _ = _designs(system, rng, 6)
     x0 = rng.normal(0.0, 1.0, (6, system.nx))
 
     def run():
         return [
-            pumping_controls(system, x0, floats, np.full(system.nu, push), d, 30, design_arrays=a)
+            pumping_controls(system, x0, floats, np.full(system.nu, push), d, 30)
             for push in (7.0, 1e5)
             for d in (1.0, -1.0)
-            for a in (None, arrays)
         ]
 
     assert pumping._pump_c(system, x0, floats, np.full(system.nu, 7.0), 1.0, 30) is not None
@@ -144,7 +143,7 @@ def test_pumping_controls_are_those_of_the_generic_kinematics(system, monkeypatc
     traced = run()
     monkeypatch.setattr(Kernels, "state_function", lambda self, name, fn: None)
     generic = run()
-    assert all(np.any(c != 0.0) for c in generic[:4])  # the push of 7 N m: no problem diverges at once
+    assert all(np.any(c != 0.0) for c in generic[:2])  # the push of 7 N m: no problem diverges at once
     for a, b, c in zip(compiled, traced, generic):
         np.testing.assert_array_equal(a, c)
         np.testing.assert_array_equal(b, c)
