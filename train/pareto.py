@@ -223,7 +223,7 @@ def refine_limit(config: ParetoConfig, points: list[ParetoPoint], progress: bool
     of ``J*(u_max) + w M(u_max)`` between the neighbours of the sweep's weighted choice, each
     evaluation a co-design at that limit; returns the points it evaluated (``refined``)."""
     from .codesign import CoDesign
-    from .reproduce import golden_section
+    from .reproduce_codesign import golden_section
 
     assert config.mass_weight is not None and config.refine_tol is not None
     w = config.mass_weight
