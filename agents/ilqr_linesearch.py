@@ -23,13 +23,12 @@ import numpy as np
 
 from pendular_envs.kernels import Kernels, bind
 from pendular_envs.model.rollout_c import CompiledRollouts, Rollouts, compiled_rollouts
+from pendular_envs.model.rollouts import Limits, array_rollouts
 
 from .ilqr_problem import Members, member_design, numpy_design
 from .ilqr_rollout import generic_rollout, traced_rollout
 from .ilqr_settings import ILQRSettings
 
-#: control box ``(lo (nu,), hi (nu,))``, or ``None`` (unconstrained)
-Limits = tuple[np.ndarray, np.ndarray] | None
 #: ``run(alpha) -> (J, states, controls)`` (flat lists, step after step), or ``None`` where the
 #: rollout diverged
 FloatRun = Callable[[float], tuple[float, list[Any], list[Any]] | None]
@@ -264,65 +263,12 @@ class ForwardPass:
         alphas: np.ndarray,
         limits: Limits,
     ) -> Rollouts:
-        """:meth:`rollouts` as one NumPy loop over all members and step sizes."""
-        system = self.system
-        n, n_alpha = alphas.shape
-        horizon, nu = ubar.shape[1], ubar.shape[2]
-        nx = xbar.shape[-1]
+        """:meth:`rollouts` as one NumPy loop over all members and step sizes (the model's
+        :func:`pendular_envs.model.rollouts.array_rollouts`)."""
+        n = alphas.shape[0]
+        assert members.x0 is not None, "a rollout needs the members' start states"
         design = numpy_design(members, (n, 1))
-        bound = bind(system, self.numpy_kernels, design)
-        step_cost, h, final = bound.step_cost, bound.h, bound.final
-        # component-major copies, split into per-step views once (``list()`` of an array makes
-        # its views at C speed; indexing inside the loop cost as much as the arithmetic)
-        xb = [list(c) for c in np.ascontiguousarray(np.moveaxis(xbar, (2, 1), (0, 1)))[..., None]]  # [nx][H+1] (n, 1)
-        ub = [list(c) for c in np.ascontiguousarray(np.moveaxis(ubar, (2, 1), (0, 1)))[..., None]]  # [nu][H] (n, 1)
-        gk = np.ascontiguousarray(np.moveaxis(gains[..., :nx], (2, 3, 1), (0, 1, 2)))[..., None]  # (nu, nx, H, n, 1)
-        gk_l = [[list(c) for c in row] for row in gk]  # [nu][nx][H] (n, 1)
-        ff = np.moveaxis(gains[..., nx], (2, 1), (0, 1))[..., None] * alphas[None, None]  # (nu, H, n, A)
-        ff_l = [list(c) for c in ff]
-        x0 = members.x0
-        assert x0 is not None, "a rollout needs the members' start states"
-        x = tuple(np.broadcast_to(x0[:, i : i + 1], (n, n_alpha)).copy() for i in range(nx))
-        xs = [x]
-        us = []
-        total = np.zeros((n, n_alpha))
-        with np.errstate(all="ignore"):
-            for t in range(horizon):
-                dx = [x[i] - xb[i][t] for i in range(nx)]
-                u_list = []
-                for j in range(nu):
-                    v = ub[j][t] + ff_l[j][t]
-                    gj = gk_l[j]
-                    for i in range(nx):
-                        v = v + gj[i][t] * dx[i]
-                    if limits is not None:
-                        v = np.clip(v, limits[0][j], limits[1][j])
-                    u_list.append(v)
-                u = tuple(u_list)
-                x, cost_t = step_cost(x, u, h)
-                total = total + cost_t
-                xs.append(x)
-                us.append(u)
-            total = total + final(x)
-            # (H+1, nx, n, A) -> (n, A, H+1, nx); a component that did not depend on the
-            # inputs may be a smaller (broadcastable) array
-            states = _stack_steps(xs, (n, n_alpha)).transpose(2, 3, 0, 1)
-            controls = _stack_steps(us, (n, n_alpha)).transpose(2, 3, 0, 1)
-            finite = np.isfinite(total) & np.isfinite(states).all(axis=(2, 3))
-        costs = np.where(finite, total, np.inf)
-        return Rollouts(costs=costs, states=states, controls=controls)
-
-
-def _stack_steps(steps: list[tuple[Any, ...]], shape: tuple[int, ...]) -> np.ndarray:
-    """``steps[t][i]`` (arrays broadcastable to ``shape``) as one array ``(T, C) + shape``."""
-    out = np.empty((len(steps), len(steps[0]), *shape))
-    try:
-        out[...] = steps
-    except ValueError:  # ragged (a broadcast component): element by element
-        for t, comps in enumerate(steps):
-            for i, c in enumerate(comps):
-                out[t, i] = c
-    return out
+        return array_rollouts(self.system, self.numpy_kernels, design, members.x0, ubar, gains, xbar, alphas, limits)
 
 
 __all__ = ["FloatRun", "ForwardPass", "LineSearch", "Limits"]

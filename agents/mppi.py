@@ -76,7 +76,7 @@ import numpy as np
 import torch
 
 from pendular_envs import PendularEnv
-from pendular_envs.kernels import bind, kernels
+from pendular_envs.model.rollouts import open_loop_costs
 
 from .base import Planner, PlanResult
 
@@ -195,22 +195,14 @@ def mppi_weights(
 def rollout_costs(system: Any, design: Any, x0: np.ndarray, controls: np.ndarray) -> np.ndarray:
     """Exact cost J of every column of ``controls (T, nu, K)`` from ``x0 (nx,)``: ``(K,)``.
 
-    Components are NumPy arrays of shape (K,) through ``system.step``; the window's last
-    state pays the final cost.  Overflow in diverging samples is silenced (they come out
-    non-finite and get weight zero).
+    The model's open-loop rollouts (:func:`pendular_envs.model.rollouts.open_loop_costs`: every
+    sample in one compiled call, else one NumPy loop over all samples); the window's last state
+    pays the final cost.  Diverging samples come out ``inf`` and get weight zero.
     """
     k = controls.shape[-1]
-    # the system's traced kernels (the same bits as its generic functions, fewer operations)
-    bound = bind(system, kernels(system, "numpy"), design)
-    step_cost, h, final = bound.step_cost, bound.h, bound.final
-    with np.errstate(all="ignore"):
-        x = tuple(np.full(k, float(v)) for v in x0)
-        total = np.zeros(k)
-        for t in range(controls.shape[0]):
-            x, cost = step_cost(x, tuple(controls[t]), h)
-            total = total + cost
-        total = total + final(x)
-    return np.where(np.isfinite(total), total, np.inf)
+    ubar = np.ascontiguousarray(np.moveaxis(controls, 2, 0), dtype=np.float64)  # (K, T, nu)
+    start = np.broadcast_to(np.asarray(x0, dtype=np.float64), (k, system.nx))
+    return open_loop_costs(system, design, start, ubar)
 
 
 @dataclass(frozen=True)

@@ -325,3 +325,42 @@ def test_reduced_quality_pendulum_near_ilqr():
     costs = [MPPI(env, seed=s, num_samples=1000, mode="open-loop", iterations=200).plan().cost for s in range(2)]
     assert np.mean(costs) < 0.5 * j0
     assert np.mean(costs) < 1207.17 * 1.05
+
+
+def _numpy_rollout_costs(system, design, x0, controls):
+    # independent reference: the open-loop loop MPPI ran before the model layer, on the traced
+    # NumPy kernels (the same bits as the generic functions), one (K,) array per component
+    from pendular_envs.kernels import bind, kernels
+
+    b = bind(system, kernels(system, "numpy"), design)
+    with np.errstate(all="ignore"):
+        x = tuple(np.full(controls.shape[-1], float(v)) for v in x0)
+        total = np.zeros(controls.shape[-1])
+        for t in range(controls.shape[0]):
+            x, cost = b.step_cost(x, tuple(controls[t]), b.h)
+            total = total + cost
+        total = total + b.final(x)
+    return np.where(np.isfinite(total), total, np.inf)
+
+
+@pytest.mark.parametrize("name", sorted(pendular_envs.ROBOTS))
+def test_rollout_costs_equal_the_numpy_loop_bit_for_bit(name, monkeypatch):
+    # the model's open-loop costs (one compiled call where compiled kernels are on, the NumPy
+    # array rollouts where they are off) against the NumPy loop; scales 30 and 1e4 diverge some
+    # or all samples of most robots (cost inf on every path)
+    from pendular_envs import ckernels
+    from pendular_envs.model.rollouts import compiled_for
+
+    env = gym.make(pendular_envs.ROBOTS[name].env_id)
+    system, design = env.unwrapped.system, env.unwrapped.design
+    assert ckernels.backend() != "c" or compiled_for(system) is not None  # the compiled path runs
+    x0 = np.asarray(system.start, dtype=np.float64) + 0.1
+    rng = np.random.default_rng(5)
+    for scale in (1.0, 30.0, 1e4):
+        controls = rng.normal(0.0, scale, (25, system.nu, 33))
+        expected = _numpy_rollout_costs(system, design, x0, controls)
+        assert np.isfinite(expected).any() or scale > 1.0
+        np.testing.assert_array_equal(mppi_module.rollout_costs(system, design, x0, controls), expected)
+        with monkeypatch.context() as m:
+            m.setenv(ckernels.BACKEND_VARIABLE, "python")
+            np.testing.assert_array_equal(mppi_module.rollout_costs(system, design, x0, controls), expected)

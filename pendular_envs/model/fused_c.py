@@ -17,7 +17,7 @@ from pendular_envs.kernels import StepCode
 
 from .backward_c import BACKWARD_C
 from .linearize_c import jvp_c_source
-from .rollout_c import rollout_c_source
+from .rollout_c import FAST_FLAGS, rollout_c_source
 
 #: indices into the driver's ``settings`` array
 SETTINGS = (
@@ -291,23 +291,6 @@ int solve(int B, int S, int H, int max_iter, int prune, const double *x0, const 
     free(fz); free(delta); free(flags); free(xbar0);
     return 0;
 }
-"""
-
-
-#: the floating-point flags of the rollouts' divergence test on x86-64, read and cleared in the SSE
-#: status register alone (where double arithmetic and libm's sin/cos raise them): glibc's
-#: ``feclearexcept`` also saves and reloads the x87 environment, 5 % of a pendulum plan's time
-FAST_FLAGS = r"""
-#if defined(__x86_64__) && defined(__SSE2__)
-#include <xmmintrin.h>
-static inline int fused_fetestexcept(int e) { return (int)(_mm_getcsr() & (unsigned)(e & FE_ALL_EXCEPT)); }
-static inline int fused_feclearexcept(int e) {
-    _mm_setcsr(_mm_getcsr() & ~(unsigned)(e & FE_ALL_EXCEPT));
-    return 0;
-}
-#define fetestexcept fused_fetestexcept
-#define feclearexcept fused_feclearexcept
-#endif
 """
 
 

@@ -21,6 +21,22 @@ import numpy as np
 from pendular_envs.ckernels import PRELUDE, c_expression, c_statements, pointers
 from pendular_envs.kernels import Kernels, StepCode
 
+#: the floating-point flags of the rollouts' divergence test on x86-64, read and cleared in the SSE
+#: status register alone (where double arithmetic and libm's sin/cos raise them): glibc's
+#: ``feclearexcept`` also saves and reloads the x87 environment, 5 % of a pendulum plan's time
+FAST_FLAGS = r"""
+#if defined(__x86_64__) && defined(__SSE2__)
+#include <xmmintrin.h>
+static inline int fused_fetestexcept(int e) { return (int)(_mm_getcsr() & (unsigned)(e & FE_ALL_EXCEPT)); }
+static inline int fused_feclearexcept(int e) {
+    _mm_setcsr(_mm_getcsr() & ~(unsigned)(e & FE_ALL_EXCEPT));
+    return 0;
+}
+#define fetestexcept fused_fetestexcept
+#define feclearexcept fused_feclearexcept
+#endif
+"""
+
 
 @dataclass
 class Rollouts:
@@ -33,7 +49,7 @@ class Rollouts:
     controls: np.ndarray
 
 
-def rollout_c_source(code: StepCode) -> str:
+def rollout_c_source(code: StepCode, open_loop: bool = False) -> str:
     """C source of the closed-loop rollout (:func:`pendular.agents.ilqr_rollout.rollout_source`,
     operation for operation: the same bits) and of a whole backtracking line search, batched over
     members and step sizes.
@@ -52,11 +68,23 @@ def rollout_c_source(code: StepCode) -> str:
       out_states (n, H+1, nx), out_controls (n, H, nu))``: for member ``rows[j]`` the first step
       size whose rollout lowers the cost by at least ``accept_ratio`` times the expected reduction
       ``-(alpha d1 + alpha^2 d2 / 2)`` (:meth:`pendular.agents.ilqr_linesearch.ForwardPass.line_search`'s test);
-      ``out_cost`` ``inf`` and zero states and controls where none does.
+      ``out_cost`` ``inf`` and zero states and controls where none does;
+    * with ``open_loop``, also ``open_loop_costs(n, H, start (n, nx), ubar (n, H, nu), h, h_stride,
+      costs (n,))``: the costs of the open-loop rollouts of ``ubar`` (the closed loop with zero gains
+      and step size: ``u + 0 (x - x_bar)`` is ``u``), row ``i``'s hoisted design at ``h + i
+      h_stride``; ``inf`` where diverged.  (The fused solve's unit is made without it: its text,
+      and so its library, stay those of the solve alone.)
     """
     nx, nu, nh = code.nx, code.nu, len(code.carried)
     a = nx + 1
-    lines = [PRELUDE, f"#define NX {nx}", f"#define NU {nu}", f"#define NH {max(nh, 1)}", ""]
+    # the open-loop costs (many short rollouts: MPPI's samples) read the flags as the fused solve does
+    lines = [
+        PRELUDE + (FAST_FLAGS if open_loop else ""),
+        f"#define NX {nx}",
+        f"#define NU {nu}",
+        f"#define NH {max(nh, 1)}",
+        "",
+    ]
     lines.append(
         "static int rollout_one(int H, const double *start, const double *ubar, const double *gains, "
         "const double *xbar, const double *h, const double *lo, const double *hi, double alpha, "
@@ -135,6 +163,25 @@ def rollout_c_source(code: StepCode) -> str:
         "}",
         "",
     ]
+    if open_loop:
+        lines += [
+            "#include <stdlib.h>",
+            "void open_loop_costs(int n, int H, const double *start, const double *ubar, const double *h, "
+            "int h_stride, double *costs) {",
+            "    /* zero gains [K | k] and nominal states for every member, one scratch trajectory */",
+            f"    double *zeros = calloc((size_t)H * {nu * a} + (size_t)(H + 1) * {nx}, sizeof(double));",
+            f"    double *xs = malloc(sizeof(double) * ((size_t)(H + 1) * {nx} + (size_t)H * {nu}));",
+            "    if (!zeros || !xs) { free(zeros); free(xs); for (int i = 0; i < n; i++) costs[i] = NAN; return; }",
+            "    for (int i = 0; i < n; i++) {",
+            f"        if (!rollout_one(H, start + (long)i * {nx}, ubar + (long)i * H * {nu}, zeros,"
+            f" zeros + (long)H * {nu * a}, h + (long)i * h_stride, NULL, NULL, 0.0, xs,"
+            f" xs + (long)(H + 1) * {nx}, costs + i))",
+            "            costs[i] = INFINITY;",
+            "    }",
+            "    free(zeros); free(xs);",
+            "}",
+            "",
+        ]
     return "\n".join(lines)
 
 
@@ -149,6 +196,10 @@ class CompiledRollouts:
         self._line_search = lib.line_search
         self._line_search.argtypes = [i, p, i] + [p] * 7 + [i, p, p, p, p, d, p, p, p, p]
         self._line_search.restype = None
+        self._open_loop = getattr(lib, "open_loop_costs", None)
+        if self._open_loop is not None:
+            self._open_loop.argtypes = [i, i, p, p, p, i, p]
+            self._open_loop.restype = None
 
     def rollouts(
         self,
@@ -203,10 +254,21 @@ class CompiledRollouts:
         self._line_search(n, p_rows, horizon, *inputs, steps.size, p_steps, *tail, accept_ratio, *outputs)
         return accepted.astype(bool), *out
 
+    def open_loop_costs(self, start: np.ndarray, ubar: np.ndarray, h: np.ndarray, h_stride: int) -> np.ndarray:
+        """``J (n,)`` of the open-loop rollouts of ``ubar (n, H, nu)`` from ``start (n, nx)``
+        (``inf`` where diverged); ``h``: the hoisted design, row ``i`` at ``h + i h_stride``."""
+        assert self._open_loop is not None, "a library made with open_loop=True"
+        n, horizon = ubar.shape[0], ubar.shape[1]
+        costs = np.empty(n)
+        keep: list[np.ndarray] = []
+        p_start, p_ubar, p_h = pointers((start, ubar, h), keep)
+        self._open_loop(n, horizon, p_start, p_ubar, p_h, h_stride, *pointers((costs,), keep))
+        return costs
+
 
 def compiled_rollouts(kern: Kernels) -> CompiledRollouts | None:
     """The C rollouts of ``kern``'s system, or ``None`` where compiled kernels are off or failed."""
-    lib = kern.library("closed_loop_rollout", rollout_c_source)
+    lib = kern.library("closed_loop_rollout", lambda code: rollout_c_source(code, open_loop=True))
     if lib is None:
         return None
     hit = getattr(lib, "_pendular_rollouts", None)
@@ -215,4 +277,4 @@ def compiled_rollouts(kern: Kernels) -> CompiledRollouts | None:
     return hit
 
 
-__all__ = ["CompiledRollouts", "Rollouts", "compiled_rollouts", "rollout_c_source"]
+__all__ = ["FAST_FLAGS", "CompiledRollouts", "Rollouts", "compiled_rollouts", "rollout_c_source"]

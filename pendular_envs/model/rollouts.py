@@ -1,0 +1,145 @@
+"""Batched rollouts of one system: the compiled (C) rollouts and the NumPy array reference.
+
+A rollout of member ``i`` at step size ``alpha_ia`` applies, for ``t < H``::
+
+    u_t = clip(u_bar_t + alpha k_t + K_t (x_t - x_bar_t))      (feedback terms added in state order)
+    x_{t+1}, l_t = step_cost(x_t, u_t)
+
+and costs ``J = sum_t l_t + l_f(x_H)``; without gains it is the open-loop rollout of ``u_bar``.
+:func:`rollouts` runs every member and step size in one compiled call
+(:mod:`.rollout_c`) where compiled kernels are on and the system can be traced, else
+:func:`array_rollouts` on NumPy arrays through the traced NumPy kernels (the generic functions
+where the system cannot be traced).  Both evaluate the same operations in the same order: the
+same bits, a diverged rollout's cost ``inf`` in both.  An open-loop rollout runs in C as the
+closed loop with zero gains and step size (``u + 0 (x - x_bar)`` is ``u``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from pendular_envs.kernels import Kernels, bind, kernels
+
+from .rollout_c import CompiledRollouts, Rollouts, compiled_rollouts
+
+#: control box ``(lo (nu,), hi (nu,))``, or ``None`` (unconstrained)
+Limits = tuple[np.ndarray, np.ndarray] | None
+
+
+def compiled_for(system: Any) -> tuple[Kernels, CompiledRollouts] | None:
+    """The ``"math"`` kernels and the compiled rollouts of ``system``, or ``None`` where compiled
+    kernels are off or failed, or the system cannot be traced."""
+    kern = kernels(system, "math")
+    compiled = None if kern is None else compiled_rollouts(kern)
+    return None if kern is None or compiled is None else (kern, compiled)
+
+
+def one_hoist(kern: Kernels, design: Any) -> np.ndarray | None:
+    """The hoisted design as floats ``(len(carried),)`` where ``design`` is one design (every
+    field a number), else ``None`` (per-member designs, or a design without the traced fields)."""
+    h = kern.try_hoist(design)
+    if h is None or any(isinstance(v, np.ndarray) and v.size != 1 for v in h):
+        return None
+    return np.array([float(v) for v in h], dtype=np.float64)
+
+
+def array_rollouts(
+    system: Any,
+    numpy_kernels: Kernels | None,
+    design: Any,
+    start: np.ndarray,
+    ubar: np.ndarray,
+    gains: np.ndarray | None = None,
+    xbar: np.ndarray | None = None,
+    alphas: np.ndarray | None = None,
+    limits: Limits = None,
+    trajectories: bool = True,
+) -> Rollouts:
+    """The rollouts (module docstring) as one NumPy loop over all members and step sizes.
+
+    ``start (n, nx)``, ``ubar (n, H, nu)``; closed loop with ``gains (n, H, nu, nx+1)`` ([K | k]),
+    ``xbar (n, H+1, nx)`` and ``alphas (n, A)`` (default one step size 0); ``design``: an object
+    with the design's fields as floats or arrays broadcastable to ``(n, 1)``.  Returns ``costs
+    (n, A)`` and, with ``trajectories``, ``states (n, A, H+1, nx)`` and ``controls (n, A, H, nu)``
+    (else empty arrays); a rollout that leaves the finite numbers costs ``inf``.
+    """
+    n, horizon, nu = ubar.shape
+    nx = start.shape[-1]
+    n_alpha = 1 if alphas is None else alphas.shape[1]
+    bound = bind(system, numpy_kernels, design)
+    step_cost, h, final = bound.step_cost, bound.h, bound.final
+    # component-major copies, split into per-step views once (``list()`` of an array makes
+    # its views at C speed; indexing inside the loop cost as much as the arithmetic)
+    ub = [list(c) for c in np.ascontiguousarray(np.moveaxis(ubar, (2, 1), (0, 1)))[..., None]]  # [nu][H] (n, 1)
+    closed = gains is not None and xbar is not None and alphas is not None
+    if closed:
+        assert gains is not None and xbar is not None and alphas is not None
+        xb = [list(c) for c in np.ascontiguousarray(np.moveaxis(xbar, (2, 1), (0, 1)))[..., None]]  # [nx][H+1]
+        gk = np.ascontiguousarray(np.moveaxis(gains[..., :nx], (2, 3, 1), (0, 1, 2)))[..., None]  # (nu, nx, H, n, 1)
+        gk_l = [[list(c) for c in row] for row in gk]  # [nu][nx][H] (n, 1)
+        ff = np.moveaxis(gains[..., nx], (2, 1), (0, 1))[..., None] * alphas[None, None]  # (nu, H, n, A)
+        ff_l = [list(c) for c in ff]
+    x = tuple(np.broadcast_to(start[:, i : i + 1], (n, n_alpha)).copy() for i in range(nx))
+    xs = [x]
+    us = []
+    total: Any = np.zeros((n, n_alpha))
+    with np.errstate(all="ignore"):
+        for t in range(horizon):
+            if closed:
+                dx = [x[i] - xb[i][t] for i in range(nx)]
+            u_list = []
+            for j in range(nu):
+                v = ub[j][t]
+                if closed:
+                    v = v + ff_l[j][t]
+                    gj = gk_l[j]
+                    for i in range(nx):
+                        v = v + gj[i][t] * dx[i]
+                if limits is not None:
+                    v = np.clip(v, limits[0][j], limits[1][j])
+                u_list.append(v)
+            u = tuple(u_list)
+            x, cost_t = step_cost(x, u, h)
+            total = total + cost_t
+            if trajectories:
+                xs.append(x)
+                us.append(u)
+        total = total + final(x)
+        if not trajectories:
+            costs = np.where(np.isfinite(total), total, np.inf)
+            return Rollouts(costs=np.broadcast_to(costs, (n, n_alpha)), states=np.empty(0), controls=np.empty(0))
+        # (H+1, nx, n, A) -> (n, A, H+1, nx); a component that did not depend on the
+        # inputs may be a smaller (broadcastable) array
+        states = _stack_steps(xs, (n, n_alpha)).transpose(2, 3, 0, 1)
+        controls = _stack_steps(us, (n, n_alpha)).transpose(2, 3, 0, 1)
+        finite = np.isfinite(total) & np.isfinite(states).all(axis=(2, 3))
+    costs = np.where(finite, total, np.inf)
+    return Rollouts(costs=costs, states=states, controls=controls)
+
+
+def open_loop_costs(system: Any, design: Any, start: np.ndarray, ubar: np.ndarray) -> np.ndarray:
+    """``J (n,)`` of the open-loop rollouts of ``ubar (n, H, nu)`` from ``start (n, nx)`` at one
+    design: compiled where it can (``open_loop_costs`` of :func:`.rollout_c.rollout_c_source`), else
+    :func:`array_rollouts`."""
+    compiled = compiled_for(system)
+    h = None if compiled is None else one_hoist(compiled[0], design)
+    if compiled is not None and h is not None:
+        return compiled[1].open_loop_costs(start, ubar, h if h.size else np.zeros(1), 0)
+    return array_rollouts(system, kernels(system, "numpy"), design, start, ubar, trajectories=False).costs[:, 0]
+
+
+def _stack_steps(steps: list[tuple[Any, ...]], shape: tuple[int, ...]) -> np.ndarray:
+    """``steps[t][i]`` (arrays broadcastable to ``shape``) as one array ``(T, C) + shape``."""
+    out = np.empty((len(steps), len(steps[0]), *shape))
+    try:
+        out[...] = steps
+    except ValueError:  # ragged (a broadcast component): element by element
+        for t, comps in enumerate(steps):
+            for i, c in enumerate(comps):
+                out[t, i] = c
+    return out
+
+
+__all__ = ["Limits", "array_rollouts", "compiled_for", "one_hoist", "open_loop_costs"]
