@@ -85,31 +85,39 @@ def test_forward_mode_jacobians_equal_torch_reverse_mode(env, kwargs, cls, prese
     np.testing.assert_allclose(plain.lz, fwd.lz[..., : system.nx + system.nu], rtol=1e-13, atol=1e-13)
 
 
-def test_rollout_states_float_and_numpy_paths_agree(monkeypatch):
+def test_rollout_states_compiled_and_numpy_paths_agree(monkeypatch):
+    # the compiled rollouts (every row's design hoisted on floats) and the NumPy array rollouts
+    # (PENDULAR_KERNELS=python): the same bits, three rows of three designs
+    from pendular_envs import ckernels
+    from pendular_envs.model.rollouts import compiled_for
+
     twin, space, phi, controls, _ = _setup("acrobot", {"preset": "authors-code", "horizon": 49}, AcrobotDesign, "paper")
     fdesign = space.numpy_design(phi)
-    floats = gradients.rollout_states(twin, controls, fdesign)
-    monkeypatch.setattr(gradients, "FLOAT_ROWS_MAX", 0)
+    assert ckernels.backend() != "c" or compiled_for(twin.system) is not None  # the compiled path runs
+    compiled = gradients.rollout_states(twin, controls, fdesign)
+    monkeypatch.setenv(ckernels.BACKEND_VARIABLE, "python")
     arrays = gradients.rollout_states(twin, controls, fdesign)
-    np.testing.assert_allclose(floats, arrays, rtol=1e-13, atol=1e-13)
+    np.testing.assert_array_equal(compiled, arrays)
     # oracle: the twin's own torch rollout
     ref = twin.rollout(twin.x0, torch.as_tensor(controls), space.to_design(torch.as_tensor(phi)))
-    np.testing.assert_allclose(floats, ref.numpy(), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(compiled, ref.numpy(), rtol=1e-12, atol=1e-12)
 
 
 def test_rollout_states_of_a_diverging_rollout_is_numpys_not_an_error(monkeypatch):
     # zero controls at a light printed-acrobot design diverge within 45 steps: the float path's
-    # math.cos(inf) raised ValueError (it stopped a default co-design run); NumPy gives inf/nan
+    # math.cos(inf) raised ValueError (it stopped a default co-design run); the compiled rollout
+    # flags the row and the NumPy rollout gives its inf/nan
+    from pendular_envs import ckernels
+
     env = make_env("acrobot", {"horizon": 45, "start": [1.8423536965477894, 0.029756212603835708, 0.0, 0.0]})
     space = make_design_space(AcrobotDesign, env.unwrapped.design, "none", None)
     twin = env.unwrapped.twin
     phi = np.array([[0.05, 2.053241875819614, 0.1, 0.2088191902666481], [1.0, 2.0, 1.0, 2.0]])
     controls = np.zeros((2, 45, 1))
     fdesign = space.numpy_design(phi)
-    floats = gradients.rollout_states(twin, controls, fdesign)
-    assert not np.all(np.isfinite(floats[0])) and np.all(np.isfinite(floats[1]))
-    monkeypatch.setattr(gradients, "FLOAT_ROWS_MAX", 0)
+    compiled = gradients.rollout_states(twin, controls, fdesign)
+    assert not np.all(np.isfinite(compiled[0])) and np.all(np.isfinite(compiled[1]))
+    monkeypatch.setenv(ckernels.BACKEND_VARIABLE, "python")
     with np.errstate(all="ignore"):
         arrays = gradients.rollout_states(twin, controls, fdesign)
-    np.testing.assert_array_equal(floats[0], arrays[0])  # bit for bit, nan where NumPy has nan
-    np.testing.assert_allclose(floats[1], arrays[1], rtol=1e-13, atol=1e-13)
+    np.testing.assert_array_equal(compiled, arrays)  # bit for bit, nan where NumPy has nan

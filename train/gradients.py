@@ -36,7 +36,7 @@ import torch
 from pendular.agents.linearize import linearize
 
 from pendular_envs import Design, Twin
-from pendular_envs.kernels import DesignValues, bind, kernels
+from pendular_envs.model.rollouts import open_loop_states
 
 from .constraints import DesignSpace
 
@@ -45,52 +45,14 @@ DTYPE = torch.float64
 
 def rollout_states(twin: Twin, controls: np.ndarray, design: Design, x0: np.ndarray | None = None) -> np.ndarray:
     """Open-loop states ``(N, H+1, nx)`` of ``controls (N, H, nu)`` (same physics as the twin)
-    from the system's start, or from the rows of ``x0 (N, nx)``.
-
-    Runs the system's traced kernels (the same bits as ``system.step``): on Python floats
-    row by row for a few rows (a NumPy step of one row costs as much as 30 float steps),
-    on NumPy arrays for many.
+    from the system's start, or from the rows of ``x0 (N, nx)``: the model's rollouts
+    (:func:`pendular_envs.model.rollouts.open_loop_states`: compiled where it can, the traced
+    NumPy kernels elsewhere; the same bits as ``system.step``, NumPy's inf/nan where a row diverges).
     """
     system = twin.system
-    n, h, _ = controls.shape
-    out = np.empty((n, h + 1, system.nx))
+    n = controls.shape[0]
     starts = np.broadcast_to(np.asarray(system.start if x0 is None else x0, dtype=np.float64), (n, system.nx))
-    out[:, 0] = starts
-    if n <= FLOAT_ROWS_MAX:
-        floats = kernels(system, "math")
-        for i in range(n):
-            row = DesignValues({f: float(np.broadcast_to(getattr(design, f), (n,))[i]) for f in design.names()})
-            b = bind(system, floats, row)
-            x = tuple(starts[i].tolist())
-            states = [x]
-            try:
-                for u in controls[i].tolist():
-                    x = b.step(x, tuple(u), b.h)
-                    states.append(x)
-            except (ValueError, OverflowError):  # a diverged rollout (math.cos(inf)): NumPy's inf/nan
-                with np.errstate(all="ignore"):
-                    out[i] = _rollout_numpy(system, controls[i : i + 1], row, starts[i : i + 1])[0]
-                continue
-            out[i] = states
-        return out
-    return _rollout_numpy(system, controls, design, starts)
-
-
-def _rollout_numpy(system: Any, controls: np.ndarray, design: Any, starts: np.ndarray) -> np.ndarray:
-    """:func:`rollout_states` on NumPy arrays (every row at once) from ``starts (N, nx)``."""
-    n, h, _ = controls.shape
-    out = np.empty((n, h + 1, system.nx))
-    out[:, 0] = starts
-    b = bind(system, kernels(system, "numpy"), design)
-    xa = tuple(np.array(starts[:, i]) for i in range(system.nx))
-    for t in range(h):
-        xa = b.step(xa, tuple(controls[:, t, j] for j in range(system.nu)), b.h)
-        out[:, t + 1] = np.stack(np.broadcast_arrays(*xa), -1)
-    return out
-
-
-#: rollout_states runs up to this many rows on Python floats
-FLOAT_ROWS_MAX = 16
+    return open_loop_states(system, design, starts, controls)
 
 
 def autograd(

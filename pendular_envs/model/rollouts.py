@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from pendular_envs.kernels import Kernels, bind, kernels
+from pendular_envs.kernels import DesignValues, Kernels, bind, kernels
 
 from .rollout_c import CompiledRollouts, Rollouts, compiled_rollouts
 
@@ -130,6 +130,59 @@ def open_loop_costs(system: Any, design: Any, start: np.ndarray, ubar: np.ndarra
     return array_rollouts(system, kernels(system, "numpy"), design, start, ubar, trajectories=False).costs[:, 0]
 
 
+def open_loop_states(system: Any, design: Any, start: np.ndarray, ubar: np.ndarray) -> np.ndarray:
+    """States ``(n, H+1, nx)`` of the open-loop rollouts of ``ubar (n, H, nu)`` from ``start (n,
+    nx)``; ``design``: an object with the design's fields, each a float or an array ``(n,)``.
+
+    Compiled where it can (the closed-loop rollouts with zero gains and step size, each row's
+    design hoisted on floats as the Python-float step does), else :func:`array_rollouts`.  A row
+    that diverges in C (a division by zero, an invalid operation, a non-finite cost) is rolled out
+    again by :func:`array_rollouts`, whose states show NumPy's ``inf``/``nan`` where it diverged.
+    """
+    n, horizon, nu = ubar.shape
+    nx = start.shape[-1]
+    start = np.ascontiguousarray(start, dtype=np.float64)
+    ubar = np.ascontiguousarray(ubar, dtype=np.float64)
+    names = tuple(design.names())
+    columns = {f: np.broadcast_to(np.asarray(getattr(design, f), dtype=np.float64), (n,)) for f in names}
+    compiled = compiled_for(system)
+    rows = None if compiled is None else _hoisted_rows(compiled[0], columns, n)
+    if compiled is None or rows is None:
+        return _array_states(system, columns, start, ubar, np.arange(n))
+    r = compiled[1].rollouts(
+        start, ubar, np.zeros((n, horizon, nu, nx + 1)), np.zeros((n, horizon + 1, nx)), rows, None, np.zeros((n, 1))
+    )
+    states = r.states[:, 0]
+    bad = np.flatnonzero(~np.isfinite(r.costs[:, 0]))
+    if bad.size:
+        states[bad] = _array_states(system, columns, start, ubar, bad)
+    return states
+
+
+def _hoisted_rows(kern: Kernels, columns: dict[str, np.ndarray], n: int) -> np.ndarray | None:
+    """Each row's design hoisted on floats ``(n, max(len(carried), 1))``, or ``None`` where the
+    design lacks the traced fields."""
+    out = None
+    for i in range(n):
+        h = kern.try_hoist(DesignValues({f: float(v[i]) for f, v in columns.items()}))
+        if h is None:
+            return None
+        if out is None:
+            out = np.zeros((n, max(len(h), 1)))
+        out[i, : len(h)] = [float(v) for v in h]
+    return out
+
+
+def _array_states(
+    system: Any, columns: dict[str, np.ndarray], start: np.ndarray, ubar: np.ndarray, rows: np.ndarray
+) -> np.ndarray:
+    """:func:`array_rollouts`' states of ``rows``, each row at its own design."""
+    design = DesignValues({f: v[rows].reshape(-1, 1) for f, v in columns.items()})
+    with np.errstate(all="ignore"):
+        r = array_rollouts(system, kernels(system, "numpy"), design, start[rows], ubar[rows])
+    return r.states[:, 0]
+
+
 def _stack_steps(steps: list[tuple[Any, ...]], shape: tuple[int, ...]) -> np.ndarray:
     """``steps[t][i]`` (arrays broadcastable to ``shape``) as one array ``(T, C) + shape``."""
     out = np.empty((len(steps), len(steps[0]), *shape))
@@ -142,4 +195,4 @@ def _stack_steps(steps: list[tuple[Any, ...]], shape: tuple[int, ...]) -> np.nda
     return out
 
 
-__all__ = ["Limits", "array_rollouts", "compiled_for", "one_hoist", "open_loop_costs"]
+__all__ = ["Limits", "array_rollouts", "compiled_for", "one_hoist", "open_loop_costs", "open_loop_states"]
