@@ -13,7 +13,6 @@ individual solves pick the same step sizes.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -26,12 +25,12 @@ from pendular_envs.model.rollout_c import CompiledRollouts, Rollouts, compiled_r
 from pendular_envs.model.rollouts import Limits, array_rollouts
 
 from .ilqr_problem import Members, member_design, numpy_design
-from .ilqr_rollout import generic_rollout, traced_rollout
+from .ilqr_rollout import traced_rollout
 from .ilqr_settings import ILQRSettings
 
-#: ``run(alpha) -> (J, states, controls)`` (flat lists, step after step), or ``None`` where the
+#: ``run(alpha) -> (J, states, controls)`` (flat, step after step), or ``None`` where the
 #: rollout diverged
-FloatRun = Callable[[float], tuple[float, list[Any], list[Any]] | None]
+FloatRun = Callable[[float], tuple[float, Any, Any] | None]
 
 
 @dataclass
@@ -228,12 +227,13 @@ class ForwardPass:
         hit = members.per_row.get(key)
         if hit is None or hit[0] is not self.system:
             b = bind(self.system, self.math_kernels, member_design(members, i))
-            if b.kernels is not None:
-                rollout = traced_rollout(b.kernels)  # the traced rollout: one straight-line loop
-            else:
-                rollout = functools.partial(generic_rollout, b.step_cost, b.final)
+            # the traced rollout: one straight-line loop; a system (or design) the kernels cannot
+            # trace rolls out on NumPy arrays through its generic functions
+            rollout = traced_rollout(b.kernels) if b.kernels is not None else None
             hit = members.per_row[key] = (self.system, rollout, b.h)
         _, rollout, h = hit
+        if rollout is None:
+            return self._array_run(h, members, i, xbar, ubar, gains, limits)
         lo: Any = None
         hi: Any = None
         if limits is not None:
@@ -251,6 +251,29 @@ class ForwardPass:
             except (OverflowError, ValueError, ZeroDivisionError):
                 return None
             return (total, xs, us) if math.isfinite(total) else None
+
+        return run
+
+    def _array_run(
+        self,
+        design: Any,
+        members: Members,
+        i: int,
+        xbar: np.ndarray,
+        ubar: np.ndarray,
+        gains: np.ndarray,
+        limits: Limits,
+    ) -> FloatRun:
+        """:meth:`float_rollout`'s ``run`` on NumPy arrays (the model's array rollouts, one member),
+        for a system or design that the kernels cannot trace: the generic functions' operations."""
+        assert members.x0 is not None, "a rollout needs the members' start states"
+        args = (members.x0[i : i + 1], ubar[None], gains[None], xbar[None])
+
+        def run(alpha: float) -> tuple[float, Any, Any] | None:
+            r = array_rollouts(self.system, None, design, *args, np.array([[alpha]]), limits)
+            if not math.isfinite(r.costs[0, 0]):
+                return None
+            return float(r.costs[0, 0]), r.states[0, 0].reshape(-1), r.controls[0, 0].reshape(-1)
 
         return run
 

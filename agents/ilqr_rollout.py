@@ -9,10 +9,9 @@ and returns ``J = sum_t l_t + l_f(x_H)`` with the visited states and controls.  
 the traced ``step_cost`` once per step costs a Python call and tuple packing per step;
 :func:`rollout_source` instead writes the whole loop around the system's traced step
 (:class:`pendular_envs.kernels.StepCode`), compiled once per system through
-:meth:`pendular_envs.kernels.Kernels.template`.  :func:`generic_rollout` is the same
-loop over a system's generic functions, for systems that cannot be traced; both perform
-the same operations in the same order as the NumPy rollouts of :mod:`.ilqr_linesearch`, so all
-return the same bits.
+:meth:`pendular_envs.kernels.Kernels.template`.  It performs the same operations in the same
+order as the model's NumPy array rollouts (:func:`pendular_envs.model.rollouts.array_rollouts`,
+which also serve systems that cannot be traced) and its C rollouts, so all return the same bits.
 """
 
 from __future__ import annotations
@@ -24,7 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from pendular_envs.kernels import Kernels, StepCode, bind, kernels, reuse_names
+from pendular_envs.kernels import Kernels, StepCode, reuse_names
+from pendular_envs.model.rollouts import closed_loop
 
 #: ``rollout(x, ff, gains, xbar, h, lo, hi) -> (J, states, controls)``, the states and controls
 #: flat, step after step (``[x_00, x_01, ..., x_10, ...]``): one flat list of floats becomes an
@@ -79,30 +79,6 @@ def traced_rollout(kern: Kernels) -> Rollout:
     return kern.template("closed_loop_rollout", rollout_source)
 
 
-def generic_rollout(step_cost, final, x0, ff, k_rows, xb, h, lo, hi) -> tuple[float, list[Any], list[Any]]:  # noqa: ANN001
-    """The traced rollout's loop over ``step_cost(x, u, h)`` and ``final(x)`` (any system)."""
-    x = x0
-    xs = list(x)
-    us: list[Any] = []
-    total = 0.0
-    for t in range(len(ff)):
-        u_list = []
-        for j in range(len(ff[t])):
-            v = ff[t][j]
-            for kij, xi, xbi in zip(k_rows[t][j], x, xb[t]):
-                v = v + kij * (xi - xbi)
-            if lo is not None:
-                v = min(max(v, lo[j]), hi[j])
-            u_list.append(v)
-        u = tuple(u_list)
-        x, cost_t = step_cost(x, u, h)
-        total += cost_t
-        xs.extend(x)
-        us.extend(u)
-    total += final(x)
-    return total, xs, us
-
-
 @dataclass
 class PolicyRollout:
     """One closed-loop rollout of a feedback policy (see :func:`policy_rollout`)."""
@@ -125,21 +101,18 @@ def policy_rollout(
     visited controls warm-start a solve at the new design from the old solution's *basin*: where
     the open-loop controls replayed at another design drift away (a swing-up is chaotic), the
     feedback keeps the motion near the old trajectory.  No control bounds are applied (a planner
-    clips its initial guess itself).  The iLQR's forward pass with step size 0, on Python floats.
+    clips its initial guess itself).  The iLQR's forward pass with step size 0 (the model's
+    :func:`pendular_envs.model.rollouts.closed_loop`: compiled where it can); a diverged rollout
+    costs ``inf`` with ``nan`` states and controls.
     """
-    b = bind(system, kernels(system, "math"), design)
-    rollout = traced_rollout(b.kernels) if b.kernels is not None else None
-    start = tuple(np.asarray(system.start if x0 is None else x0, dtype=np.float64).tolist())
-    args = (start, np.asarray(controls).tolist(), np.asarray(gains).tolist(), np.asarray(states).tolist(), b.h)
-    try:
-        if rollout is not None:
-            total, xs, us = rollout(*args, None, None)
-        else:
-            total, xs, us = generic_rollout(b.step_cost, b.final, *args, None, None)
-    except (OverflowError, ValueError, ZeroDivisionError):
-        return PolicyRollout(math.inf, np.full(np.shape(states), np.nan), np.full(np.shape(controls), np.nan))
-    # the rollouts return flat lists, step after step
-    xs_a = np.asarray(xs, dtype=np.float64).reshape(np.shape(states))
-    us_a = np.asarray(us, dtype=np.float64).reshape(np.shape(controls))
-    finite = math.isfinite(total) and bool(np.all(np.isfinite(xs_a)))
-    return PolicyRollout(float(total) if finite else math.inf, xs_a, us_a)
+    controls = np.asarray(controls, dtype=np.float64)
+    states = np.asarray(states, dtype=np.float64)
+    horizon, nu = controls.shape
+    nx = states.shape[-1]
+    start = np.asarray(system.start if x0 is None else x0, dtype=np.float64).reshape(1, nx)
+    k = np.zeros((1, horizon, nu, nx + 1))
+    k[0, ..., :nx] = np.asarray(gains, dtype=np.float64)[..., :nx]
+    r = closed_loop(system, design, start, controls[None], k, states[None], np.zeros((1, 1)))
+    if not math.isfinite(r.costs[0, 0]):
+        return PolicyRollout(math.inf, np.full(states.shape, np.nan), np.full(controls.shape, np.nan))
+    return PolicyRollout(float(r.costs[0, 0]), r.states[0, 0], r.controls[0, 0])

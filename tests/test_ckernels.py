@@ -65,6 +65,28 @@ def test_c_rollouts_equal_the_python_float_rollouts_bit_for_bit(env_id, kwargs, 
         assert (c.controls == 2.5).any() and (c.controls == -3.0).any()  # the limits were active
 
 
+@pytest.mark.parametrize("env_id, kwargs, fields", PROBLEMS)
+def test_float_rollouts_without_traced_kernels_run_on_arrays_with_the_same_bits(env_id, kwargs, fields):
+    # a system or design the kernels cannot trace: the forward pass's per-member runs go through
+    # the model's NumPy array rollouts over the generic functions, the traced float loop's bits
+    import dataclasses
+
+    agent = ILQR(gym.make(env_id, **kwargs))
+    nu, horizon, n = agent.system.nu, 20, 3
+    members, xbar, ubar, gains = _members_and_trajectories(agent, fields, n, horizon, seed=6)
+    alphas = np.broadcast_to(np.array([1.0, 0.25]), (n, 2))
+    limits = (np.full(nu, -3.0), np.full(nu, 2.5))
+    forward = agent._forward()
+    traced = forward.rollouts_float(members, xbar, ubar, gains, alphas, limits)
+    untraced = dataclasses.replace(forward, math_kernels=None, numpy_kernels=None)
+    members = _members_and_trajectories(agent, fields, n, horizon, seed=6)[0]  # no cached per-member runs
+    generic = untraced.rollouts_float(members, xbar, ubar, gains, alphas, limits)
+    assert np.isfinite(traced.costs).all() and (traced.controls == 2.5).any()
+    np.testing.assert_array_equal(generic.costs, traced.costs)
+    np.testing.assert_array_equal(generic.states, traced.states)
+    np.testing.assert_array_equal(generic.controls, traced.controls)
+
+
 def test_c_rollout_diverges_where_the_python_one_raises():
     # a zero pendulum mass divides by zero in the step: Python raises ZeroDivisionError, the C
     # rollout sees the division-by-zero flag; both report a diverged rollout (cost inf)

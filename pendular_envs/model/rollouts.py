@@ -130,6 +130,29 @@ def open_loop_costs(system: Any, design: Any, start: np.ndarray, ubar: np.ndarra
     return array_rollouts(system, kernels(system, "numpy"), design, start, ubar, trajectories=False).costs[:, 0]
 
 
+def closed_loop(
+    system: Any,
+    design: Any,
+    start: np.ndarray,
+    ubar: np.ndarray,
+    gains: np.ndarray,
+    xbar: np.ndarray,
+    alphas: np.ndarray,
+    limits: Limits = None,
+) -> Rollouts:
+    """The closed-loop rollouts (module docstring) of ``n`` members at one ``design``: compiled
+    where it can, else :func:`array_rollouts` (arrays as there)."""
+    compiled = compiled_for(system)
+    h = None if compiled is None else one_hoist(compiled[0], design)
+    if compiled is not None and h is not None:
+        n = start.shape[0]
+        rows = np.ascontiguousarray(np.broadcast_to(h.reshape(1, -1), (n, h.size))) if h.size else np.zeros((n, 1))
+        return compiled[1].rollouts(
+            np.ascontiguousarray(start, dtype=np.float64), ubar, gains, xbar, rows, limits, alphas
+        )
+    return array_rollouts(system, kernels(system, "numpy"), design, start, ubar, gains, xbar, alphas, limits)
+
+
 def open_loop_states(system: Any, design: Any, start: np.ndarray, ubar: np.ndarray) -> np.ndarray:
     """States ``(n, H+1, nx)`` of the open-loop rollouts of ``ubar (n, H, nu)`` from ``start (n,
     nx)``; ``design``: an object with the design's fields, each a float or an array ``(n,)``.
@@ -195,4 +218,12 @@ def _stack_steps(steps: list[tuple[Any, ...]], shape: tuple[int, ...]) -> np.nda
     return out
 
 
-__all__ = ["Limits", "array_rollouts", "compiled_for", "one_hoist", "open_loop_costs", "open_loop_states"]
+__all__ = [
+    "Limits",
+    "array_rollouts",
+    "closed_loop",
+    "compiled_for",
+    "one_hoist",
+    "open_loop_costs",
+    "open_loop_states",
+]
