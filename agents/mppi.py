@@ -16,12 +16,13 @@ samples' control effort would enter their scores only through the lambda term),
 charges ``x_{T+1}`` twice and needs an undefined ``u_{T+1}``.  A sample is scored
 here by the cost that the planner minimizes, the task's J of its own controls.
 
-All K samples are one batched rollout: the states
-are tuples of NumPy arrays of shape ``(K,)`` pushed through the very
-``System.step`` that the env and the torch twin run (the physics is generic over
-the scalar type).  NumPy rather than torch because at K ~ 1000 the rollout is
-bound by per-operation overhead, which is 2-3x lower in NumPy on a CPU (see
-``bench/mppi.py``); nothing here needs gradients.
+All K samples are one batched rollout of the model layer
+(:func:`pendular_envs.model.rollouts.open_loop_costs`): one compiled call over the system's
+traced step where compiled kernels are on, else the states as tuples of NumPy arrays of shape
+``(K, 1)`` pushed through the traced NumPy kernels (the very ``System.step`` that the env and
+the torch twin run; the physics is generic over the scalar type), the same bits.  Not torch:
+at K ~ 1000 the rollout is bound by per-operation overhead, which is 2-3x lower in NumPy on a
+CPU (see ``bench/mppi.py``) and absent in C; nothing here needs gradients.
 
 Temperature.  Algorithm 2 uses ``temperature = lambda``.  The paper's costs are
 in the thousands and their spread across samples in the hundreds, so

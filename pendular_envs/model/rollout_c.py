@@ -70,10 +70,11 @@ def rollout_c_source(code: StepCode, open_loop: bool = False) -> str:
       ``-(alpha d1 + alpha^2 d2 / 2)`` (:meth:`pendular.agents.ilqr_linesearch.ForwardPass.line_search`'s test);
       ``out_cost`` ``inf`` and zero states and controls where none does;
     * with ``open_loop``, also ``open_loop_costs(n, H, start (n, nx), ubar (n, H, nu), h, h_stride,
-      costs (n,))``: the costs of the open-loop rollouts of ``ubar`` (the closed loop with zero gains
-      and step size: ``u + 0 (x - x_bar)`` is ``u``), row ``i``'s hoisted design at ``h + i
-      h_stride``; ``inf`` where diverged.  (The fused solve's unit is made without it: its text,
-      and so its library, stay those of the solve alone.)
+      costs (n,))``: the costs of the open-loop rollouts of ``ubar`` (``rollout_one`` without gains:
+      ``u = u_bar``), row ``i``'s hoisted design at ``h + i h_stride``; ``inf`` where diverged.
+      (The fused solve's unit is made without it: its text, and so its library, stay those of the
+      solve alone; with it, ``rollout_one`` skips the feedback where ``gains`` is ``NULL``, the
+      closed loop's operations unchanged.)
     """
     nx, nu, nh = code.nx, code.nu, len(code.carried)
     a = nx + 1
@@ -94,12 +95,22 @@ def rollout_c_source(code: StepCode, open_loop: bool = False) -> str:
     lines += [f"    double x{i} = start[{i}];" for i in range(nx)]
     lines += [f"    states[{i}] = x{i};" for i in range(nx)]
     lines += ["    double total = 0.0;", "    feclearexcept(FE_DIVBYZERO | FE_INVALID);"]
-    lines += ["    for (int t = 0; t < H; t++) {", f"        const double *k = gains + t * {nu * a};"]
-    lines.append(f"        const double *xb = xbar + t * {nx};")
+    if open_loop:  # gains NULL: the open loop (u = u_bar); the closed loop's operations unchanged
+        lines += ["    for (int t = 0; t < H; t++) {", f"        const double *k = gains ? gains + t * {nu * a} : 0;"]
+        lines.append(f"        const double *xb = xbar ? xbar + t * {nx} : 0;")
+    else:
+        lines += ["    for (int t = 0; t < H; t++) {", f"        const double *k = gains + t * {nu * a};"]
+        lines.append(f"        const double *xb = xbar + t * {nx};")
     for j in range(nu):
         # (ubar + alpha k) first, as the Python rollout's NumPy feedforward, then K (x - xbar) term by term
-        lines.append(f"        double u{j} = ubar[t * {nu} + {j}] + k[{j * a + nx}] * alpha;")
-        lines += [f"        u{j} = u{j} + k[{j * a + i}] * (x{i} - xb[{i}]);" for i in range(nx)]
+        if open_loop:
+            lines.append(f"        double u{j} = ubar[t * {nu} + {j}];")
+            lines.append(f"        if (k) {{ u{j} = u{j} + k[{j * a + nx}] * alpha;")
+            lines += [f"            u{j} = u{j} + k[{j * a + i}] * (x{i} - xb[{i}]);" for i in range(nx)]
+            lines.append("        }")
+        else:
+            lines.append(f"        double u{j} = ubar[t * {nu} + {j}] + k[{j * a + nx}] * alpha;")
+            lines += [f"        u{j} = u{j} + k[{j * a + i}] * (x{i} - xb[{i}]);" for i in range(nx)]
         # Python's min(max(u, lo), hi): max keeps u unless lo > u, min keeps it unless hi < it
         lines.append(
             f"        if (lo) {{ u{j} = lo[{j}] > u{j} ? lo[{j}] : u{j}; u{j} = hi[{j}] < u{j} ? hi[{j}] : u{j}; }}"
@@ -168,17 +179,15 @@ def rollout_c_source(code: StepCode, open_loop: bool = False) -> str:
             "#include <stdlib.h>",
             "void open_loop_costs(int n, int H, const double *start, const double *ubar, const double *h, "
             "int h_stride, double *costs) {",
-            "    /* zero gains [K | k] and nominal states for every member, one scratch trajectory */",
-            f"    double *zeros = calloc((size_t)H * {nu * a} + (size_t)(H + 1) * {nx}, sizeof(double));",
+            "    /* no gains (the open loop), one scratch trajectory */",
             f"    double *xs = malloc(sizeof(double) * ((size_t)(H + 1) * {nx} + (size_t)H * {nu}));",
-            "    if (!zeros || !xs) { free(zeros); free(xs); for (int i = 0; i < n; i++) costs[i] = NAN; return; }",
+            "    if (!xs) { for (int i = 0; i < n; i++) costs[i] = NAN; return; }",
             "    for (int i = 0; i < n; i++) {",
-            f"        if (!rollout_one(H, start + (long)i * {nx}, ubar + (long)i * H * {nu}, zeros,"
-            f" zeros + (long)H * {nu * a}, h + (long)i * h_stride, NULL, NULL, 0.0, xs,"
-            f" xs + (long)(H + 1) * {nx}, costs + i))",
+            f"        if (!rollout_one(H, start + (long)i * {nx}, ubar + (long)i * H * {nu}, NULL, NULL,"
+            f" h + (long)i * h_stride, NULL, NULL, 0.0, xs, xs + (long)(H + 1) * {nx}, costs + i))",
             "            costs[i] = INFINITY;",
             "    }",
-            "    free(zeros); free(xs);",
+            "    free(xs);",
             "}",
             "",
         ]
