@@ -85,6 +85,7 @@ import torch
 from pendular_envs import PendularEnv
 from pendular_envs.designs import Design
 from pendular_envs.kernels import BoundedCostHessians, Kernels, bounded_cost_hessians, constant_cost_hessians, kernels
+from pendular_envs.model.linearize import linearize, tsum
 
 from .base import Planner, unwrap, vector_envs
 from .ilqr_backward import Workspaces, riccati
@@ -100,7 +101,6 @@ from .ilqr_problem import (
 )
 from .ilqr_settings import ILQRSettings, check_settings
 from .ilqr_solver import ILQRResult, SolverModel, solve
-from .linearize import linearize, tsum
 from .pumping import pumping_controls, supports_pumping
 
 DTYPE = torch.float64
@@ -663,7 +663,7 @@ class ILQR(Planner):
 
         ``states (m, T+1, nx)``, ``controls (m, T, nu)``; returns ``fz (m, T, nx, nx+nu)``,
         ``lz (m, T, n)``, ``lzz (m, T, n, n)``
-        and the final cost's ``lf_x (m, nx)``, ``lf_xx (m, nx, nx)`` (:func:`.linearize.linearize`
+        and the final cost's ``lf_x (m, nx)``, ``lf_xx (m, nx, nx)`` (:func:`pendular_envs.model.linearize.linearize`
         and the cost Hessians).
         """
         design = numpy_design(Members.at(fields, raw_design, index), (index.size,))

@@ -22,12 +22,12 @@ import numpy as np
 
 from pendular_envs.kernels import Kernels, StateFunction
 from pendular_envs.model.fused_c import SETTINGS, START_KINDS, fused_c_source
+from pendular_envs.model.linearize import c_hoist
 from pendular_envs.model.pump_c import pump_c_source, pump_pieces
 
 from .ilqr_linesearch import Limits
 from .ilqr_problem import Members, Problem, member_design, numpy_design
 from .ilqr_solver import ILQRResult, Outcome, SolverModel, assemble
-from .linearize import c_hoist
 from .pumping import ENERGY_STRIDE, GAIN, KICK_STEPS, supports_pumping
 
 #: the state bounds' penalty of the cost Hessians: ``((index, lo, hi), ...)`` and its weight

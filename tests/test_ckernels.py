@@ -11,14 +11,14 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
-from pendular.agents import ILQR, linearize
+from pendular.agents import ILQR
 from pendular.agents.ilqr_backward import augment, backward, backward_c
 from pendular.agents.ilqr_problem import Members, numpy_design
 
 import pendular_envs  # noqa: F401  (registers the envs)
 from pendular_envs import ckernels, kernel_cache
 from pendular_envs.kernels import kernels
-from pendular_envs.model import linearize_c
+from pendular_envs.model import linearize, linearize_c
 
 PROBLEMS = [
     ("pendular/Pendulum-v0", {"horizon": 20}, ("m", "l")),

@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 import torch
-from pendular.agents.linearize import linearize
 from pendular.train import gradients
 from pendular.train.codesign import make_env
 from pendular.train.constraints import make_design_space
 
 import pendular_envs  # noqa: F401
 from pendular_envs import AcrobotDesign, PendulumDesign
+from pendular_envs.model.linearize import linearize
 
 CASES = [
     ("pendulum", {"horizon": 49}, PendulumDesign, "paper"),

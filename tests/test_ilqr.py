@@ -463,7 +463,7 @@ def test_envs_and_planners_pickle():
 def test_forward_mode_derivatives_in_blocks_of_members_equal_one_call(monkeypatch):
     # wide batches are differentiated in blocks of members (cache-sized tangents); each
     # block must get its own members' designs, and the result must not depend on blocking
-    import pendular.agents.linearize as linearize_module
+    import pendular_envs.model.linearize as linearize_module
 
     env = gym.make("pendular/Acrobot-v0", horizon=12)
     agent = ILQR(env)

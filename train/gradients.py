@@ -11,7 +11,7 @@ is computed two ways:
 ``adjoint`` (default)
     the same chain rule organized as a costate recursion. All Jacobians
     ``f_x, f_u, f_theta`` and cost gradients at every time step come from one
-    vectorized autodiff call on the twin's step (:func:`pendular.agents.linearize.linearize`
+    vectorized autodiff call on the twin's step (:func:`pendular_envs.model.linearize.linearize`
     with the design as an input, the iLQR's linearization: forward mode through the
     system's traced kernels; torch reverse mode for a system that cannot be traced); the recursion
 
@@ -33,9 +33,9 @@ from typing import Any
 
 import numpy as np
 import torch
-from pendular.agents.linearize import linearize
 
 from pendular_envs import Design, Twin
+from pendular_envs.model.linearize import linearize
 from pendular_envs.model.rollouts import open_loop_states
 
 from .constraints import DesignSpace

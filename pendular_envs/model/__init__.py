@@ -6,7 +6,8 @@ system, the C of
 * :mod:`.rollout_c`: the closed-loop rollouts ``u_t = clip(u_bar_t + alpha k_t + K_t (x_t -
   x_bar_t))`` and the backtracking line search, batched over members and step sizes;
 * :mod:`.linearize_c`: the step's Jacobians and the cost gradients at every step
-  (:class:`~.linearize_c.Linearization`);
+  (:class:`~.linearize_c.Linearization`), behind :func:`.linearize.linearize` (also the NumPy
+  forward mode and torch's reverse mode through the generic physics);
 * :mod:`.backward_c`: the Riccati pass (generic in ``nx``, ``nu``);
 * :mod:`.pump_c`: the traced mechanical energy and the energy-pumping rollout;
 * :mod:`.fused_c`: all of the above with the iLQR's solver loop in one translation unit.

@@ -3,7 +3,7 @@ of the stage and final costs at every step of every member, in one call.
 
 Forward-mode derivatives of the system's traced step (:class:`pendular_envs.kernels.StepCode`,
 its ``jvp_*`` statements), operation for operation (the bits of the NumPy kernels, whose
-``sin``/``cos`` agree with the C library's).  :func:`pendular.agents.linearize.linearize` is the
+``sin``/``cos`` agree with the C library's).  :func:`.linearize.linearize` is the
 entry point; the torch reverse mode there is the other backend.
 """
 

@@ -23,7 +23,8 @@ import numpy as np
 import torch
 
 from pendular_envs.kernels import DesignValues, Kernels, kernels
-from pendular_envs.model.linearize_c import Linearization, c_linearize, forward_c, hoisted_rows
+
+from .linearize_c import Linearization, c_linearize, forward_c, hoisted_rows
 
 DTYPE = torch.float64
 METHODS = ("forward", "autograd")
