@@ -15,7 +15,7 @@ The parts: :mod:`.ilqr_settings` (:class:`ILQRSettings`), :mod:`.ilqr_problem` (
 problems and the solver's members), :mod:`.ilqr_backward` (the Riccati pass and the
 regularization schedule), :mod:`.ilqr_rollout` and :mod:`.ilqr_linesearch` (the forward passes
 and the line search), :mod:`.ilqr_solver` (the iteration over all members, pruning, the best
-start), :mod:`.ilqr_fused` with :mod:`.ilqr_fused_c` (that iteration, the LQR and pumping starts
+start), :mod:`.ilqr_fused` with :mod:`pendular_envs.model.fused_c` (that iteration, the LQR and pumping starts
 included, as one compiled call: used wherever the compiled kernels are on, the derivatives forward
 mode and the cost Hessians constant or the state bounds' penalty; the same bits as the Python loop,
 which serves elsewhere); this module holds the planner: its planning API, the starts, derivatives
@@ -85,6 +85,7 @@ import torch
 from pendular_envs import PendularEnv
 from pendular_envs.designs import Design
 from pendular_envs.kernels import BoundedCostHessians, Kernels, bounded_cost_hessians, constant_cost_hessians, kernels
+from pendular_envs.model.linearize import linearize, tsum
 
 from .base import Planner, unwrap, vector_envs
 from .ilqr_backward import Workspaces, riccati
@@ -102,7 +103,6 @@ from .ilqr_problem import (
 )
 from .ilqr_settings import ILQRSettings, check_settings
 from .ilqr_solver import ILQRResult, SolverModel, solve
-from .linearize import linearize, tsum
 from .pumping import pumping_controls, supports_pumping
 
 DTYPE = torch.float64
@@ -587,8 +587,7 @@ class ILQR(Planner):
         push = self._pump_push(clip)
         members = Members.at(problem.fields, problem.raw_design, np.arange(problem.batch))
         designs = [member_design(members, i) for i in range(problem.batch)]
-        arrays = numpy_design(members, (problem.batch,))
-        return pumping_controls(system, problem.x0, designs, push, direction, horizon, design_arrays=arrays)
+        return pumping_controls(system, problem.x0, designs, push, direction, horizon)
 
     def _lqr_start(self, problem: Problem, horizon: int, clip: Any) -> np.ndarray:
         """Controls of a time-varying LQR stabilizer about ``(target, u = 0)``, from ``x_0``."""
@@ -680,7 +679,7 @@ class ILQR(Planner):
 
         ``states (m, T+1, nx)``, ``controls (m, T, nu)``; returns ``fz (m, T, nx, nx+nu)``,
         ``lz (m, T, n)``, ``lzz (m, T, n, n)``
-        and the final cost's ``lf_x (m, nx)``, ``lf_xx (m, nx, nx)`` (:func:`.linearize.linearize`
+        and the final cost's ``lf_x (m, nx)``, ``lf_xx (m, nx, nx)`` (:func:`pendular_envs.model.linearize.linearize`
         and the cost Hessians).
         """
         design = numpy_design(Members.at(fields, raw_design, index), (index.size,))

@@ -16,12 +16,13 @@ samples' control effort would enter their scores only through the lambda term),
 charges ``x_{T+1}`` twice and needs an undefined ``u_{T+1}``.  A sample is scored
 here by the cost that the planner minimizes, the task's J of its own controls.
 
-All K samples are one batched rollout: the states
-are tuples of NumPy arrays of shape ``(K,)`` pushed through the very
-``System.step`` that the env and the torch twin run (the physics is generic over
-the scalar type).  NumPy rather than torch because at K ~ 1000 the rollout is
-bound by per-operation overhead, which is 2-3x lower in NumPy on a CPU (see
-``bench/mppi.py``); nothing here needs gradients.
+All K samples are one batched rollout of the model layer
+(:func:`pendular_envs.model.rollouts.open_loop_costs`): one compiled call over the system's
+traced step where compiled kernels are on, else the states as tuples of NumPy arrays of shape
+``(K, 1)`` pushed through the traced NumPy kernels (the very ``System.step`` that the env and
+the torch twin run; the physics is generic over the scalar type), the same bits.  Not torch:
+at K ~ 1000 the rollout is bound by per-operation overhead, which is 2-3x lower in NumPy on a
+CPU (see ``bench/mppi.py``) and absent in C; nothing here needs gradients.
 
 Temperature.  Algorithm 2 uses ``temperature = lambda``.  The paper's costs are
 in the thousands and their spread across samples in the hundreds, so
@@ -76,7 +77,7 @@ import numpy as np
 import torch
 
 from pendular_envs import PendularEnv
-from pendular_envs.kernels import bind, kernels
+from pendular_envs.model.rollouts import open_loop_costs
 
 from .base import Planner, PlanResult
 
@@ -195,22 +196,14 @@ def mppi_weights(
 def rollout_costs(system: Any, design: Any, x0: np.ndarray, controls: np.ndarray) -> np.ndarray:
     """Exact cost J of every column of ``controls (T, nu, K)`` from ``x0 (nx,)``: ``(K,)``.
 
-    Components are NumPy arrays of shape (K,) through ``system.step``; the window's last
-    state pays the final cost.  Overflow in diverging samples is silenced (they come out
-    non-finite and get weight zero).
+    The model's open-loop rollouts (:func:`pendular_envs.model.rollouts.open_loop_costs`: every
+    sample in one compiled call, else one NumPy loop over all samples); the window's last state
+    pays the final cost.  Diverging samples come out ``inf`` and get weight zero.
     """
     k = controls.shape[-1]
-    # the system's traced kernels (the same bits as its generic functions, fewer operations)
-    bound = bind(system, kernels(system, "numpy"), design)
-    step_cost, h, final = bound.step_cost, bound.h, bound.final
-    with np.errstate(all="ignore"):
-        x = tuple(np.full(k, float(v)) for v in x0)
-        total = np.zeros(k)
-        for t in range(controls.shape[0]):
-            x, cost = step_cost(x, tuple(controls[t]), h)
-            total = total + cost
-        total = total + final(x)
-    return np.where(np.isfinite(total), total, np.inf)
+    ubar = np.ascontiguousarray(np.moveaxis(controls, 2, 0), dtype=np.float64)  # (K, T, nu)
+    start = np.broadcast_to(np.asarray(x0, dtype=np.float64), (k, system.nx))
+    return open_loop_costs(system, design, start, ubar)
 
 
 @dataclass(frozen=True)

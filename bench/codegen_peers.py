@@ -12,11 +12,11 @@ two functions an iLQR solve calls:
 
 * *linearize*: along a trajectory of ``T`` steps (the env's horizon), the next state and its
   Jacobian in ``(x, u)``, the stage cost and its gradient, and the final cost's gradient: ours
-  :func:`pendular.agents.linearize.jvp_c_source` (forward mode over the nodes); CasADi
+  :func:`pendular_envs.model.linearize_c.jvp_c_source` (forward mode over the nodes); CasADi
   ``jacobian``/``gradient`` of the SX graph, ``Function.map(T)``;
 * *rollout*: the closed-loop rollout ``u_t = ubar_t + k_t + K_t (x_t - xbar_t)``,
   ``x_{t+1} = f(x_t, u_t)`` with its total cost: ours
-  :func:`pendular.agents.ilqr_rollout.rollout_c_source`; CasADi ``Function.mapaccum(T)``.
+  :func:`pendular_envs.model.rollout_c.rollout_c_source`; CasADi ``Function.mapaccum(T)``.
 
 Measured per system: the C source of each (bytes, lines), its compile time (``cc`` with the flags
 :func:`pendular_envs.ckernels.flags` gives our linearization, the same for CasADi's code: -O3,
@@ -84,11 +84,10 @@ class Ours:
     def __init__(self, system: Any, design: Any, horizon: int, work: Path) -> None:
         import ctypes
 
-        from pendular.agents.ilqr_rollout import CompiledRollouts, rollout_c_source
-        from pendular.agents.linearize import _forward_c, hoisted_rows, jvp_c_source
-
         from pendular_envs import ckernels
         from pendular_envs.kernels import kernels
+        from pendular_envs.model.linearize_c import forward_c, hoisted_rows, jvp_c_source
+        from pendular_envs.model.rollout_c import CompiledRollouts, rollout_c_source
 
         kern = kernels(system, "numpy")
         floats = kernels(system, "math")
@@ -105,7 +104,7 @@ class Ours:
         p, i = ctypes.c_void_p, ctypes.c_int
         lib.linearize.argtypes = [i, i, p, p, p, i, p, p, p, p, p]
         lib.linearize.restype = None
-        self._lin, self._forward_c = lib.linearize, _forward_c
+        self._lin, self._forward_c = lib.linearize, forward_c
         self._h = kern.hoist(design)
         self._roll = CompiledRollouts(ctypes.CDLL(str(roll_so)))
         self._h_roll = np.array([[float(v) for v in floats.hoist(design)] or [0.0]])

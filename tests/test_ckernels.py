@@ -11,13 +11,14 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
-from pendular.agents import ILQR, linearize
+from pendular.agents import ILQR
 from pendular.agents.ilqr_backward import augment, backward, backward_c
 from pendular.agents.ilqr_problem import Members, numpy_design
 
 import pendular_envs  # noqa: F401  (registers the envs)
 from pendular_envs import ckernels, kernel_cache
 from pendular_envs.kernels import kernels
+from pendular_envs.model import linearize, linearize_c
 
 PROBLEMS = [
     ("pendular/Pendulum-v0", {"horizon": 20}, ("m", "l")),
@@ -62,6 +63,28 @@ def test_c_rollouts_equal_the_python_float_rollouts_bit_for_bit(env_id, kwargs, 
     np.testing.assert_array_equal(c.controls, py.controls)
     if limited:
         assert (c.controls == 2.5).any() and (c.controls == -3.0).any()  # the limits were active
+
+
+@pytest.mark.parametrize("env_id, kwargs, fields", PROBLEMS)
+def test_float_rollouts_without_traced_kernels_run_on_arrays_with_the_same_bits(env_id, kwargs, fields):
+    # a system or design the kernels cannot trace: the forward pass's per-member runs go through
+    # the model's NumPy array rollouts over the generic functions, the traced float loop's bits
+    import dataclasses
+
+    agent = ILQR(gym.make(env_id, **kwargs))
+    nu, horizon, n = agent.system.nu, 20, 3
+    members, xbar, ubar, gains = _members_and_trajectories(agent, fields, n, horizon, seed=6)
+    alphas = np.broadcast_to(np.array([1.0, 0.25]), (n, 2))
+    limits = (np.full(nu, -3.0), np.full(nu, 2.5))
+    forward = agent._forward()
+    traced = forward.rollouts_float(members, xbar, ubar, gains, alphas, limits)
+    untraced = dataclasses.replace(forward, math_kernels=None, numpy_kernels=None)
+    members = _members_and_trajectories(agent, fields, n, horizon, seed=6)[0]  # no cached per-member runs
+    generic = untraced.rollouts_float(members, xbar, ubar, gains, alphas, limits)
+    assert np.isfinite(traced.costs).all() and (traced.controls == 2.5).any()
+    np.testing.assert_array_equal(generic.costs, traced.costs)
+    np.testing.assert_array_equal(generic.states, traced.states)
+    np.testing.assert_array_equal(generic.controls, traced.controls)
 
 
 def test_c_rollout_diverges_where_the_python_one_raises():
@@ -124,7 +147,7 @@ def test_c_linearization_equals_the_numpy_forward_mode(env_id, kwargs, fields):
         for name in ("fz", "lz", "lf_x", "stage", "final"):
             expected = np.broadcast_to(getattr(py, name), getattr(c, name).shape)
             np.testing.assert_allclose(getattr(c, name), expected, rtol=1e-13, atol=1e-13, err_msg=name)
-    assert linearize._c_linearize(kern) is not None  # the C path ran
+    assert linearize_c.c_linearize(kern) is not None  # the C path ran
 
 
 def _random_derivatives(rng, m, horizon, nx, nu, definite):
@@ -336,8 +359,8 @@ def test_only_sources_past_the_threshold_change_flags(monkeypatch):
     assert ckernels.LARGE_FLAGS[0] == "-O1" and ckernels.LARGE_FLAGS[1:] == ckernels.FLAGS[1:]
     furuta = kernels(gym.make("pendular/Furuta-v0").unwrapped.system, "numpy")
     chain = kernels(gym.make("pendular/NLinkPendulum-v0", links=7).unwrapped.system, "numpy")
-    assert len(linearize.jvp_c_source(furuta.step_code)) < ckernels.LARGE_SOURCE
-    assert len(linearize.jvp_c_source(chain.step_code)) > ckernels.LARGE_SOURCE
+    assert len(linearize_c.jvp_c_source(furuta.step_code)) < ckernels.LARGE_SOURCE
+    assert len(linearize_c.jvp_c_source(chain.step_code)) > ckernels.LARGE_SOURCE
     # the flags are part of the library's name: the same source at -O1 is another file than at -O3
     source = "double one(void) { return 1.0; }\n"
     at_o3 = ckernels._key(source)

@@ -1,9 +1,9 @@
-"""C source of the fused iLQR solve (:mod:`.ilqr_fused`): the solver loop of
-:func:`.ilqr_solver.solve` as one C function over the generated kernels.
+"""C source of the fused iLQR solve (:mod:`pendular.agents.ilqr_fused`): the solver loop of
+:func:`pendular.agents.ilqr_solver.solve` as one C function over the generated kernels.
 
 The translation unit holds, in this order, the system's closed-loop rollout and line search
-(:func:`.ilqr_rollout.rollout_c_source`), its linearization (:func:`.linearize.jvp_c_source`),
-the generic Riccati pass (:data:`.ilqr_backward.BACKWARD_C`) and :data:`DRIVER`, which calls
+(:func:`.rollout_c.rollout_c_source`), its linearization (:func:`.linearize_c.jvp_c_source`),
+the generic Riccati pass (:data:`.backward_c.BACKWARD_C`) and :data:`DRIVER`, which calls
 them: the same C functions the Python loop calls through ctypes, so every derivative, gain,
 rollout and accepted step has the bits of the Python loop's, and the loop's own arithmetic (the
 convergence test, the regularization schedule, the pruning of the race, the best start) is
@@ -15,9 +15,9 @@ from __future__ import annotations
 from pendular_envs.ckernels import PRELUDE
 from pendular_envs.kernels import StepCode
 
-from .ilqr_backward import BACKWARD_C
-from .ilqr_rollout import rollout_c_source
-from .linearize import jvp_c_source
+from .backward_c import BACKWARD_C
+from .linearize_c import jvp_c_source
+from .rollout_c import FAST_FLAGS, rollout_c_source
 
 #: indices into the driver's ``settings`` array
 SETTINGS = (
@@ -297,26 +297,9 @@ int solve(int B, int S, int H, int max_iter, int prune, const double *x0, const 
 """
 
 
-#: the floating-point flags of the rollouts' divergence test on x86-64, read and cleared in the SSE
-#: status register alone (where double arithmetic and libm's sin/cos raise them): glibc's
-#: ``feclearexcept`` also saves and reloads the x87 environment, 5 % of a pendulum plan's time
-FAST_FLAGS = r"""
-#if defined(__x86_64__) && defined(__SSE2__)
-#include <xmmintrin.h>
-static inline int fused_fetestexcept(int e) { return (int)(_mm_getcsr() & (unsigned)(e & FE_ALL_EXCEPT)); }
-static inline int fused_feclearexcept(int e) {
-    _mm_setcsr(_mm_getcsr() & ~(unsigned)(e & FE_ALL_EXCEPT));
-    return 0;
-}
-#define fetestexcept fused_fetestexcept
-#define feclearexcept fused_feclearexcept
-#endif
-"""
-
-
 def fused_c_source(code: StepCode, pump: str | None = None, n_energy: int = 0) -> str:
     """The translation unit of ``solve``: the rollouts, the linearization and the Riccati pass of
-    the system, and its pumping rollout (``pump``: :func:`.pumping.pump_c_source`'s, whose
+    the system, and its pumping rollout (``pump``: :func:`.pump_c.pump_c_source`'s, whose
     energy carries ``n_energy`` hoisted values; ``None``: a system without pumping starts), each
     generator's own source (the shared prelude once), and :data:`DRIVER`."""
     rollouts = rollout_c_source(code)
