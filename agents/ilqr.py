@@ -82,7 +82,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from pendular_envs import PendularEnv
+from pendular_envs import PendularEnv, ckernels
 from pendular_envs.designs import Design
 from pendular_envs.kernels import BoundedCostHessians, Kernels, bounded_cost_hessians, constant_cost_hessians, kernels
 
@@ -142,7 +142,7 @@ class ILQR(Planner):
         self._own_hessians: dict[int, dict[str, Any]] = {}
         self._kernel_cache: dict[str, tuple[Any, Kernels | None]] = {}
         self._forward_pass: ForwardPass | None = None
-        self._fused_cache: tuple[Any, ILQRSettings, FusedSolver | None] | None = None
+        self._fused_cache: tuple[Any, ILQRSettings, FusedSolver | None, int] | None = None
         self._draws: dict[Any, tuple[ILQRSettings, list[np.ndarray]]] = {}
         self._workspaces = Workspaces()  # LQ buffers, reused by consecutive solves of one shape
         self._episode: dict[str, Any] = {}
@@ -632,15 +632,18 @@ class ILQR(Planner):
 
     def _fused(self) -> FusedSolver | None:
         """The compiled solve of the current system where it applies to these settings: compiled
-        kernels on, forward-mode derivatives and constant cost Hessians (the paper's costs)."""
+        kernels on, forward-mode derivatives and constant cost Hessians (the paper's costs); made
+        again when an optimized library has replaced a quick one (:func:`ckernels.swaps`)."""
         system = self.system
         hit = self._fused_cache
-        if hit is None or hit[0] is not system or hit[1] is not self.settings:
+        swaps = ckernels.swaps()
+        if hit is None or hit[0] is not system or hit[1] is not self.settings or hit[3] != swaps:
             kern = self._kernels("math")
             cache = self._hessian_cache
             hessians = cache.get("const") is True or cache.get("bounded") is not None
             usable = kern is not None and self.settings.derivatives == "forward" and hessians
-            hit = self._fused_cache = (system, self.settings, fused_solver(system, kern) if usable and kern else None)
+            solver = fused_solver(system, kern) if usable and kern else None
+            hit = self._fused_cache = (system, self.settings, solver, swaps)
         return hit[2]
 
     def _forward(self) -> ForwardPass:

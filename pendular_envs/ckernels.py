@@ -20,8 +20,19 @@ IEEE semantics are kept: ``-O3 -ffp-contract=off`` (no fused multiply-adds, no `
 ``-O3`` vectorizes the tangents' loops over directions, elementwise, so no operation changes),
 and ``sin``/``cos`` are the C library's, the functions Python's :mod:`math` calls, so a C
 kernel returns the bits of the Python-float kernel it mirrors.  A source longer than
-:data:`LARGE_SOURCE` (an n-link chain's linearization from n = 5) compiles at ``-O1`` instead
+:data:`LARGE_SOURCE` (an n-link chain's fused iLQR library from n = 5) compiles at ``-O1`` instead
 (:func:`flags`): the same bits, a compile time about linear in its length instead of minutes.
+
+**Tiered builds.** A source longer than :data:`QUICK_SOURCE` whose optimized library is not cached
+yet is first built at ``-O0`` (:data:`QUICK_FLAGS`: the same IEEE operations, so the same bits, in
+a fifth to a tenth of the compile time, for a solve 2.5-5x slower), which serves at once, while
+the optimized build runs in a background thread (:func:`pending_builds`; the interpreter waits for
+it at exit, so its library is cached for the next process); when it is done, :func:`library`
+returns it and :func:`swaps` counts one more (a caller that holds a library's functions re-asks
+:func:`library` when :func:`swaps` changes).  Both builds go through
+:mod:`pendular_envs.kernel_cache` (owner, mode, digest, signature), each under its own name (the
+flags are part of the hash).  Measured: the 7-link chain's first plan 3.5-4.0 s at load 2.3-2.8
+(one -O1 compile of its 675 kB fused library) -> see ``bench/RESULTS.md`` (issue 21).
 
 The cache directory is ``$PENDULAR_CACHE_DIR``, else ``$XDG_CACHE_HOME/pendular``, else
 ``~/.cache/pendular`` (absolute paths only, private to the user: the rules are
@@ -52,13 +63,20 @@ from . import kernel_cache
 FLAGS = ("-O3", "-shared", "-fPIC", "-ffp-contract=off", "-std=c99")
 #: sources longer than this many characters compile with :data:`LARGE_FLAGS` (:func:`flags`): gcc's
 #: -O3 time grows superlinearly in the length of one straight-line function, -O1's about linearly
-#: (the n-link pendulum's linearization, measured at load ~6: n = 5, 162 kB, -O3 3.4 s; n = 7,
-#: 322 kB, -O3 11.4 s, -O1 2.4 s), for warm solves up to 1.6x slower than -O3's (the Furuta's);
-#: the six robots' sources are at most 132 kB (the Furuta's linearization), so they keep -O3 (n = 5:
-#: 162 kB at -O3 made its first plan 5.1 s, longer than n = 7's 3.7 s at -O1)
-LARGE_SOURCE = 150_000
+#: (the n-link pendulum's fused iLQR library, measured at load ~7: n = 4, 243 kB, -O3 6.5 s first
+#: plan, -O1 1.7 s; n = 5, 359 kB, 9.5 s and 3.2 s; n = 7, 674 kB, -O1 2.8-11.7 s by the load).
+#: -O1 costs warm solves 20-30 % (double pendulum 12.7 vs 9.7 ms, Furuta 135 vs 104, pendubot 220
+#: vs 180, n = 4 72 vs 62, n = 5 26 vs 21): since the quick build (:data:`QUICK_SOURCE`) serves a
+#: first plan while the optimized one is made, -O3 is kept up to the six robots' fused libraries
+#: (210-226 kB) and the chains to n = 4, -O1 from n = 5 (whose -O3 builds would take half a minute)
+LARGE_SOURCE = 300_000
 #: the flags of a large source: -O1, the same IEEE arithmetic (the same bits as -O3)
 LARGE_FLAGS = ("-O1", *FLAGS[1:])
+#: sources longer than this many characters are served by a :data:`QUICK_FLAGS` build until their
+#: optimized build (:func:`flags`), started in the background, is done (see the module docstring)
+QUICK_SOURCE = 100_000
+#: the quick build's flags: -O0, the same IEEE arithmetic (the same bits as -O1 and -O3)
+QUICK_FLAGS = ("-O0", *FLAGS[1:])
 #: environment variable that selects the kernels: ``python`` turns the compiled ones off
 BACKEND_VARIABLE = "PENDULAR_KERNELS"
 BACKENDS = ("c", "python")
@@ -82,6 +100,12 @@ _LIBRARIES: dict[str, ctypes.CDLL | None] = {}
 _COMPILERS: dict[str, str | None] = {}
 _WARNED: set[str] = set()
 _LOCK = threading.Lock()
+#: the optimized builds running in the background, by source
+_BUILDS: dict[str, threading.Thread] = {}
+#: the quick libraries an optimized one replaced: kept alive, since callers key their prepared
+#: functions by ``id(library)`` and a freed object's id could be reused
+_REPLACED: list[ctypes.CDLL] = []
+_SWAPS = [0]
 
 
 def backend() -> str:
@@ -127,7 +151,13 @@ def library(source: str, name: str, dims: tuple[int, int] | None = None) -> ctyp
         if source in _LIBRARIES:
             return _LIBRARIES[source]
         try:
-            lib: ctypes.CDLL | None = _load(source, name, dims)
+            if len(source) > QUICK_SOURCE and not library_path(source, name).exists():
+                lib: ctypes.CDLL | None = _load(source, name, dims, QUICK_FLAGS)
+                thread = threading.Thread(target=_optimize, args=(source, name, dims), name=f"pendular build {name}")
+                _BUILDS[source] = thread
+                thread.start()
+            else:
+                lib = _load(source, name, dims, flags(source))
         except (OSError, subprocess.SubprocessError) as exc:
             lib = None
             if name not in _WARNED:
@@ -142,9 +172,48 @@ def library(source: str, name: str, dims: tuple[int, int] | None = None) -> ctyp
         return lib
 
 
-def _load(source: str, name: str, dims: tuple[int, int] | None) -> ctypes.CDLL:
+def _optimize(source: str, name: str, dims: tuple[int, int] | None) -> None:
+    """The background half of a tiered build: the optimized library of ``source``, put in place
+    of its quick one (which keeps serving, warned, where this build fails)."""
+    lib: ctypes.CDLL | None = None
+    try:
+        lib = _load(source, name, dims, flags(source))
+    except (OSError, subprocess.SubprocessError) as exc:
+        warnings.warn(
+            f"the optimized build of the compiled kernel {name!r} failed ({_reason(exc)}); "
+            f"its -O0 build keeps serving (the same results, slower)",
+            CompileWarning,
+            stacklevel=2,
+        )
+    with _LOCK:
+        _BUILDS.pop(source, None)
+        quick = _LIBRARIES.get(source)
+        if lib is not None and quick is not None:  # (not after clear_cache: then nothing is served)
+            _REPLACED.append(quick)
+            _LIBRARIES[source] = lib
+            _SWAPS[0] += 1
+
+
+def pending_builds(timeout: float | None = None) -> int:
+    """Wait up to ``timeout`` seconds (``None``: until done) for the optimized builds running in
+    the background (see the module docstring); returns how many are still running."""
+    with _LOCK:
+        threads = list(_BUILDS.values())
+    for thread in threads:
+        thread.join(timeout)
+    with _LOCK:
+        return len(_BUILDS)
+
+
+def swaps() -> int:
+    """How many optimized libraries have replaced their quick builds in this process so far: a
+    caller that keeps a library's functions asks :func:`library` again when this changes."""
+    return _SWAPS[0]
+
+
+def _load(source: str, name: str, dims: tuple[int, int] | None, build_flags: tuple[str, ...]) -> ctypes.CDLL:
     cc = compiler()
-    key = _key(source)
+    key = _key(source, build_flags)
     path = cache_dir() / _file_name(name, key)
     expected = kernel_cache.signature(path.name, key, dims)
 
@@ -154,7 +223,7 @@ def _load(source: str, name: str, dims: tuple[int, int] | None) -> ctypes.CDLL:
         (work / "kernel.c").write_text(source + kernel_cache.signature_source(expected))
         # relative names, run in the build directory: the output's bytes do not depend on it
         subprocess.run(
-            [cc, *flags(source), "-o", "kernel.so", "kernel.c", "-lm"],
+            [cc, *build_flags, "-o", "kernel.so", "kernel.c", "-lm"],
             cwd=work,
             check=True,
             capture_output=True,
@@ -178,16 +247,19 @@ def _reason(exc: BaseException) -> str:
 FORMAT = "pendular-kernel-2"
 
 
-def _key(source: str) -> str:
-    """The full hash of ``source``, the compiler and its flags (:func:`flags`; and :data:`FORMAT`)."""
+def _key(source: str, build_flags: tuple[str, ...] | None = None) -> str:
+    """The full hash of ``source``, the compiler and ``build_flags`` (default :func:`flags`, the
+    optimized build's; and :data:`FORMAT`)."""
     cc = compiler() or "cc"
-    return hashlib.sha256("\0".join([FORMAT, source, cc, *flags(source)]).encode()).hexdigest()
+    chosen = flags(source) if build_flags is None else build_flags
+    return hashlib.sha256("\0".join([FORMAT, source, cc, *chosen]).encode()).hexdigest()
 
 
-def library_path(source: str, name: str) -> Path:
+def library_path(source: str, name: str, build_flags: tuple[str, ...] | None = None) -> Path:
     """Where :func:`library` keeps the compiled ``source``: a hash of the source, the compiler
-    and its flags in the file name (a changed source or compiler is a new file)."""
-    return cache_dir() / _file_name(name, _key(source))
+    and its flags (default :func:`flags`, the optimized build's; :data:`QUICK_FLAGS` for the quick
+    one) in the file name (a changed source, compiler or flag is a new file)."""
+    return cache_dir() / _file_name(name, _key(source, build_flags))
 
 
 def _file_name(name: str, key: str) -> str:
@@ -205,7 +277,9 @@ def clear_cache() -> kernel_cache.CacheContents:
     """Remove the cache's own files (:func:`pendular_envs.kernel_cache.clear`: the recorded
     libraries, their records, killed compiles' build directories; a later call compiles what it
     needs again) and forget this process's loaded ones; returns what was removed, with its size
-    taken before.  Other files in the directory stay."""
+    taken before.  Other files in the directory stay.  Waits for the background builds first
+    (:func:`pending_builds`), which would put their libraries back after it."""
+    pending_builds()
     with _LOCK:
         removed = kernel_cache.clear(cache_dir())
         _LIBRARIES.clear()
@@ -268,6 +342,8 @@ __all__ = [
     "LARGE_FLAGS",
     "LARGE_SOURCE",
     "PRELUDE",
+    "QUICK_FLAGS",
+    "QUICK_SOURCE",
     "CompileWarning",
     "backend",
     "c_expression",
@@ -279,5 +355,7 @@ __all__ = [
     "flags",
     "library",
     "library_path",
+    "pending_builds",
     "pointers",
+    "swaps",
 ]

@@ -343,3 +343,90 @@ def test_only_sources_past_the_threshold_change_flags(monkeypatch):
     at_o3 = ckernels._key(source)
     monkeypatch.setattr(ckernels, "LARGE_SOURCE", 0)
     assert ckernels._key(source) != at_o3
+
+
+def _spy_compiles(monkeypatch, fail_optimized=False):
+    """The compiler commands of this test (``fail_optimized``: every build but -O0's fails)."""
+    commands = []
+    run = subprocess.run
+
+    def spy(cmd, *args, **kwargs):
+        commands.append(cmd)
+        if fail_optimized and "-O0" not in cmd:
+            raise subprocess.CalledProcessError(1, cmd, b"", b"error: refused by the test")
+        return run(cmd, *args, **kwargs)
+
+    monkeypatch.setattr(ckernels.subprocess, "run", spy)
+    return commands
+
+
+def test_a_large_source_is_served_by_a_quick_build_until_its_optimized_one_is_done(tmp_path, monkeypatch):
+    # a source over QUICK_SOURCE: an -O0 library at once, the optimized one built in the background,
+    # then swapped in (one more swaps()); both recorded in the cache; the next process loads the
+    # optimized one without compiling anything
+    monkeypatch.setenv("PENDULAR_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(ckernels, "_LIBRARIES", {})
+    source = "double half(double x) { return 0.5 * x; }\n/*" + "." * 200 + "*/\n"
+    monkeypatch.setattr(ckernels, "QUICK_SOURCE", len(source) - 1)
+    commands = _spy_compiles(monkeypatch)
+    swaps = ckernels.swaps()
+    quick = ckernels.library(source, "test half")
+    assert quick is not None and ckernels.pending_builds() == 0
+    assert [cmd[1] for cmd in commands] == ["-O0", "-O3"]
+    assert ckernels.swaps() == swaps + 1
+    optimized = ckernels.library(source, "test half")
+    assert optimized is not None and optimized is not quick
+    for lib in (quick, optimized):
+        lib.half.restype = ctypes.c_double
+        lib.half.argtypes = [ctypes.c_double]
+        assert lib.half(3.0) == 1.5
+    paths = [ckernels.library_path(source, "test half", f) for f in (ckernels.QUICK_FLAGS, None)]
+    assert paths[0] != paths[1] and all(p.exists() and p.with_suffix(".so.sha256").exists() for p in paths)
+    assert sorted(ckernels.cached_libraries()) == sorted(paths)
+    monkeypatch.setattr(ckernels, "_LIBRARIES", {})  # a new process
+    lib = ckernels.library(source, "test half")
+    assert lib is not None and len(commands) == 2 and ckernels.pending_builds() == 0
+    assert ckernels.swaps() == swaps + 1
+    # a source at the threshold is built once, optimized
+    small = "double third(double x) { return x / 3.0; }\n"
+    monkeypatch.setattr(ckernels, "QUICK_SOURCE", len(small))
+    assert ckernels.library(small, "test third") is not None
+    assert [cmd[1] for cmd in commands[2:]] == ["-O3"] and ckernels.pending_builds() == 0
+
+
+def test_a_failed_optimized_build_is_warned_and_the_quick_one_keeps_serving(tmp_path, monkeypatch):
+    monkeypatch.setenv("PENDULAR_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(ckernels, "_LIBRARIES", {})
+    monkeypatch.setattr(ckernels, "QUICK_SOURCE", 0)
+    commands = _spy_compiles(monkeypatch, fail_optimized=True)
+    swaps = ckernels.swaps()
+    source = "double quarter(double x) { return 0.25 * x; }\n"
+    with pytest.warns(ckernels.CompileWarning, match="optimized build of the compiled kernel 'test quarter' failed"):
+        quick = ckernels.library(source, "test quarter")
+        assert ckernels.pending_builds() == 0
+    assert quick is not None and ckernels.library(source, "test quarter") is quick
+    assert ckernels.swaps() == swaps and [cmd[1] for cmd in commands] == ["-O0", "-O3"]
+    assert ckernels.cached_libraries() == [ckernels.library_path(source, "test quarter", ckernels.QUICK_FLAGS)]
+
+
+@pytest.mark.parametrize("env_id, kwargs", [("pendular/Acrobot-v0", {"horizon": 30}), ("pendular/Furuta-v0", {})])
+def test_a_planner_moves_to_the_optimized_library_with_the_same_bits(tmp_path, monkeypatch, env_id, kwargs):
+    # every source tiered: the first plan runs the -O0 fused solve, the plan after the background
+    # build the optimized one at -O3 (the planner re-asks for its library), bit for bit the same solve
+    monkeypatch.setenv("PENDULAR_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(ckernels, "_LIBRARIES", {})
+    monkeypatch.setattr(ckernels, "QUICK_SOURCE", 0)
+    commands = _spy_compiles(monkeypatch)
+    agent = ILQR(gym.make(env_id, **kwargs))
+    first = agent.plan()
+    quick = agent._fused()
+    assert quick is not None and any("-O0" in cmd for cmd in commands)
+    assert ckernels.pending_builds() == 0
+    second = agent.plan()
+    optimized = agent._fused()
+    assert optimized is not None and optimized._fn is not quick._fn
+    assert {cmd[1] for cmd in commands} == {"-O0", "-O3"}  # the Furuta's fused library (226 kB) too
+    assert first.cost == second.cost and first.iterations == second.iterations
+    np.testing.assert_array_equal(first.controls, second.controls)
+    np.testing.assert_array_equal(first.states, second.states)
+    np.testing.assert_array_equal(first.gains, second.gains)
