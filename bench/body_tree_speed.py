@@ -50,6 +50,7 @@ def one_round() -> dict[str, dict[str, float]]:
     from pendular.agents import ILQR, MPPI
 
     import pendular_envs  # noqa: F401  (registers the envs)
+    from pendular_envs import ckernels
 
     out = {}
     for label, env_id, kwargs in ROBOTS:
@@ -58,6 +59,8 @@ def one_round() -> dict[str, dict[str, float]]:
         ilqr.plan()
         mppi = MPPI(env, num_samples=1000, seed=0, mode="open-loop", iterations=5)
         mppi.plan()
+        if hasattr(ckernels, "pending_builds"):  # (a checkout before the tiered builds has none)
+            ckernels.pending_builds()  # time the optimized libraries, not a fresh cache's quick builds
         ilqr_s = _cpu(ilqr.plan, 9)
         mppi_s = _cpu(mppi.plan, 3)
         step_env = gym.make(env_id, **kwargs)

@@ -33,6 +33,7 @@ import numpy as np
 from pendular.agents import ILQR
 
 import pendular_envs  # noqa: F401  (registers the envs)
+from pendular_envs import ckernels
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
@@ -82,6 +83,8 @@ def bench_links(n: int, repeats: int) -> dict[str, Any]:
     # erratic on the shared cores (measured at n = 2: 3-840 ms against 2.8 ms)
     problem.nthreads = 1
     ours, single = ILQR(env), ILQR(env, starts=("zero",))
+    ours.plan()
+    ckernels.pending_builds()  # a fresh cache: time the optimized libraries, not the quick builds
     res, res_zero = ours.plan(), single.plan()
     # each solution with its own feedback (Crocoddyl's convention: u = us - K (x - xs))
     loops = {"ours": (res.controls, res.states, res.gains)}

@@ -108,6 +108,18 @@ _REPLACED: list[ctypes.CDLL] = []
 _SWAPS = [0]
 
 
+def _after_fork_in_child() -> None:
+    # a forked child has none of the parent's threads: a lock one of them held would never be
+    # released, and their builds are not the child's (it serves what it has; the parent finishes them)
+    global _LOCK
+    _LOCK = threading.Lock()
+    _BUILDS.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_after_fork_in_child)
+
+
 def backend() -> str:
     """The kernels in use: ``"c"`` (the default where a compiler exists) or ``"python"``."""
     value = os.environ.get(BACKEND_VARIABLE, "c").strip().lower() or "c"

@@ -430,3 +430,25 @@ def test_a_planner_moves_to_the_optimized_library_with_the_same_bits(tmp_path, m
     np.testing.assert_array_equal(first.controls, second.controls)
     np.testing.assert_array_equal(first.states, second.states)
     np.testing.assert_array_equal(first.gains, second.gains)
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs fork")
+def test_a_forked_child_does_not_inherit_a_held_build_lock(tmp_path, monkeypatch):
+    # a fork while a background build holds the lock (its swap): the child builds its own library
+    # instead of waiting forever on a lock no thread of its own will release
+    import signal
+
+    monkeypatch.setenv("PENDULAR_CACHE_DIR", str(tmp_path))
+    source = "double five(void) { return 5.0; }\n"
+    with ckernels._LOCK:
+        pid = os.fork()
+        if pid == 0:  # the child: exit 0 once its library is built, killed by the alarm if it hangs
+            signal.alarm(30)
+            ok = False
+            try:
+                ok = ckernels.library(source, "test five") is not None
+            finally:
+                os._exit(0 if ok else 3)
+    _, status = os.waitpid(pid, 0)
+    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+    assert ckernels.library_path(source, "test five").exists()
