@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from pendular_envs import ckernels
 from pendular_envs.kernels import Kernels, bind
 
 from .ilqr_problem import Members, member_design, numpy_design
@@ -57,16 +58,17 @@ class ForwardPass:
     numpy_kernels: Kernels | None
     #: the planner's settings (``accept_ratio``, ``float_rollouts_max``)
     settings: ILQRSettings
-    #: the compiled rollouts and line search of the system (made on first use; ``None``: the
-    #: Python ones serve, where compiled kernels are off or the system cannot be traced)
+    #: the compiled rollouts and line search of the system (made on first use, and again when an
+    #: optimized library has replaced a quick build, :func:`ckernels.swaps`; ``None``: the Python
+    #: ones serve, where compiled kernels are off or the system cannot be traced)
     compiled: CompiledRollouts | None = dataclasses.field(default=None, init=False, repr=False)
-    _compiled_checked: bool = dataclasses.field(default=False, init=False, repr=False)
+    _compiled_swaps: int = dataclasses.field(default=-1, init=False, repr=False)
 
     def _compiled(self, members: Members) -> tuple[CompiledRollouts, np.ndarray] | None:
         """The compiled rollouts and the members' hoisted designs ``(m, len(carried))`` as floats
         (the float kernels' hoist, as the Python-float rollouts use), or ``None``."""
-        if not self._compiled_checked:
-            self._compiled_checked = True
+        if self._compiled_swaps != ckernels.swaps():
+            self._compiled_swaps = ckernels.swaps()
             if self.math_kernels is not None:
                 self.compiled = compiled_rollouts(self.math_kernels)
         if self.compiled is None or members.x0 is None:

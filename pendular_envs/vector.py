@@ -56,6 +56,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from . import ckernels
 from .ckernels import PRELUDE, c_expression, c_statements, pointers
 from .designs import Design
 from .envs import PendularEnv, _check_noise, check_one_horizon, env_class
@@ -356,17 +357,25 @@ class BatchStep:
             rows = [hoisted.setdefault(d, scalar.hoist(d)) for d in designs]
             width = len(self.kernels.step_code.carried)
             self.h = np.array(rows, dtype=np.float64).reshape(len(designs), width)
-            self._lib = self.kernels.library("vector_step", vector_step_c_source)
+            self._bind()
             self.backend = "numpy" if self._lib is None else "c"
-            if self._lib is not None:
-                fn = self._lib.vector_step
-                fn.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * 6
-                fn.restype = None
         else:
             self._design = DesignValues(fields)
 
+    def _bind(self) -> None:
+        """The compiled step in use: asked for again when an optimized library has replaced its
+        quick build (:func:`~pendular_envs.ckernels.swaps`; the same bits, faster)."""
+        self._swaps = ckernels.swaps()
+        self._lib = None if self.kernels is None else self.kernels.library("vector_step", vector_step_c_source)
+        if self._lib is not None:
+            fn = self._lib.vector_step
+            fn.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * 6
+            fn.restype = None
+
     def __call__(self, x: np.ndarray, u: np.ndarray, last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = x.shape[0]
+        if self._lib is not None and self._swaps != ckernels.swaps():
+            self._bind()
         if self._lib is not None:
             out, cost = np.empty_like(x), np.empty(n)
             keep: list[np.ndarray] = []

@@ -452,3 +452,40 @@ def test_a_forked_child_does_not_inherit_a_held_build_lock(tmp_path, monkeypatch
     _, status = os.waitpid(pid, 0)
     assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
     assert ckernels.library_path(source, "test five").exists()
+
+
+def test_the_vector_step_moves_to_the_optimized_library_with_the_same_bits(tmp_path, monkeypatch):
+    from pendular_envs.vector import BatchStep
+
+    monkeypatch.setenv("PENDULAR_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(ckernels, "_LIBRARIES", {})
+    monkeypatch.setattr(ckernels, "QUICK_SOURCE", 0)
+    commands = _spy_compiles(monkeypatch)
+    env = gym.make("pendular/Acrobot-v0").unwrapped
+    step = BatchStep(env.system, [env.design] * 3)
+    rng = np.random.default_rng(0)
+    x, u, last = rng.normal(0, 1, (3, 4)), rng.normal(0, 3, (3, 1)), np.array([False, True, False])
+    quick = step._lib
+    first = step(x, u, last)
+    assert step.backend == "c" and ckernels.pending_builds() == 0
+    second = step(x, u, last)
+    assert step._lib is not quick and [cmd[1] for cmd in commands] == ["-O0", "-O3"]
+    for a, b in zip(first, second):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_the_compiled_rollouts_move_to_the_optimized_library(tmp_path, monkeypatch):
+    # the line search's rollouts (the iLQR path beside the fused solve) re-ask for their library too
+    monkeypatch.setenv("PENDULAR_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(ckernels, "_LIBRARIES", {})
+    monkeypatch.setattr(ckernels, "QUICK_SOURCE", 0)
+    agent = ILQR(gym.make("pendular/Acrobot-v0", horizon=20))
+    members, xbar, ubar, gains = _members_and_trajectories(agent, ("l1", "l2"), 4, 20, seed=5)
+    alphas = np.broadcast_to(np.array([1.0, 0.5]), (4, 2))
+    forward = agent._forward()
+    first = forward.rollouts(members, xbar, ubar, gains, alphas, None)
+    quick = forward.compiled
+    assert quick is not None and ckernels.pending_builds() == 0
+    second = forward.rollouts(members, xbar, ubar, gains, alphas, None)
+    assert forward.compiled is not None and forward.compiled is not quick
+    np.testing.assert_array_equal(first.costs, second.costs)
