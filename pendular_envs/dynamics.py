@@ -30,7 +30,12 @@ Algorithms*, 2008, ch. 5, here with 3-vectors in each body's own frame):
   about its own axis stays a structural zero);
 * inward: ``F_i = f_i + sum_children E_k F_k``, ``N_i = n_i + sum_children (E_k N_k +
   r_k x E_k F_k)``, and the joint's generalized force ``tau_i = a . N_i`` (hinge) or
-  ``a . F_i`` (slide).
+  ``a . F_i`` (slide).  For a hinge whose axis is not structurally along its parent's rotation
+  (:func:`_tumbling`: the Furuta's pendulum), ``E_k F_k`` is formed in the parent's axes,
+  ``m a_o + (E dw) x (E h) + (E w) x ((E w) x (E h)) + E F_children`` with ``E w = w_p + q' a``
+  and ``E dw = dw_p + w_p x q' a + q'' a``: one rotation of ``h`` instead of the rotation of the
+  products, whose sines and cosines the parent's axis would multiply out (the Furuta's traced RK4
+  step 933 -> 867 statements; planar chains never take this form, so their bits stay).
 
 ``b(q, q')`` is one such pass with ``q'' = 0`` and gravity, and ``M(q)`` comes from the
 composite-rigid-body algorithm (Featherstone, ch. 6: each subtree lumped into one body,
@@ -279,6 +284,16 @@ def _to_parent(rotation: Mat3 | None, v: Vec3) -> Vec3:
     return v if rotation is None else apply(rotation, v)
 
 
+def _tumbling(axis: Sequence[float], w_parent: Vec3) -> bool:
+    """Whether a hinge about ``axis`` turns against a parent's rotation ``w_parent`` that is not
+    structurally along it (``axis x w_parent`` not all structural zeros): its rates in its own
+    axes then carry the joint's sine and cosine (the Furuta's pendulum; never a planar chain)."""
+    za = [float(a) == 0.0 for a in axis]
+    zw = [physics.structural_zero(w) for w in w_parent]
+    # (axis x w)_k = a_{k+1} w_{k+2} - a_{k+2} w_{k+1}: zero where each product has a zero factor
+    return not all((za[(k + 1) % 3] or zw[(k + 2) % 3]) and (za[(k + 2) % 3] or zw[(k + 1) % 3]) for k in range(3))
+
+
 def rnea(
     robot: Any,
     frames: Sequence[Link],
@@ -295,12 +310,16 @@ def rnea(
     alpha: list[Vec3] = []
     accel: list[Vec3] = []
     anchor: list[Vec3] = []  # the origin's acceleration in the parent's axes
+    omega_parent: list[Vec3] = []  # the parent's angular velocity and acceleration, its axes
+    alpha_parent: list[Vec3] = []
     for i, body in enumerate(bodies):
         link = frames[i]
         if body.parent is None:
             w_p, dw_p, a_p = ZERO, ZERO, (0.0, 0.0, g)
         else:
             w_p, dw_p, a_p = omega[body.parent], alpha[body.parent], accel[body.parent]
+        omega_parent.append(w_p)
+        alpha_parent.append(dw_p)
         r = link.origin
         a_o = vadd(a_p, vadd(vcross(dw_p, r), vcross(w_p, vcross(w_p, r))))
         rate = vscale(qd[i], body.axis)
@@ -335,6 +354,18 @@ def rnea(
             p = body.parent
             if link.rotation is None:
                 f_parent = f_total
+            elif _tumbling(body.axis, omega_parent[i]):
+                # E (dw x h + w x (w x h)) = (E dw) x (E h) + (E w) x ((E w) x (E h)), with E w and
+                # E dw the parent's rates plus the joint's (E a = a): one rotation of h instead of
+                # the rotation of the products, whose trigonometric factors the parent's axis then
+                # multiplies out (the Furuta's arm: no c^2 s, s^3 terms)
+                h_p = _to_parent(link.rotation, h)
+                w_p = omega_parent[i]
+                rate = vscale(qd[i], body.axis)
+                w_r = vadd(w_p, rate)
+                dw_r = vadd(alpha_parent[i], vadd(vcross(w_p, rate), vscale(qdd[i], body.axis)))
+                inertial = vadd(vcross(dw_r, h_p), vcross(w_r, vcross(w_r, h_p)))
+                f_parent = vadd(vscale(link.mass, anchor[i]), vadd(inertial, _to_parent(link.rotation, force[i])))
             else:
                 f_parent = vadd(vscale(link.mass, anchor[i]), _to_parent(link.rotation, spin))
             force[p] = vadd(force[p], f_parent)

@@ -279,8 +279,10 @@ def test_gyroscopic_euler_form_equals_the_cross_product() -> None:
 
 def test_the_furutas_traced_step_carries_no_numerical_zeros() -> None:
     """The rod's inertia about its own axis (|c|^2 - c_z^2 = 0 in exact arithmetic) and the
-    transverse moments' gyroscopic difference are structural zeros: the Furuta's traced RK4 step has
-    933 statements (1203 with both formed, 665 with the hand-written equations)."""
+    transverse moments' gyroscopic difference are structural zeros, and the pendulum's inertial force
+    is formed in the arm's axes (``dynamics._tumbling``): the Furuta's traced RK4 step has 867
+    statements (933 with the force rotated back, 1203 with all three formed, 665 with the
+    hand-written equations)."""
     from pendular_envs import kernels as kmod
     from pendular_envs.kernels import trace_source
 
@@ -296,4 +298,20 @@ def test_the_furutas_traced_step_carries_no_numerical_zeros() -> None:
     step_src = source.split("def step(")[1].split("\ndef ")[0]
     statements = [s.strip() for s in step_src.splitlines()[1:] if " = " in s and "= x" not in s]
     statements = [s for s in statements if not s.startswith("(")]
-    assert 900 <= len(statements) <= 940
+    assert 850 <= len(statements) <= 880
+
+
+def test_only_a_hinge_that_turns_against_its_parents_rotation_tumbles() -> None:
+    """The inertial force goes to the parent in the parent's axes only where the hinge's axis is
+    not structurally along the parent's rotation: never for a root or a planar chain (whose bits
+    stay), the Furuta's pendulum (x against the arm's z) always."""
+    from pendular_envs import kernels as kmod
+
+    tape = kmod._Tape()
+    w = tape.input("w", kmod._STATE)
+    assert not dynamics._tumbling((0.0, 0.0, 1.0), dynamics.ZERO)
+    assert not dynamics._tumbling((0.0, 0.0, 1.0), (0.0, 0.0, w))
+    assert dynamics._tumbling((1.0, 0.0, 0.0), (0.0, 0.0, w))
+    assert dynamics._tumbling((0.0, 1.0, 0.0), (0.0, 0.0, w))
+    assert dynamics._tumbling((0.0, 0.0, 1.0), (w, 0.0, w))
+    assert not dynamics._tumbling((1.0, 0.0, 0.0), (w, 0.0, 0.0))
