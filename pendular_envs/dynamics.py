@@ -34,8 +34,11 @@ Algorithms*, 2008, ch. 5, here with 3-vectors in each body's own frame):
   (:func:`_tumbling`: the Furuta's pendulum), ``E_k F_k`` is formed in the parent's axes,
   ``m a_o + (E dw) x (E h) + (E w) x ((E w) x (E h)) + E F_children`` with ``E w = w_p + q' a``
   and ``E dw = dw_p + w_p x q' a + q'' a``: one rotation of ``h`` instead of the rotation of the
-  products, whose sines and cosines the parent's axis would multiply out (the Furuta's traced RK4
-  step 933 -> 867 statements; planar chains never take this form, so their bits stay).
+  products, whose sines and cosines the parent's axis would multiply out; and the two moments of
+  the parent's rotation alone are formed as their closed-form sum (:func:`_tumbling_share`), so
+  the centripetal terms that cancel only through ``sin^2 + cos^2 = 1`` are never formed (the
+  Furuta's traced RK4 step 933 -> 867 -> 759 statements, the hand-written equations' 665; planar
+  chains never take this form, so their bits stay).
 
 ``b(q, q')`` is one such pass with ``q'' = 0`` and gravity, and ``M(q)`` comes from the
 composite-rigid-body algorithm (Featherstone, ch. 6: each subtree lumped into one body,
@@ -294,6 +297,50 @@ def _tumbling(axis: Sequence[float], w_parent: Vec3) -> bool:
     return not all((za[(k + 1) % 3] or zw[(k + 2) % 3]) and (za[(k + 2) % 3] or zw[(k + 1) % 3]) for k in range(3))
 
 
+def _tumbling_share(
+    axis: Sequence[float],
+    link: Link,
+    h: Vec3,
+    qd: Any,
+    qdd: Any,
+    parent: tuple[Vec3, Vec3, Vec3],
+    a_o: Vec3,
+    children: Vec3,
+    moments: tuple[Vec3, Vec3, Vec3],
+) -> tuple[Vec3, Vec3]:
+    """The force and the moment (about the parent's origin) that a :func:`_tumbling` hinge hands
+    its parent, in the parent's axes, formed so that the parent's centripetal terms pair up.
+
+    With ``E w = w_p + q' a`` and ``E dw = dw_p + w_p x q' a + q'' a`` (``E a = a``) the inertial
+    force ``E (dw x h + w x (w x h))`` is ``(E dw) x h_p + (E w) x ((E w) x h_p)``, ``h_p = E h``:
+    one rotation of ``h`` instead of the products'.  Of the moment ``E n + r x F``, the two terms
+    of the parent's rotation alone, ``h_p x (w_p x (w_p x r))`` (in ``E n``: ``h x a`` with the
+    origin's centripetal acceleration) and ``r x (w_p x (w_p x h_p))`` (in ``r x F``), are formed
+    as their sum ``(w_p . r)(h_p x w_p) + (w_p . h_p)(r x w_p)`` (expand ``w x (w x v) = w (w . v)
+    - v |w|^2``; ``h x r + r x h = 0``), whose terms are structural zeros where ``r`` is across
+    ``w_p`` (the Furuta's arm: the ``th1'^2`` terms that cancelled only through ``s^2 + c^2 = 1``).
+    ``moments``: ``(I_o dw, w x (I_o w), N_children)`` in the body's axes."""
+    rot, r, m = link.rotation, link.origin, link.mass
+    w_p, dw_p, a_p = parent
+    h_p = _to_parent(rot, h)
+    rate = vscale(qd, axis)
+    dw_r = vadd(dw_p, vadd(vcross(w_p, rate), vscale(qdd, axis)))
+    # (E w) x ((E w) x h_p) without w_p x (w_p x h_p): the rate's share
+    cross_rate = vadd(
+        vadd(vcross(w_p, vcross(rate, h_p)), vcross(rate, vcross(w_p, h_p))), vcross(rate, vcross(rate, h_p))
+    )
+    own = vadd(vadd(vcross(dw_r, h_p), cross_rate), _to_parent(rot, children))
+    centripetal_h = vcross(w_p, vcross(w_p, h_p))
+    f_parent = vadd(vscale(m, a_o), vadd(centripetal_h, own))
+    # n without h x E^T (w_p x (w_p x r)): I_o dw + w x (I_o w) + h x E^T (a_p + dw_p x r) + N_children
+    i_dw, gyro, children_moment = moments
+    a_linear = _to_body(rot, vadd(a_p, vcross(dw_p, r)))
+    n_linear = vadd(vadd(i_dw, vadd(gyro, vcross(h, a_linear))), children_moment)
+    pair = vadd(vscale(vdot(w_p, r), vcross(h_p, w_p)), vscale(vdot(w_p, h_p), vcross(r, w_p)))
+    n_parent = vadd(vadd(_to_parent(rot, n_linear), vcross(r, vadd(vscale(m, a_o), own))), pair)
+    return f_parent, n_parent
+
+
 def rnea(
     robot: Any,
     frames: Sequence[Link],
@@ -312,6 +359,7 @@ def rnea(
     anchor: list[Vec3] = []  # the origin's acceleration in the parent's axes
     omega_parent: list[Vec3] = []  # the parent's angular velocity and acceleration, its axes
     alpha_parent: list[Vec3] = []
+    accel_parent: list[Vec3] = []
     for i, body in enumerate(bodies):
         link = frames[i]
         if body.parent is None:
@@ -320,6 +368,7 @@ def rnea(
             w_p, dw_p, a_p = omega[body.parent], alpha[body.parent], accel[body.parent]
         omega_parent.append(w_p)
         alpha_parent.append(dw_p)
+        accel_parent.append(a_p)
         r = link.origin
         a_o = vadd(a_p, vadd(vcross(dw_p, r), vcross(w_p, vcross(w_p, r))))
         rate = vscale(qd[i], body.axis)
@@ -343,7 +392,8 @@ def rnea(
         w, dw, a, h = omega[i], alpha[i], accel[i], link.first_moment
         # the force without m a_i, whose rotation back to the parent is exactly m a_o there
         spin = vadd(vadd(vcross(dw, h), vcross(w, vcross(w, h))), force[i])
-        n_o = vadd(apply(link.inertia, dw), vadd(gyroscopic(link.inertia, w), vcross(h, a)))
+        i_dw, gyro = apply(link.inertia, dw), gyroscopic(link.inertia, w)
+        n_o = vadd(i_dw, vadd(gyro, vcross(h, a)))
         n_total = vadd(n_o, moment[i])
         if link.rotation is None:
             f_total = vadd(vscale(link.mass, a), spin)
@@ -355,17 +405,20 @@ def rnea(
             if link.rotation is None:
                 f_parent = f_total
             elif _tumbling(body.axis, omega_parent[i]):
-                # E (dw x h + w x (w x h)) = (E dw) x (E h) + (E w) x ((E w) x (E h)), with E w and
-                # E dw the parent's rates plus the joint's (E a = a): one rotation of h instead of
-                # the rotation of the products, whose trigonometric factors the parent's axis then
-                # multiplies out (the Furuta's arm: no c^2 s, s^3 terms)
-                h_p = _to_parent(link.rotation, h)
-                w_p = omega_parent[i]
-                rate = vscale(qd[i], body.axis)
-                w_r = vadd(w_p, rate)
-                dw_r = vadd(alpha_parent[i], vadd(vcross(w_p, rate), vscale(qdd[i], body.axis)))
-                inertial = vadd(vcross(dw_r, h_p), vcross(w_r, vcross(w_r, h_p)))
-                f_parent = vadd(vscale(link.mass, anchor[i]), vadd(inertial, _to_parent(link.rotation, force[i])))
+                f_parent, n_parent = _tumbling_share(
+                    body.axis,
+                    link,
+                    h,
+                    qd[i],
+                    qdd[i],
+                    (omega_parent[i], alpha_parent[i], accel_parent[i]),
+                    anchor[i],
+                    force[i],
+                    (i_dw, gyro, moment[i]),
+                )
+                force[p] = vadd(force[p], f_parent)
+                moment[p] = vadd(moment[p], n_parent)
+                continue
             else:
                 f_parent = vadd(vscale(link.mass, anchor[i]), _to_parent(link.rotation, spin))
             force[p] = vadd(force[p], f_parent)

@@ -280,9 +280,9 @@ def test_gyroscopic_euler_form_equals_the_cross_product() -> None:
 def test_the_furutas_traced_step_carries_no_numerical_zeros() -> None:
     """The rod's inertia about its own axis (|c|^2 - c_z^2 = 0 in exact arithmetic) and the
     transverse moments' gyroscopic difference are structural zeros, and the pendulum's inertial force
-    is formed in the arm's axes (``dynamics._tumbling``): the Furuta's traced RK4 step has 867
-    statements (933 with the force rotated back, 1203 with all three formed, 665 with the
-    hand-written equations)."""
+    is formed in the arm's axes with the arm's centripetal terms paired (``dynamics._tumbling_share``):
+    the Furuta's traced RK4 step has 759 statements (867 without the pairing, 933 with the force
+    rotated back, 1203 with none of these, 665 with the hand-written equations)."""
     from pendular_envs import kernels as kmod
     from pendular_envs.kernels import trace_source
 
@@ -298,7 +298,7 @@ def test_the_furutas_traced_step_carries_no_numerical_zeros() -> None:
     step_src = source.split("def step(")[1].split("\ndef ")[0]
     statements = [s.strip() for s in step_src.splitlines()[1:] if " = " in s and "= x" not in s]
     statements = [s for s in statements if not s.startswith("(")]
-    assert 850 <= len(statements) <= 880
+    assert 740 <= len(statements) <= 780
 
 
 def test_only_a_hinge_that_turns_against_its_parents_rotation_tumbles() -> None:
