@@ -31,8 +31,10 @@ it at exit, so its library is cached for the next process); when it is done, :fu
 returns it and :func:`swaps` counts one more (a caller that holds a library's functions re-asks
 :func:`library` when :func:`swaps` changes).  Both builds go through
 :mod:`pendular_envs.kernel_cache` (owner, mode, digest, signature), each under its own name (the
-flags are part of the hash).  Measured: the 7-link chain's first plan 3.5-4.0 s at load 2.3-2.8
-(one -O1 compile of its 675 kB fused library) -> see ``bench/RESULTS.md`` (issue 21).
+flags are part of the hash).  Measured (``bench/nlink_scaling.py``): the 7-link chain's first
+plan was 3.5-4.0 s at load 2.3-2.8, one -O1 compile of its 674 kB fused library; tiered, 0.6 s at
+load 1.9 and 1.7-2.4 s at load 8-11 (the -O0 compile 0.5 s of CPU against -O1's 3.0 s), the -O1
+build finishing 6-20 s behind it.
 
 The cache directory is ``$PENDULAR_CACHE_DIR``, else ``$XDG_CACHE_HOME/pendular``, else
 ``~/.cache/pendular`` (absolute paths only, private to the user: the rules are
