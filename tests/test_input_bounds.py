@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 from pendular.agents.base import MAX_HORIZON
 from pendular.agents.mppi import MAX_SAMPLE_STEPS, MAX_SAMPLES
-from pendular.train import jsonio, sweep
+from pendular.train import jsonio, sweep, sweep_backends
 from pendular.train.cli import main
 from pendular.train.codesign import LIMITS, MAX_DESIGN_STEPS, CoDesign, CodesignConfig
 from pendular.train.configargs import MAX_DEPTH, check_field_types
@@ -218,7 +218,7 @@ def test_a_ray_init_that_never_connects_is_cut_off_at_the_timeout(tmp_path, monk
     t0 = time.perf_counter()
     try:
         with pytest.raises(ValueError, match=rf"no Ray cluster answered at 127\.0\.0\.1:{port} within 1 s"):
-            sweep._join_ray(HangingRay(), f"127.0.0.1:{port}", timeout=1.0)
+            sweep_backends._join_ray(HangingRay(), f"127.0.0.1:{port}", timeout=1.0)
         assert time.perf_counter() - t0 < 5
     finally:
         release.set()

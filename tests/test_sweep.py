@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from pendular.train.cli import main
 from pendular.train.sweep import (
-    _ray_job_shared,
     create_sweep,
     expand,
     load_sweep,
@@ -22,6 +21,7 @@ from pendular.train.sweep import (
     run_sweep,
     sweep,
 )
+from pendular.train.sweep_jobs import _ray_job_shared
 
 # A tiny co-design whose results depend on the seed (MPPI's noise): 2 solves each.
 MPPI = {"num_samples": 100, "mode": "open-loop", "iterations": 20}
