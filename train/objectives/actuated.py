@@ -50,7 +50,7 @@ import pendular_envs
 from pendular_envs.kernels import DesignValues
 
 from .. import actuators, gradients, newton
-from .common import finish, trust_region
+from .common import check_keys, finish, trust_region
 
 #: a control within this relative distance of its bound counts as clipped
 CLIPPED_RTOL = 1e-9
@@ -80,9 +80,7 @@ def _number(name: str, v: Any, low: float, high: float, low_open: bool = True) -
 
 
 def parse(kwargs: dict[str, Any], robot: Any) -> ActuatorSettings:
-    unknown = sorted(set(kwargs) - set(_KEYS))
-    if unknown:
-        raise ValueError(f"objective 'actuators': unknown objective_kwargs {unknown}; known: {list(_KEYS)}")
+    check_keys("actuators", kwargs, _KEYS)
     nu = len(robot.controls)
     limits = kwargs.get("limits")
     if limits is not None:

@@ -59,6 +59,7 @@ import torch
 
 from .. import cmaes, newton
 from .closed_loop_rollout import Actuator, Perturbations, draw, executed_costs, risk
+from .common import check_keys
 
 _KEYS = (
     "rollouts",
@@ -123,9 +124,7 @@ def _int(name: str, value: Any, low: int, high: int | None = None) -> int:
 
 def parse(kwargs: dict[str, Any], robot: Any) -> ClosedLoopSettings:
     """Validate ``objective_kwargs`` for ``robot`` (one-line ``ValueError`` naming the key)."""
-    unknown = sorted(set(kwargs) - set(_KEYS))
-    if unknown:
-        raise ValueError(f"objective 'closed-loop': unknown objective_kwargs {unknown}; known: {list(_KEYS)}")
+    check_keys("closed-loop", kwargs, _KEYS)
     noise = kwargs.get("start_noise", 0.05)
     if isinstance(noise, (list, tuple)):
         if len(noise) != robot.nx:

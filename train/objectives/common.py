@@ -1,16 +1,25 @@
-"""Pieces every objective's run shares: its design as a plain dict, writing its result, and the
-bound-constrained trust-region Newton loop of ``newton`` on a smooth objective."""
+"""Pieces every objective's run shares: the check of its ``objective_kwargs`` keys, its design as a
+plain dict, writing its result, and the bound-constrained trust-region Newton loop of ``newton`` on
+a smooth objective."""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from .. import newton
+
+
+def check_keys(objective: str, kwargs: Iterable[str], known: Sequence[str]) -> None:
+    """``ValueError`` in one line naming the ``objective_kwargs`` keys that ``objective`` does not
+    know (sorted) and the ``known`` ones."""
+    unknown = sorted(set(kwargs) - set(known))
+    if unknown:
+        raise ValueError(f"objective '{objective}': unknown objective_kwargs {unknown}; known: {list(known)}")
 
 
 def float_design(space: Any, phi: np.ndarray) -> dict[str, float]:

@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from .. import cmaes
-from .common import finish, float_design
+from .common import check_keys, finish, float_design
 from .roa_estimate import (
     RoaEstimate,
     estimate,
@@ -123,9 +123,7 @@ def _diagonal(name: str, value: Any, n: int) -> tuple[float, ...]:
 
 def parse(kwargs: dict[str, Any], robot: Any) -> RoaSettings:
     """Validate ``objective_kwargs`` for ``robot`` (one-line ``ValueError`` naming the key)."""
-    unknown = sorted(set(kwargs) - set(_KEYS))
-    if unknown:
-        raise ValueError(f"objective 'roa': unknown objective_kwargs {unknown}; known: {list(_KEYS)}")
+    check_keys("roa", kwargs, _KEYS)
     s = RoaSettings(q=_diagonal("q", kwargs.get("q"), robot.nx), r=_diagonal("r", kwargs.get("r"), robot.nu))
     opt = kwargs.get("optimize_weights", False)
     if not isinstance(opt, bool):

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from .. import gradients, newton
-from .common import finish, float_design, trust_region
+from .common import check_keys, finish, float_design, trust_region
 
 
 @dataclass(frozen=True)
@@ -53,9 +53,7 @@ _KEYS = ("count", "starts", "start_noise", "mass_error", "cvar")
 
 
 def parse(kwargs: dict[str, Any], robot: Any) -> ScenarioSettings:
-    unknown = sorted(set(kwargs) - set(_KEYS))
-    if unknown:
-        raise ValueError(f"objective 'scenarios': unknown objective_kwargs {unknown}; known: {list(_KEYS)}")
+    check_keys("scenarios", kwargs, _KEYS)
     d = ScenarioSettings()
     count = kwargs.get("count", d.count)
     if isinstance(count, bool) or not isinstance(count, int) or count < 1:
