@@ -103,15 +103,21 @@ def parse_xml(text: str | bytes, source: str) -> ET.Element:
         raise ModelFileError(f"{source}: malformed XML: {exc}") from None
 
 
+def read_bytes(path: Path) -> bytes:
+    """The content of the robot file ``path``; a one-line :class:`ModelFileError` naming it where
+    it cannot be read."""
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise ModelFileError(f"cannot read robot file {str(path)!r}: {exc.strerror}") from None
+
+
 def read(path: str | Path, data: bytes | None = None) -> tuple[ET.Element, str]:
     """The root element of the file ``path`` and its name; ``data``: the file's content, already
     read (and checked, :mod:`pendular_envs.robot_files`), parsed instead of reading it again."""
     p = Path(path)
     if data is None:
-        try:
-            data = p.read_bytes()
-        except OSError as exc:
-            raise ModelFileError(f"cannot read robot file {str(p)!r}: {exc.strerror}") from None
+        data = read_bytes(p)
     return parse_xml(data, str(p)), str(p)
 
 

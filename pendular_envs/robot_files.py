@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .model_files import ModelFileError, parse_mjcf, parse_urdf
+from .model_files import ModelFileError, parse_mjcf, parse_urdf, read_bytes
 
 #: the model files this module imports, by suffix: URDF and MJCF (MuJoCo XML)
 PARSERS = {".urdf": parse_urdf, ".xml": parse_mjcf}
@@ -68,10 +68,7 @@ def read_robot_file(path: str | Path, expected: str | None = None) -> tuple[byte
     p = Path(path).absolute()
     if p.suffix.lower() not in PARSERS:
         raise ModelFileError(f"robot file {str(p)!r} must be a .urdf or MJCF .xml file")
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise ModelFileError(f"cannot read robot file {str(p)!r}: {exc.strerror}") from None
+    data = read_bytes(p)
     record = RobotFile(str(p), hashlib.sha256(data).hexdigest())
     check_digest(record, expected)
     return data, record

@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import re
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -18,7 +19,8 @@ from pendular.train.cli import main
 from pendular.train.codesign import CoDesign
 
 import pendular_envs
-from pendular_envs.robot_files import RobotFile, import_robot_file
+from pendular_envs.model_files import ModelFileError, parse_urdf
+from pendular_envs.robot_files import RobotFile, import_robot_file, read_robot_file
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "robots" / "three_link_arm.urdf"
 NAME, ENV_ID = "arm", "pendular/Arm-v0"
@@ -150,3 +152,12 @@ def test_sweep_workers_run_jobs_on_an_imported_robot_also_on_resume(tmp_path, ur
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "changed since it was recorded" in err[0] and saved["robot_files"][0]["sha256"] in err[0]
     assert snapshot(out) == before
+
+
+def test_a_robot_file_that_cannot_be_read_is_one_line_naming_it(tmp_path):
+    missing = tmp_path / "gone.urdf"
+    message = f"cannot read robot file {str(missing)!r}: No such file or directory"
+    with pytest.raises(ModelFileError, match=f"^{re.escape(message)}$"):
+        read_robot_file(missing)  # what --robot-file and the records' re-import read through
+    with pytest.raises(ModelFileError, match=f"^{re.escape(message)}$"):
+        parse_urdf(missing)  # robot_from_urdf's reading
