@@ -9,7 +9,8 @@ import pytest
 from pendular.train import newton
 from pendular.train.cli import main as cli
 from pendular.train.codesign import CoDesign, CodesignConfig, RunStore, resume
-from pendular.train.codesign.trust_region import NewtonStep
+from pendular.train.codesign.records import LocalSearch
+from pendular.train.codesign.trust_region import NewtonStep, stop_if_stalled
 
 PEND = {"env": "pendulum", "env_kwargs": {"horizon": 49}}
 ACRO_AUTHORS = {"env": "acrobot", "env_kwargs": {"preset": "authors-code", "horizon": 49}}
@@ -435,3 +436,18 @@ def test_policy_rollout_is_the_closed_loop_of_the_solution():
         x = np.array(system.step(tuple(x), tuple(u), other), dtype=float)
     assert roll.states[-1] == pytest.approx(x, rel=1e-9, abs=1e-9)
     assert not np.allclose(roll.controls, plan.controls)  # the feedback acted
+
+
+@pytest.mark.parametrize(
+    ("radius", "size", "stop"),
+    [
+        (1e-13, 0.5, "stalled (no step lowers J*; trust radius 1e-13, certificate 0.0123 > tol 1e-06)"),
+        (0.25, 0.0, "stalled (no step lowers J*; trust radius 0.25, certificate 0.0123 > tol 1e-06)"),
+        (newton.RADIUS_MIN, 0.5, None),  # at the minimum radius a non-zero step is still tried
+    ],
+)
+def test_a_rejected_step_stalls_the_search_below_the_minimum_radius_or_on_a_zero_step(radius, size, stop):
+    search = LocalSearch(phi=[1.0], cost=2.0, grad=[0.1], controls=np.zeros((3, 1)))
+    stop_if_stalled(search, radius, size, cert=0.0123, tol=1e-6)
+    assert search.done is (stop is not None)
+    assert search.stop_reason == stop

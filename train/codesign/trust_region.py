@@ -24,6 +24,16 @@ from .step import Step, format_number
 from .store import Checkpoint
 
 
+def stop_if_stalled(search: LocalSearch, radius: float, size: float, cert: float, tol: float) -> None:
+    """End ``search`` after a rejected step where nothing is left to try: the trust radius
+    (already shrunk to ``radius``) below ``newton.RADIUS_MIN``, or a step of ``size`` 0."""
+    if radius < newton.RADIUS_MIN or size == 0.0:
+        search.done = True
+        search.stop_reason = (
+            f"stalled (no step lowers J*; trust radius {radius:.3g}, certificate {cert:.3g} > tol {tol:g})"
+        )
+
+
 class NewtonStep(Step):
     """``method="newton"``: one trust-region iteration of every unfinished search per iteration."""
 
@@ -279,11 +289,7 @@ class NewtonStep(Step):
             search.hessian = None
             search.hessian_source = "failed"
             line["event"] = "step rejected; fresh model"
-            if radius < newton.RADIUS_MIN or size == 0.0:
-                search.done = True
-                search.stop_reason = (
-                    f"stalled (no step lowers J*; trust radius {radius:.3g}, certificate {cert:.3g} > tol {c.tol:g})"
-                )
+            stop_if_stalled(search, radius, size, cert, c.tol)
         else:
             search.radius = radius
             search.rejections += 1
@@ -294,11 +300,8 @@ class NewtonStep(Step):
                 search.hessian = None
                 search.radius = newton.RADIUS_INIT
                 line["event"] = "step rejected; model from differences of re-solved J* from now on"
-            elif radius < newton.RADIUS_MIN or size == 0.0:
-                search.done = True
-                search.stop_reason = (
-                    f"stalled (no step lowers J*; trust radius {radius:.3g}, certificate {cert:.3g} > tol {c.tol:g})"
-                )
+            else:
+                stop_if_stalled(search, radius, size, cert, c.tol)
         return self._finish_line(line, search, t0)
 
     def _finish_line(self, line: dict[str, Any], search: LocalSearch, t0: float) -> dict[str, Any]:
