@@ -171,3 +171,27 @@ def test_log_reward_transform_equals_per_env_stacks_and_is_monotone():
     assert _compare(cart, steps=150, scale=30.0)["left_state_limits"] >= 3
     with pytest.raises(ValueError, match=r"reward_transform must be one of \['linear', 'log'\], got 'sqrt'"):
         RLConfig(env="pendulum", wrappers={"reward_transform": "sqrt"})
+
+
+def test_wide_starts_equal_per_env_stacks():
+    # wide starts on top of start noise: the same generators give the same starts in both stacks
+    config = RLConfig(
+        env="acrobot", algo="ppo", wrappers={"wide_starts": 0.5, "wide_start_noise": 0.3, "start_noise": 0.02}
+    )
+    singles, batched = _pair(config, seed=5)
+    starts = []
+    for _ in range(6):  # reset, then whole episodes with zero torque: each row's next start
+        np.testing.assert_array_equal(batched.reset(), singles.reset())
+        starts.append(batched._x.copy())
+        for _ in range(batched.horizon):
+            zero = np.zeros((N, 1), dtype=np.float32)
+            o1, r1, d1, _ = singles.step(zero)
+            o2, r2, d2, _ = batched.step(zero)
+            np.testing.assert_array_equal(o2, o1)
+            np.testing.assert_array_equal(r2, r1)
+            np.testing.assert_array_equal(d2, d1)
+    # about half of the episodes start away from the task's start (beyond the start noise)
+    away = np.abs(np.concatenate(starts) - np.array([0.95 * np.pi, 0, 0, 0])).max(axis=1) > 0.02
+    assert 6 <= away.sum() <= 18
+    counts = _compare(config, steps=150, scale=0.5)
+    assert counts["episodes"] >= N

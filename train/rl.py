@@ -55,7 +55,7 @@ import pendular_envs
 
 from .configargs import check_field_types
 from .jsonio import json_default, strict_dumps, write_atomic
-from .rl_wrappers import WrapperConfig, design_space, wrap
+from .rl_wrappers import WrapperConfig, design_space, start_generator, wrap
 from .rundirs import prepare_dir
 from .zoo import ZOO_ALGOS, zoo_entry
 
@@ -320,7 +320,7 @@ def make_training_env(config: RLConfig, rank: int = 0) -> gym.Env:
     # Monitor sits on the env's own reward, so SB3's ep_rew_mean is -J
     env = Monitor(EpisodeRecorder(env))
     rng = np.random.default_rng([config.seed, rank])
-    return wrap(env, config.wrappers, training=True, rng=rng)
+    return wrap(env, config.wrappers, training=True, rng=rng, start_rng=start_generator(config.seed, rank))
 
 
 def _training_envs(config: RLConfig) -> tuple[Any, dict[str, Any]]:

@@ -15,7 +15,8 @@ on the same seeds and actions, with every wrapper done on ``(N, ...)`` arrays:
   state before the step (:class:`~train.rl_wrappers.DivergenceGuard`); the state-limit guard
   (:class:`~train.rl_wrappers.StateLimitGuard`);
 - the horizon reported as terminal (``terminal_at_horizon``), ``reward_transform``, ``reward_scale``, start noise
-  (the ``noise`` reset option) and design sampling per episode (``design_conditioning``,
+  (the ``noise`` reset option), wide starts (``wide_starts``, one generator per sub-env as
+  :class:`~train.rl_wrappers.WideStarts`) and design sampling per episode (``design_conditioning``,
   one generator per sub-env as :class:`~train.rl_wrappers.DesignSampler`);
 - ``info["episode"]`` (``r`` = the env's own return, -J; ``l``; ``t``) at each sub-env's horizon,
   as ``Monitor`` under the wrappers writes it (an episode the guard ends early has none).
@@ -42,6 +43,8 @@ from .rl_wrappers import (
     features,
     normalized_design,
     sample_design,
+    start_generator,
+    wide_start,
 )
 from .sb3_vector import BatchedVecEnv
 
@@ -100,6 +103,9 @@ class TrainingVecEnv(BatchedVecEnv):
         self.state_limits = dict(template.state_limits)
         self.hanging = float(template.system.stage_cost(template.system.start, (0.0,) * template.system.nu))
         self.design_rngs = [np.random.default_rng([seed, i]) for i in range(n)]
+        self.start_rngs = [start_generator(seed, i) for i in range(n)]
+        self._start_state = np.array(template.system.start, dtype=np.float64)
+        self._target = np.array(template.system.target, dtype=np.float64)
         self._x = np.zeros((n, template.system.nx))
         self._t = np.zeros(n, dtype=np.int64)
         #: each sub-env's rewards of the episode so far (the env's own: -J in total)
@@ -112,9 +118,10 @@ class TrainingVecEnv(BatchedVecEnv):
     # ---- episodes -----------------------------------------------------------------------------
     def _start(self, mask: np.ndarray, seeds: list[int | None] | None) -> None:
         """Start new episodes in the sub-envs of ``mask`` (each per-env stack's reset)."""
+        cfg = self.config
         options: dict[str, Any] = {"reset_mask": mask}
-        if self.config.start_noise > 0:
-            options["noise"] = self.config.start_noise
+        if cfg.start_noise > 0:
+            options["noise"] = cfg.start_noise
         if self.space is not None:
             designs: list[Any] = list(self.venv.designs)
             for i in np.flatnonzero(mask):
@@ -123,6 +130,18 @@ class TrainingVecEnv(BatchedVecEnv):
                     self.design_rngs[i] = wrapper_rng(seed, "DesignSampler")
                 designs[i] = sample_design(self.space, self.design_rngs[i])
             options["design"] = designs
+        if cfg.wide_starts > 0:  # each sub-env's WideStarts, in the order DummyVecEnv resets them
+            starts = np.tile(self._start_state, (self.num_envs, 1))
+            for i in np.flatnonzero(mask):
+                seed = None if seeds is None else seeds[i]
+                if seed is not None:
+                    self.start_rngs[i] = wrapper_rng(seed, "WideStarts")
+                x0 = wide_start(
+                    self.start_rngs[i], self._start_state, self._target, cfg.wide_starts, cfg.wide_start_noise
+                )
+                if x0 is not None:
+                    starts[i] = x0
+            options["state"] = starts
         x, info = self.venv.reset(seed=seeds, options=options)
         self._x[mask] = x[mask]
         self._t[mask] = info["t"][mask]

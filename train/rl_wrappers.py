@@ -29,6 +29,10 @@ These wrappers only change what the learner *sees*:
 - :class:`ScaleReward`: a constant factor on the reward (training only);
 - :class:`StartNoise`: uniform start-state noise through the env's own ``noise``
   reset option (training only);
+- :class:`WideStarts`: a wider reset distribution (training only): a fraction of the
+  training episodes starts anywhere on the segment from the target to the task's start
+  state, plus uniform noise (:func:`wide_start`), so the learner sees the states near the
+  target, where the paper's small costs decide the success test, from the first update on;
 - :class:`DesignSampler`: a new design per episode from a feasible set (the
   design-conditioned co-design baseline, Schaff et al. 2019; training only).
 
@@ -41,6 +45,7 @@ from __future__ import annotations
 
 import copy
 import math
+import zlib
 from dataclasses import asdict, dataclass, fields
 from typing import Any, SupportsFloat
 
@@ -66,6 +71,7 @@ __all__ = [
     "StartNoise",
     "StateLimitGuard",
     "UnitActions",
+    "WideStarts",
     "WrapperConfig",
     "wrap",
 ]
@@ -117,6 +123,12 @@ class WrapperConfig:
     reward_scale: float = 0.1
     #: uniform start-state noise half-width during training (0: the task's start state).
     start_noise: float = 0.0
+    #: fraction of training episodes, in [0, 1], that start on the segment from the target to the
+    #: task's start, x* + s (x0 - x*) with s ~ U(0, 1), plus U(-wide_start_noise, wide_start_noise)
+    #: per state component (a wider reset distribution; see WideStarts); 0: off
+    wide_starts: float = 0.0
+    #: uniform noise half-width on the wide starts [rad, rad/s, m, m/s]
+    wide_start_noise: float = 0.0
     #: training episodes end with a penalty when a velocity exceeds this [rad/s]
     #: (see DivergenceGuard); None: no guard (an integrator divergence then stops training)
     velocity_limit: float | None = 50.0
@@ -141,8 +153,13 @@ class WrapperConfig:
             raise ValueError(
                 f"wrapper option velocity_limit must be None or a finite number > 0, got {self.velocity_limit!r}"
             )
-        if not isinstance(self.start_noise, (int, float)) or not (0 <= self.start_noise < math.inf):
-            raise ValueError(f"wrapper option start_noise must be a finite number >= 0, got {self.start_noise!r}")
+        for name in ("start_noise", "wide_start_noise"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 <= v < math.inf):
+                raise ValueError(f"wrapper option {name} must be a finite number >= 0, got {v!r}")
+        w = self.wide_starts
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not (0 <= w <= 1):
+            raise ValueError(f"wrapper option wide_starts must be a fraction in [0, 1], got {w!r}")
         if self.reward_transform not in REWARD_TRANSFORMS:
             raise ValueError(
                 f"wrapper option reward_transform must be one of {list(REWARD_TRANSFORMS)}, "
@@ -370,6 +387,59 @@ class StartNoise(gym.Wrapper, RecordConstructorArgs):
         return self.env.reset(seed=seed, options=options)
 
 
+def wide_start(
+    rng: np.random.Generator, start: np.ndarray, target: np.ndarray, fraction: float, noise: float
+) -> np.ndarray | None:
+    """One draw of the wide reset distribution: with probability ``fraction`` the state
+    ``x* + s (x0 - x*) + e`` (``s ~ U(0, 1)``, ``e ~ U(-noise, noise)`` per component, from the
+    target ``x*`` to the task's start ``x0``), otherwise None (the task's own start).
+
+    The per-env wrapper (:class:`WideStarts`) and the batched stack (:mod:`train.rl_vector`)
+    both draw through this function, so the same generator gives the same starts."""
+    if rng.random() >= fraction:
+        return None
+    x = target + rng.random() * (start - target)
+    if noise > 0:
+        x = x + rng.uniform(-noise, noise, size=x.shape)
+    return x
+
+
+class WideStarts(gym.Wrapper, RecordConstructorArgs):
+    """Start a ``fraction`` of the training episodes from :func:`wide_start` (through the env's
+    ``state`` reset option; the env adds its own ``noise`` option on top); ``reset(seed=s)``
+    restarts the draws from ``wrapper_rng(s, "WideStarts")``.
+
+    Why: from the task's one start state a learner explores around its own trajectory, and
+    the states near the target, where the final cost and the success test are decided, are
+    reached only once it already nearly succeeds; a reset distribution that covers them is the
+    standard remedy (Florensa et al. 2017, reverse curriculum; Rajeswaran et al. 2017, wide
+    initial-state distributions).  Evaluation never uses it: J is scored from the task's start.
+    """
+
+    def __init__(self, env: gym.Env, fraction: float, noise: float, rng: np.random.Generator) -> None:
+        RecordConstructorArgs.__init__(self, fraction=fraction, noise=noise, rng=copy.deepcopy(rng))
+        gym.Wrapper.__init__(self, env)
+        self.fraction = float(fraction)
+        self.noise = float(noise)
+        self.rng = rng
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
+        if seed is not None:  # a seeded reset is the same episode every time (Gymnasium's convention)
+            self.rng = wrapper_rng(seed, "WideStarts")
+        system = base_env(self.env).system
+        x = wide_start(
+            self.rng,
+            np.asarray(system.start, np.float64),
+            np.asarray(system.target, np.float64),
+            self.fraction,
+            self.noise,
+        )
+        options = dict(options or {})
+        if x is not None and "state" not in options:
+            options["state"] = x
+        return self.env.reset(seed=seed, options=options)
+
+
 class DesignSampler(gym.Wrapper, RecordConstructorArgs):
     """Sample a design per episode from a feasible set (via the ``design`` reset option);
     ``reset(seed=s)`` restarts the draws from a generator seeded from ``s``
@@ -423,6 +493,7 @@ def wrap(
     training: bool,
     rng: np.random.Generator | None = None,
     space: Any = None,
+    start_rng: np.random.Generator | None = None,
 ) -> gym.Env:
     """Stack the wrappers of ``config`` on ``env`` (which should be an :class:`EpisodeRecorder`
     or the env itself).
@@ -431,6 +502,7 @@ def wrap(
     reward scaling, start noise and design sampling (the design-conditioned policy
     then observes the env's current design).  ``space``: the feasible set for design
     sampling (default: built from ``config.design_conditioning`` around the env's design).
+    ``start_rng``: the generator of the wide starts (``config.wide_starts``; default seeded 0).
     """
     bounds = None
     if config.design_conditioning is not None:
@@ -444,6 +516,9 @@ def wrap(
             env = DesignSampler(env, space, rng if rng is not None else np.random.default_rng(0))
     if training and config.start_noise > 0:
         env = StartNoise(env, config.start_noise)
+    if training and config.wide_starts > 0:
+        start_rng = start_rng if start_rng is not None else np.random.default_rng(0)
+        env = WideStarts(env, config.wide_starts, config.wide_start_noise, start_rng)
     if training and config.reward_transform == "log":
         env = LogCost(env)
     if training and config.velocity_limit is not None:
@@ -470,4 +545,15 @@ def training_stack(env: gym.Env, seed: int = 0, **options: Any) -> gym.Env:
     """:func:`wrap`'s training stack with :class:`WrapperConfig` ``options`` (keywords), for
     wrapper hooks that take ``wrapper(env, **kwargs)``, such as rl_zoo3's ``env_wrapper``
     (``train/zoo/sac.yml``); ``seed`` seeds the design sampler of a design-conditioned stack."""
-    return wrap(env, WrapperConfig.from_dict(options), training=True, rng=np.random.default_rng(seed))
+    return wrap(
+        env,
+        WrapperConfig.from_dict(options),
+        training=True,
+        rng=np.random.default_rng(seed),
+        start_rng=start_generator(seed, 0),
+    )
+
+
+def start_generator(seed: int, rank: int) -> np.random.Generator:
+    """The wide starts' generator of training env ``rank`` before its first seeded reset."""
+    return np.random.default_rng([int(seed), int(rank), zlib.crc32(b"WideStarts")])
