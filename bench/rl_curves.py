@@ -47,6 +47,7 @@ def load_run(run: Path) -> dict[str, Any]:
         "hparams": cfg["hparams"],
         "reward_scale": cfg["wrappers"]["reward_scale"],
         "start_noise": cfg["wrappers"].get("start_noise", 0.0),
+        "wrappers": cfg["wrappers"],
         "steps": ev["steps"],
         "train_time_s": ev["train_time_s"],
         "J_final": ev["final"]["J"][0],
@@ -55,6 +56,25 @@ def load_run(run: Path) -> dict[str, Any]:
         "success_best": ev["best"]["success_rate"] if ev.get("best") else None,
         "curve": ev["curve"],
     }
+
+
+def setting_label(run: dict[str, Any]) -> str:
+    """The run's settings that differ between the rows: lr, and the options added for the acrobot
+    (the policy's initial log std, target_kl, the reward transform, start noise, wide starts)."""
+    hp, wrappers = run["hparams"], run.get("wrappers", {})
+    parts = [f"lr {hp.get('learning_rate', 'default')}"]
+    log_std = (hp.get("policy_kwargs") or {}).get("log_std_init")
+    if log_std is not None:
+        parts.append(f"log std {log_std}")
+    if hp.get("target_kl") is not None:
+        parts.append(f"target_kl {hp['target_kl']}")
+    if wrappers.get("reward_transform", "linear") != "linear":
+        parts.append(f"{wrappers['reward_transform']} reward")
+    if run["start_noise"]:
+        parts.append(f"start noise {run['start_noise']}")
+    if wrappers.get("wide_starts"):
+        parts.append(f"wide starts {wrappers['wide_starts']} ± {wrappers.get('wide_start_noise', 0.0)}")
+    return ", ".join(parts)
 
 
 def task_label(env_id: str, env_kwargs: dict[str, Any]) -> str:
@@ -80,8 +100,7 @@ def plot(tasks: dict[str, dict[str, Any]], path: Path) -> None:
             steps = [p["step"] for p in run["curve"]]
             times = [p["time_s"] for p in run["curve"]]
             js = [p["J"] if p["J"] is not None and math.isfinite(p["J"]) else math.nan for p in run["curve"]]
-            lr = run["hparams"].get("learning_rate", "default lr")
-            name = f"{run['algo'].upper()} {run['n_envs']} envs ({run['vector']}), lr {lr}, seed {run['seed']}"
+            name = f"{run['algo'].upper()} {run['n_envs']} envs, {setting_label(run)}, seed {run['seed']}"
             ax_s.plot(steps, js, marker=".", label=name)
             ax_t.plot(times, js, marker=".", label=name)
         for planner, score in task["planners"].items():
@@ -108,7 +127,7 @@ def table(tasks: dict[str, dict[str, Any]]) -> str:
     import numpy as np
 
     lines = [
-        "| robot | algo, envs, lr | steps | seeds | J final (per seed) | J best ckpt (per seed) | "
+        "| robot | algo, envs, settings | steps | seeds | J final (per seed) | J best ckpt (per seed) | "
         "final vs iLQR | best vs iLQR | success final / best | train time [s] |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
@@ -116,10 +135,7 @@ def table(tasks: dict[str, dict[str, Any]]) -> str:
         ilqr = task["planners"]["iLQR"]["J"]
         groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
         for run in task["runs"]:
-            lr = str(run["hparams"].get("learning_rate", "default"))
-            if run["start_noise"]:
-                lr += f", start noise {run['start_noise']}"
-            key = (run["algo"], run["n_envs"], run["vector"], lr, run["steps"])
+            key = (run["algo"], run["n_envs"], run["vector"], setting_label(run), run["steps"])
             groups.setdefault(key, []).append(run)
         for (algo, n_envs, vector, lr, steps), runs in groups.items():
             final = np.array([r["J_final"] for r in runs])
@@ -130,7 +146,7 @@ def table(tasks: dict[str, dict[str, Any]]) -> str:
             succ = f"{wins[0]:.0f}/{len(runs)} / {wins[1]:.0f}/{len(runs)}"
             times = " / ".join(f"{r['train_time_s']:.0f}" for r in runs)
             lines.append(
-                f"| {label} | {algo.upper()}, {n_envs} {vector}, lr {lr} | {steps} | {len(runs)} | "
+                f"| {label} | {algo.upper()}, {n_envs} {vector}, {lr} | {steps} | {len(runs)} | "
                 f"{final.mean():.1f} ± {final.std():.1f} ({per}) | {best.mean():.1f} ± {best.std():.1f} ({per_best}) | "
                 f"{final.mean() / ilqr - 1:+.1%} | {best.mean() / ilqr - 1:+.1%} | {succ} | {times} |"
             )

@@ -91,3 +91,64 @@ def test_train_rl_options_are_saved_with_the_run(tmp_path, capsys):
     capsys.readouterr()
     assert main([*argv[:-4], "--wide-starts", "2", "--out", str(tmp_path / "bad")]) == 2
     assert "wide_starts must be a fraction in [0, 1], got 2" in capsys.readouterr().err
+
+
+def test_train_horizon_lengthens_training_episodes_only(tmp_path):
+    from pendular.train.rl import RLConfig, load_agent, make_training_env, train_rl
+    from pendular.train.rl_vector import TrainingVecEnv
+
+    config = RLConfig(
+        env="acrobot",
+        algo="ppo",
+        timesteps=64,
+        eval_every=0,
+        checkpoints=1,
+        train_horizon=80,
+        wrappers={"time_feature": False, "velocity_limit": None},
+        hparams={"n_steps": 64, "batch_size": 32, "n_epochs": 1, "policy_kwargs": {"net_arch": [8]}},
+    )
+    assert config.training_env_kwargs == {"horizon": 80}
+    for env in (make_training_env(config), None):
+        lengths = []
+        if env is not None:  # the per-env stack
+            env.reset(seed=0)
+            for t in range(1, 200):
+                *_, terminated, truncated, _ = env.step(np.zeros(1, np.float32))
+                if terminated or truncated:
+                    lengths.append(t)
+                    break
+        else:  # the batched stack
+            venv = TrainingVecEnv(config.env_id, 2, config.wrappers, config.training_env_kwargs)
+            venv.reset()
+            for t in range(1, 200):
+                _, _, dones, infos = venv.step(np.zeros((2, 1), np.float32))
+                if dones.any():
+                    lengths.append(t)
+                    assert infos[0]["episode"]["l"] == 80
+                    break
+        assert lengths == [80]
+    run = tmp_path / "run"
+    result = train_rl(config, run)
+    # scored on the task: 50 steps from its start, the same J as a fresh evaluation of the model
+    from pendular.agents import evaluate
+
+    again = evaluate(load_agent(run), config.env_id, env_kwargs=config.env_kwargs)
+    assert len(again.to_dict(trajectories=True)["controls"][0]) == 50
+    assert result.final.J[0] == again.J[0]
+
+
+@pytest.mark.parametrize(
+    ("values", "message"),
+    [
+        ({"train_horizon": 80}, "train_horizon 80 needs time_feature off"),
+        (
+            {"train_horizon": 0, "wrappers": {"time_feature": False}},
+            r"train_horizon must be None or an integer in \[1, 100,000\]",
+        ),
+    ],
+)
+def test_bad_train_horizon_names_the_option(values, message):
+    from pendular.train.rl import RLConfig
+
+    with pytest.raises(ValueError, match=message):
+        RLConfig(env="acrobot", algo="ppo", **values)

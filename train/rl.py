@@ -63,7 +63,7 @@ ALGOS = ZOO_ALGOS
 #: upper bounds of the RLConfig options that multiply what a run writes or evaluates (one
 #: model file per checkpoint; the design search solves design_grid points per free parameter;
 #: each training env holds its state and, per env, SB3's rollout buffer)
-RL_LIMITS = {"checkpoints": 1_000, "design_grid": 1_001, "n_envs": 4_096}
+RL_LIMITS = {"checkpoints": 1_000, "design_grid": 1_001, "n_envs": 4_096, "train_horizon": 100_000}
 #: ways to step the training envs (RLConfig.vector)
 VECTORS = ("dummy", "native")
 
@@ -126,6 +126,11 @@ class RLConfig:
     #: how the training envs are stepped: "dummy" (SB3's DummyVecEnv of per-env wrapper stacks)
     #: or "native" (the batched vector env with the same wrappers, train.rl_vector; same data)
     vector: str = "dummy"
+    #: steps per training episode (None: the task's horizon). Longer training episodes make the
+    #: learner hold the target after the task's horizon, so that a policy that drifts there pays
+    #: for it; needs ``wrappers.time_feature`` off (the time left differs from the task's).
+    #: Evaluation, and so J, keeps the task's horizon.
+    train_horizon: int | None = None
 
     def __post_init__(self) -> None:
         check_field_types(RLConfig, {f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
@@ -158,6 +163,15 @@ class RLConfig:
                 f"n_envs must be None or an integer in [1, {RL_LIMITS['n_envs']:,}] (the limit of RLConfig.n_envs), "
                 f"got {self.n_envs!r}"
             )
+        if self.train_horizon is not None and (
+            isinstance(self.train_horizon, bool)
+            or not isinstance(self.train_horizon, int)
+            or not 1 <= self.train_horizon <= RL_LIMITS["train_horizon"]
+        ):
+            raise ValueError(
+                f"train_horizon must be None or an integer in [1, {RL_LIMITS['train_horizon']:,}] "
+                f"(steps per training episode), got {self.train_horizon!r}"
+            )
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
         for name in ("env_kwargs", "hparams"):
@@ -167,6 +181,19 @@ class RLConfig:
             self.wrappers = WrapperConfig.from_dict(zoo.wrapper_options)
         elif isinstance(self.wrappers, dict):
             self.wrappers = WrapperConfig.from_dict({**zoo.wrapper_options, **self.wrappers})
+        if self.train_horizon is not None and self.wrappers.time_feature:
+            raise ValueError(
+                f"train_horizon {self.train_horizon} needs time_feature off (the policy would see the time left "
+                "of a training episode, not of the task's), got time_feature True"
+            )
+
+    @property
+    def training_env_kwargs(self) -> dict[str, Any]:
+        """The keywords of the training envs: :attr:`env_kwargs`, with :attr:`train_horizon` as the
+        horizon when set."""
+        if self.train_horizon is None:
+            return self.env_kwargs
+        return {**self.env_kwargs, "horizon": self.train_horizon}
 
     @property
     def resolved_hparams(self) -> dict[str, Any]:
@@ -194,12 +221,13 @@ class RLConfig:
             "zoo_file": self.zoo_file,
             "n_envs": self.n_envs,
             "vector": self.vector,
+            "train_horizon": self.train_horizon,
         }
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> RLConfig:
         keys: tuple[str, ...] = ("env", "env_kwargs", "algo", "timesteps", "seed", "hparams", "wrappers")
-        keys += ("checkpoints", "eval_every", "design_grid", "zoo_file", "n_envs", "vector")
+        keys += ("checkpoints", "eval_every", "design_grid", "zoo_file", "n_envs", "vector", "train_horizon")
         # a saved config.json also holds what the run derived (to_dict): read again, not set; any
         # other key (a typo, a wrapper option outside "wrappers") would be dropped without a word
         unknown = set(values) - set(keys) - {"env_id", "resolved_hparams"}
@@ -316,7 +344,7 @@ def make_training_env(config: RLConfig, rank: int = 0) -> gym.Env:
     """gym.make -> EpisodeRecorder -> Monitor (logs -J) -> training wrappers."""
     from stable_baselines3.common.monitor import Monitor
 
-    env = gym.make(config.env_id, **config.env_kwargs)
+    env = gym.make(config.env_id, **config.training_env_kwargs)
     # Monitor sits on the env's own reward, so SB3's ep_rew_mean is -J
     env = Monitor(EpisodeRecorder(env))
     rng = np.random.default_rng([config.seed, rank])
@@ -334,7 +362,7 @@ def _training_envs(config: RLConfig) -> tuple[Any, dict[str, Any]]:
     if config.vector == "native":
         from .rl_vector import TrainingVecEnv
 
-        envs = TrainingVecEnv(config.env_id, n_envs, config.wrappers, config.env_kwargs, seed=config.seed)
+        envs = TrainingVecEnv(config.env_id, n_envs, config.wrappers, config.training_env_kwargs, seed=config.seed)
     else:
         envs = DummyVecEnv([functools.partial(make_training_env, config, r) for r in range(n_envs)])
     if noise_type is not None or noise_std is not None:
