@@ -33,6 +33,19 @@ def planner_scores(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, dict[st
     return out
 
 
+def successes(run: Path) -> list[int]:
+    """The env steps of the periodic evaluations that passed the success test (SB3's
+    ``logs/progress.csv``, column ``eval/success``; empty without the file)."""
+    import csv
+
+    path = run / "logs" / "progress.csv"
+    if not path.is_file():
+        return []
+    with path.open() as f:
+        rows = list(csv.DictReader(f))
+    return [int(r["time/total_timesteps"]) for r in rows if r.get("eval/success") not in (None, "", "0.0")]
+
+
 def load_run(run: Path) -> dict[str, Any]:
     ev = json.loads((run / "evaluation.json").read_text())
     cfg = json.loads((run / "config.json").read_text())
@@ -55,6 +68,7 @@ def load_run(run: Path) -> dict[str, Any]:
         "J_best": ev["best"]["J"][0] if ev.get("best") else None,
         "success_best": ev["best"]["success_rate"] if ev.get("best") else None,
         "curve": ev["curve"],
+        "success_steps": successes(run),
     }
 
 
@@ -103,6 +117,9 @@ def plot(tasks: dict[str, dict[str, Any]], path: Path) -> None:
             name = f"{run['algo'].upper()} {run['n_envs']} envs, {setting_label(run)}, seed {run['seed']}"
             ax_s.plot(steps, js, marker=".", label=name)
             ax_t.plot(times, js, marker=".", label=name)
+            won = [i for i, p in enumerate(run["curve"]) if p["step"] in set(run.get("success_steps", []))]
+            for ax, xs in ((ax_s, steps), (ax_t, times)):  # evaluations that passed the success test
+                ax.plot([xs[i] for i in won], [js[i] for i in won], "o", mfc="none", mec="tab:green", ms=9)
         for planner, score in task["planners"].items():
             for ax in (ax_s, ax_t):
                 ax.axhline(score["J"], color=colors[planner], ls="--", lw=1, label=f"{planner} J {score['J']:.0f}")
@@ -116,7 +133,8 @@ def plot(tasks: dict[str, dict[str, Any]], path: Path) -> None:
         ax_t.set_xlabel("wall time [s] (training; planners: one episode, star)")
         ax_s.set_title(f"{label}: J vs env steps", fontsize=10)
         ax_t.set_title(f"{label}: J vs wall time", fontsize=10)
-        ax_s.legend(fontsize=7, loc="upper right")
+        ax_s.plot([], [], "o", mfc="none", mec="tab:green", ms=9, label="passed the success test")
+        ax_s.legend(fontsize=7, loc="best")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -128,8 +146,8 @@ def table(tasks: dict[str, dict[str, Any]]) -> str:
 
     lines = [
         "| robot | algo, envs, settings | steps | seeds | J final (per seed) | J best ckpt (per seed) | "
-        "final vs iLQR | best vs iLQR | success final / best | train time [s] |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "final vs iLQR | best vs iLQR | success final / best | first success [steps] | train time [s] |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for label, task in tasks.items():
         ilqr = task["planners"]["iLQR"]["J"]
@@ -145,15 +163,16 @@ def table(tasks: dict[str, dict[str, Any]]) -> str:
             wins = sum(r["success_final"] for r in runs), sum(r["success_best"] for r in runs)
             succ = f"{wins[0]:.0f}/{len(runs)} / {wins[1]:.0f}/{len(runs)}"
             times = " / ".join(f"{r['train_time_s']:.0f}" for r in runs)
+            first = " / ".join(str(min(r["success_steps"])) if r["success_steps"] else "-" for r in runs)
             lines.append(
                 f"| {label} | {algo.upper()}, {n_envs} {vector}, {lr} | {steps} | {len(runs)} | "
                 f"{final.mean():.1f} ± {final.std():.1f} ({per}) | {best.mean():.1f} ± {best.std():.1f} ({per_best}) | "
-                f"{final.mean() / ilqr - 1:+.1%} | {best.mean() / ilqr - 1:+.1%} | {succ} | {times} |"
+                f"{final.mean() / ilqr - 1:+.1%} | {best.mean() / ilqr - 1:+.1%} | {succ} | {first} | {times} |"
             )
         for planner, score in task["planners"].items():
             lines.append(
                 f"| {label} | {planner} | - | - | {score['J']:.2f} | - | {score['J'] / ilqr - 1:+.1%} | - | "
-                f"{score['success']:.0f}/1 | {score['time_s']:.3f} per episode |"
+                f"{score['success']:.0f}/1 | - | {score['time_s']:.3f} per episode |"
             )
     return "\n".join(lines)
 
