@@ -115,11 +115,13 @@ def plot(tasks: dict[str, dict[str, Any]], path: Path) -> None:
             times = [p["time_s"] for p in run["curve"]]
             js = [p["J"] if p["J"] is not None and math.isfinite(p["J"]) else math.nan for p in run["curve"]]
             name = f"{run['algo'].upper()} {run['n_envs']} envs, {setting_label(run)}, seed {run['seed']}"
-            ax_s.plot(steps, js, marker=".", label=name)
-            ax_t.plot(times, js, marker=".", label=name)
+            # wide-start runs dashed, so that a seed's color and the setting read apart
+            style = "--" if run.get("wrappers", {}).get("wide_starts") else "-"
+            ax_s.plot(steps, js, marker=".", ls=style, label=name)
+            ax_t.plot(times, js, marker=".", ls=style, label=name)
             won = [i for i, p in enumerate(run["curve"]) if p["step"] in set(run.get("success_steps", []))]
             for ax, xs in ((ax_s, steps), (ax_t, times)):  # evaluations that passed the success test
-                ax.plot([xs[i] for i in won], [js[i] for i in won], "o", mfc="none", mec="tab:green", ms=9)
+                ax.plot([xs[i] for i in won], [js[i] for i in won], "o", color="tab:green", mfc="none", ms=9)
         for planner, score in task["planners"].items():
             for ax in (ax_s, ax_t):
                 ax.axhline(score["J"], color=colors[planner], ls="--", lw=1, label=f"{planner} J {score['J']:.0f}")
@@ -133,8 +135,8 @@ def plot(tasks: dict[str, dict[str, Any]], path: Path) -> None:
         ax_t.set_xlabel("wall time [s] (training; planners: one episode, star)")
         ax_s.set_title(f"{label}: J vs env steps", fontsize=10)
         ax_t.set_title(f"{label}: J vs wall time", fontsize=10)
-        ax_s.plot([], [], "o", mfc="none", mec="tab:green", ms=9, label="passed the success test")
-        ax_s.legend(fontsize=7, loc="best")
+        ax_s.plot([], [], "o", color="tab:green", mfc="none", ms=9, label="passed the success test")
+        ax_s.legend(fontsize=6, loc="upper right", framealpha=0.7)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
