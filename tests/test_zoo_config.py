@@ -341,24 +341,27 @@ def test_rl_zoo3s_periodic_evaluation_ends_on_the_cart_pole(tmp_path):
     assert (results["ep_lengths"] < 50).all()  # every evaluated episode ended by the guard
 
 
-@pytest.mark.parametrize(("env", "steps", "scale"), [("pendulum", 400_000, 0.005), ("acrobot", 3_000_000, 0.002)])
+@pytest.mark.parametrize(("env", "steps", "scale"), [("pendulum", 1_000_000, 0.005), ("acrobot", 1_000_000, 0.002)])
 def test_the_ppo_settings_found_with_many_envs_are_the_zoos(env, steps, scale, tmp_path):
-    # bench/RESULTS.md, "PPO with many envs on the native vector env": train-rl's defaults now
+    # bench/RESULTS.md, "An RL agent that balances the authors' acrobot": train-rl's defaults now
     config = RLConfig(env=env, algo="ppo")
     assert config.timesteps == steps and config.wrappers.reward_scale == scale
     hp = config.resolved_hparams
-    assert {k: hp[k] for k in ("n_envs", "n_steps", "batch_size", "learning_rate", "use_sde")} == {
+    keys = ("n_envs", "n_steps", "batch_size", "learning_rate", "use_sde", "target_kl", "policy_kwargs")
+    assert {k: hp[k] for k in keys} == {
         "n_envs": 64,
-        "n_steps": 32,
-        "batch_size": 512,
-        "learning_rate": "lin_5e-4",
+        "n_steps": 64,
+        "batch_size": 1024,
+        "learning_rate": "lin_3e-4",
         "use_sde": True,
+        "target_kl": 0.02,
+        "policy_kwargs": {"log_std_init": -2},
     }
-    # the schedule SB3 is given: 5e-4 times the progress remaining (rl_zoo3's linear_schedule)
+    # the schedule SB3 is given: 3e-4 times the progress remaining (rl_zoo3's linear_schedule)
     model = rl._build_model(
         RLConfig(env=env, algo="ppo", n_envs=2, hparams={"n_steps": 8, "batch_size": 16}), tmp_path, 0
     )
-    assert [model.lr_schedule(p) for p in (1.0, 0.5, 0.0)] == [5e-4, 2.5e-4, 0.0]
+    assert [model.lr_schedule(p) for p in (1.0, 0.5, 0.0)] == [3e-4, 1.5e-4, 0.0]
     assert model.clip_range(0.5) == 0.2
 
 
@@ -376,10 +379,10 @@ def test_a_zoo_run_with_rl_zoo3s_schedule_objects_loads_without_rl_zoo3(tmp_path
     folder = _zoo_run_folder(tmp_path / "logs", "ppo", env_id, {"reward_scale": 0.005})
     name = env_id.replace("/", "-")
     stack = _zoo_stack(env_id, reward_scale=0.005)
-    PPO("MlpPolicy", stack, learning_rate=standin.Linear(5e-4), n_steps=64, seed=5, device="cpu").save(folder / name)
+    PPO("MlpPolicy", stack, learning_rate=standin.Linear(3e-4), n_steps=64, seed=5, device="cpu").save(folder / name)
     monkeypatch.delitem(sys.modules, standin.__name__)
     with pytest.raises(ModuleNotFoundError):
         PPO.load(folder / f"{name}.zip", device="cpu")
-    agent = load_agent(folder)  # the run's config.yml says lin_5e-4: the schedule from there
-    assert [agent.model.lr_schedule(p) for p in (1.0, 0.5)] == [5e-4, 2.5e-4]
+    agent = load_agent(folder)  # the run's config.yml says lin_3e-4 (ppo.yml): the schedule from there
+    assert [agent.model.lr_schedule(p) for p in (1.0, 0.5)] == [3e-4, 1.5e-4]
     assert np.isfinite(evaluate(agent, env_id).J[0])

@@ -5,31 +5,35 @@
 # env_wrapper, Monitor and enjoy's reward: as in sac.yml.
 #
 # Pendulum and acrobot: the settings found with many envs on the native vector env (bench/RESULTS.md,
-# "PPO with many envs on the native vector env"): 64 envs x n_steps 32 (2048 samples per update),
-# batch 512, 10 epochs, gamma 0.99, gae_lambda 0.95, clip 0.2, gSDE (sde_sample_freq 4), learning
-# rate rl_zoo3's lin_5e-4 (5e-4 decaying linearly to 0), training reward = reward_scale x the env's
-# reward (0.005 pendulum, 0.002 acrobot) and the budgets of those runs (400k, 3M env steps).
+# "An RL agent that balances the authors' acrobot"): 64 envs x n_steps 64 (4096 samples per update),
+# batch 1024, 10 epochs, gamma 0.99, gae_lambda 0.95, clip 0.2, target_kl 0.02, gSDE (sde_sample_freq
+# 4) with a low initial exploration noise (log_std_init -2, as rl-baselines3-zoo's tuned gSDE entries),
+# learning rate rl_zoo3's lin_3e-4 (3e-4 decaying linearly to 0), training reward = reward_scale x the
+# env's reward (0.005 pendulum, 0.002 acrobot), 1M env steps (the acrobot's best J came near 550-650k
+# steps; later evaluations drift up: keep the best checkpoint). With these, PPO swings up and balances
+# the authors' acrobot and its best pendulum checkpoints are within 10 % of iLQR (3 seeds each).
 # `pendular train-rl --vector native` trains on the same data (tested bit for bit), faster.
 pendular/Pendulum-v0: &ppo_many_envs
-  n_timesteps: 400000
+  n_timesteps: 1000000
   policy: 'MlpPolicy'
   n_envs: 64
-  n_steps: 32
-  batch_size: 512
+  n_steps: 64
+  batch_size: 1024
   gae_lambda: 0.95
   gamma: 0.99
   n_epochs: 10
   ent_coef: 0.0
-  learning_rate: lin_5e-4
+  learning_rate: lin_3e-4
   clip_range: 0.2
+  target_kl: 0.02
   use_sde: True
   sde_sample_freq: 4
+  policy_kwargs: "dict(log_std_init=-2)"
   env_wrapper:
     - pendular.train.rl_wrappers.training_stack: {reward_scale: 0.005}
 
 pendular/Acrobot-v0:
   <<: *ppo_many_envs
-  n_timesteps: 3000000
   env_wrapper:
     - pendular.train.rl_wrappers.training_stack: {reward_scale: 0.002}
 
