@@ -8,8 +8,9 @@ Per robot, in a fresh process with a fresh private ``PENDULAR_CACHE_DIR`` (nothi
    ``ckernels.QUICK_SOURCE`` is built twice, at -O0 to serve at once and optimized behind it, and
    both are counted, after waiting for the background build);
 2. the same robot with a changed cost weight (``cost={"control_weight": 2 r}``), then with a
-   changed time step (``dt=dt / 2``), then with a changed design (the first design field times
-   1.1): the libraries each adds to the cache (0 = nothing recompiled);
+   changed time step (``dt=dt / 2``), a changed horizon (``horizon + 1``) and a changed design
+   (the first design field times 1.1): the libraries each adds to the cache (0 = nothing
+   recompiled);
 3. unless ``--no-codesign``: a default ``CodesignConfig(env=robot)`` co-design in that cache: the
    libraries it adds beyond the first plan's.
 
@@ -65,6 +66,7 @@ def measure(robot: str, links: int, with_codesign: bool) -> dict:
     variants = {
         "cost": {"cost": {"control_weight": 2.0 * system.cost.control_weight}},
         "dt": {"dt": system.dt / 2.0},
+        "horizon": {"horizon": system.horizon + 1},
         "design": {field: 1.1 * getattr(design, field)},
     }
     added: dict[str, dict[str, int]] = {}
@@ -96,9 +98,9 @@ def _kib(sizes: dict[str, int]) -> str:
 
 def table(rows: list[dict]) -> str:
     lines = [
-        "| robot | first `plan()`: libraries (size) | names | cost variant | dt variant | design variant "
-        "| default co-design adds |",
-        "|---|---|---|---|---|---|---|",
+        "| robot | first `plan()`: libraries (size) | names | cost variant | dt variant | horizon variant "
+        "| design variant | default co-design adds |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         names = ", ".join(sorted({n.rsplit("-", 1)[0] for n in r["first_plan"]}))
@@ -106,7 +108,7 @@ def table(rows: list[dict]) -> str:
         cd = _kib(r["codesign_added"]) if "codesign_added" in r else "-"
         lines.append(
             f"| {r['robot']} | {_kib(r['first_plan'])} | {names} | {_kib(v['cost'])} | {_kib(v['dt'])} "
-            f"| {_kib(v['design'])} | {cd} |"
+            f"| {_kib(v['horizon'])} | {_kib(v['design'])} | {cd} |"
         )
     return "\n".join(lines)
 
