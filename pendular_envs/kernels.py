@@ -236,6 +236,17 @@ class Kernels:
         compilation failed (the Python kernels then serve)."""
         return self._traced.library(name, make_source)
 
+    @property
+    def design_jvp(self) -> DesignJvpCode:
+        """The step and stage cost with the design as an input and their derivatives
+        (:func:`trace_design_jvp`), traced once per system."""
+        return self._traced.design_jvp
+
+    def design_library(self, name: str, make_source: Callable[[DesignJvpCode], str]) -> Any:
+        """:meth:`library` of the C source that ``make_source(design_jvp)`` writes around
+        :attr:`design_jvp` (``None`` where compiled kernels are off or the compilation failed)."""
+        return self._traced.library(name, lambda _: make_source(self._traced.design_jvp))
+
     def state_function(self, name: str, fn: Callable[[Any, Any], Any]) -> StateFunction | None:
         """``fn(x, design) -> (outputs...)`` of this system traced like the step (design-only
         operations hoisted, the same bits as ``fn`` itself), compiled once per system and
@@ -322,6 +333,7 @@ class _Traced:
         self.sources = {"values": values, "jvp": jvp}
         self.step_code = step_code
         self._codes: dict[str, Any] = {}
+        self._design_jvp: DesignJvpCode | None = None
 
     def template_code(self, name: str, make_source: Callable[[StepCode], str]) -> Any:
         key = f"template:{name}"
@@ -356,17 +368,63 @@ class _Traced:
         hit = None if self.function(name, fn) is None else self._codes[f"function:{name}"]
         return None if hit is None else hit[1]
 
+    @property
+    def design_jvp(self) -> DesignJvpCode:
+        """:func:`trace_design_jvp` of this system, traced once."""
+        if self._design_jvp is None:
+            self._design_jvp = trace_design_jvp(self.system)
+        return self._design_jvp
+
     def code(self, group: str) -> Any:
         if group == "jvp_design" and group not in self.sources:
-            self.sources[group] = trace_design_jvp_source(self.system)
+            self.sources[group] = self.design_jvp.source()
         if group not in self._codes:
             self._codes[group] = compile(self.sources[group], f"<pendular kernels: {self.name} {group}>", "exec")
         return self._codes[group]
 
 
-def trace_design_jvp_source(system: Any) -> str:
-    """Source of ``step_cost_jvp_design`` (see :class:`Kernels`): the step and stage cost
-    traced with the design fields as inputs, and their forward-mode derivatives."""
+@dataclass(frozen=True)
+class DesignJvpCode:
+    """The step and stage cost traced with the design fields as inputs (not hoisted), with their
+    forward-mode derivatives along ``nx + nu + n_fields`` directions (``x``, ``u``, then the design
+    fields ``p0, p1, ...`` in declared order), in the intermediate form: printed as Python
+    (:meth:`source`, :meth:`Kernels.step_cost_jvp_design`) and as C
+    (:func:`pendular_envs.model.linearize_c.jvp_design_c_source`), the same statements."""
+
+    nx: int
+    nu: int
+    n_fields: int
+    #: values and tangents interleaved (a tangent's :attr:`~pendular_envs.ir.Assign.tangent` set)
+    body: tuple[Assign, ...]
+    next_state: tuple[Expr, ...]
+    stage: Expr
+    jvp_next_state: tuple[Expr, ...]
+    jvp_stage: Expr
+    #: the names that hold tangents (all directions at once), seeds included
+    tangents: frozenset[str]
+
+    @property
+    def seeds(self) -> tuple[str, ...]:
+        """The seeds' names, one per direction, in direction order."""
+        nx, nu, p = self.nx, self.nu, self.n_fields
+        return tuple([f"dx{i}" for i in range(nx)] + [f"du{j}" for j in range(nu)] + [f"dp{k}" for k in range(p)])
+
+    def source(self) -> str:
+        """Python source of ``step_cost_jvp_design(x, u, p, e)`` (see :class:`Kernels`)."""
+        head = [
+            "def step_cost_jvp_design(x, u, p, e):",
+            f"    {tup([f'x{i}' for i in range(self.nx)])} = x",
+            f"    {tup([f'u{j}' for j in range(self.nu)])} = u",
+            f"    {tup([f'p{k}' for k in range(self.n_fields)])} = p",
+            f"    {tup(list(self.seeds))} = e",
+        ]
+        returned = [list(self.next_state), self.stage, list(self.jvp_next_state), self.jvp_stage]
+        return "\n".join(head + _returning(self.body, returned)) + "\n"
+
+
+def trace_design_jvp(system: Any) -> DesignJvpCode:
+    """The step and stage cost of ``system`` traced with the design fields as inputs, and their
+    forward-mode derivatives (:class:`DesignJvpCode`)."""
     robot = system.robot
     nx, nu = robot.nx, robot.nu
     fields = tuple(robot.design_cls.names())
@@ -379,18 +437,22 @@ def trace_design_jvp_source(system: Any) -> str:
     tangents = {f"x{i}": f"dx{i}" for i in range(nx)} | {f"u{j}": f"du{j}" for j in range(nu)}
     tangents |= {f"p{k}": f"dp{k}" for k in range(len(fields))}
     lines = tangent_statements(tape.needed([*nxt, stage]), tangents, tape)
+    return DesignJvpCode(
+        nx=nx,
+        nu=nu,
+        n_fields=len(fields),
+        body=tuple(lines),
+        next_state=tuple(expr(v) for v in nxt),
+        stage=expr(stage),
+        jvp_next_state=tuple(tangent_of(v, tangents) for v in nxt),
+        jvp_stage=tangent_of(stage, tangents),
+        tangents=frozenset(tangents.values()),
+    )
 
-    seeds = [f"dx{i}" for i in range(nx)] + [f"du{j}" for j in range(nu)] + [f"dp{k}" for k in range(len(fields))]
-    head = [
-        "def step_cost_jvp_design(x, u, p, e):",
-        f"    {tup([f'x{i}' for i in range(nx)])} = x",
-        f"    {tup([f'u{j}' for j in range(nu)])} = u",
-        f"    {tup([p.name for p in params])} = p",
-        f"    {tup(seeds)} = e",
-    ]
-    dx_next = [tangent_of(v, tangents) for v in nxt]
-    returned = [[expr(v) for v in nxt], expr(stage), dx_next, tangent_of(stage, tangents)]
-    return "\n".join(head + _returning(lines, returned)) + "\n"
+
+def trace_design_jvp_source(system: Any) -> str:
+    """Source of ``step_cost_jvp_design`` (see :class:`Kernels`): :func:`trace_design_jvp` printed as Python."""
+    return trace_design_jvp(system).source()
 
 
 def _returning(statements: list[Assign] | tuple[Assign, ...], returned: list[Any]) -> list[str]:
@@ -641,6 +703,7 @@ def kernels(system: Any, namespace: str = "math") -> Kernels | None:
 __all__ = [
     "Bound",
     "BoundedCostHessians",
+    "DesignJvpCode",
     "DesignValues",
     "FunctionCode",
     "Kernels",
@@ -654,6 +717,7 @@ __all__ = [
     "kernels",
     "reuse_names",
     "statements_for",
+    "trace_design_jvp",
     "trace_design_jvp_source",
     "trace_source",
     "trace_state_function",

@@ -9,6 +9,7 @@ from pendular.train.constraints import make_design_space
 
 import pendular_envs  # noqa: F401
 from pendular_envs import AcrobotDesign, PendulumDesign
+from pendular_envs.kernels import kernels
 from pendular_envs.model.linearize import linearize
 
 CASES = [
@@ -121,3 +122,26 @@ def test_rollout_states_of_a_diverging_rollout_is_numpys_not_an_error(monkeypatc
     with np.errstate(all="ignore"):
         arrays = gradients.rollout_states(twin, controls, fdesign)
     np.testing.assert_array_equal(compiled, arrays)  # bit for bit, nan where NumPy has nan
+
+
+@pytest.mark.parametrize("env, kwargs, cls, preset", CASES[::2] + [("acrobot", {"horizon": 30}, AcrobotDesign, "none")])
+def test_compiled_design_linearization_is_the_numpy_forward_mode_bit_for_bit(env, kwargs, cls, preset, monkeypatch):
+    # the C forward mode with the design as an input prints the NumPy kernel's statements
+    # (one direction per loop pass instead of all at once): the same operations in the same order
+    from pendular_envs import ckernels
+    from pendular_envs.model import linearize_c
+
+    twin, space, phi, controls, _ = _setup(env, kwargs, cls, preset, n=4)
+    system = twin.system
+    fdesign = space.numpy_design(phi)
+    states = gradients.rollout_states(twin, controls, fdesign)
+    if ckernels.backend() != "c":
+        pytest.skip("no C compiler")
+    assert linearize_c.c_linearize_design(kernels(system, "numpy")) is not None  # the compiled path runs
+    compiled = linearize(system, states, controls, fdesign, with_design=True)
+    monkeypatch.setenv(ckernels.BACKEND_VARIABLE, "python")
+    arrays = linearize(system, states, controls, fdesign, with_design=True)
+    for field in ("fz", "lz", "lf_x", "stage", "final"):
+        got = getattr(compiled, field)
+        np.testing.assert_array_equal(got, np.broadcast_to(getattr(arrays, field), got.shape), err_msg=field)
+    assert np.count_nonzero(compiled.fz[..., system.nx + system.nu :]) > 0  # the design columns are there

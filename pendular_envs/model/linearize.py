@@ -24,7 +24,7 @@ import torch
 
 from pendular_envs.kernels import DesignValues, Kernels, kernels
 
-from .linearize_c import Linearization, c_linearize, forward_c, hoisted_rows
+from .linearize_c import Linearization, c_linearize, c_linearize_design, forward_c, forward_design_c, hoisted_rows
 
 DTYPE = torch.float64
 METHODS = ("forward", "autograd")
@@ -55,7 +55,11 @@ def linearize(
     kern = kernels(system, "numpy") if method == "forward" else None
     names = tuple(system.robot.design_cls.names()) if with_design else ()
     if kern is not None and with_design and kern.fields == names:
-        return _forward_with_design(kern, states, controls, _design_columns(design, names, m))
+        theta = _design_columns(design, names, m)
+        fn_design = c_linearize_design(kern)
+        if fn_design is not None:
+            return forward_design_c(fn_design, states, controls, theta)
+        return _forward_with_design(kern, states, controls, theta)
     if kern is not None and not with_design:
         h = kern.try_hoist(_as_rows(design, m))
         if h is not None:

@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 
 from pendular_envs.ckernels import PRELUDE, c_expression, c_statements, pointers
-from pendular_envs.ir import Assign
-from pendular_envs.kernels import Kernels, StepCode
+from pendular_envs.ir import Assign, Expr
+from pendular_envs.kernels import DesignJvpCode, Kernels, StepCode
 
 
 @dataclass
@@ -51,6 +51,58 @@ def _per_direction(statements: list[Assign], seeds: frozenset[str]) -> list[str]
     return [f"const double {st.target} = {c_expression(st.value, seeds)};" for st in statements]
 
 
+def _seed_arrays(names: list[str]) -> list[str]:
+    """The one-hot seeds of the ``ND`` directions as static C arrays."""
+    n = len(names)
+    return [
+        f"static const double {name}[ND] = {{{', '.join('1.0' if k == i else '0.0' for k in range(n))}}};"
+        for i, name in enumerate(names)
+    ]
+
+
+def _step_loop(
+    nx: int,
+    nu: int,
+    body: tuple[Assign, ...],
+    tangents: frozenset[str],
+    seeds: frozenset[str],
+    jvp_next: tuple[Expr, ...],
+    jvp_stage: Expr,
+    stage: Expr,
+) -> list[str]:
+    """The C loop over the steps ``t`` of member ``i``: the values once, then the tangents in a
+    loop over the ``ND`` directions, written to ``fz``, ``lz`` and ``stage``."""
+    out = ["        for (int t = 0; t < T; t++) {", "            const long p = (long)i * T + t;"]
+    out.append(f"            const double *s = states + ((long)i * (T + 1) + t) * {nx}, *c = controls + p * {nu};")
+    out += [f"            const double x{i} = s[{i}];" for i in range(nx)]
+    out += [f"            const double u{j} = c[{j}];" for j in range(nu)]
+    values, derivatives = _values_and_tangents(body, tangents)
+    out += [f"            {st}" for st in c_statements(values)]
+    out.append("            for (int k = 0; k < ND; k++) {")
+    out += [f"                {st}" for st in _per_direction(derivatives, seeds)]
+    out += [
+        f"                fz[(p * {nx} + {r}) * ND + k] = {c_expression(e, seeds)};" for r, e in enumerate(jvp_next)
+    ]
+    out += [f"                lz[p * ND + k] = {c_expression(jvp_stage, seeds)};", "            }"]
+    out += [f"            stage[p] = {c_expression(stage)};", "        }"]
+    return out
+
+
+def _final_block(code: StepCode, seeds: frozenset[str]) -> list[str]:
+    """The C block of member ``i``'s final cost and its gradient (the ``nx`` state directions)."""
+    nx = code.nx
+    out = ["        {", f"            const double *s = states + ((long)i * (T + 1) + T) * {nx};"]
+    out += [f"            const double x{i} = s[{i}];" for i in range(nx)]
+    values, derivatives = _values_and_tangents(code.final_jvp_body, code.tangents)
+    out += [f"            {st}" for st in c_statements(values)]
+    out.append(f"            final[i] = {c_expression(code.final)};")
+    out.append(f"            for (int k = 0; k < {nx}; k++) {{")
+    out += [f"                {st}" for st in _per_direction(derivatives, seeds)]
+    out.append(f"                lfx[(long)i * {nx} + k] = {c_expression(code.final_jvp, seeds)};")
+    out += ["            }", "        }"]
+    return out
+
+
 def jvp_c_source(code: StepCode) -> str:
     """C source of ``linearize(m, T, states, controls, h, h_stride, fz, lz, stage, lfx, final)``:
     :meth:`~pendular_envs.kernels.Kernels.step_cost_jvp` at every step of every member and
@@ -69,41 +121,46 @@ def jvp_c_source(code: StepCode) -> str:
     ``fz (m, T, nx, nx+nu)``, ``lz (m, T, nx+nu)``, ``stage (m, T)``, ``lfx (m, nx)``, ``final (m,)``.
     """
     nx, nu = code.nx, code.nu
-    nd = nx + nu
     names = [f"dx{i}" for i in range(nx)] + [f"du{j}" for j in range(nu)]
     seeds = frozenset(names)
-    out = [PRELUDE, f"#define ND {nd}", ""]
-    for i, name in enumerate(names):
-        out.append(f"static const double {name}[ND] = {{{', '.join('1.0' if k == i else '0.0' for k in range(nd))}}};")
+    out = [PRELUDE, f"#define ND {nx + nu}", "", *_seed_arrays(names)]
     out.append(
         "void linearize(int m, int T, const double *states, const double *controls, const double *h, int h_stride, "
         "double *fz, double *lz, double *stage, double *lfx, double *final) {"
     )
     out += ["    for (int i = 0; i < m; i++) {", "        const double *hi = h + (long)i * h_stride;"]
     out += [f"        const double {name} = hi[{c}];" for c, name in enumerate(code.carried)]
-    out += ["        for (int t = 0; t < T; t++) {", "            const long p = (long)i * T + t;"]
-    out.append(f"            const double *s = states + ((long)i * (T + 1) + t) * {nx}, *c = controls + p * {nu};")
-    out += [f"            const double x{i} = s[{i}];" for i in range(nx)]
-    out += [f"            const double u{j} = c[{j}];" for j in range(nu)]
-    values, derivatives = _values_and_tangents(code.jvp_body, code.tangents)
-    out += [f"            {st}" for st in c_statements(values)]
-    out.append("            for (int k = 0; k < ND; k++) {")
-    out += [f"                {st}" for st in _per_direction(derivatives, seeds)]
-    out += [
-        f"                fz[(p * {nx} + {r}) * ND + k] = {c_expression(e, seeds)};"
-        for r, e in enumerate(code.jvp_next_state)
-    ]
-    out += [f"                lz[p * ND + k] = {c_expression(code.jvp_stage, seeds)};", "            }"]
-    out += [f"            stage[p] = {c_expression(code.stage)};", "        }", "        {"]
-    out.append(f"            const double *s = states + ((long)i * (T + 1) + T) * {nx};")
-    out += [f"            const double x{i} = s[{i}];" for i in range(nx)]
-    values, derivatives = _values_and_tangents(code.final_jvp_body, code.tangents)
-    out += [f"            {st}" for st in c_statements(values)]
-    out.append(f"            final[i] = {c_expression(code.final)};")
-    out.append(f"            for (int k = 0; k < {nx}; k++) {{")
-    out += [f"                {st}" for st in _per_direction(derivatives, seeds)]
-    out.append(f"                lfx[(long)i * {nx} + k] = {c_expression(code.final_jvp, seeds)};")
-    out += ["            }", "        }", "    }", "}", ""]
+    out += _step_loop(nx, nu, code.jvp_body, code.tangents, seeds, code.jvp_next_state, code.jvp_stage, code.stage)
+    out += _final_block(code, seeds)
+    out += ["    }", "}", ""]
+    return "\n".join(out)
+
+
+def jvp_design_c_source(code: DesignJvpCode, final: StepCode) -> str:
+    """C source of ``linearize_design(m, T, states, controls, theta, fz, lz, stage, lfx, final)``:
+    :meth:`~pendular_envs.kernels.Kernels.step_cost_jvp_design` (the design fields an input, their
+    directions after ``x`` and ``u``) at every step of every member and ``final_jvp`` at each last
+    state (``final``: the system's :class:`StepCode`), the statements of :func:`jvp_c_source`'s
+    form: the values once per step, the tangents in one loop over the ``nx + nu + p`` directions,
+    the same operations per direction as the NumPy kernel's arrays of all directions at once.
+
+    Arrays are C-contiguous float64: ``states (m, T+1, nx)``, ``controls (m, T, nu)``, ``theta
+    (m, p)`` the design fields of each member; out ``fz (m, T, nx, nx+nu+p)``, ``lz (m, T,
+    nx+nu+p)``, ``stage (m, T)``, ``lfx (m, nx)``, ``final (m,)``.
+    """
+    nx, nu, n_fields = code.nx, code.nu, code.n_fields
+    names = list(code.seeds)
+    seeds = frozenset(names)
+    out = [PRELUDE, f"#define ND {len(names)}", "", *_seed_arrays(names)]
+    out.append(
+        "void linearize_design(int m, int T, const double *states, const double *controls, const double *theta, "
+        "double *fz, double *lz, double *stage, double *lfx, double *final) {"
+    )
+    out += ["    for (int i = 0; i < m; i++) {"]
+    out += [f"        const double p{k} = theta[(long)i * {n_fields} + {k}];" for k in range(n_fields)]
+    out += _step_loop(nx, nu, code.body, code.tangents, seeds, code.jvp_next_state, code.jvp_stage, code.stage)
+    out += _final_block(final, seeds)
+    out += ["    }", "}", ""]
     return "\n".join(out)
 
 
@@ -123,6 +180,41 @@ def c_linearize(kern: Kernels) -> Any:
         fn.restype = None
         _C_LINEARIZE[id(lib)] = fn
     return fn
+
+
+_C_LINEARIZE_DESIGN: dict[int, Any] = {}
+
+
+def c_linearize_design(kern: Kernels) -> Any:
+    """The compiled :func:`jvp_design_c_source` of ``kern``'s system (``None``: compiled kernels off)."""
+    lib = kern.design_library("linearize_design", lambda code: jvp_design_c_source(code, kern.step_code))
+    if lib is None:
+        return None
+    fn = _C_LINEARIZE_DESIGN.get(id(lib))
+    if fn is None:
+        p, i = ctypes.c_void_p, ctypes.c_int
+        fn = lib.linearize_design
+        fn.argtypes = [i, i, p, p, p, p, p, p, p, p]
+        fn.restype = None
+        _C_LINEARIZE_DESIGN[id(lib)] = fn
+    return fn
+
+
+def forward_design_c(fn: Any, states: np.ndarray, controls: np.ndarray, theta: np.ndarray) -> Linearization:
+    """The forward-mode linearization with the design as an input, ``theta (m, p)`` the members'
+    design fields, in one compiled call (``fn``: :func:`c_linearize_design`'s)."""
+    m, horizon, nu = controls.shape
+    nx = states.shape[-1]
+    d = nx + nu + theta.shape[-1]
+    fz = np.empty((m, horizon, nx, d))
+    lz = np.empty((m, horizon, d))
+    stage = np.empty((m, horizon))
+    lfx = np.empty((m, nx))
+    final = np.empty(m)
+    keep: list[np.ndarray] = []
+    inputs = pointers((states, controls, theta), keep)
+    fn(m, horizon, *inputs, *pointers((fz, lz, stage, lfx, final), keep))
+    return Linearization(fz=fz, lz=lz, lf_x=lfx, stage=stage, final=final)
 
 
 def hoisted_rows(h: tuple[Any, ...], m: int) -> tuple[np.ndarray, int]:
@@ -153,4 +245,13 @@ def forward_c(fn: Any, h: tuple[Any, ...], states: np.ndarray, controls: np.ndar
     return Linearization(fz=fz, lz=lz, lf_x=lfx, stage=stage, final=final)
 
 
-__all__ = ["Linearization", "c_linearize", "forward_c", "hoisted_rows", "jvp_c_source"]
+__all__ = [
+    "Linearization",
+    "c_linearize",
+    "c_linearize_design",
+    "forward_c",
+    "forward_design_c",
+    "hoisted_rows",
+    "jvp_c_source",
+    "jvp_design_c_source",
+]
