@@ -199,8 +199,6 @@ class ILQR(Planner):
         system = self.system
         self._kernels("math")
         kern = self._kernels("numpy")
-        if kern is not None and self.settings.derivatives == "forward":
-            kern.step_cost_jvp  # noqa: B018 - compiles the derivative code
         cache = self._hessian_cache
         if "const" in cache:
             return

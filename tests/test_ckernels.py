@@ -134,8 +134,29 @@ def test_c_line_search_equals_the_python_line_search(env_id, kwargs, fields, mon
     np.testing.assert_array_equal(c.controls[c.accepted], py.controls[py.accepted])
 
 
+def _numpy_forward_mode(kern, h, states, controls):  # noqa: ANN001, ANN202
+    """The traced NumPy kernels' ``step_cost_jvp``/``final_jvp`` (all directions at once) at every
+    step: the statements the C linearization prints, one direction per loop pass."""
+    m, horizon, nu = controls.shape
+    nx = states.shape[-1]
+    n = nx + nu
+    seeds = tuple(np.eye(n)[k].reshape(n, 1, 1) for k in range(n))
+    z = np.concatenate([states[:, :-1], controls], axis=-1).transpose(2, 0, 1).copy()  # (n, m, T)
+    _, cost, dnext, dstage = kern.step_cost_jvp(tuple(z[:nx]), tuple(z[nx:]), h, seeds)
+    full = (n, m, horizon)
+    fz = np.stack([np.broadcast_to(d, full).transpose(1, 2, 0) for d in dnext], axis=2)
+    final, dfinal = kern.final_jvp(tuple(np.ascontiguousarray(states[:, -1].T)), tuple(e[..., 0] for e in seeds))
+    return {
+        "fz": fz,
+        "lz": np.broadcast_to(dstage, full).transpose(1, 2, 0),
+        "lf_x": np.broadcast_to(dfinal, (n, m))[:nx].T,
+        "stage": cost,
+        "final": final,
+    }
+
+
 @pytest.mark.parametrize("env_id, kwargs, fields", PROBLEMS)
-def test_c_linearization_equals_the_numpy_forward_mode(env_id, kwargs, fields):
+def test_c_linearization_equals_the_traced_numpy_forward_mode(env_id, kwargs, fields):
     agent = ILQR(gym.make(env_id, **kwargs))
     members, xbar, ubar, _ = _members_and_trajectories(agent, fields, 3, 7, seed=5)
     kern = kernels(agent.system, "numpy")
@@ -143,10 +164,14 @@ def test_c_linearization_equals_the_numpy_forward_mode(env_id, kwargs, fields):
     designs = [agent.env.unwrapped.design, numpy_design(members, (3,))]
     for design in designs:
         c = linearize.linearize(agent.system, xbar, ubar, design)
-        py = linearize._forward(kern, kern.hoist(linearize._as_rows(design, 3)), xbar, ubar)
+        py = _numpy_forward_mode(kern, kern.hoist(linearize._as_rows(design, 3)), xbar, ubar)
         for name in ("fz", "lz", "lf_x", "stage", "final"):
-            expected = np.broadcast_to(getattr(py, name), getattr(c, name).shape)
-            np.testing.assert_allclose(getattr(c, name), expected, rtol=1e-13, atol=1e-13, err_msg=name)
+            expected = np.broadcast_to(py[name], getattr(c, name).shape)
+            np.testing.assert_array_equal(getattr(c, name), expected, err_msg=name)
+        # and the other backend, torch reverse mode, to rounding
+        rev = linearize.linearize(agent.system, xbar, ubar, design, method="autograd")
+        for name in ("fz", "lz", "lf_x", "stage", "final"):
+            np.testing.assert_allclose(getattr(c, name), getattr(rev, name), rtol=1e-12, atol=1e-10, err_msg=name)
     assert linearize_c.c_linearize(kern) is not None  # the C path ran
 
 
@@ -347,7 +372,7 @@ def test_large_sources_compile_at_O1_with_the_same_bits(tmp_path, monkeypatch):
     monkeypatch.setattr(ckernels.subprocess, "run", spy)
     env_id, kwargs, fields = PROBLEMS[1]  # the acrobot, its design varied per member
     test_c_rollouts_equal_the_python_float_rollouts_bit_for_bit(env_id, kwargs, fields, True)
-    test_c_linearization_equals_the_numpy_forward_mode(env_id, kwargs, fields)
+    test_c_linearization_equals_the_traced_numpy_forward_mode(env_id, kwargs, fields)
     assert len(commands) >= 2
     assert all("-O1" in cmd and "-O3" not in cmd for cmd in commands)
 

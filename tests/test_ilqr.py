@@ -460,11 +460,8 @@ def test_envs_and_planners_pickle():
     assert pickle.loads(pickle.dumps(mppi)).plan().cost == mppi.plan().cost
 
 
-def test_forward_mode_derivatives_in_blocks_of_members_equal_one_call(monkeypatch):
-    # wide batches are differentiated in blocks of members (cache-sized tangents); each
-    # block must get its own members' designs, and the result must not depend on blocking
-    import pendular_envs.model.linearize as linearize_module
-
+def test_forward_mode_derivatives_of_a_batch_are_each_members_own():
+    # every member of a batch of designs gets its own design's Jacobians, as a call on it alone
     env = gym.make("pendular/Acrobot-v0", horizon=12)
     agent = ILQR(env)
     m = 7
@@ -477,16 +474,12 @@ def test_forward_mode_derivatives_in_blocks_of_members_equal_one_call(monkeypatc
     controls = rng.normal(0, 2.0, (m, 12, 1))
     idx = np.arange(m)
     whole = agent._derivatives(states, controls, prob.fields, prob.raw_design, idx)
-    monkeypatch.setattr(linearize_module, "JVP_BLOCK_ELEMENTS", 2 * 5 * 12)  # blocks of 2 members
-    blocks = agent._derivatives(states, controls, prob.fields, prob.raw_design, idx)
-    for key in ("fz", "lz", "lf_x", "lzz", "lf_xx"):
-        np.testing.assert_array_equal(blocks[key], whole[key], err_msg=key)
-    # and each member's Jacobians are those of its own design
+    assert not np.array_equal(whole["fz"][0], whole["fz"][3])  # the designs differ
     for i in (0, 3, 6):
         one = agent._derivatives(
             states[i : i + 1], controls[i : i + 1], {k: v[i : i + 1] for k, v in prob.fields.items()}, None, idx[:1]
         )
-        np.testing.assert_array_equal(blocks["fz"][i], one["fz"][0])
+        np.testing.assert_array_equal(whole["fz"][i], one["fz"][0])
 
 
 #: systems with state bounds: the CartPole's own track, two ends and a one-sided bound, and

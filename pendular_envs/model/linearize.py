@@ -3,16 +3,21 @@
 :func:`linearize` returns the Jacobians of the step ``f(x, u; design)`` and the gradients of
 the stage and final costs at every time step of every member, in one vectorized call:
 
-* ``method="forward"`` (default): forward-mode AD through the system's traced kernels
-  (:mod:`pendular_envs.kernels`), all directions on one leading axis; the design is hoisted
-  (derivatives along ``x`` and ``u``) or, with ``with_design=True``, an input too
-  (derivatives along ``x``, ``u`` and the design fields, for design gradients);
+* ``method="forward"`` (default): forward-mode AD through the system's traced step, compiled
+  (:mod:`.linearize_c`: the statements of the traced kernels' ``step_cost_jvp`` printed as C, one
+  direction per loop pass); the design is hoisted (derivatives along ``x`` and ``u``) or, with
+  ``with_design=True``, an input too (derivatives along ``x``, ``u`` and the design fields, for
+  design gradients);
 * ``method="autograd"``: torch reverse mode through the system's generic functions, the
   inputs replicated ``nx`` times so that one backward pass returns every Jacobian row.
 
-Both give the same derivatives to rounding (tests hold them to 1e-12); forward mode is several
-times faster at these sizes.  A system that cannot be traced (or a design without the traced
-fields) is linearized by autograd whatever ``method`` says.
+These are the two backends: the compiled one, and torch as the oracle and the fallback.  Both
+give the same derivatives to rounding (tests hold them to 1e-12); the compiled one is several
+times faster at these sizes.  Without compiled kernels (``PENDULAR_KERNELS=python``, no compiler,
+a failed compilation), for a system that cannot be traced or a design without the traced fields,
+autograd serves whatever ``method`` says.  (The NumPy forward mode that served without a compiler
+is gone: it was a third implementation of the same derivatives; the traced kernels'
+``step_cost_jvp`` functions stay, as the C printer's oracle in the tests.)
 """
 
 from __future__ import annotations
@@ -28,11 +33,6 @@ from .linearize_c import Linearization, c_linearize, c_linearize_design, forward
 
 DTYPE = torch.float64
 METHODS = ("forward", "autograd")
-
-#: elements of one forward-mode derivative call's tangent arrays (directions x members x steps)
-JVP_BLOCK_ELEMENTS = 40_000
-
-_SEEDS: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
 
 
 def linearize(
@@ -55,18 +55,14 @@ def linearize(
     kern = kernels(system, "numpy") if method == "forward" else None
     names = tuple(system.robot.design_cls.names()) if with_design else ()
     if kern is not None and with_design and kern.fields == names:
-        theta = _design_columns(design, names, m)
         fn_design = c_linearize_design(kern)
         if fn_design is not None:
-            return forward_design_c(fn_design, states, controls, theta)
-        return _forward_with_design(kern, states, controls, theta)
+            return forward_design_c(fn_design, states, controls, _design_columns(design, names, m))
     if kern is not None and not with_design:
-        h = kern.try_hoist(_as_rows(design, m))
+        fn = c_linearize(kern)
+        h = None if fn is None else kern.try_hoist(_as_rows(design, m))
         if h is not None:
-            fn = c_linearize(kern)
-            if fn is not None:
-                return forward_c(fn, h, states, controls)
-            return _forward(kern, h, states, controls)
+            return forward_c(fn, h, states, controls)
     if with_design:
         return _autograd_with_design(system, names, states, controls, _design_columns(design, names, m))
     return _autograd(system, states, controls, _torch_rows(design, m))
@@ -104,56 +100,6 @@ def _design_columns(design: Any, names: tuple[str, ...], m: int) -> np.ndarray:
     return np.stack([np.broadcast_to(np.asarray(getattr(design, k), dtype=np.float64), (m,)) for k in names], -1)
 
 
-def _seeds(n: int, trailing: int) -> tuple[np.ndarray, ...]:
-    key = (n, trailing)
-    hit = _SEEDS.get(key)
-    if hit is None:
-        eye = np.eye(n)
-        hit = _SEEDS[key] = tuple(eye[k].reshape((n,) + (1,) * trailing) for k in range(n))
-    return hit
-
-
-def _member_rows(v: Any, m: int, a: int, b: int) -> Any:
-    """Rows ``a:b`` of a per-member value of ``m`` members (a float or a broadcast row: itself)."""
-    if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == m:
-        return v[a:b]
-    return v
-
-
-def _forward(kern: Kernels, h: tuple[Any, ...], states: np.ndarray, controls: np.ndarray) -> Linearization:
-    """Forward mode through the traced kernels (design hoisted), all steps and members at once."""
-    m, horizon, nu = controls.shape
-    nx = states.shape[-1]
-    n = nx + nu
-    seeds = _seeds(n, 2)
-    z = np.concatenate([states[:, :-1], controls], axis=-1).transpose(2, 0, 1).copy()  # (n, m, T)
-    xh = np.ascontiguousarray(states[:, -1].T)  # (nx, m)
-    fz = np.empty((m, horizon, nx, n))
-    lz = np.empty((m, horizon, n))
-    stage = np.empty((m, horizon))
-    # blocks of members: the tangents (n, members, T) of a block stay in cache (one call
-    # for 1536 acrobot members cost 1.5x per member what blocks of ~160 do)
-    block = max(1, JVP_BLOCK_ELEMENTS // (n * horizon))
-    with np.errstate(all="ignore"):
-        for a in range(0, m, block):
-            b = min(m, a + block)
-            hb = h if (a, b) == (0, m) else tuple(_member_rows(v, m, a, b) for v in h)
-            _, cost, dnext, dstage = kern.step_cost_jvp(tuple(z[:nx, a:b]), tuple(z[nx:, a:b]), hb, seeds)
-            full = (n, b - a, horizon)
-            for i, d in enumerate(dnext):
-                fz[a:b, :, i, :] = np.broadcast_to(d, full).transpose(1, 2, 0)
-            lz[a:b] = np.broadcast_to(dstage, full).transpose(1, 2, 0)
-            stage[a:b] = cost
-        final, dfinal = kern.final_jvp(tuple(xh), tuple(e[..., 0] for e in seeds))
-    return Linearization(
-        fz=fz,
-        lz=lz,
-        lf_x=np.broadcast_to(dfinal, (n, m))[:nx].T,
-        stage=stage,
-        final=np.broadcast_to(final, (m,)),
-    )
-
-
 def c_hoist(kern: Kernels, design: Any, m: int) -> tuple[np.ndarray, int] | None:
     """The hoisted design of ``m`` members as :func:`linearize`'s compiled path passes it
     (:func:`hoisted_rows`), or ``None`` where ``design`` lacks the traced fields."""
@@ -167,31 +113,6 @@ def _rows_with_design(states: np.ndarray, controls: np.ndarray, theta: np.ndarra
     p = theta.shape[-1]
     z = np.concatenate([states[:, :-1], controls, np.broadcast_to(theta[:, None, :], (m, horizon, p))], axis=-1)
     return z.reshape(m * horizon, -1)
-
-
-def _forward_with_design(kern: Kernels, states: np.ndarray, controls: np.ndarray, theta: np.ndarray) -> Linearization:
-    """Forward mode through the traced kernels with the design as an input."""
-    m, horizon, nu = controls.shape
-    nx = states.shape[-1]
-    z = _rows_with_design(states, controls, theta)
-    rows, d = z.shape
-    cols = np.ascontiguousarray(z.T)
-    seeds = _seeds(d, 1)
-    x_final = states[:, -1]
-    with np.errstate(all="ignore"):
-        _, stage, dnext, dstage = kern.step_cost_jvp_design(
-            tuple(cols[:nx]), tuple(cols[nx : nx + nu]), tuple(cols[nx + nu :]), seeds
-        )
-        # final_jvp takes the x and u seeds; its tangents keep all d directions
-        final, dfinal = kern.final_jvp(tuple(np.ascontiguousarray(x_final.T)), seeds[: nx + nu])
-    jac = np.stack([np.broadcast_to(di, (d, rows)).T for di in dnext], axis=1)  # (rows, nx, d)
-    return Linearization(
-        fz=jac.reshape(m, horizon, nx, d),
-        lz=np.broadcast_to(dstage, (d, rows)).T.reshape(m, horizon, d),
-        lf_x=np.broadcast_to(dfinal, (d, m))[:nx].T.copy(),
-        stage=np.broadcast_to(stage, (rows,)).reshape(m, horizon),
-        final=np.broadcast_to(final, (m,)),
-    )
 
 
 def tsum(v: Any) -> Any:
@@ -263,4 +184,4 @@ def _autograd_with_design(
     )
 
 
-__all__ = ["JVP_BLOCK_ELEMENTS", "METHODS", "Linearization", "c_hoist", "hoisted_rows", "linearize"]
+__all__ = ["METHODS", "Linearization", "c_hoist", "hoisted_rows", "linearize"]
