@@ -71,9 +71,9 @@ class ILQRSettings:
     prune_margin: float = 0.02
     #: forward passes run on Python floats up to this many rollouts per stage, on NumPy above
     float_rollouts_max: int = 32
-    #: derivatives by ``"forward"``-mode AD through the system's traced kernels (NumPy), or by
-    #: ``"autograd"`` (torch reverse mode through the generic functions); both give the same
-    #: derivatives to rounding, forward mode is faster at these sizes
+    #: derivatives by ``"forward"``-mode AD through the system's traced step (compiled; torch
+    #: autograd serves without a compiler), or by ``"autograd"`` (torch reverse mode through the
+    #: generic functions); both give the same derivatives to rounding, forward mode is faster
     derivatives: str = "forward"
 
 

@@ -165,3 +165,27 @@ def test_compiled_design_linearization_is_the_numpy_forward_mode_bit_for_bit(env
         got = getattr(compiled, field)
         np.testing.assert_array_equal(got, np.broadcast_to(arrays[field], got.shape), err_msg=field)
     assert np.count_nonzero(compiled.fz[..., system.nx + system.nu :]) > 0  # the design columns are there
+
+
+@pytest.mark.parametrize("env, kwargs, cls, preset", CASES)
+@pytest.mark.parametrize("closed_loop", [False, True])
+def test_compiled_costate_is_the_numpy_recursion_bit_for_bit(env, kwargs, cls, preset, closed_loop, monkeypatch):
+    # co-design's trust region can tell the last bit of a gradient apart: the C recursion sums in
+    # the NumPy loop's order
+    from pendular_envs import ckernels
+    from pendular_envs.model import costate_c
+
+    if ckernels.backend() != "c":
+        pytest.skip("no C compiler")
+    twin, space, phi, controls, gains = _setup(env, kwargs, cls, preset, n=4)
+    k = gains if closed_loop else None
+    calls = []
+    real = costate_c.costate
+    monkeypatch.setattr(gradients, "costate", lambda *a: calls.append(1) or real(*a))
+    compiled = gradients.sensitivities(twin, space, phi, controls, k)
+    assert calls  # the compiled recursion ran
+    monkeypatch.setattr(gradients, "costate_function", lambda: None)
+    arrays = gradients.sensitivities(twin, space, phi, controls, k)
+    np.testing.assert_array_equal(compiled.cost, arrays.cost)
+    np.testing.assert_array_equal(compiled.grad, arrays.grad)
+    np.testing.assert_array_equal(compiled.control_grad, arrays.control_grad)

@@ -12,14 +12,16 @@ is computed two ways:
     the same chain rule organized as a costate recursion. All Jacobians
     ``f_x, f_u, f_theta`` and cost gradients at every time step come from one
     vectorized autodiff call on the twin's step (:func:`pendular_envs.model.linearize.linearize`
-    with the design as an input, the iLQR's linearization: forward mode through the
-    system's traced kernels; torch reverse mode for a system that cannot be traced); the recursion
+    with the design as an input, the iLQR's linearization: compiled forward mode through the
+    system's traced step; torch reverse mode without a compiler or for a system that cannot be
+    traced); the recursion
 
         lambda_H = d l_f / dx (x_H)
         lambda_t = l_x + K_t^T l_u + (f_x + f_u K_t)^T lambda_{t+1}     (K = 0: envelope)
         dJ/dtheta = sum_t f_theta(t)^T lambda_{t+1}
 
-    runs in NumPy.  At the nominal design the closed-loop trajectory equals the
+    runs compiled (:mod:`pendular_envs.model.costate_c`), or in NumPy without a compiler (the
+    same operations in the same order).  At the nominal design the closed-loop trajectory equals the
     nominal one, so both modes linearize about ``(x*_t, u*_t)``.
 
 Both return ``J`` and ``dJ/dphi`` for a batch of free-parameter vectors ``phi``
@@ -35,7 +37,8 @@ import numpy as np
 import torch
 
 from pendular_envs import Design, Twin
-from pendular_envs.model.linearize import linearize
+from pendular_envs.model.costate_c import costate, costate_function
+from pendular_envs.model.linearize import Linearization, linearize
 from pendular_envs.model.rollouts import open_loop_states
 
 from .constraints import DesignSpace
@@ -123,13 +126,26 @@ def sensitivities(
     theorem on the active bounds: :mod:`train.objectives.actuated`)."""
     system = twin.system
     nx, nu = system.nx, system.nu
-    n, h, _ = controls.shape
     fdesign = space.numpy_design(phi)
     states = rollout_states(twin, controls, fdesign, x0)
     lin = linearize(system, states, controls, fdesign, with_design=True)
+    cost = lin.final + lin.stage.sum(-1)
+    fn = costate_function()
+    if fn is not None:
+        grad_theta, control_grad = costate(fn, nu, lin.fz, lin.lz, lin.lf_x, gains)
+    else:
+        grad_theta, control_grad = _costate_numpy(lin, nx, nu, gains)
+    # chain rule through the design space: dJ/dphi = (dtheta/dphi)^T dJ/dtheta
+    return Sensitivities(cost, np.einsum("np,npk->nk", grad_theta, space.jacobian(phi)), control_grad)
+
+
+def _costate_numpy(lin: Linearization, nx: int, nu: int, gains: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The costate recursion (module docstring) in NumPy, without a compiler: ``dJ/dtheta (N, p)``
+    and ``dJ/du_t (N, H, nu)`` (:func:`pendular_envs.model.costate_c.costate` is the compiled one,
+    the same operations in the same order)."""
     fx, fu, fth = lin.fz[..., :nx], lin.fz[..., nx : nx + nu], lin.fz[..., nx + nu :]
     lx, lu = lin.lz[..., :nx], lin.lz[..., nx : nx + nu]
-    cost = lin.final + lin.stage.sum(-1)
+    n, h = lin.stage.shape
     lam = lin.lf_x
     grad_theta = np.zeros((n, fth.shape[-1]))
     control_grad = np.empty((n, h, nu))
@@ -145,5 +161,4 @@ def sensitivities(
             a = a + fu[:, t] @ k_t
             gx = gx + np.einsum("nj,nji->ni", lu[:, t], k_t)
         lam = gx + np.einsum("nij,ni->nj", a, lam)
-    # chain rule through the design space: dJ/dphi = (dtheta/dphi)^T dJ/dtheta
-    return Sensitivities(cost, np.einsum("np,npk->nk", grad_theta, space.jacobian(phi)), control_grad)
+    return grad_theta, control_grad
