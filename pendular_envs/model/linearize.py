@@ -91,7 +91,7 @@ def _torch_rows(design: Any, m: int) -> Any:
         return design
     out = {}
     for k, v in fields.items():
-        out[k] = torch.from_numpy(np.ascontiguousarray(v)).view(1, -1, 1) if isinstance(v, np.ndarray) else v
+        out[k] = torch.from_numpy(np.array(v)).view(1, -1, 1) if isinstance(v, np.ndarray) else v  # a writable copy
     return DesignValues(out)
 
 
