@@ -9,6 +9,7 @@ from pendular.train.constraints import make_design_space
 
 import pendular_envs  # noqa: F401
 from pendular_envs import AcrobotDesign, PendulumDesign
+from pendular_envs.kernels import kernels
 from pendular_envs.model.linearize import linearize
 
 CASES = [
@@ -121,3 +122,70 @@ def test_rollout_states_of_a_diverging_rollout_is_numpys_not_an_error(monkeypatc
     with np.errstate(all="ignore"):
         arrays = gradients.rollout_states(twin, controls, fdesign)
     np.testing.assert_array_equal(compiled, arrays)  # bit for bit, nan where NumPy has nan
+
+
+@pytest.mark.parametrize("env, kwargs, cls, preset", CASES[::2] + [("acrobot", {"horizon": 30}, AcrobotDesign, "none")])
+def test_compiled_design_linearization_is_the_numpy_forward_mode_bit_for_bit(env, kwargs, cls, preset):
+    # the C forward mode with the design as an input prints the NumPy kernel's statements
+    # (one direction per loop pass instead of all at once): the same operations in the same order
+    from pendular_envs import ckernels
+    from pendular_envs.model import linearize_c
+
+    twin, space, phi, controls, _ = _setup(env, kwargs, cls, preset, n=4)
+    system = twin.system
+    fdesign = space.numpy_design(phi)
+    states = gradients.rollout_states(twin, controls, fdesign)
+    if ckernels.backend() != "c":
+        pytest.skip("no C compiler")
+    kern = kernels(system, "numpy")
+    assert linearize_c.c_linearize_design(kern) is not None  # the compiled path runs
+    compiled = linearize(system, states, controls, fdesign, with_design=True)
+    # the NumPy kernel of the same statements, all directions at once
+    nx, nu = system.nx, system.nu
+    theta = np.stack([np.broadcast_to(getattr(fdesign, k), (4,)) for k in kern.fields], -1)
+    m, horizon = controls.shape[:2]
+    rows = np.concatenate([states[:, :-1], controls, np.repeat(theta[:, None], horizon, 1)], -1).reshape(
+        m * horizon, -1
+    )
+    d = rows.shape[1]
+    seeds = tuple(np.eye(d)[k].reshape(d, 1) for k in range(d))
+    cols = rows.T.copy()
+    _, stage, dnext, dstage = kern.step_cost_jvp_design(
+        tuple(cols[:nx]), tuple(cols[nx : nx + nu]), tuple(cols[nx + nu :]), seeds
+    )
+    final, dfinal = kern.final_jvp(tuple(states[:, -1].T.copy()), seeds[: nx + nu])
+    arrays = {
+        "fz": np.stack([np.broadcast_to(di, (d, m * horizon)).T for di in dnext], 1).reshape(m, horizon, nx, d),
+        "lz": np.broadcast_to(dstage, (d, m * horizon)).T.reshape(m, horizon, d),
+        "lf_x": np.broadcast_to(dfinal, (d, m))[:nx].T,
+        "stage": np.reshape(stage, (m, horizon)),
+        "final": final,
+    }
+    for field in ("fz", "lz", "lf_x", "stage", "final"):
+        got = getattr(compiled, field)
+        np.testing.assert_array_equal(got, np.broadcast_to(arrays[field], got.shape), err_msg=field)
+    assert np.count_nonzero(compiled.fz[..., system.nx + system.nu :]) > 0  # the design columns are there
+
+
+@pytest.mark.parametrize("env, kwargs, cls, preset", CASES)
+@pytest.mark.parametrize("closed_loop", [False, True])
+def test_compiled_costate_is_the_numpy_recursion_bit_for_bit(env, kwargs, cls, preset, closed_loop, monkeypatch):
+    # co-design's trust region can tell the last bit of a gradient apart: the C recursion sums in
+    # the NumPy loop's order
+    from pendular_envs import ckernels
+    from pendular_envs.model import costate_c
+
+    if ckernels.backend() != "c":
+        pytest.skip("no C compiler")
+    twin, space, phi, controls, gains = _setup(env, kwargs, cls, preset, n=4)
+    k = gains if closed_loop else None
+    calls = []
+    real = costate_c.costate
+    monkeypatch.setattr(gradients, "costate", lambda *a: calls.append(1) or real(*a))
+    compiled = gradients.sensitivities(twin, space, phi, controls, k)
+    assert calls  # the compiled recursion ran
+    monkeypatch.setattr(gradients, "costate_function", lambda: None)
+    arrays = gradients.sensitivities(twin, space, phi, controls, k)
+    np.testing.assert_array_equal(compiled.cost, arrays.cost)
+    np.testing.assert_array_equal(compiled.grad, arrays.grad)
+    np.testing.assert_array_equal(compiled.control_grad, arrays.control_grad)
