@@ -3,7 +3,7 @@
 Usage::
 
     .venv/bin/python bench/random_actions.py [--env pendubot furuta cartpole] [--episodes 300]
-        [--substeps 1 2 3 4 8] [--limit 50 40] [--design m1=0.5 m2=0.5] [--reference 64]
+        [--substeps 1 2 3 4 8] [--limit 50 40] [--design m1=0.5 m2=0.5] [--preset NAME] [--reference 64]
 
 Each episode is what the env runs for RL: ``gym.make(id)`` (the default design and task unless
 ``--design``/``--limit`` say otherwise), ``reset(seed=k)``, ``action_space.seed(k)``, then
@@ -54,11 +54,11 @@ class Episode:
         return max(max(abs(v) for v in x[nq:]) for x in self.states)
 
 
-def make_env(name: str, substeps: int, limit: float | None, design: dict[str, float]) -> Any:
-    """The robot's env (its defaults, ``design`` fields and ``limit`` on every control) at
-    ``substeps`` integrator steps per control step."""
+def make_env(name: str, substeps: int, limit: float | None, design: dict[str, float], preset: str | None = None) -> Any:
+    """The robot's env (its defaults or ``preset``'s, ``design`` fields and ``limit`` on every
+    control) at ``substeps`` integrator steps per control step."""
     robot = ROBOTS[name]
-    kwargs: dict[str, Any] = dict(design)
+    kwargs: dict[str, Any] = dict(design, **({} if preset is None else {"preset": preset}))
     if limit is not None:
         kwargs[robot.limit_keyword] = limit
     env = gym.make(robot.env_id, **kwargs)
@@ -122,6 +122,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--substeps", type=int, nargs="+", default=None, help="default: 1 and the robot's own")
     parser.add_argument("--limit", type=float, nargs="+", default=None, help="default: the robot's own limits")
     parser.add_argument("--design", nargs="*", default=[], metavar="FIELD=VALUE", help="design fields (all --env)")
+    parser.add_argument("--preset", default=None, help="the env's preset (robots with presets; all --env)")
     parser.add_argument("--reference", type=int, default=64, help="RK4 substeps per control step of the reference")
     args = parser.parse_args(argv)
     for name in ("episodes", "reference"):
@@ -133,7 +134,7 @@ def main(argv: list[str] | None = None) -> None:
         robot = ROBOTS[name]
         for limit in args.limit or [None]:
             shown = "default" if limit is None else f"{limit:g}"
-            reference = run_episodes(make_env(name, args.reference, limit, design), args.episodes)
+            reference = run_episodes(make_env(name, args.reference, limit, design, args.preset), args.episodes)
             peaks = [ep.peak_speed(robot.nq) for ep in reference]
             print(
                 f"{name} | {shown} | reference {args.reference} | {sum(ep.diverged for ep in reference)}"
@@ -141,7 +142,7 @@ def main(argv: list[str] | None = None) -> None:
                 flush=True,
             )
             for n in args.substeps or sorted({1, robot.substeps}):
-                env = make_env(name, n, limit, design)
+                env = make_env(name, n, limit, design, args.preset)
                 got = run_episodes(env, args.episodes)
                 speed = statistics.median(ep.peak_speed(robot.nq) for ep in got)
                 errors = step_error(env, reference)

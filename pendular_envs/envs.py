@@ -31,7 +31,7 @@ from .errors import DivergenceError
 from .kernels import bind, kernels
 from .robot import Robot
 from .robots import ROBOTS, get_robot
-from .systems import System
+from .systems import System, check_positive_int
 
 if TYPE_CHECKING:  # the twin imports torch: only when used (see the twin property)
     from .twin import Twin
@@ -43,6 +43,7 @@ DEFAULT_HORIZON = 50
 _TASK_DEFAULTS: dict[str, Any] = {
     "dt": None,
     "integrator": None,
+    "substeps": None,
     "horizon": None,
     "start": None,
     "reset_noise": 0.0,
@@ -64,8 +65,9 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
     constants' fields, ``preset`` (robots with presets; explicit keywords override it), the
     limit keyword (``max_torque``, or ``max_force`` for a force: one number or one per
     control), the state-limit keyword where the robot has one (the cart-pole's
-    ``track_limit``), ``dt`` [s], ``integrator`` ("euler", "rk4" or "semi-implicit"), ``horizon`` (control
-    steps per episode), ``start``, ``reset_noise``, ``cost`` (a
+    ``track_limit``), ``dt`` [s], ``integrator`` ("euler", "rk4" or "semi-implicit"), ``substeps`` (integrator
+    steps of ``dt / substeps`` per control step; default the robot's, or its preset's),
+    ``horizon`` (control steps per episode), ``start``, ``reset_noise``, ``cost`` (a
     :class:`~pendular_envs.systems.QuadraticCost`, a dict of some of its fields, or any object
     with ``stage(x, u)``, ``final(x)`` and ``target``; it is traced into the system's kernels
     once, so it must not change afterwards), ``render_mode``.
@@ -103,6 +105,7 @@ class PendularEnv(gym.Env[np.ndarray, np.ndarray]):
             constants=constants,
             dt=robot.dt if task["dt"] is None else task["dt"],
             integrator=task["integrator"] or "",
+            substeps=0 if task["substeps"] is None else check_positive_int("substeps", task["substeps"]),
             horizon=robot.horizon if task["horizon"] is None else task["horizon"],
             start=_start_tuple(start, robot),
             cost=cost,

@@ -148,6 +148,10 @@ class ConstraintPreset:
     design field inside its bounds."""
     doc: str = ""
     """One line for the README and ``--help``."""
+    box: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    """The preset's own box of some free parameters (``name -> (low, high)``, part of the problem it
+    reproduces, applied by :attr:`free_box`): bounds given for one of them must lie inside it
+    (narrower is fine), else :func:`pendular.train.constraints.make_design_space` refuses them."""
 
 
 @dataclass(frozen=True)

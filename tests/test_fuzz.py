@@ -89,6 +89,8 @@ def _value_for(name: str, design_names: tuple[str, ...]) -> st.SearchStrategy[An
         return st.one_of(st.sampled_from(["euler", "rk4", "RK4", ""]), _junk)
     if name == "horizon":
         return st.one_of(st.integers(-2, 60), st.integers(1, 60).map(np.int64), _junk)
+    if name == "substeps":
+        return st.one_of(st.integers(-2, 16), st.integers(1, 16).map(np.int64), _junk)
     if name == "dt":
         return st.one_of(st.floats(1e-3, 0.5), _reals(), _junk)
     if name == "preset":

@@ -100,6 +100,65 @@ def test_maywald_preset_values_and_constraint_box():
     assert space.designs(np.array([[0.5, 0.25, 0.35]]))[0] == pendular_envs.AcrobotDesign(0.608, 0.5, 0.25, 0.35)
 
 
+def test_maywald_bounds_outside_its_box_are_one_error_and_narrower_ones_are_kept(tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["codesign", "--env", "acrobot", "--env-kwargs", '{"preset": "maywald2022"}', "--constraint"]
+    argv += ["maywald2022", "--objective", "roa", "--bounds", '{"l1": [0.2, 0.5]}', "--out", str(out), "--quiet"]
+    assert cli(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith(
+        "error: bounds for l1 = [0.2, 0.5] leave the box of constraint 'maywald2022': "
+        "l1 must lie within [0.2, 0.4] (narrower bounds are fine)"
+    )
+    assert len(err.splitlines()) == 1 and not out.exists()
+    with pytest.raises(ValueError, match=r"bounds for m2 = \[0.05, 0.9\] leave the box .* within \[0.1, 1\]"):
+        CoDesign(CodesignConfig(objective="roa", bounds={"m2": [0.05, 0.9]}, **MAYWALD_ENV))
+    narrower = {"m2": [0.3, 1.0], "l2": [0.2, 0.35]}
+    space = CoDesign(CodesignConfig(objective="roa", bounds=narrower, **MAYWALD_ENV)).space
+    np.testing.assert_array_equal(space.free_lower, [0.3, 0.2, 0.2])
+    np.testing.assert_array_equal(space.free_upper, [1.0, 0.4, 0.35])
+    box = {"m2": [0.1, 1.0], "l1": [0.2, 0.4], "l2": [0.2, 0.4]}  # the box itself is within it
+    space = CoDesign(CodesignConfig(objective="roa", bounds=box, **MAYWALD_ENV)).space
+    np.testing.assert_array_equal(space.free_upper, [1.0, 0.4, 0.4])
+
+
+def _point_mass_energy(x, m1, m2, l1, l2, g):
+    """T + V of two point masses, m1 at the elbow and m2 at the tip (theta1 = 0 hangs down)."""
+    q, qd = x[:2], x[2:]
+    v1 = l1 * qd[0] * np.array([math.cos(q[0]), math.sin(q[0])])
+    v2 = v1 + l2 * (qd[0] + qd[1]) * np.array([math.cos(q[0] + q[1]), math.sin(q[0] + q[1])])
+    y1 = -l1 * math.cos(q[0])
+    y2 = y1 - l2 * math.cos(q[0] + q[1])
+    return 0.5 * m1 * v1 @ v1 + 0.5 * m2 * v2 @ v2 + g * (m1 * y1 + m2 * y2)
+
+
+def test_maywald_preset_steps_follow_the_fall_from_the_upright():
+    # its short, light links fall from near the upright at up to 45 rad/s: one RK4 step of 0.1 s
+    # overflows (why `--objective scenarios` found no finite J* there), the preset's 8 substeps keep
+    # the free motion's energy (point masses, written here) over 5 s
+    env = gym.make("pendular/Acrobot-v0", preset="maywald2022").unwrapped
+    assert env.system.substeps == 8 and env.system.to_dict()["substeps"] == 8
+    coarse = gym.make("pendular/Acrobot-v0", preset="maywald2022", substeps=1).unwrapped
+    assert coarse.system.substeps == 1
+    design = env.design
+    args = (design.m1, design.m2, design.l1, design.l2, 9.81)
+    starts = np.array(env.system.start) + np.random.default_rng(0).uniform(-0.05, 0.05, (16, 4))
+    drift, overflowed = [], 0
+    for x0 in starts:
+        x, y = x0.copy(), x0.copy()
+        with np.errstate(all="ignore"):
+            for _ in range(50):
+                x = np.array([float(v) for v in env.system.step(tuple(x), (0.0,), design)])
+                y = np.array([float(v) for v in coarse.system.step(tuple(y), (0.0,), design)])
+        e0 = _point_mass_energy(x0, *args)
+        drift.append(abs(_point_mass_energy(x, *args) - e0) / (abs(e0) + 1.0))
+        overflowed += not (np.all(np.isfinite(y)) and np.abs(y).max() < 1e5)
+    assert max(drift) < 0.05 and np.abs(x).max() > 5.0  # it did fall
+    assert overflowed >= 3
+    with pytest.raises(ValueError, match=r"substeps must be a positive integer \(>= 1\), got 0"):
+        gym.make("pendular/Acrobot-v0", preset="maywald2022", substeps=0)
+
+
 def _point_mass_lagrangian(q, qd, m1, m2, l1, l2, g):
     """L = T - V of two point masses, m1 at the elbow and m2 at the tip (theta1 = 0 hangs down)."""
     p1 = np.array([l1 * math.sin(q[0]), -l1 * math.cos(q[0])])

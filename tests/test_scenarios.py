@@ -145,12 +145,18 @@ def test_closed_loop_gradient_matches_differences_where_the_envelope_one_does_no
     assert abs(envelope.mean(0)[2] - fd[2]) > 10 * abs(fd[2])
 
 
-def test_a_scenario_without_a_finite_optimum_is_one_clear_error():
-    # Maywald et al.'s acrobot starts near the upright; from some of the noisy starts the planner
-    # returns no finite cost (the zero-control rollout overflows): one ValueError naming those
-    # scenarios, not a LinAlgError from a NaN Hessian
+def test_maywald_scenarios_are_all_finite_and_one_step_of_0_1_s_is_one_clear_error():
+    # Maywald et al.'s acrobot starts near the upright and falls at up to 45 rad/s: with one RK4
+    # step per 0.1 s the zero-control rollouts from some noisy starts overflow and the planner has
+    # no finite start there (one ValueError naming those scenarios, not a LinAlgError from a NaN
+    # Hessian); the preset's 8 substeps solve all 16
+    kwargs = {"count": 16, "start_noise": 0.05, "mass_error": 0.05}
     config = {"env": "acrobot", "env_kwargs": {"preset": "maywald2022"}, "constraint": "maywald2022"}
-    cd, settings, scen = setup({"count": 16, "start_noise": 0.05, "mass_error": 0.05}, config)
+    cd, settings, scen = setup(kwargs, config)
+    ev = sc.evaluate(cd, scen, 1.0, np.asarray(cd.phi0[0]))
+    assert np.all(np.isfinite(ev.costs)) and math.isfinite(ev.value) and np.all(np.isfinite(ev.grad))
+    coarse = dict(config, env_kwargs={"preset": "maywald2022", "substeps": 1})
+    cd, settings, scen = setup(kwargs, coarse)
     ev = sc.evaluate(cd, scen, 1.0, np.asarray(cd.phi0[0]))
     assert ev.value == math.inf and 0 < int(np.sum(~np.isfinite(ev.costs))) < 16
     with pytest.raises(ValueError, match=r"not finite at the initial design .* scenarios \[6, 7, 8"):

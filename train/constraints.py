@@ -310,6 +310,12 @@ def make_design_space(
         return DesignSpace(design_cls, preset, names, b, {}, fields_none, lower, upper)
 
     decl = robot.constraints[preset]
+    for name, (box_lo, box_hi) in decl.box.items():
+        if bounds is not None and name in bounds and not box_lo <= b[name][0] < b[name][1] <= box_hi:
+            raise ValueError(
+                f"bounds for {name} = [{b[name][0]:g}, {b[name][1]:g}] leave the box of constraint {preset!r}: "
+                f"{name} must lie within [{box_lo:g}, {box_hi:g}] (narrower bounds are fine)"
+            )
     d = {n: float(getattr(initial, n)) for n in design_cls.names()}
     invariants = {k: float(fn(d)) for k, fn in decl.invariants.items()}
     box = decl.free_box(b, invariants)

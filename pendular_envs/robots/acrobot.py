@@ -47,6 +47,13 @@ class AcrobotConstants(Constants):
 #: at the elbow, no friction, their initial design m2 = 0.63 kg, l1 = 0.3 m, l2 = 0.2 m.  The
 #: centre-of-mass-at-l/2 model cannot express it for any kappa and design (its gravity and
 #: inertia terms then disagree), hence the com_fraction constant.
+#: RK4 steps per 0.1 s control step of the maywald2022 preset.  Its short, light links fall from the
+#: upright at up to 45 rad/s, and one RK4 step of 0.1 s overflows: the zero-control rollouts from 45 of
+#: 144 noisy starts near the upright at 9 designs of the box (6 of the 16 starts of ``--objective
+#: scenarios``).  4 steps: none overflows, energy drift up to 43 % at the initial design over 5 s;
+#: 8: none, 3.9 % there, 23 % at the heaviest, shortest corner (bench/RESULTS.md, issue 23 item 7)
+SUBSTEPS_MAYWALD = 8
+
 ACROBOT_PRESETS: dict[str, dict[str, float]] = {
     "paper": {"m1": 1.0, "m2": 2.0, "l1": 1.0, "l2": 2.0, "inertia_coeff": 0.5},
     "authors-code": {"m1": 4.0, "m2": 1.0, "l1": 1.0, "l2": 2.0, "inertia_coeff": 1.0},
@@ -59,6 +66,7 @@ ACROBOT_PRESETS: dict[str, dict[str, float]] = {
         "com_fraction": 1.0,
         "g": 9.81,
         "max_torque": 5.0,
+        "substeps": SUBSTEPS_MAYWALD,
     },
 }
 
@@ -76,6 +84,7 @@ MAYWALD_CONSTRAINT = ConstraintPreset(
     to_fields=_fields_maywald,
     free_box=lambda b, inv: [interval(b[n], MAYWALD_BOX[n]) for n in ("m2", "l1", "l2")],
     doc="Maywald et al. (2022): m1 fixed, free m2 in [0.1, 1] kg, l1 and l2 in [0.2, 0.4] m",
+    box=MAYWALD_BOX,
 )
 
 ACROBOT = Robot(
