@@ -13,6 +13,7 @@ Shapes (batch dimensions first)::
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 from .optional import missing_dependency
@@ -26,6 +27,16 @@ from .designs import Design
 from .systems import System
 
 DTYPE = torch.float64
+
+
+@dataclass(frozen=True)
+class TwinRollout:
+    """One batch of the twin's rollouts (:meth:`Twin.policy_rollout`)."""
+
+    #: visited states ``(..., H + 1, nx)``
+    states: torch.Tensor
+    #: applied controls ``(..., H, nu)``
+    controls: torch.Tensor
 
 
 def as_tensor(name: str, value: Any, last_dim: int, min_ndim: int = 1) -> torch.Tensor:
@@ -133,16 +144,37 @@ class Twin:
 
     def rollout(self, x0: Any, controls: Any, design: Any = None) -> torch.Tensor:
         """States ``(..., H + 1, nx)`` from ``x0 (..., nx)`` under ``controls (..., H, nu)``."""
+        return self.policy_rollout(x0, controls, design).states
+
+    def policy_rollout(
+        self, x0: Any, controls: Any, design: Any = None, gains: Any = None, nominal: Any = None
+    ) -> TwinRollout:
+        """The rollout of the policy ``u_t = controls_t + gains_t (x_t - nominal_t)`` from ``x0 (..., nx)``.
+
+        ``controls (..., H, nu)``; ``gains (..., H, nu, nx)`` and ``nominal (..., H+1, nx)`` (the
+        states the gains feed back about), or both ``None``: the open loop ``u_t = controls_t``.
+        The twin's one rollout loop (:meth:`rollout` is its states), differentiable in all inputs.
+        """
         x0 = as_tensor("x0", x0, self.nx)
         controls = as_tensor("controls", controls, self.nu, min_ndim=2)
+        if (gains is None) != (nominal is None):
+            raise ValueError("gains and nominal must be given together (the feedback law), got one of them")
         step = self._stepper(self.resolve_design(design))
         x = x0.unbind(-1)
         states = [x]
-        for u in controls.unbind(-2):
+        applied = []
+        for t, u in enumerate(controls.unbind(-2)):
+            if gains is not None:
+                dx = torch.stack(torch.broadcast_tensors(*x), -1) - nominal[..., t, :]
+                u = u + (gains[..., t, :, :] @ dx.unsqueeze(-1)).squeeze(-1)
+            applied.append(u)
             x = step(x, u.unbind(-1))
             states.append(x)
         comps = [torch.stack(torch.broadcast_tensors(*s), dim=-1) for s in states]
-        return torch.stack(torch.broadcast_tensors(*comps), dim=-2)
+        return TwinRollout(
+            states=torch.stack(torch.broadcast_tensors(*comps), dim=-2),
+            controls=controls if gains is None else torch.stack(torch.broadcast_tensors(*applied), dim=-2),
+        )
 
     # ---- cost ---------------------------------------------------------------------------
     def stage_cost(self, x: Any, u: Any) -> torch.Tensor:

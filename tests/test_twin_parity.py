@@ -75,6 +75,45 @@ def test_env_episode_equals_batched_twin_rollout(env_id):
     np.testing.assert_allclose(-np.array(env_returns), cost.numpy(), rtol=1e-12)
 
 
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_env_episode_under_feedback_equals_the_twin_policy_rollout(env_id):
+    # oracle: the env stepped under u_t = controls_t + K_t (x_t - nominal_t), the law computed here
+    # in NumPy from each observation; the twin's one rollout loop applies the same law in torch
+    rng = np.random.default_rng(12)
+    env = gym.make(env_id)
+    base = env.unwrapped
+    nx, nu = base.system.nx, base.system.nu
+    n, horizon = 3, 20
+    designs = [random_design(env_id, rng, 0.8, 2.0) for _ in range(n)]
+    x0 = np.stack([random_state(env_id, rng) * 0.3 for _ in range(n)])
+    limit = np.asarray(base.control_limit, dtype=np.float64)
+    controls = rng.uniform(-0.3, 0.3, (n, horizon, nu)) * limit
+    gains = rng.normal(0.0, 0.05, (n, horizon, nu, nx))
+    nominal = rng.normal(0.0, 0.3, (n, horizon + 1, nx))
+    env_states, env_controls = [], []
+    for i in range(n):
+        obs, _ = env.reset(options={"state": x0[i], "design": designs[i]})
+        traj, applied = [obs], []
+        for t in range(horizon):
+            u = controls[i, t] + gains[i, t] @ (obs - nominal[i, t])
+            assert np.all(np.abs(u) < limit)  # inside the env's box: no clipping on either side
+            obs, *_ = env.step(u)
+            traj.append(obs)
+            applied.append(u)
+        env_states.append(traj)
+        env_controls.append(applied)
+    batch = {k: torch.tensor([d[k] for d in designs], dtype=torch.float64) for k in designs[0]}
+    r = base.twin.policy_rollout(x0, controls, batch, torch.as_tensor(gains), torch.as_tensor(nominal))
+    np.testing.assert_allclose(r.controls.numpy(), np.array(env_controls), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(r.states.numpy(), np.array(env_states), rtol=1e-12, atol=1e-12)
+    # without feedback it is the open-loop rollout, to the bit
+    open_loop = base.twin.policy_rollout(x0, controls, batch)
+    assert torch.equal(open_loop.states, base.twin.rollout(x0, controls, batch))
+    assert torch.equal(open_loop.controls, torch.as_tensor(controls))
+    with pytest.raises(ValueError, match="gains and nominal must be given together"):
+        base.twin.policy_rollout(x0, controls, batch, torch.as_tensor(gains))
+
+
 def design_tensors(env_id, rng, batch=()):
     d = random_design(env_id, rng)
     return {k: torch.full(batch, v, dtype=torch.float64, requires_grad=True) for k, v in d.items()}

@@ -6,8 +6,8 @@ For controls fixed at ``u*`` (``envelope``) or the closed-loop policy
 is computed two ways:
 
 ``autograd``
-    reverse-mode autodiff through the twin's sequential torch rollout: the
-    obvious implementation, kept as the oracle.
+    reverse-mode autodiff through the twin's torch rollout
+    (:meth:`pendular_envs.Twin.policy_rollout`): the obvious implementation, kept as the oracle.
 ``adjoint`` (default)
     the same chain rule organized as a costate recursion. All Jacobians
     ``f_x, f_u, f_theta`` and cost gradients at every time step come from one
@@ -29,7 +29,6 @@ Both return ``J`` and ``dJ/dphi`` for a batch of free-parameter vectors ``phi``
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import torch
@@ -58,27 +57,18 @@ def rollout_states(twin: Twin, controls: np.ndarray, design: Design, x0: np.ndar
 def autograd(
     twin: Twin, space: DesignSpace, phi: np.ndarray, controls: np.ndarray, gains: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Oracle: autodiff through the sequential torch rollout."""
+    """Oracle: autodiff through the twin's torch rollout (:meth:`pendular_envs.Twin.policy_rollout`)."""
     p = torch.tensor(phi, dtype=DTYPE, requires_grad=True)
     design = space.to_design(p)
     system = twin.system
-    d = twin.resolve_design(design)
-    u_nom = torch.as_tensor(controls, dtype=DTYPE)
+    nominal = k_gain = None
     if gains is not None:
         with torch.no_grad():
             nominal = torch.as_tensor(rollout_states(twin, controls, space.numpy_design(phi)), dtype=DTYPE)
         k_gain = torch.as_tensor(gains, dtype=DTYPE)
-    x = tuple(torch.full((phi.shape[0],), v, dtype=DTYPE) for v in system.start)
-    total: Any = 0.0
-    for t in range(controls.shape[1]):
-        u = u_nom[:, t, :]
-        if gains is not None:
-            dx = torch.stack(x, -1) - nominal[:, t, :]
-            u = u + (k_gain[:, t] @ dx.unsqueeze(-1)).squeeze(-1)
-        uc = u.unbind(-1)
-        total = total + system.stage_cost(x, uc)
-        x = system.step(x, uc, d)
-    total = total + system.final_cost(x)
+    x0 = torch.as_tensor(system.start, dtype=DTYPE).expand(phi.shape[0], system.nx)
+    r = twin.policy_rollout(x0, controls, design, k_gain, nominal)
+    total = twin.cost(r.states, r.controls)
     (grad,) = torch.autograd.grad(total.sum(), p)
     return total.detach().numpy(), grad.numpy()
 

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 import pendular_envs
+from pendular_envs.model.rollouts import open_loop_costs
 
 from .reproduce_control import mppi_paper_settings
 from .reproduce_figures import new_figure, overlay_figures
@@ -217,12 +218,10 @@ def lq_optimum(system: Any, design: Any) -> dict[str, Any]:
         hess += 2.0 * gamma[t].T @ w @ gamma[t]
         grad += 2.0 * gamma[t].T @ w @ free
     controls = np.linalg.solve(hess, -grad).reshape(h, nu)
-    # J of the solution on the system itself (its step and cost), not on the stacked matrices
-    x_t, total = tuple(system.start), 0.0
-    for u in controls:
-        total += float(system.stage_cost(x_t, tuple(u)))
-        x_t = system.step(x_t, tuple(u), design)
-    total += float(system.final_cost(x_t))
+    # J of the solution on the system itself (the model's rollout of its step and cost), not on
+    # the stacked matrices
+    start = np.asarray(system.start, dtype=np.float64).reshape(1, nx)
+    total = float(open_loop_costs(system, design, start, controls[None])[0])
     return {"cost": total, "controls": controls}
 
 
