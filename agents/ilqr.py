@@ -12,14 +12,14 @@ Each iteration linearizes ``f`` and takes second-order expansions of ``l`` and
 ``u_t = u_bar_t + alpha k_t + K_t (x_t - x_bar_t)`` on the nonlinear model.
 
 The parts: :mod:`.ilqr_settings` (:class:`ILQRSettings`), :mod:`.ilqr_problem` (the batch of
-problems and the solver's members), :mod:`.ilqr_backward` (the Riccati pass and the
-regularization schedule), :mod:`.ilqr_rollout` and :mod:`.ilqr_linesearch` (the forward passes
-and the line search), :mod:`.ilqr_solver` (the iteration over all members, pruning, the best
-start), :mod:`.ilqr_fused` with :mod:`pendular_envs.model.fused_c` (that iteration, the LQR and pumping starts
-included, as one compiled call: used wherever the compiled kernels are on, the derivatives forward
-mode and the cost Hessians constant or the state bounds' penalty; the same bits as the Python loop,
-which serves elsewhere); this module holds the planner: its planning API, the starts, derivatives
-and ``predict``.
+problems and the solver's members), :mod:`.ilqr_backward` (the Riccati pass and the regularization
+schedule), :mod:`.ilqr_linesearch` (the forward passes and the line search), :mod:`.ilqr_rollout` (a
+policy rolled out at another design), :mod:`.ilqr_solver` (the iteration over all members, pruning,
+the best start), :mod:`.ilqr_fused` with :mod:`pendular_envs.model.fused_c` (that iteration, the LQR
+and pumping starts included, as one compiled call: used wherever the compiled kernels are on, the
+derivatives forward mode and the cost Hessians constant or the state bounds' penalty; the same bits
+as the Python loop, which serves elsewhere); this module holds the planner: its planning API, the
+starts, derivatives and ``predict``.
 
 Where each part runs, and why (measured on this project's 2-core machines):
 

@@ -4,8 +4,9 @@ A forward pass of member ``m`` at step size ``alpha`` applies::
 
     u_t = clip(u_bar_t + alpha k_t + K_t (x_t - x_bar_t))
 
-on the nonlinear model.  Few rollouts run on Python floats (one generated loop per system,
-:mod:`.ilqr_rollout`), many run on NumPy arrays over all members and step sizes at once; both
+on the nonlinear model: in C where compiled kernels are on (:mod:`pendular_envs.model.rollout_c`,
+the whole backtracking in one call), else as the model's NumPy array rollouts over all members
+and step sizes at once (:func:`pendular_envs.model.rollouts.array_rollouts`, the reference).  Both
 evaluate the same operations in the same order, so they return the same bits, and batched and
 individual solves pick the same step sizes.
 """
@@ -13,8 +14,6 @@ individual solves pick the same step sizes.
 from __future__ import annotations
 
 import dataclasses
-import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -26,12 +25,7 @@ from pendular_envs.model.rollout_c import CompiledRollouts, Rollouts, compiled_r
 from pendular_envs.model.rollouts import Limits, array_rollouts, limit_rows
 
 from .ilqr_problem import Members, member_design, numpy_design
-from .ilqr_rollout import traced_rollout
 from .ilqr_settings import ILQRSettings
-
-#: ``run(alpha) -> (J, states, controls)`` (flat, step after step), or ``None`` where the
-#: rollout diverged
-FloatRun = Callable[[float], tuple[float, Any, Any] | None]
 
 
 @dataclass
@@ -52,10 +46,11 @@ class ForwardPass:
 
     #: the model's system (``nx``, ``nu``, and its generic functions where it cannot be traced)
     system: Any
-    #: its traced kernels on Python floats and on NumPy arrays (``None``: not traceable)
+    #: its traced kernels on Python floats (the C rollouts' source and hoist) and on NumPy arrays
+    #: (``None``: not traceable)
     math_kernels: Kernels | None
     numpy_kernels: Kernels | None
-    #: the planner's settings (``accept_ratio``, ``float_rollouts_max``)
+    #: the planner's settings (``accept_ratio``)
     settings: ILQRSettings
     #: the compiled rollouts and line search of the system (made on first use, and again when an
     #: optimized library has replaced a quick build, :func:`ckernels.swaps`; ``None``: the Python
@@ -65,7 +60,7 @@ class ForwardPass:
 
     def _compiled(self, members: Members) -> tuple[CompiledRollouts, np.ndarray] | None:
         """The compiled rollouts and the members' hoisted designs ``(m, len(carried))`` as floats
-        (the float kernels' hoist, as the Python-float rollouts use), or ``None``."""
+        (the float kernels' hoist), or ``None``."""
         if self._compiled_swaps != ckernels.swaps():
             self._compiled_swaps = ckernels.swaps()
             if self.math_kernels is not None:
@@ -116,42 +111,14 @@ class ForwardPass:
         out_states = np.zeros((n, horizon + 1, nx))
         out_controls = np.zeros((n, horizon, nu))
         accepted = np.zeros(n, dtype=bool)
-        flat_states, flat_controls = out_states.reshape(n, -1), out_controls.reshape(n, -1)  # views
         sub = members.subset(cand)
-        sub_limits = limit_rows(limits, cand)
 
-        def acceptable(j: np.ndarray, alpha: np.ndarray, new_cost: np.ndarray) -> np.ndarray:
-            exp_red = -(alpha * d1[j] + 0.5 * alpha * alpha * d2[j])
-            actual = cost[cand[j]] - new_cost
-            return np.isfinite(new_cost) & (actual > 0) & (actual >= s.accept_ratio * exp_red)
-
-        def backtrack(j: int, alphas: list[float]) -> None:
-            # sequential backtracking on floats (the arithmetic of acceptable(), on floats)
-            m = cand[j]
-            run = self.float_rollout(sub, j, states[m], controls[m], gains[m], sub_limits)
-            c0, d1j, d2j = float(cost[m]), float(d1[j]), float(d2[j])
-            for alpha in alphas:
-                r = run(alpha)
-                if r is None:
-                    continue
-                exp_red = -(alpha * d1j + 0.5 * alpha * alpha * d2j)
-                actual = c0 - r[0]
-                if actual > 0 and actual >= s.accept_ratio * exp_red:
-                    accepted[j] = True
-                    out_cost[j], flat_states[j], flat_controls[j] = r
-                    return
-
-        # few candidates: backtrack on floats (usually one rollout each); many: the full
-        # step for all of them as one NumPy rollout, then all other step sizes at once for
-        # those it did not suit (on floats again if they are few)
+        # the full step for every candidate as one NumPy rollout, then all other step sizes at
+        # once for those it did not suit; each candidate takes its first acceptable step size, as
+        # the C line search's sequential backtracking does (the same rollouts and test)
         pending = np.arange(n)
-        step_list = steps.tolist()
-        for start, stop in ((0, 1), (1, len(step_list))):
+        for start, stop in ((0, 1), (1, steps.size)):
             if pending.size == 0 or start >= stop:
-                break
-            if pending.size <= s.float_rollouts_max:
-                for j in pending.tolist():
-                    backtrack(j, step_list[start:])
                 break
             stage = steps[start:stop]
             rows_m = cand[pending]
@@ -159,7 +126,9 @@ class ForwardPass:
             r = self.rollouts(
                 sub.subset(pending), states[rows_m], controls[rows_m], gains[rows_m], alphas, limit_rows(limits, rows_m)
             )
-            ok = acceptable(pending[:, None], alphas, r.costs)
+            exp_red = -(alphas * d1[pending, None] + 0.5 * alphas * alphas * d2[pending, None])
+            actual = cost[rows_m, None] - r.costs
+            ok = np.isfinite(r.costs) & (actual > 0) & (actual >= s.accept_ratio * exp_red)
             has = ok.any(axis=1)
             first = np.argmax(ok, axis=1)
             rows = np.flatnonzero(has)
@@ -186,103 +155,11 @@ class ForwardPass:
         ``alphas (m, A)``, ``limits`` aligned with ``members``.  Returns ``costs (m, A)``, ``states (m, A, H+1, nx)``,
         ``controls (m, A, H, nu)``; a diverging rollout has cost ``inf``.
         """
-        n, n_alpha = alphas.shape
         compiled = self._compiled(members)
         if compiled is not None:
             assert members.x0 is not None
             return compiled[0].rollouts(members.x0, ubar, gains, xbar, compiled[1], limits, alphas)
-        if n * n_alpha <= self.settings.float_rollouts_max:
-            return self.rollouts_float(members, xbar, ubar, gains, alphas, limits)
         return self.rollouts_numpy(members, xbar, ubar, gains, alphas, limits)
-
-    def rollouts_float(
-        self,
-        members: Members,
-        xbar: np.ndarray,
-        ubar: np.ndarray,
-        gains: np.ndarray,
-        alphas: np.ndarray,
-        limits: Limits,
-    ) -> Rollouts:
-        """:meth:`rollouts` on Python floats, member by member."""
-        n, n_alpha = alphas.shape
-        horizon, nu = ubar.shape[1], ubar.shape[2]
-        nx = xbar.shape[-1]
-        costs = np.full((n, n_alpha), np.inf)
-        states = np.zeros((n, n_alpha, horizon + 1, nx))
-        controls = np.zeros((n, n_alpha, horizon, nu))
-        flat_states, flat_controls = states.reshape(n, n_alpha, -1), controls.reshape(n, n_alpha, -1)  # views
-        for i in range(n):
-            run = self.float_rollout(members, i, xbar[i], ubar[i], gains[i], limits)
-            for a in range(n_alpha):
-                r = run(float(alphas[i, a]))
-                if r is not None:
-                    costs[i, a], flat_states[i, a], flat_controls[i, a] = r
-        return Rollouts(costs=costs, states=states, controls=controls)
-
-    def float_rollout(
-        self, members: Members, i: int, xbar: np.ndarray, ubar: np.ndarray, gains: np.ndarray, limits: Limits
-    ) -> FloatRun:
-        """``run(alpha) -> (J, states, controls)`` (states and controls flat, step after step)
-        or ``None`` (diverged): member ``i``'s
-        closed-loop rollout on Python floats, ``u_t = (u_bar_t + alpha k_t) + sum_i
-        K_ti (x_ti - x_bar_ti)`` term by term in the order of the NumPy rollouts, so that
-        both give the same bits."""
-        nx = xbar.shape[-1]
-        key = (int(members.index[i]), "float rollout")
-        hit = members.per_row.get(key)
-        if hit is None or hit[0] is not self.system:
-            b = bind(self.system, self.math_kernels, member_design(members, i))
-            # the traced rollout: one straight-line loop; a system (or design) the kernels cannot
-            # trace rolls out on NumPy arrays through its generic functions
-            rollout = traced_rollout(b.kernels) if b.kernels is not None else None
-            hit = members.per_row[key] = (self.system, rollout, b.h)
-        _, rollout, h = hit
-        if rollout is None:
-            return self._array_run(h, members, i, xbar, ubar, gains, limits)
-        lo: Any = None
-        hi: Any = None
-        if limits is not None:
-            box = limits if limits[0].ndim == 1 else (limits[0][i], limits[1][i])
-            lo, hi = box[0].tolist(), box[1].tolist()
-        assert members.x0 is not None, "a rollout needs the members' start states"
-        x0 = tuple(members.x0[i].tolist())
-        k_rows = gains[..., :nx].tolist()
-        xb = xbar.tolist()
-        feedforward = gains[..., nx]
-
-        def run(alpha: float) -> tuple[float, list[Any], list[Any]] | None:
-            ff = (ubar + feedforward * alpha).tolist()
-            try:
-                total, xs, us = rollout(x0, ff, k_rows, xb, h, lo, hi)
-            except (OverflowError, ValueError, ZeroDivisionError):
-                return None
-            return (total, xs, us) if math.isfinite(total) else None
-
-        return run
-
-    def _array_run(
-        self,
-        design: Any,
-        members: Members,
-        i: int,
-        xbar: np.ndarray,
-        ubar: np.ndarray,
-        gains: np.ndarray,
-        limits: Limits,
-    ) -> FloatRun:
-        """:meth:`float_rollout`'s ``run`` on NumPy arrays (the model's array rollouts, one member),
-        for a system or design that the kernels cannot trace: the generic functions' operations."""
-        assert members.x0 is not None, "a rollout needs the members' start states"
-        args = (members.x0[i : i + 1], ubar[None], gains[None], xbar[None])
-
-        def run(alpha: float) -> tuple[float, Any, Any] | None:
-            r = array_rollouts(self.system, None, design, *args, np.array([[alpha]]), limits)
-            if not math.isfinite(r.costs[0, 0]):
-                return None
-            return float(r.costs[0, 0]), r.states[0, 0].reshape(-1), r.controls[0, 0].reshape(-1)
-
-        return run
 
     def rollouts_numpy(
         self,
@@ -301,4 +178,4 @@ class ForwardPass:
         return array_rollouts(self.system, self.numpy_kernels, design, members.x0, ubar, gains, xbar, alphas, limits)
 
 
-__all__ = ["FloatRun", "ForwardPass", "LineSearch", "Limits"]
+__all__ = ["ForwardPass", "LineSearch", "Limits"]

@@ -69,8 +69,6 @@ class ILQRSettings:
     prune_starts: bool = True
     prune_catch_up: float = 5.0
     prune_margin: float = 0.02
-    #: forward passes run on Python floats up to this many rollouts per stage, on NumPy above
-    float_rollouts_max: int = 32
     #: derivatives by ``"forward"``-mode AD through the system's traced kernels (NumPy), or by
     #: ``"autograd"`` (torch reverse mode through the generic functions); both give the same
     #: derivatives to rounding, forward mode is faster at these sizes
@@ -91,7 +89,6 @@ def check_settings(s: ILQRSettings) -> ILQRSettings:
 
     positive_int("max_iterations", s.max_iterations)
     positive_int("mpc_iterations", s.mpc_iterations)
-    positive_int("float_rollouts_max", s.float_rollouts_max)
     positive("tolerance", s.tolerance)
     scales = s.init_scale if isinstance(s.init_scale, (tuple, list)) else (s.init_scale,)
     if not scales:

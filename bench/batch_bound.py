@@ -54,29 +54,18 @@ class Counter:
         self.iterations = 0
         self.rollouts = 0
         forward = agent._forward()
-        derivatives, rollouts, float_rollout = agent._derivatives, forward.rollouts, forward.float_rollout
+        derivatives, rollouts = agent._derivatives, forward.rollouts
 
         def count_derivatives(states: np.ndarray, *a: Any) -> Any:
             self.iterations += states.shape[0]
             return derivatives(states, *a)
 
         def count_rollouts(members: Any, xbar: Any, ubar: Any, gains: Any, alphas: np.ndarray, limits: Any) -> Any:
-            if alphas.size > agent.settings.float_rollouts_max:  # else counted in float_rollout
-                self.rollouts += alphas.size
+            self.rollouts += alphas.size
             return rollouts(members, xbar, ubar, gains, alphas, limits)
-
-        def count_float(*a: Any) -> Any:
-            run = float_rollout(*a)
-
-            def counted(alpha: float) -> Any:
-                self.rollouts += 1
-                return run(alpha)
-
-            return counted
 
         agent._derivatives = count_derivatives  # type: ignore[method-assign]
         forward.rollouts = count_rollouts  # type: ignore[method-assign]
-        forward.float_rollout = count_float  # type: ignore[method-assign]
 
 
 def members_of(agent: ILQR, design: dict[str, np.ndarray], rows: np.ndarray, horizon: int) -> Members:
@@ -88,7 +77,7 @@ def width_costs(
     agent: ILQR, mem: Members, states: np.ndarray, controls: np.ndarray, reps: int, iterations: bool
 ) -> tuple:
     """Seconds per member at this width: derivatives + backward pass (if ``iterations``), NumPy
-    rollout, float rollout (at small widths)."""
+    rollout."""
     system = agent.system
     w = states.shape[0]
     idx = np.arange(w)
@@ -109,8 +98,7 @@ def width_costs(
     t_iteration = time_calls(iteration, reps).median / w if iterations else None
     forward = agent._forward()
     t_numpy = time_calls(functools.partial(forward.rollouts_numpy, *args), reps).median / w
-    t_float = time_calls(functools.partial(forward.rollouts_float, *args), reps).median / w if w <= 8 else None
-    return t_iteration, t_numpy, t_float
+    return t_iteration, t_numpy
 
 
 def per_member_costs(
@@ -119,16 +107,14 @@ def per_member_costs(
     """:func:`width_costs` at each width (iterations up to ``width``), members at the batch's solutions."""
     states_all, controls_all = np.asarray(plans.states), np.asarray(plans.controls)
     n_designs, horizon = controls_all.shape[0], controls_all.shape[1]
-    out: dict[str, dict[int, float]] = {"iteration": {}, "rollout_numpy": {}, "rollout_float": {}}
+    out: dict[str, dict[int, float]] = {"iteration": {}, "rollout_numpy": {}}
     for w in widths:
         rows = np.arange(w) % n_designs
         mem = members_of(agent, design, rows, horizon)
-        t_iteration, t_numpy, t_float = width_costs(agent, mem, states_all[rows], controls_all[rows], reps, w <= width)
+        t_iteration, t_numpy = width_costs(agent, mem, states_all[rows], controls_all[rows], reps, w <= width)
         if t_iteration is not None:
             out["iteration"][w] = t_iteration
         out["rollout_numpy"][w] = t_numpy
-        if t_float is not None:
-            out["rollout_float"][w] = t_float
     return out
 
 
@@ -138,13 +124,13 @@ def lower_bound(counter: Counter, cost: dict, width: int, n_steps: int) -> tuple
     Per member-iteration: one derivative evaluation and backward pass at the cheapest
     per-member cost of any width up to the whole batch (``width``), and rollouts either
     (a) the ``r`` that the separate solves needed on average, each at the cheapest cost of
-    any width up to ``width`` or on floats, or (b) ``s >= 2`` step sizes tried at once for
+    any width up to ``width``, or (b) ``s >= 2`` step sizes tried at once for
     every member, ``s`` rollouts at the cost of width ``s * width``; whichever is cheaper
     (more step sizes needed than tried are not charged).
     """
     r = counter.rollouts / counter.iterations
     it = min(v for w, v in cost["iteration"].items() if w <= width)
-    one = min(min(cost["rollout_float"].values()), min(v for w, v in cost["rollout_numpy"].items() if w <= width))
+    one = min(v for w, v in cost["rollout_numpy"].items() if w <= width)
     spec = min(s * cost["rollout_numpy"][s * width] for s in range(2, n_steps + 1))
     roll = min(r * one, spec)
     return counter.iterations * (it + roll), {"iteration": it, "rollouts": roll, "rollouts_per_iteration": r}
@@ -192,7 +178,6 @@ def main() -> None:
             "member_rollouts": counter.rollouts,
             "per_member_iteration_s": {str(w): v for w, v in cost["iteration"].items()},
             "per_member_rollout_numpy_s": {str(w): v for w, v in cost["rollout_numpy"].items()},
-            "per_member_rollout_float_s": {str(w): v for w, v in cost["rollout_float"].items()},
             "separate_s": t_separate,
             "batched_s": t_batch,
             "batched_lower_bound_s": lower,
@@ -203,12 +188,12 @@ def main() -> None:
         rows.append(row)
         print(f"## {label}: {n_designs} designs x {n_starts} starts")
         print(f"  work of the separate solves: {counter.iterations} member-iterations, {counter.rollouts} rollouts")
-        print("  width   iteration/member   NumPy rollout/member   float rollout/member")
+        print("  width   iteration/member   NumPy rollout/member")
         for w in widths:
-            it, fl = cost["iteration"].get(w), cost["rollout_float"].get(w)
+            it = cost["iteration"].get(w)
             print(
                 f"  {w:5d}   {'' if it is None else f'{1e6 * it:11.1f} us':>14s}   "
-                f"{1e6 * cost['rollout_numpy'][w]:15.1f} us   {'' if fl is None else f'{1e6 * fl:15.1f} us'}"
+                f"{1e6 * cost['rollout_numpy'][w]:15.1f} us"
             )
         print(
             f"  separate {1e3 * t_separate:.0f} ms; batched: measured {1e3 * t_batch:.0f} ms "

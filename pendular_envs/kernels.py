@@ -17,10 +17,10 @@ inputs, and prints Python source for them:
 * ``step_cost_jvp`` and ``final_jvp``: the same with forward-mode derivatives
   (every traced operation followed by its chain-rule tangent, all input
   directions at once on a leading axis), compiled on first use;
-* templates: a caller's own function built around the traced step (a whole
-  loop in one function, such as the iLQR's closed-loop rollout on floats in
-  :mod:`pendular.agents.ilqr_rollout`), from the pieces in :class:`StepCode`
-  (:meth:`Kernels.template`);
+* libraries: a caller's own C source built around the traced step (a whole
+  loop in one function, such as the closed-loop rollouts of
+  :mod:`pendular_envs.model.rollout_c`), from the pieces in :class:`StepCode`
+  (:meth:`Kernels.library`);
 * state functions: a caller's own function of the state and the design (the robot's
   mechanical energy, for :mod:`pendular.agents.pumping`), traced the same way
   (:meth:`Kernels.state_function`).
@@ -35,7 +35,7 @@ The layer, one concept per module: :mod:`~pendular_envs.tape` records the trace 
 (one operation each) of the intermediate form :mod:`~pendular_envs.ir` (expressions and
 straight-line statements); :mod:`~pendular_envs.tangents` adds the forward-mode derivatives'
 statements; one printer per target prints the same nodes, :mod:`~pendular_envs.pyprint` as Python
-(here, and the Python templates) and :mod:`~pendular_envs.cprint` as C (the C templates through
+(here) and :mod:`~pendular_envs.cprint` as C (the C templates through
 :mod:`~pendular_envs.ckernels`); :mod:`~pendular_envs.cost_hessians` reads the costs' nodes for
 constant Hessians.  No printer reads generated text: dependency walks
 (:func:`~pendular_envs.ir.statements_for`, :meth:`~pendular_envs.tape.Tape.needed`) and the
@@ -126,8 +126,8 @@ def _warn_untraceable(what: str, reason: str) -> None:
 
 @dataclass(frozen=True)
 class StepCode:
-    """One system's traced step and costs in the intermediate form, for :meth:`Kernels.template`
-    and the C templates.
+    """One system's traced step and costs in the intermediate form, for the C templates
+    (:meth:`Kernels.library`).
 
     A template is a function whose source a caller writes around these pieces (a whole loop over
     time steps, say), so that the loop pays no call per step.  The statements are straight-line
@@ -217,16 +217,6 @@ class Kernels:
         if "step_cost_jvp_design" not in self._ns:
             exec(self._traced.code("jvp_design"), self._ns)  # noqa: S102 - our own generated source
         fn: Callable[..., tuple[Any, Any, Any, Any]] = self._ns["step_cost_jvp_design"]
-        return fn
-
-    def template(self, name: str, make_source: Callable[[StepCode], str]) -> Callable[..., Any]:
-        """The function ``name`` that ``make_source(step_code)`` defines around this system's
-        traced step (see :class:`StepCode`), compiled once per system and template and run
-        in this kernel's namespace (``sin``/``cos`` of its backend)."""
-        fn = self._ns.get(name)
-        if fn is None:
-            exec(self._traced.template_code(name, make_source), self._ns)  # noqa: S102 - generated source
-            fn = self._ns[name]
         return fn
 
     def library(self, name: str, make_source: Callable[[StepCode], str]) -> Any:
@@ -322,13 +312,6 @@ class _Traced:
         self.sources = {"values": values, "jvp": jvp}
         self.step_code = step_code
         self._codes: dict[str, Any] = {}
-
-    def template_code(self, name: str, make_source: Callable[[StepCode], str]) -> Any:
-        key = f"template:{name}"
-        if key not in self._codes:
-            self.sources[key] = make_source(self.step_code)
-            self._codes[key] = compile(self.sources[key], f"<pendular kernels: {self.name} {name}>", "exec")
-        return self._codes[key]
 
     def library(self, name: str, make_source: Callable[[StepCode], str]) -> Any:
         from . import ckernels

@@ -47,7 +47,7 @@ def _members_and_trajectories(agent, fields, n, horizon, seed):
 
 @pytest.mark.parametrize("limited", [False, True])
 @pytest.mark.parametrize("env_id, kwargs, fields", PROBLEMS)
-def test_c_rollouts_equal_the_python_float_rollouts_bit_for_bit(env_id, kwargs, fields, limited):
+def test_c_rollouts_equal_the_numpy_rollouts_bit_for_bit(env_id, kwargs, fields, limited):
     agent = ILQR(gym.make(env_id, **kwargs))
     nu, horizon, n = agent.system.nu, 20, 4
     limits = (np.full(nu, -3.0), np.full(nu, 2.5)) if limited else None
@@ -56,7 +56,7 @@ def test_c_rollouts_equal_the_python_float_rollouts_bit_for_bit(env_id, kwargs, 
     forward = agent._forward()
     c = forward.rollouts(members, xbar, ubar, gains, alphas, limits)
     assert forward.compiled is not None  # the C path ran
-    py = forward.rollouts_float(members, xbar, ubar, gains, alphas, limits)
+    py = forward.rollouts_numpy(members, xbar, ubar, gains, alphas, limits)
     assert np.isfinite(py.costs).all()
     np.testing.assert_array_equal(c.costs, py.costs)
     np.testing.assert_array_equal(c.states, py.states)
@@ -66,9 +66,9 @@ def test_c_rollouts_equal_the_python_float_rollouts_bit_for_bit(env_id, kwargs, 
 
 
 @pytest.mark.parametrize("env_id, kwargs, fields", PROBLEMS)
-def test_float_rollouts_without_traced_kernels_run_on_arrays_with_the_same_bits(env_id, kwargs, fields):
-    # a system or design the kernels cannot trace: the forward pass's per-member runs go through
-    # the model's NumPy array rollouts over the generic functions, the traced float loop's bits
+def test_numpy_rollouts_without_traced_kernels_give_the_same_bits(env_id, kwargs, fields):
+    # a system or design the kernels cannot trace: the model's NumPy array rollouts run over the
+    # generic functions, with the traced kernels' bits
     import dataclasses
 
     agent = ILQR(gym.make(env_id, **kwargs))
@@ -77,26 +77,26 @@ def test_float_rollouts_without_traced_kernels_run_on_arrays_with_the_same_bits(
     alphas = np.broadcast_to(np.array([1.0, 0.25]), (n, 2))
     limits = (np.full(nu, -3.0), np.full(nu, 2.5))
     forward = agent._forward()
-    traced = forward.rollouts_float(members, xbar, ubar, gains, alphas, limits)
+    traced = forward.rollouts_numpy(members, xbar, ubar, gains, alphas, limits)
     untraced = dataclasses.replace(forward, math_kernels=None, numpy_kernels=None)
     members = _members_and_trajectories(agent, fields, n, horizon, seed=6)[0]  # no cached per-member runs
-    generic = untraced.rollouts_float(members, xbar, ubar, gains, alphas, limits)
+    generic = untraced.rollouts_numpy(members, xbar, ubar, gains, alphas, limits)
     assert np.isfinite(traced.costs).all() and (traced.controls == 2.5).any()
     np.testing.assert_array_equal(generic.costs, traced.costs)
     np.testing.assert_array_equal(generic.states, traced.states)
     np.testing.assert_array_equal(generic.controls, traced.controls)
 
 
-def test_c_rollout_diverges_where_the_python_one_raises():
-    # a zero pendulum mass divides by zero in the step: Python raises ZeroDivisionError, the C
-    # rollout sees the division-by-zero flag; both report a diverged rollout (cost inf)
+def test_c_rollout_diverges_where_the_numpy_one_does():
+    # a zero pendulum mass divides by zero in the step: NumPy gives inf/nan, the C rollout sees
+    # the division-by-zero flag; both report a diverged rollout (cost inf)
     agent = ILQR(gym.make("pendular/Pendulum-v0", horizon=5))
     members, xbar, ubar, gains = _members_and_trajectories(agent, ("m", "l"), 2, 5, seed=1)
     members.fields["m"][1] = 0.0
     alphas = np.ones((2, 1))
     forward = agent._forward()
     c = forward.rollouts(members, xbar, ubar, gains, alphas, None)
-    py = forward.rollouts_float(members, xbar, ubar, gains, alphas, None)
+    py = forward.rollouts_numpy(members, xbar, ubar, gains, alphas, None)
     assert forward.compiled is not None
     assert math.isfinite(c.costs[0, 0]) and c.costs[0, 0] == py.costs[0, 0]
     assert c.costs[1, 0] == py.costs[1, 0] == math.inf
@@ -346,7 +346,7 @@ def test_large_sources_compile_at_O1_with_the_same_bits(tmp_path, monkeypatch):
 
     monkeypatch.setattr(ckernels.subprocess, "run", spy)
     env_id, kwargs, fields = PROBLEMS[1]  # the acrobot, its design varied per member
-    test_c_rollouts_equal_the_python_float_rollouts_bit_for_bit(env_id, kwargs, fields, True)
+    test_c_rollouts_equal_the_numpy_rollouts_bit_for_bit(env_id, kwargs, fields, True)
     test_c_linearization_equals_the_numpy_forward_mode(env_id, kwargs, fields)
     assert len(commands) >= 2
     assert all("-O1" in cmd and "-O3" not in cmd for cmd in commands)

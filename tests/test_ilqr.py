@@ -311,14 +311,51 @@ def _libm_matches_numpy() -> bool:
     )
 
 
+def _float_rollouts(forward, members, xbar, ubar, gains, alphas, limits):
+    """The closed-loop rollouts on Python floats, member by member and step by step (the oracle)."""
+    from pendular.agents.ilqr_problem import member_design
+
+    from pendular_envs.kernels import bind
+
+    n, n_alpha = alphas.shape
+    horizon, nu = ubar.shape[1:]
+    nx = xbar.shape[-1]
+    costs = np.full((n, n_alpha), np.inf)
+    states = np.zeros((n, n_alpha, horizon + 1, nx))
+    controls = np.zeros((n, n_alpha, horizon, nu))
+    for i in range(n):
+        b = bind(forward.system, forward.math_kernels, member_design(members, i))
+        for a in range(n_alpha):
+            ff = (ubar[i] + gains[i, ..., nx] * alphas[i, a]).tolist()
+            x = tuple(members.x0[i].tolist())
+            total, xs, us = 0.0, [x], []
+            for t in range(horizon):
+                u = []
+                for j in range(nu):
+                    v = ff[t][j]
+                    for k in range(nx):
+                        v = v + float(gains[i, t, j, k]) * (x[k] - float(xbar[i, t, k]))
+                    if limits is not None:
+                        v = min(max(v, float(limits[0][j])), float(limits[1][j]))
+                    u.append(v)
+                x, cost_t = b.step_cost(x, tuple(u), b.h)
+                total += cost_t
+                xs.append(x)
+                us.append(u)
+            total += b.final(x)
+            costs[i, a], states[i, a], controls[i, a] = total, xs, us
+    return SimpleNamespace(costs=costs, states=states, controls=controls)
+
+
 @pytest.mark.parametrize("limits", [None, (np.array([-3.0]), np.array([2.5]))])
 @pytest.mark.parametrize(
     "env_id, kwargs, fields",
     [("pendular/Pendulum-v0", {"horizon": 20}, ("m", "l")), ("pendular/Acrobot-v0", {"horizon": 20}, ("l1", "l2"))],
 )
 def test_float_and_numpy_rollouts_agree_bit_for_bit(env_id, kwargs, fields, limits):
-    # the line search runs on Python floats for a few members and on NumPy arrays for many:
-    # the two must give the same bits (closed-loop law, clipping, integration and cost)
+    # the model's NumPy array rollouts (the line search without a compiler) against a loop on
+    # Python floats written here, one traced float step per time step: the same operations in the
+    # same order give the same bits (closed-loop law, clipping, integration and cost)
     if not _libm_matches_numpy():
         pytest.skip("NumPy's sin/cos differ from the C library's on this platform: equal to rounding only")
     env = gym.make(env_id, **kwargs)
@@ -336,7 +373,7 @@ def test_float_and_numpy_rollouts_agree_bit_for_bit(env_id, kwargs, fields, limi
     gains = rng.normal(0, 0.3, (n, horizon, nu, nx + 1))
     alphas = np.broadcast_to(np.array([1.0, 0.5, 0.125]), (n, 3))
     forward = agent._forward()
-    a = forward.rollouts_float(members, xbar, ubar, gains, alphas, limits)
+    a = _float_rollouts(forward, members, xbar, ubar, gains, alphas, limits)
     b = forward.rollouts_numpy(members, xbar, ubar, gains, alphas, limits)
     assert np.isfinite(a.costs).all()
     np.testing.assert_array_equal(a.costs, b.costs)

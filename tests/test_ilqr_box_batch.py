@@ -1,6 +1,6 @@
 """A box per problem in one batched iLQR solve (``plan(control_limits=(lo (B, nu), hi (B, nu)))``):
 every problem's result is its own solve's, to the bit, on the compiled whole-solve, the Python
-loop over the compiled kernels and the Python loop over the Python rollouts (floats and NumPy)."""
+loop over the compiled kernels and the Python loop over the model's NumPy array rollouts."""
 
 from __future__ import annotations
 
@@ -23,19 +23,17 @@ CASES = [
 
 
 def _planner(env: gym.Env, path: str, **settings: object) -> ILQR:
-    if path == "numpy rollouts":  # every batch of rollouts as one NumPy loop
-        settings = {**settings, "float_rollouts_max": 1}
     planner = ILQR(env, **settings)
     if path != "fused":
         planner._fused = lambda: None  # type: ignore[method-assign]
-    if path in ("python rollouts", "numpy rollouts"):
+    if path == "numpy rollouts":  # the compiled rollouts off: every rollout as one NumPy loop
         forward = planner._forward()
-        forward._compiled_checked, forward.compiled = True, None
+        forward._compiled_swaps, forward.compiled = ckernels.swaps(), None
     return planner
 
 
 def _paths() -> list[str]:
-    python = ["python rollouts", "numpy rollouts"]
+    python = ["numpy rollouts"]
     return ["fused", "loop", *python] if ckernels.backend() == "c" else python
 
 

@@ -6,8 +6,9 @@ The rollout of member ``m`` at step size ``alpha``, for ``t < H``::
     x_{t+1}, l_t = step_cost(x_t, u_t)
 
 around the system's traced step (:class:`pendular_envs.kernels.StepCode`), with the same
-operations in the same order as the Python reference rollouts of :mod:`pendular.agents.ilqr_rollout`
-(the same bits).  The line search runs every candidate's backtracking in one call.
+operations in the same order as the NumPy reference rollouts
+(:func:`pendular_envs.model.rollouts.array_rollouts`: the same bits).  The line search runs every
+candidate's backtracking in one call.
 """
 
 from __future__ import annotations
@@ -50,19 +51,19 @@ class Rollouts:
 
 
 def rollout_c_source(code: StepCode, open_loop: bool = False) -> str:
-    """C source of the closed-loop rollout (:func:`pendular.agents.ilqr_rollout.rollout_source`,
+    """C source of the closed-loop rollout (:func:`pendular_envs.model.rollouts.array_rollouts`,
     operation for operation: the same bits) and of a whole backtracking line search, batched over
     members and step sizes.
 
     Arrays are C-contiguous float64, member-major: ``start (m, nx)``, ``ubar (m, H, nu)``,
     ``gains (m, H, nu, nx+1)`` (``[K | k]``), ``xbar (m, H+1, nx)``, ``h (m, len(carried))`` (the
     hoisted design of each member), ``lo``/``hi`` ``(m, nu)`` (each member's box) or ``NULL``.  A rollout diverged where
-    Python would raise (a division by zero, ``sin`` of an infinity: the C library's division-by-zero
+    the arithmetic fails (a division by zero, ``sin`` of an infinity: the C library's division-by-zero
     and invalid flags) or its cost is not finite.
 
     * ``rollouts(m, A, H, start, ubar, gains, xbar, h, lo, hi, alphas (m, A), costs (m, A),
       states (m, A, H+1, nx), controls (m, A, H, nu))``: ``costs`` ``inf`` and zero states and
-      controls where diverged (as :meth:`pendular.agents.ilqr_linesearch.ForwardPass.rollouts_float`);
+      controls where diverged;
     * ``line_search(n, rows (n,) int64, H, start, ubar, gains, xbar, h, lo, hi, A, steps (A,),
       cost (m,), d1 (n,), d2 (n,), accept_ratio, accepted (n,) int8, out_cost (n,),
       out_states (n, H+1, nx), out_controls (n, H, nu))``: for member ``rows[j]`` the first step
@@ -138,7 +139,7 @@ def rollout_c_source(code: StepCode, open_loop: bool = False) -> str:
         f"        if (!rollout_one(H, start + i * {nx}, ubar + (long)i * H * {nu}, gains + (long)i * H * {nu * a},"
         f" xbar + (long)i * (H + 1) * {nx}, h + i * {nh}, lo ? lo + i * {nu} : NULL, hi ? hi + i * {nu} : NULL,"
         " alphas[i * A + a], xs, us, c)) {",
-        "            *c = INFINITY;  /* as the Python rollouts: no trajectory, zeros */",
+        "            *c = INFINITY;  /* diverged: no trajectory, zeros */",
         f"            memset(xs, 0, sizeof(double) * (H + 1) * {nx}); memset(us, 0, sizeof(double) * H * {nu});",
         "        }",
         "    }",
