@@ -19,9 +19,10 @@ body tree's kinematics traced once like the step (:meth:`pendular_envs.kernels.K
 design-only terms hoisted; the same bits, 1.6 instead of 49 us per pendulum call on floats, 6.5
 instead of 45 us for the acrobot).  The rollout runs in C
 (:func:`pendular_envs.model.pump_c.pump_c_source`: the traced step and energy in one loop, every
-problem in one call) where compiled kernels are on, else on Python floats with the traced
-kernels, problem by problem: the same bits on both paths.  A robot whose energy cannot be
-traced keeps the generic kinematics.
+problem in one call) where compiled kernels are on, else as the model's NumPy reference rollout
+(:func:`pendular_envs.model.rollouts.array_rollouts` with this law as its control law, every
+problem at once): the same bits on both paths.  A robot whose energy cannot be traced keeps the
+generic kinematics.
 The initial kick's sign picks the
 direction of the first swing; both signs are separate starts.  Where the push is far above the
 robot's gravity torque (a light, short pendulum against 50 N m) the kick alone overshoots the
@@ -30,19 +31,19 @@ target energy and the law does not settle; the start is still a swing for the iL
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
-from pendular_envs.kernels import bind, kernels
+from pendular_envs.kernels import DesignValues, kernels
 from pendular_envs.model.pump_c import energy_function, pump_c_source, pump_pieces
+from pendular_envs.model.rollouts import array_rollouts
 
 #: steps of the initial full push that picks the swing direction
 KICK_STEPS = 3
 #: the push is full until the energy is within 1 / GAIN of its initial deficit from the target,
-#: proportional to the deficit inside that band (a saturation: plain arithmetic, so the float
-#: and the array rollouts give the same bits, and batched solves equal individual ones)
+#: proportional to the deficit inside that band (a saturation: plain arithmetic, so the C
+#: and the NumPy rollouts give the same bits, and batched solves equal individual ones)
 GAIN = 5.0
 #: the energy (the costly part: the body tree's kinematics) is evaluated every this many steps
 #: and the push's size held in between; its direction follows the joint velocity every step
@@ -69,8 +70,8 @@ def pumping_controls(
     ``limit (nu,)``: the push ``L`` of each control (positive), or ``(B, nu)`` one per problem (the
     problems of each push rolled out together); ``direction``: the sign of the initial kick.  Every
     problem in one C call (:func:`pendular_envs.model.pump_c.pump_c_source`) where compiled kernels
-    are on, else problem by problem on Python floats (the reference: the C is its operations in its
-    order, the same bits).  A rollout that leaves the finite numbers keeps zero controls from there on.
+    are on, else as the model's NumPy reference rollout (the C is its operations in its order, the
+    same bits).  A rollout that leaves the finite numbers keeps zero controls from there on.
     """
     if np.ndim(limit) == 2:
         out = np.zeros((x0.shape[0], horizon, np.shape(limit)[1]))
@@ -82,41 +83,53 @@ def pumping_controls(
     compiled = _pump_c(system, x0, designs, push, direction, horizon)
     if compiled is not None:
         return compiled
-    return np.stack([_pump_floats(system, x0[b], d, push, direction, horizon) for b, d in enumerate(designs)])
+    return _pump_arrays(system, np.asarray(x0, dtype=np.float64), designs, push, direction, horizon)
 
 
-def _pump_floats(system: Any, x0: np.ndarray, design: Any, push: np.ndarray, direction: float, horizon: int) -> Any:
+def _pump_arrays(
+    system: Any, x0: np.ndarray, designs: list[Any], push: np.ndarray, direction: float, horizon: int
+) -> np.ndarray:
+    """The law's rollout of every problem as the model's NumPy reference rollout
+    (:func:`pendular_envs.model.rollouts.array_rollouts` with the law as its control law), the
+    traced NumPy step and energy where they exist (the generic functions elsewhere: the same
+    bits); a problem's controls are zero from the first step whose next state is not finite."""
     robot = system.robot
-    nq = x0.shape[-1] // 2
+    n, nx = x0.shape
+    nq = nx // 2
     joints = [nq + c.joint for c in robot.controls]
     pushes = [float(p) for p in push]
-    out = np.zeros((horizon, len(joints)))
-    x = tuple(float(v) for v in x0)
-    energy = energy_function(system, "math", design)
-    e_target = float(energy(tuple(float(v) for v in system.target)))
-    scale = max(abs(e_target - float(energy(x))), 1e-9)
-    bound = bind(system, kernels(system, "math"), design)
-    for t in range(horizon):
+    names = [f for f in robot.design_cls.names() if all(hasattr(d, f) for d in designs)]
+    design = DesignValues({f: np.array([float(getattr(d, f)) for d in designs]).reshape(n, 1) for f in names})
+    energy = energy_function(system, "numpy", design)
+    with np.errstate(all="ignore"):
+        e_target = energy(tuple(np.full((n, 1), float(v)) for v in system.target))
+        start = tuple(x0[:, i : i + 1].astype(np.float64) for i in range(nx))
+        scale = np.maximum(np.abs(e_target - energy(start)), 1e-9)
+    drive: Any = None
+
+    def law(t: int, x: tuple[Any, ...]) -> tuple[Any, ...]:
+        nonlocal drive
         if t < KICK_STEPS:
-            u = tuple(direction * p for p in pushes)
-        else:
-            if (t - KICK_STEPS) % ENERGY_STRIDE == 0:
-                e = float(energy(x))
-                drive = min(max(GAIN * (e_target - e) / scale, -1.0), 1.0)
-            u = tuple(p * drive * _sign(x[j]) for p, j in zip(pushes, joints))
-        try:
-            xn = tuple(bound.step(x, u, bound.h))
-        except (OverflowError, ValueError, ZeroDivisionError):
-            break
-        if not all(math.isfinite(v) for v in xn):
-            break
-        out[t] = u
-        x = xn
-    return out
+            return tuple(np.full((n, 1), direction * p) for p in pushes)
+        if (t - KICK_STEPS) % ENERGY_STRIDE == 0:
+            drive = np.clip(GAIN * (e_target - energy(x)) / scale, -1.0, 1.0)
+        return tuple(p * drive * np.sign(x[j]) for p, j in zip(pushes, joints))
+
+    r = array_rollouts(
+        system,
+        kernels(system, "numpy"),
+        design,
+        np.asarray(x0, dtype=np.float64),
+        np.zeros((n, horizon, len(joints))),
+        law=law,
+    )
+    states, controls = r.states[:, 0], r.controls[:, 0]
+    valid = np.logical_and.accumulate(np.isfinite(states[:, 1:]).all(axis=-1), axis=1)
+    return np.where(valid[..., None], controls, 0.0)
 
 
 def _pump_c(system: Any, x0: np.ndarray, designs: list[Any], push: np.ndarray, direction: float, horizon: int) -> Any:
-    """:func:`_pump_floats` of every problem in one C call, or ``None`` where compiled kernels
+    """:func:`_pump_arrays` of every problem in one C call, or ``None`` where compiled kernels
     are off or failed, or the step or the energy cannot be traced for these designs."""
     import ctypes
 
@@ -153,10 +166,6 @@ def _pump_c(system: Any, x0: np.ndarray, designs: list[Any], push: np.ndarray, d
     p_x0, p_h, p_he, p_target, p_push, p_out = ckernels.pointers(arrays, keep)
     fn_c(len(designs), horizon, p_x0, p_h, p_he, p_target, p_push, direction, KICK_STEPS, ENERGY_STRIDE, GAIN, p_out)
     return out
-
-
-def _sign(v: float) -> float:
-    return 1.0 if v > 0 else -1.0 if v < 0 else 0.0
 
 
 __all__ = ["ENERGY_STRIDE", "GAIN", "KICK_STEPS", "pumping_controls", "supports_pumping"]

@@ -16,6 +16,7 @@ closed loop with zero gains and step size (``u + 0 (x - x_bar)`` is ``u``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -64,6 +65,7 @@ def array_rollouts(
     alphas: np.ndarray | None = None,
     limits: Limits = None,
     trajectories: bool = True,
+    law: Callable[[int, tuple[Any, ...]], tuple[Any, ...]] | None = None,
 ) -> Rollouts:
     """The rollouts (module docstring) as one NumPy loop over all members and step sizes.
 
@@ -72,7 +74,10 @@ def array_rollouts(
     one per member (:data:`Limits`); ``design``: an object
     with the design's fields as floats or arrays broadcastable to ``(n, 1)``.  Returns ``costs
     (n, A)`` and, with ``trajectories``, ``states (n, A, H+1, nx)`` and ``controls (n, A, H, nu)``
-    (else empty arrays); a rollout that leaves the finite numbers costs ``inf``.
+    (else empty arrays); a rollout that leaves the finite numbers costs ``inf``.  With ``law``,
+    the controls are ``u_t = law(t, x_t)`` (components, each ``(n, A)`` or broadcastable) instead of
+    the feedback law on ``ubar`` (whose shape then only gives ``H`` and ``nu``): a state-feedback
+    law of the caller's own, such as :mod:`pendular.agents.pumping`'s.
     """
     n, horizon, nu = ubar.shape
     nx = start.shape[-1]
@@ -100,6 +105,14 @@ def array_rollouts(
     total: Any = np.zeros((n, n_alpha))
     with np.errstate(all="ignore"):
         for t in range(horizon):
+            if law is not None:
+                u = law(t, x)
+                x, cost_t = step_cost(x, u, h)
+                total = total + cost_t
+                if trajectories:
+                    xs.append(x)
+                    us.append(u)
+                continue
             if closed:
                 dx = [x[i] - xb[i][t] for i in range(nx)]
             u_list = []
