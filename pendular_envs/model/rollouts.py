@@ -135,7 +135,7 @@ def array_rollouts(
         total = total + final(x)
         if not trajectories:
             costs = np.where(np.isfinite(total), total, np.inf)
-            return Rollouts(costs=np.broadcast_to(costs, (n, n_alpha)), states=np.empty(0), controls=np.empty(0))
+            return Rollouts(costs=np.broadcast_to(costs, (n, n_alpha)).copy(), states=np.empty(0), controls=np.empty(0))
         # (H+1, nx, n, A) -> (n, A, H+1, nx); a component that did not depend on the
         # inputs may be a smaller (broadcastable) array
         states = _stack_steps(xs, (n, n_alpha)).transpose(2, 3, 0, 1)
