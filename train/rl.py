@@ -39,7 +39,6 @@ import functools
 import importlib.util
 import json
 import math
-import re
 import sys
 import time
 from collections.abc import Sequence
@@ -54,7 +53,8 @@ from pendular.agents.evaluation import EpisodeRecorder, EvaluationResult, evalua
 import pendular_envs
 
 from .configargs import check_field_types
-from .jsonio import json_default, strict_dumps, write_atomic
+from .jsonio import strict_dumps, write_atomic
+from .rl_resume import RESUME_FILE, check_resumed_config, read_resume_point, save_resume_point
 from .rl_wrappers import WrapperConfig, design_space, start_generator, wrap
 from .rundirs import prepare_dir
 from .zoo import SCHEDULES, ZOO_ALGOS, linear_schedule, zoo_entry
@@ -408,34 +408,6 @@ def _set_logger(model: Any, folder: Path) -> None:
     model.set_logger(configure(str(folder), formats))
 
 
-#: the latest resume point of a run: ``{"steps", "model", "replay_buffer", "curve", "best", "time_s", "config"}``
-RESUME_FILE = "checkpoints/resume.json"
-
-
-def _save_resume_point(
-    model: Any, run_dir: Path, curve: list[dict[str, float]], best: float, time_s: float, config: RLConfig
-) -> None:
-    """Checkpoint ``model`` (and an off-policy replay buffer) at its current step, then point
-    ``checkpoints/resume.json`` at them (written last and atomically: a kill in between
-    leaves the previous resume point intact)."""
-    n = int(model.num_timesteps)
-    folder = run_dir / "checkpoints"
-    model_path = folder / f"model_{n}_steps.zip"
-    model.save(model_path)
-    buffer = None
-    if hasattr(model, "save_replay_buffer"):
-        buffer = f"replay_buffer_{n}_steps.pkl"
-        model.save_replay_buffer(folder / buffer)
-    resume = run_dir / RESUME_FILE
-    old = json.loads(resume.read_text()) if resume.is_file() else None
-    state = {"steps": n, "model": model_path.name, "replay_buffer": buffer, "curve": curve, "best": best}
-    state["time_s"] = time_s
-    state["config"] = config.to_dict()  # resuming refuses a config.json changed since (timesteps aside)
-    write_atomic(resume, strict_dumps(state, indent=2) + "\n")  # an inf J (a diverged evaluation) as null
-    if old is not None and old.get("replay_buffer") not in (None, buffer):
-        (folder / old["replay_buffer"]).unlink(missing_ok=True)  # buffers are large: keep the latest
-
-
 def _make_callback(
     config: RLConfig, run_dir: Path, progress: bool, resumed: dict[str, Any] | None = None
 ) -> tuple[Any, list[dict[str, float]]]:
@@ -499,7 +471,7 @@ def _make_callback(
                     )
             if n >= self.next_ckpt:  # after the evaluation, so that the resume point holds it
                 self.next_ckpt += ckpt_every
-                _save_resume_point(self.model, run_dir, curve, self.best, self.elapsed(), config)
+                save_resume_point(self.model, run_dir, curve, self.best, self.elapsed(), config)
             return True
 
     return Progress(), curve
@@ -577,8 +549,8 @@ def resume_rl(
         raise ValueError(
             f"{run_dir} has no resume point ({RESUME_FILE}): it stopped before its first checkpoint; train it again"
         )
-    state = _read_resume_point(state_path)
-    _check_resumed_config(state.get("config"), config, run_dir)
+    state = read_resume_point(state_path)
+    check_resumed_config(state.get("config"), config, run_dir)
     envs, _ = _training_envs(config)
     model = _algo_class(config.algo).load(run_dir / "checkpoints" / state["model"], env=envs, device="cpu")
     if state.get("replay_buffer"):
@@ -596,41 +568,6 @@ def resume_rl(
     remaining = max((config.timesteps or 0) - steps, 0)
     time_s = float(state["time_s"])
     return _learn_and_finish(model, config, run_dir, callback, curve, remaining, time_s, progress, list(callbacks))
-
-
-def _check_resumed_config(saved: dict[str, Any] | None, config: RLConfig, run_dir: Path) -> None:
-    """``ValueError`` naming every field in which ``config.json`` differs from the config its
-    resume point was written with; raising ``timesteps`` (training longer) is the one change
-    allowed. ``saved`` is None for resume points of older versions (nothing to compare)."""
-    if saved is None:
-        return
-    now = json.loads(json.dumps(config.to_dict(), default=json_default))
-    changed = [
-        f"{k} ({saved.get(k)!r} -> {now.get(k)!r})"
-        for k in sorted(set(now) | set(saved))
-        if now.get(k) != saved.get(k) and not (k == "timesteps" and (now.get(k) or 0) >= (saved.get(k) or 0))
-    ]
-    if changed:
-        raise ValueError(
-            f"{run_dir / 'config.json'} was changed since the resume point was written: {', '.join(changed)}; "
-            "restore it to resume (only a larger timesteps is allowed), or train a new run"
-        )
-
-
-def _read_resume_point(path: Path) -> dict[str, Any]:
-    """``checkpoints/resume.json``, checked: its file names must be the ones
-    :func:`_save_resume_point` writes (no path leads out of ``checkpoints/``)."""
-    try:
-        state = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path} is not a valid resume point: {exc}") from None
-    names = {"model": r"model_\d+_steps\.zip", "replay_buffer": r"(replay_buffer_\d+_steps\.pkl)?"}
-    if not isinstance(state, dict) or not isinstance(state.get("steps"), int):
-        raise ValueError(f"{path} is not a valid resume point (no integer 'steps')")
-    for key, pattern in names.items():
-        if not re.fullmatch(pattern, state.get(key) or ""):
-            raise ValueError(f"{path}: {key} {state.get(key)!r} is not a checkpoint file name this program writes")
-    return state
 
 
 def _learn_and_finish(
@@ -657,7 +594,7 @@ def _learn_and_finish(
         # Ctrl-C ends training early; the run is still saved and evaluated, and can be resumed
         print(f"interrupted at step {model.num_timesteps}: saving and evaluating", file=sys.stderr, flush=True)
         best = getattr(callback, "best", math.inf)
-        _save_resume_point(model, run_dir, curve, best, time_before + time.perf_counter() - start, config)
+        save_resume_point(model, run_dir, curve, best, time_before + time.perf_counter() - start, config)
     train_time = time_before + time.perf_counter() - start
     model.save(run_dir / "model.zip")
     agent = RLAgent(model, config)
