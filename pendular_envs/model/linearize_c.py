@@ -203,17 +203,25 @@ def c_linearize_design(kern: Kernels) -> Any:
 def forward_design_c(fn: Any, states: np.ndarray, controls: np.ndarray, theta: np.ndarray) -> Linearization:
     """The forward-mode linearization with the design as an input, ``theta (m, p)`` the members'
     design fields, in one compiled call (``fn``: :func:`c_linearize_design`'s)."""
-    m, horizon, nu = controls.shape
+    directions = states.shape[-1] + controls.shape[-1] + theta.shape[-1]
+    return _linearization_call(fn, states, controls, directions, theta)
+
+
+def _linearization_call(
+    fn: Any, states: np.ndarray, controls: np.ndarray, directions: int, design: np.ndarray, *args: int
+) -> Linearization:
+    """``fn(m, H, states, controls, design, *args, fz, lz, stage, lf_x, final)``: a compiled
+    linearization of ``m`` members along ``directions`` input directions, into fresh arrays."""
+    m, horizon, _ = controls.shape
     nx = states.shape[-1]
-    d = nx + nu + theta.shape[-1]
-    fz = np.empty((m, horizon, nx, d))
-    lz = np.empty((m, horizon, d))
+    fz = np.empty((m, horizon, nx, directions))
+    lz = np.empty((m, horizon, directions))
     stage = np.empty((m, horizon))
     lfx = np.empty((m, nx))
     final = np.empty(m)
     keep: list[np.ndarray] = []
-    inputs = pointers((states, controls, theta), keep)
-    fn(m, horizon, *inputs, *pointers((fz, lz, stage, lfx, final), keep))
+    inputs = pointers((states, controls, design), keep)
+    fn(m, horizon, *inputs, *args, *pointers((fz, lz, stage, lfx, final), keep))
     return Linearization(fz=fz, lz=lz, lf_x=lfx, stage=stage, final=final)
 
 
@@ -230,19 +238,8 @@ def hoisted_rows(h: tuple[Any, ...], m: int) -> tuple[np.ndarray, int]:
 
 def forward_c(fn: Any, h: tuple[Any, ...], states: np.ndarray, controls: np.ndarray) -> Linearization:
     """The forward-mode linearization in one compiled call (``fn``: :func:`c_linearize`'s)."""
-    m, horizon, nu = controls.shape
-    nx = states.shape[-1]
-    n = nx + nu
-    hm, stride = hoisted_rows(h, m)
-    fz = np.empty((m, horizon, nx, n))
-    lz = np.empty((m, horizon, n))
-    stage = np.empty((m, horizon))
-    lfx = np.empty((m, nx))
-    final = np.empty(m)
-    keep: list[np.ndarray] = []
-    inputs = pointers((states, controls, hm), keep)
-    fn(m, horizon, *inputs, stride, *pointers((fz, lz, stage, lfx, final), keep))
-    return Linearization(fz=fz, lz=lz, lf_x=lfx, stage=stage, final=final)
+    hm, stride = hoisted_rows(h, controls.shape[0])
+    return _linearization_call(fn, states, controls, states.shape[-1] + controls.shape[-1], hm, stride)
 
 
 __all__ = [
