@@ -97,7 +97,10 @@ def task_label(env_id: str, env_kwargs: dict[str, Any]) -> str:
     if name == "Acrobot":
         preset = preset or "paper"
         return f"Acrobot ({'authors code' if preset == 'authors-code' else 'as printed'})"
-    return name + (f" ({preset})" if preset else "")
+    # every other keyword is part of the task too (NLinkPendulum links=2 and links=3 are two tasks)
+    extra = [str(preset)] if preset else []
+    extra += [f"{k}={v}" for k, v in sorted(env_kwargs.items()) if k != "preset"]
+    return name + (f" ({', '.join(extra)})" if extra else "")
 
 
 def plot(tasks: dict[str, dict[str, Any]], path: Path) -> None:

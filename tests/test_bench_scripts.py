@@ -125,3 +125,13 @@ def test_the_shared_timer_times_each_call_on_its_clock() -> None:
     assert len(real.seconds) == 5 and 0.0 <= real.best <= real.median <= real.worst
     with pytest.raises(ValueError, match=r"repeats must be >= 1 and warmup >= 0, got repeats=0, warmup=0"):
         timing.time_calls(lambda: None, 0)
+
+
+def test_rl_curves_keeps_tasks_with_different_env_keywords_apart() -> None:
+    # the planners are scored once per task label: two chain lengths under one label would give
+    # the 3-link chain the 2-link chain's iLQR J
+    curves = _load("rl_curves")
+    two, three = (curves.task_label("pendular/NLinkPendulum-v0", {"links": n}) for n in (2, 3))
+    assert (two, three) == ("NLinkPendulum (links=2)", "NLinkPendulum (links=3)")
+    assert curves.task_label("pendular/Pendulum-v0", {}) == "Pendulum"
+    assert curves.task_label("pendular/Acrobot-v0", {"preset": "authors-code"}) == "Acrobot (authors code)"

@@ -32,10 +32,20 @@ pendular/Pendulum-v0: &ppo_many_envs
   env_wrapper:
     - pendular.train.rl_wrappers.training_stack: {reward_scale: 0.005}
 
-pendular/Acrobot-v0:
+pendular/Acrobot-v0: &ppo_many_envs_0002
   <<: *ppo_many_envs
   env_wrapper:
     - pendular.train.rl_wrappers.training_stack: {reward_scale: 0.002}
+
+# The two-link chains: the same settings (bench/RESULTS.md, "The other robots with the many-envs
+# settings"): DoublePendulum best J 1238.0 +- 40.6 over 3 seeds at 1M steps (+30% over iLQR, no
+# success, still falling), against 3848 best / 10480 final for the entry below at the same budget
+# (seed 0, 7x the wall time); NLinkPendulum (2 links by default, the same chain) 1202.0 +- 60.6.
+pendular/DoublePendulum-v0:
+  <<: *ppo_many_envs_0002
+
+pendular/NLinkPendulum-v0:
+  <<: *ppo_many_envs_0002
 
 # The other robots: rl-baselines3-zoo's Pendulum-v1 PPO settings (4 envs, n_steps 1024, gSDE with
 # sde_sample_freq 4, lr 1e-3, 10 epochs, gae_lambda 0.95, clip 0.2), with gamma 0.9 -> 0.98: 0.9
@@ -56,14 +66,8 @@ pendular/Pendubot-v0: &ppo
   env_wrapper:
     - pendular.train.rl_wrappers.training_stack: {}
 
-pendular/DoublePendulum-v0:
-  <<: *ppo
-
 pendular/CartPole-v0:
   <<: *ppo
 
 pendular/Furuta-v0:
-  <<: *ppo
-
-pendular/NLinkPendulum-v0:
   <<: *ppo
