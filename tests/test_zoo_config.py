@@ -348,11 +348,12 @@ def test_rl_zoo3s_periodic_evaluation_ends_on_the_cart_pole(tmp_path):
         ("acrobot", 1_000_000, 0.002),
         ("double_pendulum", 1_000_000, 0.002),
         ("nlink_pendulum", 1_000_000, 0.002),
+        ("pendubot", 1_000_000, 0.002),
     ],
 )
 def test_the_ppo_settings_found_with_many_envs_are_the_zoos(env, steps, scale, tmp_path):
     # bench/RESULTS.md, "An RL agent that balances the authors' acrobot" and "The other robots with
-    # the many-envs settings" (the two-link chains): train-rl's defaults now
+    # the many-envs settings" (the two-link chains, the pendubot): train-rl's defaults now
     config = RLConfig(env=env, algo="ppo")
     assert config.timesteps == steps and config.wrappers.reward_scale == scale
     hp = config.resolved_hparams

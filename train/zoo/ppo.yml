@@ -41,16 +41,22 @@ pendular/Acrobot-v0: &ppo_many_envs_0002
 # settings"): DoublePendulum best J 1238.0 +- 40.6 over 3 seeds at 1M steps (+30% over iLQR, no
 # success, still falling), against 3848 best / 10480 final for the entry below at the same budget
 # (seed 0, 7x the wall time); NLinkPendulum (2 links by default, the same chain) 1202.0 +- 60.6.
+# Pendubot: not balanced by either, but 3728.8 +- 13.7 best (3 seeds, 1M) against the entry below's
+# 11286 best in 350k steps (seed 0, stopped; 3.8k for these settings at 350k).
+pendular/Pendubot-v0:
+  <<: *ppo_many_envs_0002
+
 pendular/DoublePendulum-v0:
   <<: *ppo_many_envs_0002
 
 pendular/NLinkPendulum-v0:
   <<: *ppo_many_envs_0002
 
-# The other robots: rl-baselines3-zoo's Pendulum-v1 PPO settings (4 envs, n_steps 1024, gSDE with
+# CartPole and Furuta (neither balanced by the settings above nor by these; bench/RESULTS.md):
+# rl-baselines3-zoo's Pendulum-v1 PPO settings (4 envs, n_steps 1024, gSDE with
 # sde_sample_freq 4, lr 1e-3, 10 epochs, gae_lambda 0.95, clip 0.2), with gamma 0.9 -> 0.98: 0.9
 # looks ~10 steps ahead, 1 s at our dt, shorter than a swing-up (~2-3 s) and blind to the final cost.
-pendular/Pendubot-v0: &ppo
+pendular/CartPole-v0: &ppo
   n_timesteps: 100000
   policy: 'MlpPolicy'
   n_envs: 4
@@ -65,9 +71,6 @@ pendular/Pendubot-v0: &ppo
   sde_sample_freq: 4
   env_wrapper:
     - pendular.train.rl_wrappers.training_stack: {}
-
-pendular/CartPole-v0:
-  <<: *ppo
 
 pendular/Furuta-v0:
   <<: *ppo
