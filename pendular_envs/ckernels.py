@@ -54,6 +54,7 @@ import subprocess
 import threading
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -268,6 +269,27 @@ def _key(source: str, build_flags: tuple[str, ...] | None = None) -> str:
     cc = compiler() or "cc"
     chosen = flags(source) if build_flags is None else build_flags
     return hashlib.sha256("\0".join([FORMAT, source, cc, *chosen]).encode()).hexdigest()
+
+
+_FIXED_FUNCTIONS: dict[str, Any] = {}
+
+
+def fixed_function(source: str, name: str, function: str, argtypes: list[Any]) -> Any:
+    """The C function ``function`` of a fixed routine ``source`` (one source for every system, such
+    as the iLQR's Riccati pass), with ``argtypes`` and no return value: compiled once per machine
+    by :func:`library` (``name`` its readable part), loaded once per process; ``None`` where
+    compiled kernels are off or the compilation failed."""
+    if backend() != "c":
+        return None
+    if name not in _FIXED_FUNCTIONS:
+        lib = library(source, name)
+        fn = None
+        if lib is not None:
+            fn = getattr(lib, function)
+            fn.argtypes = argtypes
+            fn.restype = None
+        _FIXED_FUNCTIONS[name] = fn
+    return _FIXED_FUNCTIONS[name]
 
 
 def library_path(source: str, name: str, build_flags: tuple[str, ...] | None = None) -> Path:

@@ -141,23 +141,12 @@ void backward(int m, int T, int nx, int nu, const double *fz, const double *lz, 
 """
 
 
-_BACKWARD_FN: list[Any] = []
-
-
 def backward_function() -> Any:
     """The compiled ``backward`` (``None`` where compiled kernels are off or failed), loaded once."""
-    if ckernels.backend() != "c":
-        return None
-    if not _BACKWARD_FN:
-        lib = ckernels.library(BACKWARD_C, "ilqr backward")
-        fn = None
-        if lib is not None:
-            fn = lib.backward
-            p, i = ctypes.c_void_p, ctypes.c_int
-            fn.argtypes = [i, i, i, i, p, p, p, i, p, p, p, p, p, p, p, p, p]
-            fn.restype = None
-        _BACKWARD_FN.append(fn)
-    return _BACKWARD_FN[0]
+    p, i = ctypes.c_void_p, ctypes.c_int
+    return ckernels.fixed_function(
+        BACKWARD_C, "ilqr backward", "backward", [i, i, i, i, p, p, p, i, p, p, p, p, p, p, p, p, p]
+    )
 
 
 __all__ = ["BACKWARD_C", "backward_function"]

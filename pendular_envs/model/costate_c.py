@@ -80,23 +80,11 @@ void costate(int m, int T, int nx, int nu, int p, const double *fz, const double
 }
 """
 
-_COSTATE_FN: list[Any] = []
-
 
 def costate_function() -> Any:
     """The compiled ``costate`` (``None`` where compiled kernels are off or failed), loaded once."""
-    if ckernels.backend() != "c":
-        return None
-    if not _COSTATE_FN:
-        lib = ckernels.library(COSTATE_C, "design costate")
-        fn = None
-        if lib is not None:
-            fn = lib.costate
-            p, i = ctypes.c_void_p, ctypes.c_int
-            fn.argtypes = [i, i, i, i, i, p, p, p, p, p, p]
-            fn.restype = None
-        _COSTATE_FN.append(fn)
-    return _COSTATE_FN[0]
+    p, i = ctypes.c_void_p, ctypes.c_int
+    return ckernels.fixed_function(COSTATE_C, "design costate", "costate", [i, i, i, i, i, p, p, p, p, p, p])
 
 
 def costate(
