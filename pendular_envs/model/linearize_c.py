@@ -164,40 +164,36 @@ def jvp_design_c_source(code: DesignJvpCode, final: StepCode) -> str:
     return "\n".join(out)
 
 
-_C_LINEARIZE: dict[int, Any] = {}
+#: the C functions of the loaded linearization libraries, argument types set: ``(id(lib), name)``
+_BOUND: dict[tuple[int, str], Any] = {}
+
+
+def _bound(lib: Any, function: str, argtypes: list[Any]) -> Any:
+    """``lib``'s ``function`` with ``argtypes`` and no return value, set once per library;
+    ``None`` for no library."""
+    if lib is None:
+        return None
+    key = (id(lib), function)
+    fn = _BOUND.get(key)
+    if fn is None:
+        fn = getattr(lib, function)
+        fn.argtypes = argtypes
+        fn.restype = None
+        _BOUND[key] = fn
+    return fn
 
 
 def c_linearize(kern: Kernels) -> Any:
     """The compiled :func:`jvp_c_source` of ``kern``'s system (``None``: compiled kernels off)."""
-    lib = kern.library("linearize", jvp_c_source)
-    if lib is None:
-        return None
-    fn = _C_LINEARIZE.get(id(lib))
-    if fn is None:
-        p, i = ctypes.c_void_p, ctypes.c_int
-        fn = lib.linearize
-        fn.argtypes = [i, i, p, p, p, i, p, p, p, p, p]
-        fn.restype = None
-        _C_LINEARIZE[id(lib)] = fn
-    return fn
-
-
-_C_LINEARIZE_DESIGN: dict[int, Any] = {}
+    p, i = ctypes.c_void_p, ctypes.c_int
+    return _bound(kern.library("linearize", jvp_c_source), "linearize", [i, i, p, p, p, i, p, p, p, p, p])
 
 
 def c_linearize_design(kern: Kernels) -> Any:
     """The compiled :func:`jvp_design_c_source` of ``kern``'s system (``None``: compiled kernels off)."""
     lib = kern.design_library("linearize_design", lambda code: jvp_design_c_source(code, kern.step_code))
-    if lib is None:
-        return None
-    fn = _C_LINEARIZE_DESIGN.get(id(lib))
-    if fn is None:
-        p, i = ctypes.c_void_p, ctypes.c_int
-        fn = lib.linearize_design
-        fn.argtypes = [i, i, p, p, p, p, p, p, p, p]
-        fn.restype = None
-        _C_LINEARIZE_DESIGN[id(lib)] = fn
-    return fn
+    p, i = ctypes.c_void_p, ctypes.c_int
+    return _bound(lib, "linearize_design", [i, i] + [p] * 8)
 
 
 def forward_design_c(fn: Any, states: np.ndarray, controls: np.ndarray, theta: np.ndarray) -> Linearization:
