@@ -154,24 +154,8 @@ class RLConfig:
             raise ValueError(f"eval_every must be an integer >= 0, got {self.eval_every!r}")
         if self.vector not in VECTORS:
             raise ValueError(f"vector must be one of {list(VECTORS)}, got {self.vector!r}")
-        if self.n_envs is not None and (
-            isinstance(self.n_envs, bool)
-            or not isinstance(self.n_envs, int)
-            or not 1 <= self.n_envs <= RL_LIMITS["n_envs"]
-        ):
-            raise ValueError(
-                f"n_envs must be None or an integer in [1, {RL_LIMITS['n_envs']:,}] (the limit of RLConfig.n_envs), "
-                f"got {self.n_envs!r}"
-            )
-        if self.train_horizon is not None and (
-            isinstance(self.train_horizon, bool)
-            or not isinstance(self.train_horizon, int)
-            or not 1 <= self.train_horizon <= RL_LIMITS["train_horizon"]
-        ):
-            raise ValueError(
-                f"train_horizon must be None or an integer in [1, {RL_LIMITS['train_horizon']:,}] "
-                f"(steps per training episode), got {self.train_horizon!r}"
-            )
+        _check_optional_count("n_envs", self.n_envs, "the limit of RLConfig.n_envs")
+        _check_optional_count("train_horizon", self.train_horizon, "steps per training episode")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
         for name in ("env_kwargs", "hparams"):
@@ -236,6 +220,13 @@ class RLConfig:
                 f'unknown RL option(s) {sorted(unknown)}; known: {sorted(keys)} (wrapper options go inside "wrappers")'
             )
         return cls(**{k: values[k] for k in keys if k in values})
+
+
+def _check_optional_count(name: str, value: Any, note: str) -> None:
+    """``value`` is ``None`` or an integer in ``[1, RL_LIMITS[name]]``, else one line naming it."""
+    limit = RL_LIMITS[name]
+    if value is not None and (isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= limit):
+        raise ValueError(f"{name} must be None or an integer in [1, {limit:,}] ({note}), got {value!r}")
 
 
 def _algo_class(algo: str) -> Any:
